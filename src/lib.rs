@@ -1,0 +1,56 @@
+//! # bevy_adaptive_sph
+//!
+//! A real-time fluid for Bevy: weakly compressible Smoothed Particle Hydrodynamics with adaptive
+//! sampling (particles split into four near the surface and merge deep inside), after Zhang,
+//! Solenthaler & Pajarola, *Adaptive Sampling and Rendering of Fluids on the GPU* (2008).
+//!
+//! This release contains the core: the parameters as documented resources ([`params`]), the
+//! scene API ([`scene`]), every formula of the method ([`kernel`]) and the CPU reference solver
+//! ([`reference`]) that performs the whole adaptive step and is the oracle for the GPU passes.
+//!
+//! ## Getting started (CPU reference)
+//! ```no_run
+//! use bevy_adaptive_sph::prelude::*;
+//!
+//! let scene = SceneDescription::dam_break(Some(8_000));
+//! let mut solver = ReferenceSolver::new(&scene).expect("valid scene");
+//! for _ in 0..100 {
+//!     let stats = solver.step().expect("stable step");
+//!     println!("t = {:.4} s, {} particles", stats.time, stats.particles);
+//! }
+//! ```
+//!
+//! ## The step (DESIGN section 3)
+//! ```text
+//! 1. bin      voxel = round((x - min) / s); inner particles -> 2 round((x - min) / 2s)
+//! 2. merge    particles sharing a voxel -> one: m = sum m_i, x, v, rho mass-weighted
+//! 3. interact d rho/dt = sum m_c v_ab . grad W                              (Eq 4)
+//!             dv/dt = -sum m_c (P_a/rho_a^2 + P_b/rho_b^2 + Pi_ab) grad W  (Eq 2)
+//!             P = B ((rho/rho0)^7 - 1), B = rho0 c_s^2 / 7                 (Eq 5)
+//!             m_c = kappa(V of Eq 7) m                                     (Eq 6-7)
+//!             chi = sum m_c x / sum m_c                                     (Eq 8)
+//! 4. update   symplectic Euler, walls, h = sigma (m/rho)^(1/3)              (Eq 3)
+//!             surface: |x - chi| > t_s h or sum m_c / m < delta; inner: |x - chi| < t_i h
+//!    split    surface and m > epsilon_m -> 4 children, m/4, tetrahedron of radius alpha h
+//!             epsilon_m >= rho (sqrt(9/8) s / (alpha sigma))^3              (Eq 9)
+//! ```
+//!
+//! ## Feature flags
+//! None yet: the GPU plugin, the metaball material and the egui panel arrive in later releases.
+#![deny(missing_docs)]
+
+pub mod kernel;
+pub mod params;
+pub mod particle;
+pub mod reference;
+pub mod scene;
+pub mod stats;
+
+/// The types most users need.
+pub mod prelude {
+    pub use crate::params::{AdaptiveParams, MetaballParams, ParamError, ParamWarning, SphParams};
+    pub use crate::particle::{Particle, ParticleFlags};
+    pub use crate::reference::{ReferenceSolver, SolverError};
+    pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, SceneDescription, SceneError};
+    pub use crate::stats::FluidStats;
+}

@@ -1,0 +1,286 @@
+//! Pass 3, **interact** (paper section 5.3 step 3), in gather form: for each particle `a`, over all
+//! neighbours `b` with `|x_a - x_b| < 2 max(h_a, h_b)`:
+//!
+//! ```text
+//! kappa_ab   = mass correction of Eq 6-7 (1 for equal particles)       m_c,b = kappa_ab m_b
+//! grad W_ab  = (dW/dr(r, h_a) + dW/dr(r, h_b)) / 2 * (x_a - x_b) / r
+//! d rho_a/dt = sum_b m_c,b (v_a - v_b) . grad W_ab                                  (Eq 4)
+//! dv_a/dt    = -sum_b m_c,b (P_a / rho_a^2 + P_b / rho_b^2 + Pi_ab) grad W_ab      (Eq 2, Eq 5)
+//! Pi_ab      = -alpha c_s mu_ab / rho_ab  if v_ab . x_ab < 0, else 0                (Monaghan)
+//! mu_ab      = h_ab (v_ab . x_ab) / (r^2 + 0.01 h_ab^2)
+//! chi_a      = sum m_c,b x_b / sum m_c,b  over r < 2 h_a                             (Eq 8)
+//! ```
+//!
+//! The pair factor is bitwise symmetric in `a, b`, so pair forces are equal and opposite.
+//!
+//! **Walls.** Each wall of the domain is a mirror: a particle within reach of a wall also interacts
+//! with the mirror images of the particles near it (position reflected, normal velocity reversed),
+//! including its own image. This is the free-slip ghost-particle boundary; it keeps the density
+//! and pressure of wall particles consistent and counts walls as full neighbourhoods for Eq 8, so
+//! the floor is not mistaken for a free surface. Corners use the combined reflections.
+
+use bevy::math::Vec3;
+use rayon::prelude::*;
+
+use super::neighbors::CellGrid;
+use crate::kernel;
+use crate::params::SphParams;
+use crate::particle::Particle;
+use crate::scene::FluidDomain;
+
+/// What the interaction pass computes for one particle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Interaction {
+    /// Pressure + viscosity acceleration `dv/dt` without gravity (m/s^2).
+    pub acceleration: Vec3,
+    /// Density rate `d rho / dt` of Eq 4 (kg/m^3/s).
+    pub density_rate: f32,
+    /// `x_p - chi_p`, the offset from the neighbourhood's mass centre (Eq 8), in m.
+    pub centre_offset: Vec3,
+    /// `sum m_c,i / m_p` over the neighbourhood (the delta criterion).
+    pub neighbour_mass: f32,
+    /// Neighbours within the interaction radius (walls' mirror images included).
+    pub neighbours: u32,
+    /// Candidates examined in the grid cells (for the neighbour-search efficiency figure).
+    pub candidates: u32,
+}
+
+/// Constants of the interaction, derived once per step from the parameters.
+#[derive(Clone, Copy, Debug)]
+pub struct InteractionConstants {
+    /// Rest density `rho0`.
+    pub rest_density: f32,
+    /// Tait `B`.
+    pub b: f32,
+    /// Tait `gamma`.
+    pub gamma: f32,
+    /// Speed of sound `c_s`.
+    pub speed_of_sound: f32,
+    /// Artificial viscosity `alpha`.
+    pub viscosity: f32,
+    /// Apply the Eq 6-7 mass correction.
+    pub mass_correction: bool,
+}
+
+impl InteractionConstants {
+    /// From the SPH parameters.
+    pub fn new(sph: &SphParams, mass_correction: bool) -> Self {
+        Self {
+            rest_density: sph.rest_density,
+            b: sph.tait_b(),
+            gamma: sph.gamma,
+            speed_of_sound: sph.speed_of_sound,
+            viscosity: sph.viscosity,
+            mass_correction,
+        }
+    }
+}
+
+/// A reflection `x -> sign * x + offset` (identity, or mirrors in one to three walls).
+#[derive(Clone, Copy, Debug)]
+struct Mirror {
+    sign: Vec3,
+    offset: Vec3,
+}
+
+impl Mirror {
+    #[inline]
+    fn apply(&self, x: Vec3) -> Vec3 {
+        self.sign * x + self.offset
+    }
+}
+
+/// The mirrors (identity first) for a particle at `x` whose interactions reach `reach` metres.
+fn mirrors(x: Vec3, domain: &FluidDomain, reach: f32, out: &mut Vec<Mirror>) {
+    out.clear();
+    out.push(Mirror { sign: Vec3::ONE, offset: Vec3::ZERO });
+    for axis in 0..3 {
+        let lo = domain.min[axis];
+        let hi = domain.max[axis];
+        let n = out.len();
+        for wall in [lo, hi] {
+            if (x[axis] - wall).abs() < reach {
+                for k in 0..n {
+                    let mut m = out[k];
+                    m.sign[axis] = -1.0;
+                    m.offset[axis] = 2.0 * wall;
+                    out.push(m);
+                }
+            }
+        }
+    }
+}
+
+/// Computes the [`Interaction`] of every particle. `grid` must have a cell size of at least
+/// `2 max h`.
+pub fn interact(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+    let pressure_terms: Vec<f32> = particles
+        .iter()
+        .map(|p| kernel::tait_pressure(p.density, k.rest_density, k.b, k.gamma) / (p.density * p.density))
+        .collect();
+    let reach = grid.cell_size();
+    (0..particles.len())
+        .into_par_iter()
+        .with_min_len(256)
+        .map_init(Vec::new, |mirror_buf, i| interact_one(i, particles, &pressure_terms, grid, domain, reach, k, mirror_buf))
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn interact_one(
+    i: usize,
+    particles: &[Particle],
+    pressure_terms: &[f32],
+    grid: &CellGrid,
+    domain: &FluidDomain,
+    reach: f32,
+    k: &InteractionConstants,
+    mirror_buf: &mut Vec<Mirror>,
+) -> Interaction {
+    let a = &particles[i];
+    let (xa, va, ha) = (a.position, a.velocity, a.h);
+    let pa = pressure_terms[i];
+    let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
+    let mut acc = Vec3::ZERO;
+    let mut drho = 0.0f32;
+    let mut chi = Vec3::ZERO; // sum m_c (x_b - x_a)
+    let mut msum = 0.0f32;
+    let mut neighbours = 0u32;
+    let mut candidates = 0u32;
+    mirrors(xa, domain, reach, mirror_buf);
+    for (mi, mirror) in mirror_buf.iter().enumerate() {
+        let q = mirror.apply(xa);
+        grid.for_each_candidate(q, |j| {
+            candidates += 1;
+            let j = j as usize;
+            if mi == 0 && j == i {
+                return;
+            }
+            let b = &particles[j];
+            let xb = mirror.apply(b.position);
+            let r_vec = xa - xb;
+            let r2 = r_vec.length_squared();
+            let hb = b.h;
+            let hmax = ha.max(hb);
+            if r2 >= (kernel::SUPPORT * hmax) * (kernel::SUPPORT * hmax) || r2 == 0.0 {
+                return;
+            }
+            neighbours += 1;
+            let r = r2.sqrt();
+            let kappa = if k.mass_correction { kernel::mass_correction(ha, hb, r) } else { 1.0 };
+            let mb = b.mass * kappa;
+            let grad = kernel::kernel_derivative_sym(r, ha, hb) / r; // grad W = grad * r_vec
+            let vb = mirror.sign * b.velocity;
+            let vr = (va - vb).dot(r_vec);
+            let pi = if vr < 0.0 {
+                let h_ab = 0.5 * (ha + hb);
+                let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+                -k.viscosity * k.speed_of_sound * mu / (0.5 * (a.density + b.density))
+            } else {
+                0.0
+            };
+            let s = mb * (pa + pressure_terms[j] + pi) * grad;
+            acc -= s * r_vec;
+            drho += mb * grad * vr;
+            if r2 < support_a2 {
+                chi += mb * (xb - xa);
+                msum += mb;
+            }
+        });
+    }
+    let centre_offset = if msum > 0.0 { -chi / msum } else { Vec3::ZERO };
+    Interaction {
+        acceleration: acc,
+        density_rate: drho,
+        centre_offset,
+        neighbour_mass: msum / a.mass,
+        neighbours,
+        candidates,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::merge::momentum_scale;
+
+    fn cloud(n: usize, seed: u64) -> Vec<Particle> {
+        let mut s = seed;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|_| {
+                let x = Vec3::new(0.4 + 0.2 * rnd(), 0.4 + 0.2 * rnd(), 0.4 + 0.2 * rnd());
+                let v = Vec3::new(rnd(), rnd(), rnd()) - Vec3::splat(0.5);
+                let m = if rnd() < 0.3 { 4e-3 } else { 1e-3 };
+                let rho = 1000.0 + 10.0 * rnd();
+                Particle::new(x, v, m, rho, kernel::smoothing_length(m, rho, 1.3))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn pair_forces_are_equal_and_opposite() {
+        // Far from the walls, internal forces sum to zero (momentum conservation).
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
+        let ps = cloud(2000, 11);
+        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
+        let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
+        let k = InteractionConstants::new(&SphParams::default(), true);
+        let out = interact(&ps, &grid, &domain, &k);
+        let total: bevy::math::DVec3 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration).as_dvec3()).sum();
+        let scale: f64 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration.length()) as f64).sum();
+        assert!(scale > 0.0);
+        assert!(total.length() < 1e-5 * scale, "net internal force {total} vs scale {scale}");
+        // And the density rate of a rigid translation is zero.
+        let moved: Vec<Particle> = ps.iter().map(|p| Particle { velocity: Vec3::new(0.3, -0.2, 0.1), ..*p }).collect();
+        let out = interact(&moved, &grid, &domain, &k);
+        assert!(out.iter().all(|o| o.density_rate.abs() < 1e-2), "rigid motion changes density");
+        let _ = momentum_scale(&ps);
+    }
+
+    #[test]
+    fn matches_brute_force_sum() {
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
+        let ps = cloud(400, 5);
+        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
+        let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
+        let k = InteractionConstants::new(&SphParams::default(), false);
+        let out = interact(&ps, &grid, &domain, &k);
+        for i in [0usize, 17, 123] {
+            let a = &ps[i];
+            let (mut n, mut drho) = (0u32, 0.0f64);
+            for (j, b) in ps.iter().enumerate() {
+                let r = a.position.distance(b.position);
+                if j != i && r < 2.0 * a.h.max(b.h) {
+                    n += 1;
+                    let g = kernel::kernel_derivative_sym(r, a.h, b.h) / r;
+                    drho += (b.mass * g * (a.velocity - b.velocity).dot(a.position - b.position)) as f64;
+                }
+            }
+            assert_eq!(out[i].neighbours, n);
+            assert!((out[i].density_rate as f64 - drho).abs() < 1e-3 * (1.0 + drho.abs()));
+        }
+    }
+
+    #[test]
+    fn walls_push_back_and_mirror_counts() {
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
+        let mut buf = Vec::new();
+        mirrors(Vec3::new(0.01, 0.5, 0.995), &domain, 0.02, &mut buf);
+        assert_eq!(buf.len(), 4); // identity, x-low, z-high, both
+        mirrors(Vec3::splat(0.5), &domain, 0.02, &mut buf);
+        assert_eq!(buf.len(), 1);
+        // A compressed particle next to the floor is pushed up by its mirror image.
+        let mut p = Particle::new(Vec3::new(0.5, 0.004, 0.5), Vec3::ZERO, 1e-3, 1010.0, 0.013);
+        p.velocity.y = -0.1;
+        let grid = CellGrid::build(&[p], &domain, 0.026);
+        let out = interact(&[p], &grid, &domain, &InteractionConstants::new(&SphParams::default(), true));
+        assert!(out[0].acceleration.y > 0.0);
+        assert!(out[0].density_rate > 0.0, "approaching the wall compresses");
+        assert_eq!(out[0].neighbours, 1);
+    }
+}

@@ -1,0 +1,321 @@
+//! The CPU reference solver: the step of `DESIGN.md` section 3 in plain Rust, deterministic for a
+//! given input, multi-threaded with rayon where it pays. It is the oracle the GPU passes are tested
+//! against and the `--backend cpu` of the headless runner.
+//!
+//! Each pass has its own module with the same inputs and outputs as its GPU twin:
+//!
+//! | pass | module | paper |
+//! |---|---|---|
+//! | bin (voxel per particle, inner particles on even voxels, sort) | [`bin`] | 5.2, 5.3 step 1 |
+//! | merge (co-located particles become one, compaction) | [`merge`] | 4.2, 5.3 step 2 |
+//! | neighbour grid (counting sort) | [`neighbors`] | 5.1 |
+//! | interact (Eq 2, 4, 5, 6-7, 8, delta) | [`interact`] | 3, 4.1, 5.3 step 3 |
+//! | update + classify (integrate, walls, Eq 3) | [`update`] | 5.3 step 4 |
+//! | split (tetrahedron, prefix-sum slots, capacity) | [`split`] | 4.1, 5.2 |
+//! | prefix sum | [`scan`] | |
+//!
+//! [`ReferenceSolver::step`] runs them in that order. The phase methods are public so that tests
+//! can check invariants between passes (for example conservation across merge and split).
+
+pub mod bin;
+pub mod interact;
+pub mod merge;
+pub mod neighbors;
+pub mod scan;
+pub mod split;
+pub mod update;
+
+use std::fmt;
+use std::time::Instant;
+
+use bevy::math::Vec3;
+
+use crate::kernel;
+use crate::params::{AdaptiveParams, ParamError, ParamWarning, SphParams};
+use crate::particle::Particle;
+use crate::scene::{FluidDomain, SceneDescription, SceneError};
+use crate::stats::FluidStats;
+use bin::BucketGrid;
+use interact::{Interaction, InteractionConstants};
+use merge::MergeCounts;
+use neighbors::CellGrid;
+use split::{SplitConstants, SplitCounts};
+
+/// Why the solver refused to start or to take a step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SolverError {
+    /// The scene is invalid.
+    Scene(SceneError),
+    /// A parameter is invalid.
+    Param(ParamError),
+    /// More particles than the capacity.
+    OverCapacity {
+        /// Particles given.
+        particles: usize,
+        /// The capacity.
+        capacity: u32,
+    },
+    /// A particle is NaN/infinite or outside the domain.
+    InvalidParticle {
+        /// Its index.
+        index: usize,
+    },
+    /// The step produced a non-finite value; the state before the step was kept.
+    Diverged {
+        /// The step that failed.
+        step: u64,
+    },
+}
+
+impl fmt::Display for SolverError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SolverError::Scene(e) => write!(f, "{e}"),
+            SolverError::Param(e) => write!(f, "{e}"),
+            SolverError::OverCapacity { particles, capacity } => {
+                write!(f, "{particles} particles exceed the capacity of {capacity}")
+            }
+            SolverError::InvalidParticle { index } => {
+                write!(f, "particle {index} is not finite or lies outside the domain")
+            }
+            SolverError::Diverged { step } => write!(
+                f,
+                "step {step} produced a non-finite value (time step too large or parameters unstable); the previous state was kept"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for SolverError {}
+
+impl From<SceneError> for SolverError {
+    fn from(e: SceneError) -> Self {
+        SolverError::Scene(e)
+    }
+}
+
+impl From<ParamError> for SolverError {
+    fn from(e: ParamError) -> Self {
+        SolverError::Param(e)
+    }
+}
+
+/// The adaptive SPH simulation on the CPU.
+#[derive(Clone, Debug)]
+pub struct ReferenceSolver {
+    sph: SphParams,
+    adaptive: AdaptiveParams,
+    domain: FluidDomain,
+    particles: Vec<Particle>,
+    interactions: Vec<Interaction>,
+    time: f64,
+    step: u64,
+    pending: StepCounts,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct StepCounts {
+    merge: MergeCounts,
+    split: SplitCounts,
+    dt: f32,
+}
+
+impl ReferenceSolver {
+    /// A solver for a scene (validated and sampled).
+    pub fn new(scene: &SceneDescription) -> Result<Self, SolverError> {
+        let particles = scene.spawn_particles()?;
+        Self::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles)
+    }
+
+    /// A solver for an explicit particle set.
+    pub fn from_particles(
+        domain: FluidDomain,
+        sph: SphParams,
+        adaptive: AdaptiveParams,
+        particles: Vec<Particle>,
+    ) -> Result<Self, SolverError> {
+        sph.validate()?;
+        adaptive.validate(&sph, domain.cell_size)?;
+        if particles.len() > adaptive.particle_capacity as usize {
+            return Err(SolverError::OverCapacity { particles: particles.len(), capacity: adaptive.particle_capacity });
+        }
+        if let Some(index) = particles.iter().position(|p| !p.is_finite() || !domain.contains(p.position) || !(p.mass > 0.0) || !(p.density > 0.0)) {
+            return Err(SolverError::InvalidParticle { index });
+        }
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default() })
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &[Particle] {
+        &self.particles
+    }
+
+    /// The per-particle results of the last interaction pass (same order as [`Self::particles`]
+    /// right after [`Self::interact_phase`]).
+    pub fn interactions(&self) -> &[Interaction] {
+        &self.interactions
+    }
+
+    /// The domain.
+    pub fn domain(&self) -> &FluidDomain {
+        &self.domain
+    }
+
+    /// The SPH parameters.
+    pub fn sph(&self) -> &SphParams {
+        &self.sph
+    }
+
+    /// The adaptive parameters.
+    pub fn adaptive(&self) -> &AdaptiveParams {
+        &self.adaptive
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    /// Replaces the parameters if they are valid; otherwise keeps the old ones and returns why.
+    /// Returns the warnings of the new parameters (a time step above the CFL bound).
+    pub fn set_params(&mut self, sph: SphParams, adaptive: AdaptiveParams) -> Result<Vec<ParamWarning>, ParamError> {
+        sph.validate()?;
+        adaptive.validate(&sph, self.domain.cell_size)?;
+        self.sph = sph;
+        self.adaptive = adaptive;
+        Ok(self.warnings())
+    }
+
+    /// Warnings for the current parameters and particles.
+    pub fn warnings(&self) -> Vec<ParamWarning> {
+        self.sph.time_step_warning(self.h_min()).into_iter().collect()
+    }
+
+    /// The smallest smoothing length (m), counting the smallest a split can produce.
+    pub fn h_min(&self) -> f32 {
+        let h = self.particles.iter().map(|p| p.h).fold(f32::INFINITY, f32::min);
+        if self.adaptive.enabled {
+            let eps = self.adaptive.split_mass(&self.sph, self.domain.cell_size);
+            h.min(kernel::smoothing_length(0.25 * eps, self.sph.rest_density, self.sph.sigma))
+        } else {
+            h
+        }
+    }
+
+    /// The `epsilon_m` in effect (kg).
+    pub fn split_mass(&self) -> f32 {
+        self.adaptive.split_mass(&self.sph, self.domain.cell_size)
+    }
+
+    /// The mass at which merging stops (kg).
+    pub fn merge_mass_cap(&self) -> f32 {
+        self.adaptive.merge_mass_cap(&self.sph, self.domain.cell_size)
+    }
+
+    /// Phase 1-2: bin into the bucket grid and merge co-located particles (adaptive mode only).
+    pub fn merge_phase(&mut self) -> MergeCounts {
+        if !self.adaptive.enabled {
+            self.pending.merge = MergeCounts::default();
+            return self.pending.merge;
+        }
+        let grid = BucketGrid::new(&self.domain);
+        let binning = bin::bin(&self.particles, &grid, self.merge_mass_cap());
+        let (merged, counts) = merge::merge(&self.particles, &binning, self.sph.sigma);
+        self.particles = merged;
+        self.pending.merge = counts;
+        counts
+    }
+
+    /// Phase 3: the interaction pass (fills [`Self::interactions`]).
+    pub fn interact_phase(&mut self) {
+        let h_max = self.particles.iter().map(|p| p.h).fold(0.0, f32::max);
+        let cell = (kernel::SUPPORT * h_max).max(1e-6);
+        let grid = CellGrid::build(&self.particles, &self.domain, cell);
+        let k = InteractionConstants::new(&self.sph, self.adaptive.mass_correction);
+        self.interactions = interact::interact(&self.particles, &grid, &self.domain, &k);
+    }
+
+    /// The time step for the current state: `min(time_step, CFL bound)` (s).
+    pub fn time_step(&self) -> f32 {
+        let (mut h_min, mut v_max, mut a_max) = (f32::INFINITY, 0.0f32, 0.0f32);
+        for (p, i) in self.particles.iter().zip(&self.interactions) {
+            h_min = h_min.min(p.h);
+            v_max = v_max.max(p.velocity.length());
+            a_max = a_max.max((i.acceleration + self.sph.gravity).length());
+        }
+        if !h_min.is_finite() {
+            return self.sph.time_step;
+        }
+        self.sph.time_step.min(kernel::cfl_time_step(self.sph.courant, h_min, self.sph.speed_of_sound, v_max, a_max))
+    }
+
+    /// Phase 4a: integrate, walls, Eq 3, classify. Returns the time step taken (s).
+    pub fn update_phase(&mut self) -> f32 {
+        assert_eq!(self.interactions.len(), self.particles.len(), "update_phase needs interact_phase first");
+        let dt = self.time_step();
+        update::update(&mut self.particles, &self.interactions, dt, &self.sph, &self.adaptive, &self.domain);
+        self.pending.dt = dt;
+        dt
+    }
+
+    /// Phase 4b: split surface particles heavier than `epsilon_m` (adaptive mode only).
+    pub fn split_phase(&mut self) -> SplitCounts {
+        if !self.adaptive.enabled {
+            self.pending.split = SplitCounts::default();
+            return self.pending.split;
+        }
+        let k = SplitConstants {
+            split_mass: self.split_mass(),
+            split_distance: self.adaptive.split_distance,
+            sigma: self.sph.sigma,
+            capacity: self.adaptive.particle_capacity,
+        };
+        let outward: Vec<Vec3> = self.interactions.iter().map(|i| i.centre_offset).collect();
+        let (out, counts) = split::split(&self.particles, &outward, &k, &self.domain);
+        self.particles = out;
+        self.pending.split = counts;
+        counts
+    }
+
+    /// One whole step: merge, interact, update, split. On a non-finite result the state before the
+    /// step is restored and [`SolverError::Diverged`] returned.
+    pub fn step(&mut self) -> Result<FluidStats, SolverError> {
+        let start = Instant::now();
+        let backup = self.particles.clone();
+        self.merge_phase();
+        self.interact_phase();
+        self.update_phase();
+        self.split_phase();
+        if self.particles.iter().any(|p| !p.is_finite()) {
+            self.particles = backup;
+            return Err(SolverError::Diverged { step: self.step + 1 });
+        }
+        self.step += 1;
+        self.time += self.pending.dt as f64;
+        let mut stats = self.stats();
+        stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        Ok(stats)
+    }
+
+    /// Statistics of the current state and the last step's counters.
+    pub fn stats(&self) -> FluidStats {
+        let mut s = FluidStats::measure(&self.particles);
+        s.step = self.step;
+        s.time = self.time;
+        s.dt = self.pending.dt;
+        s.splits = self.pending.split.splits;
+        s.suppressed_splits = self.pending.split.suppressed;
+        s.merges = self.pending.merge.removed;
+        s
+    }
+
+    /// Indices of the surface particles (the render list of section 6).
+    pub fn surface_indices(&self) -> Vec<u32> {
+        (0..self.particles.len() as u32).filter(|&i| self.particles[i as usize].is_surface()).collect()
+    }
+}

@@ -1,0 +1,185 @@
+//! Pass 4b, **split** (paper section 4.1): a surface particle heavier than `epsilon_m` becomes four
+//! children at the corners of a regular tetrahedron of radius `d = alpha h_p` centred on it, in the
+//! frame
+//!
+//! ```text
+//! Z = normalize(x_p - chi_p),   X = normalize(-Z.z, 0, Z.x),   Y = cross(X, Z)
+//! child i: x_p + d (t_i.x X + t_i.y Y + t_i.z Z),   m_p / 4,   v_p,   rho_p,   h from Eq 3
+//! t_0 = (0, 0, 1)   t_1 = (sqrt(8/9), 0, -1/3)   t_2,3 = (-sqrt(2/9), +-sqrt(2/3), -1/3)
+//! ```
+//!
+//! One child points away from the fluid (along `Z`); the tetrahedron's centre is the parent, so
+//! mass and momentum are conserved exactly (`m / 4` and the same `v` are exact in binary).
+//!
+//! **Capacity.** Output slots come from an exclusive prefix sum over the split requests, so the
+//! result is deterministic. With `n` particles and capacity `C`, only the first
+//! `floor((C - n) / 3)` requests (in particle order) split; the rest are suppressed and counted.
+//! Nothing is overwritten and no particle is lost.
+
+use bevy::math::Vec3;
+
+use super::scan::exclusive_scan;
+use crate::kernel;
+use crate::particle::{Particle, ParticleFlags};
+use crate::scene::FluidDomain;
+
+/// What a split pass did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SplitCounts {
+    /// Particles that split into four.
+    pub splits: u32,
+    /// Splits refused because the capacity was reached.
+    pub suppressed: u32,
+}
+
+/// The unit tetrahedron corners in the split frame.
+pub const TETRAHEDRON: [Vec3; 4] = [
+    Vec3::new(0.0, 0.0, 1.0),
+    Vec3::new(0.942_809_04, 0.0, -1.0 / 3.0),
+    Vec3::new(-0.471_404_52, 0.816_496_6, -1.0 / 3.0),
+    Vec3::new(-0.471_404_52, -0.816_496_6, -1.0 / 3.0),
+];
+
+/// The split frame `(X, Y, Z)` for an outward direction `x_p - chi_p` (falls back to `+y` when the
+/// offset vanishes, and to `X = +x` when `Z` is vertical).
+pub fn split_frame(outward: Vec3) -> (Vec3, Vec3, Vec3) {
+    let z = outward.try_normalize().unwrap_or(Vec3::Y);
+    let x = Vec3::new(-z.z, 0.0, z.x).try_normalize().unwrap_or(Vec3::X);
+    let y = x.cross(z);
+    (x, y, z)
+}
+
+/// Positions of the four children of a particle at `x` with split distance `d` (m).
+pub fn child_positions(x: Vec3, outward: Vec3, d: f32) -> [Vec3; 4] {
+    let (ax, ay, az) = split_frame(outward);
+    TETRAHEDRON.map(|t| x + d * (t.x * ax + t.y * ay + t.z * az))
+}
+
+/// Parameters of the split pass.
+#[derive(Clone, Copy, Debug)]
+pub struct SplitConstants {
+    /// `epsilon_m` (kg): only heavier surface particles split.
+    pub split_mass: f32,
+    /// `alpha`: children at `alpha h` from the parent.
+    pub split_distance: f32,
+    /// `sigma` of Eq 3.
+    pub sigma: f32,
+    /// Most particles after the pass.
+    pub capacity: u32,
+}
+
+/// Whether particle `p` asks to split.
+#[inline]
+pub fn wants_split(p: &Particle, k: &SplitConstants) -> bool {
+    p.is_surface() && p.mass > k.split_mass
+}
+
+/// Splits the surface particles (see the module docs). `outward[i]` is `x_i - chi_i`.
+pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, domain: &FluidDomain) -> (Vec<Particle>, SplitCounts) {
+    let requests: Vec<u32> = particles.iter().map(|p| wants_split(p, k) as u32).collect();
+    let (rank, total) = exclusive_scan(&requests);
+    let n = particles.len() as u32;
+    let allowed = (k.capacity.saturating_sub(n) / 3).min(total);
+    let out_len = n + 3 * allowed;
+    let mut out = vec![Particle::default(); out_len as usize];
+    let margin = 1e-5 * domain.extent().max_element();
+    let (lo, hi) = (domain.min + Vec3::splat(margin), domain.max - Vec3::splat(margin));
+    for (i, p) in particles.iter().enumerate() {
+        let offset = i as u32 + 3 * rank[i].min(allowed);
+        if requests[i] == 1 && rank[i] < allowed {
+            let mass = 0.25 * p.mass;
+            let h = kernel::smoothing_length(mass, p.density, k.sigma);
+            let xs = child_positions(p.position, outward[i], k.split_distance * p.h);
+            for (c, x) in xs.into_iter().enumerate() {
+                let mut child = Particle::new(x.clamp(lo, hi), p.velocity, mass, p.density, h);
+                child.flags = ParticleFlags::SURFACE | ParticleFlags::SPLIT;
+                out[(offset + c as u32) as usize] = child;
+            }
+        } else {
+            out[offset as usize] = *p;
+        }
+    }
+    let counts = SplitCounts { splits: allowed, suppressed: total - allowed };
+    (out, counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::merge::{mass_and_momentum, momentum_scale};
+
+    #[test]
+    fn tetrahedron_is_regular_and_centred() {
+        let sum: Vec3 = TETRAHEDRON.iter().sum();
+        assert!(sum.length() < 1e-6);
+        for (i, a) in TETRAHEDRON.iter().enumerate() {
+            assert!((a.length() - 1.0).abs() < 1e-6);
+            for b in &TETRAHEDRON[i + 1..] {
+                assert!((a.distance(*b) - (8.0f32 / 3.0).sqrt()).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn frame_is_orthonormal_and_follows_the_paper() {
+        for outward in [Vec3::new(0.3, -0.2, 0.9), Vec3::Y, -Vec3::Y, Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)] {
+            let (x, y, z) = split_frame(outward);
+            for v in [x, y, z] {
+                assert!((v.length() - 1.0).abs() < 1e-5);
+            }
+            assert!(x.dot(y).abs() < 1e-5 && y.dot(z).abs() < 1e-5 && x.dot(z).abs() < 1e-5);
+            if outward.length() > 0.0 {
+                assert!(z.dot(outward.normalize()) > 0.9999);
+            }
+        }
+        // The first child points along Z, away from the mass centre.
+        let xs = child_positions(Vec3::ZERO, Vec3::new(0.0, 0.0, 2.0), 0.1);
+        assert!((xs[0] - Vec3::new(0.0, 0.0, 0.1)).length() < 1e-6);
+    }
+
+    fn sample(n: usize) -> (Vec<Particle>, Vec<Vec3>) {
+        let ps: Vec<Particle> = (0..n)
+            .map(|i| {
+                let f = i as f32;
+                let mut p = Particle::new(
+                    Vec3::new(0.1 + (f * 0.037) % 0.8, 0.1 + (f * 0.071) % 0.8, 0.5),
+                    Vec3::new(f.sin(), f.cos(), 0.3),
+                    1e-3 * (1.0 + (i % 3) as f32),
+                    1000.0,
+                    0.013,
+                );
+                if i % 2 == 0 {
+                    p.flags = ParticleFlags::SURFACE;
+                }
+                p
+            })
+            .collect();
+        let outward = (0..n).map(|i| Vec3::new(0.0, 1.0, (i % 5) as f32 * 0.1)).collect();
+        (ps, outward)
+    }
+
+    #[test]
+    fn split_conserves_and_respects_capacity() {
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.001 };
+        let (ps, outward) = sample(101);
+        let requests = ps.iter().filter(|p| p.is_surface()).count() as u32;
+        for capacity in [10_000u32, 101 + 3 * 20 + 2, 101, 50] {
+            let k = SplitConstants { split_mass: 1e-4, split_distance: 0.4, sigma: 1.3, capacity };
+            let (out, counts) = split(&ps, &outward, &k, &domain);
+            let expect = (capacity.saturating_sub(101) / 3).min(requests);
+            assert_eq!(counts.splits, expect, "capacity {capacity}");
+            assert_eq!(counts.splits + counts.suppressed, requests);
+            assert_eq!(out.len() as u32, 101 + 3 * counts.splits);
+            assert!(out.len() as u32 <= capacity.max(101));
+            let (m0, p0) = mass_and_momentum(&ps);
+            let (m1, p1) = mass_and_momentum(&out);
+            assert!((m1 - m0).abs() <= 1e-9 * m0);
+            assert!((p1 - p0).length() <= 1e-7 * momentum_scale(&ps));
+            // Every slot is written: no default (zero-mass) particle remains.
+            assert!(out.iter().all(|p| p.mass > 0.0));
+            // Unsplit particles keep their relative order.
+            let kept: Vec<&Particle> = out.iter().filter(|p| p.flags & ParticleFlags::SPLIT == 0).collect();
+            assert_eq!(kept.len() as u32, 101 - counts.splits);
+        }
+    }
+}

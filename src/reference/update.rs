@@ -1,0 +1,113 @@
+//! Pass 4a, **update** (paper section 5.3 step 4): integrate, apply the walls, recompute `h` and
+//! classify.
+//!
+//! ```text
+//! v' = v + dt (dv/dt + g)      x' = x + dt v'      rho' = rho + dt d rho/dt   (symplectic Euler)
+//! h' = sigma (m / rho')^(1/3)                                                  (Eq 3)
+//! surface: |x - chi| > t_s h   or   sum m_c / m < delta                       (Eq 8, section 4.1)
+//! inner:   not surface and |x - chi| < t_i h                                   (section 4.2)
+//! ```
+//!
+//! Walls: a particle that would leave the domain is put back on the wall (a small margin inside)
+//! and its outward normal velocity is reversed and scaled by the restitution; the tangential
+//! velocity loses the friction fraction. The density is kept within `[rho0 / 2, 2 rho0]`, a guard
+//! that never acts in a healthy simulation.
+
+use bevy::math::Vec3;
+use rayon::prelude::*;
+
+use super::interact::Interaction;
+use crate::kernel;
+use crate::params::{AdaptiveParams, SphParams};
+use crate::particle::{Particle, ParticleFlags};
+use crate::scene::FluidDomain;
+
+/// Surface/inner classification of one particle from its interaction (see the module docs).
+#[inline]
+pub fn classify(p: &Particle, inter: &Interaction, adaptive: &AdaptiveParams) -> u32 {
+    let off = inter.centre_offset.length();
+    let surface = off > adaptive.surface_threshold * p.h || inter.neighbour_mass < adaptive.delta;
+    if surface {
+        ParticleFlags::SURFACE
+    } else if off < adaptive.inner_threshold * p.h {
+        ParticleFlags::INNER
+    } else {
+        0
+    }
+}
+
+/// Integrates all particles over `dt` seconds and classifies them (see the module docs).
+pub fn update(
+    particles: &mut [Particle],
+    interactions: &[Interaction],
+    dt: f32,
+    sph: &SphParams,
+    adaptive: &AdaptiveParams,
+    domain: &FluidDomain,
+) {
+    let margin = 1e-5 * domain.extent().max_element();
+    let lo = domain.min + Vec3::splat(margin);
+    let hi = domain.max - Vec3::splat(margin);
+    let (rho_lo, rho_hi) = (0.5 * sph.rest_density, 2.0 * sph.rest_density);
+    particles.par_iter_mut().zip(interactions.par_iter()).with_min_len(512).for_each(|(p, inter)| {
+        let class = classify(p, inter, adaptive);
+        let mut v = p.velocity + dt * (inter.acceleration + sph.gravity);
+        let mut x = p.position + dt * v;
+        for axis in 0..3 {
+            let outward = if x[axis] < lo[axis] {
+                x[axis] = lo[axis];
+                v[axis] < 0.0
+            } else if x[axis] > hi[axis] {
+                x[axis] = hi[axis];
+                v[axis] > 0.0
+            } else {
+                false
+            };
+            if outward {
+                v[axis] = -sph.wall_restitution * v[axis];
+                for t in [(axis + 1) % 3, (axis + 2) % 3] {
+                    v[t] *= 1.0 - sph.wall_friction;
+                }
+            }
+        }
+        let density = (p.density + dt * inter.density_rate).clamp(rho_lo, rho_hi);
+        p.position = x;
+        p.velocity = v;
+        p.density = density;
+        p.h = kernel::smoothing_length(p.mass, density, sph.sigma);
+        p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn classification_rules() {
+        let a = AdaptiveParams::default();
+        let p = Particle::new(Vec3::ZERO, Vec3::ZERO, 1e-3, 1000.0, 0.01);
+        let full = Interaction { neighbour_mass: 70.0, ..default() };
+        assert_eq!(classify(&p, &full, &a), ParticleFlags::INNER);
+        let off = Interaction { centre_offset: Vec3::new(0.0, 0.006, 0.0), neighbour_mass: 40.0, ..default() };
+        assert_eq!(classify(&p, &off, &a), ParticleFlags::SURFACE);
+        let sparse = Interaction { neighbour_mass: 3.0, ..default() };
+        assert_eq!(classify(&p, &sparse, &a), ParticleFlags::SURFACE);
+        let between = Interaction { centre_offset: Vec3::new(0.002, 0.0, 0.0), neighbour_mass: 60.0, ..default() };
+        assert_eq!(classify(&p, &between, &a), 0);
+    }
+
+    #[test]
+    fn walls_keep_particles_inside() {
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
+        let sph = SphParams { wall_restitution: 0.5, ..default() };
+        let mut ps = vec![Particle::new(Vec3::new(0.5, 0.001, 0.999), Vec3::new(0.0, -10.0, 5.0), 1e-3, 1000.0, 0.01)];
+        let inter = vec![Interaction::default()];
+        update(&mut ps, &inter, 0.01, &sph, &AdaptiveParams::default(), &domain);
+        let p = ps[0];
+        assert!(domain.contains(p.position), "{:?}", p.position);
+        assert!(p.velocity.y > 0.0 && p.velocity.z < 0.0, "{:?}", p.velocity);
+    }
+
+    use bevy::prelude::default;
+}

@@ -1,0 +1,536 @@
+//! The scene: the simulation box ([`FluidDomain`]), the initial water ([`FluidBlock`]), and a
+//! serialisable [`SceneDescription`] (RON files in `assets/`) used by the headless runner and the
+//! examples.
+
+use std::fmt;
+use std::path::Path;
+
+use bevy::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::kernel;
+use crate::params::{AdaptiveParams, ParamError, SphParams};
+use crate::particle::Particle;
+
+/// Most voxels the dense bucket grid may have (2^25; 128 MiB of `u32` counters on the GPU).
+pub const MAX_BUCKET_VOXELS: u64 = 1 << 25;
+
+/// The axis-aligned simulation box, with solid walls on all six sides, and the bucket grid over it.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[reflect(Component, Debug)]
+pub struct FluidDomain {
+    /// Lower corner (m).
+    pub min: Vec3,
+    /// Upper corner (m).
+    pub max: Vec3,
+    /// Bucket cell size `s` (m): voxel spacing of the binning grid (section 5.1). It bounds the
+    /// smallest split mass through Eq 9 and sets where inner particles merge (even voxels, `2s`).
+    pub cell_size: f32,
+}
+
+impl FluidDomain {
+    /// A box from `min` to `max` with a bucket cell of 1/100 of its smallest side.
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        let cell_size = (max - min).min_element().abs() / 100.0;
+        Self { min, max, cell_size }
+    }
+
+    /// The same box with bucket cell size `s` (m).
+    pub fn with_cell_size(mut self, s: f32) -> Self {
+        self.cell_size = s;
+        self
+    }
+
+    /// Side lengths (m).
+    pub fn extent(&self) -> Vec3 {
+        self.max - self.min
+    }
+
+    /// Voxels per axis of the bucket grid: voxel centres at `min + i s`, `i = 0..n`.
+    pub fn bucket_dims(&self) -> UVec3 {
+        let n = (self.extent() / self.cell_size).floor() + Vec3::ONE;
+        n.as_uvec3()
+    }
+
+    /// Whether `p` lies inside the box (walls included).
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+}
+
+/// How a [`FluidBlock`] is sampled.
+#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum BlockSampling {
+    /// A cubic lattice with this spacing `dx` (m); each particle has mass `rho0 dx^3`.
+    Spacing(f32),
+    /// A cubic lattice whose spacing gives about this many particles.
+    Count(u32),
+}
+
+/// A box of water present at the start, sampled on a cubic lattice.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[reflect(Component, Debug)]
+pub struct FluidBlock {
+    /// Lower corner (m).
+    pub min: Vec3,
+    /// Upper corner (m).
+    pub max: Vec3,
+    /// Lattice spacing or target particle count.
+    pub sampling: BlockSampling,
+    /// Initial velocity (m/s).
+    #[serde(default)]
+    pub velocity: Vec3,
+    /// Start with the hydrostatic density profile of Eq 5 instead of `rho0` everywhere (avoids the
+    /// initial pressure wave). Default: true.
+    #[serde(default = "default_true")]
+    pub hydrostatic: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl FluidBlock {
+    /// A block from `min` to `max` at a spacing of 1/20 of its smallest side.
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        let dx = (max - min).min_element().abs() / 20.0;
+        Self { min, max, sampling: BlockSampling::Spacing(dx), velocity: Vec3::ZERO, hydrostatic: true }
+    }
+
+    /// The same block sampled at spacing `dx` (m).
+    pub fn with_spacing(mut self, dx: f32) -> Self {
+        self.sampling = BlockSampling::Spacing(dx);
+        self
+    }
+
+    /// The same block sampled with about `n` particles.
+    pub fn with_count(mut self, n: u32) -> Self {
+        self.sampling = BlockSampling::Count(n);
+        self
+    }
+
+    /// The lattice spacing (m) this block is sampled at.
+    pub fn spacing(&self) -> f32 {
+        match self.sampling {
+            BlockSampling::Spacing(dx) => dx,
+            BlockSampling::Count(n) => {
+                let v = (self.max - self.min).element_product().abs();
+                (v / n.max(1) as f32).cbrt()
+            }
+        }
+    }
+
+    /// Lattice points per axis.
+    pub fn lattice_dims(&self) -> UVec3 {
+        let dx = self.spacing();
+        // A small tolerance so that a block of exactly k spacings gets k points, not k - 1.
+        ((self.max - self.min) / dx + Vec3::splat(1e-3)).floor().max(Vec3::ZERO).as_uvec3()
+    }
+
+    /// Number of particles this block produces.
+    pub fn particle_count(&self) -> u64 {
+        let d = self.lattice_dims();
+        d.x as u64 * d.y as u64 * d.z as u64
+    }
+}
+
+/// A complete scene: domain, blocks and the parameters tuned for it. Stored as RON in `assets/`.
+#[derive(Resource, Reflect, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[reflect(Resource, Debug)]
+pub struct SceneDescription {
+    /// Short name (used for output folders and the panel's preset list).
+    pub name: String,
+    /// The simulation box.
+    pub domain: FluidDomain,
+    /// The initial water.
+    pub blocks: Vec<FluidBlock>,
+    /// SPH parameters for this scene (missing fields take their defaults).
+    #[serde(default)]
+    pub sph: SphParams,
+    /// Adaptive-sampling parameters for this scene (missing fields take their defaults).
+    #[serde(default)]
+    pub adaptive: AdaptiveParams,
+}
+
+/// Why a scene was refused.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SceneError {
+    /// A coordinate or size is NaN or infinite.
+    NotFinite(&'static str),
+    /// The domain has a side that is not larger than four bucket cells.
+    DomainTooSmall {
+        /// Side lengths (m).
+        extent: Vec3,
+        /// Bucket cell size (m).
+        cell_size: f32,
+    },
+    /// The dense bucket grid would exceed [`MAX_BUCKET_VOXELS`].
+    TooManyVoxels {
+        /// Voxels needed.
+        voxels: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// Block `index` has zero or negative volume.
+    EmptyBlock(usize),
+    /// Block `index` is not inside the domain.
+    BlockOutsideDomain(usize),
+    /// Block `index` is sampled more finely than the bucket grid resolves: particles would share
+    /// voxels and merge at once.
+    SpacingBelowCell {
+        /// Block index.
+        index: usize,
+        /// Its lattice spacing (m).
+        spacing: f32,
+        /// The bucket cell size (m).
+        cell_size: f32,
+    },
+    /// Block `index` is smaller than one lattice spacing and holds no particle.
+    NoParticles(usize),
+    /// The scene has more particles than the capacity.
+    OverCapacity {
+        /// Particles in the scene.
+        particles: u64,
+        /// `AdaptiveParams::particle_capacity`.
+        capacity: u32,
+    },
+    /// A parameter is invalid.
+    Param(ParamError),
+    /// The RON text could not be read or parsed.
+    Parse(String),
+    /// A scene name that is neither built in nor a file.
+    Unknown(String),
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SceneError::NotFinite(what) => write!(f, "scene: {what} is not a finite number"),
+            SceneError::DomainTooSmall { extent, cell_size } => write!(
+                f,
+                "scene: domain of size {extent} m is too small: every side must exceed 4 bucket cells ({cell_size} m each)"
+            ),
+            SceneError::TooManyVoxels { voxels, limit } => write!(
+                f,
+                "scene: the bucket grid needs {voxels} voxels, more than the limit {limit}; use a larger cell_size"
+            ),
+            SceneError::EmptyBlock(i) => write!(f, "scene: block {i} has zero volume (min must be below max on every axis)"),
+            SceneError::BlockOutsideDomain(i) => write!(f, "scene: block {i} is not inside the domain"),
+            SceneError::SpacingBelowCell { index, spacing, cell_size } => write!(
+                f,
+                "scene: block {index} spacing {spacing} m is below the bucket cell size {cell_size} m, so neighbouring particles would share a voxel and merge"
+            ),
+            SceneError::NoParticles(i) => write!(f, "scene: block {i} is smaller than its lattice spacing and holds no particle"),
+            SceneError::OverCapacity { particles, capacity } => write!(
+                f,
+                "scene: {particles} particles exceed the capacity of {capacity} (AdaptiveParams.particle_capacity)"
+            ),
+            SceneError::Param(e) => write!(f, "scene: {e}"),
+            SceneError::Parse(msg) => write!(f, "scene: {msg}"),
+            SceneError::Unknown(name) => write!(
+                f,
+                "scene: '{name}' is neither a built-in scene ({}) nor a readable .ron file",
+                SceneDescription::BUILTIN.join(", ")
+            ),
+        }
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+impl From<ParamError> for SceneError {
+    fn from(e: ParamError) -> Self {
+        SceneError::Param(e)
+    }
+}
+
+impl SceneDescription {
+    /// Names of the built-in scenes.
+    pub const BUILTIN: [&'static str; 3] = ["dam_break", "hydrostatic", "paper"];
+
+    /// Side `a` of the dam-break column (m).
+    pub const DAM_BREAK_A: f32 = 0.1;
+
+    /// Martin & Moyce (1952) dam break, `n^2 = 2`: a column `a` wide and `2a` high (`a = 0.1` m) at
+    /// the back wall of a tank `6a` long, `3a` high and `0.5a` deep; x along the tank, y up.
+    /// `particles` sets the resolution (default 8,000).
+    pub fn dam_break(particles: Option<u32>) -> Self {
+        let a = Self::DAM_BREAK_A;
+        let block_max = Vec3::new(a, 2.0 * a, 0.5 * a);
+        let dx = lattice_spacing(block_max, particles.unwrap_or(8_000));
+        Self::from_parts("dam_break", Vec3::new(6.0 * a, 3.0 * a, 0.5 * a), block_max, dx)
+    }
+
+    /// A still tank, filled to 2/3 of its height over the whole floor: at rest the pressure is
+    /// `rho0 g (H - y)`. `particles` sets the resolution (default 4,000).
+    pub fn hydrostatic(particles: Option<u32>) -> Self {
+        let domain_max = Vec3::new(0.2, 0.3, 0.05);
+        let block_max = Vec3::new(0.2, 0.2, 0.05);
+        let dx = lattice_spacing(block_max, particles.unwrap_or(4_000));
+        let mut scene = Self::from_parts("hydrostatic", domain_max, block_max, dx);
+        // A still tank needs more damping to settle quickly.
+        scene.sph.viscosity = 0.1;
+        scene
+    }
+
+    /// The paper's benchmark block: a column twice as high as it is wide and deep, holding about
+    /// `particles` particles at a 1 cm spacing (default 6,992, Table 1/2), at one end of a tank
+    /// four times its width and 1.5 times its height.
+    pub fn paper(particles: Option<u32>) -> Self {
+        let n = particles.unwrap_or(6_992).max(1) as f32;
+        let dx = 0.01;
+        // nx * (2 nx) * nx = n
+        let nx = (n / 2.0).cbrt().round().max(1.0);
+        let ny = (n / (nx * nx)).round().max(1.0);
+        let block_max = Vec3::new(nx, ny, nx) * dx;
+        let domain_max = Vec3::new(4.0 * block_max.x, 1.5 * block_max.y, block_max.z);
+        Self::from_parts("paper", domain_max, block_max, dx)
+    }
+
+    fn from_parts(name: &str, domain_max: Vec3, block_max: Vec3, dx: f32) -> Self {
+        // s = dx / 2.5: surface particles can split once (Eq 9 with alpha = 0.4, sigma = 1.3) and
+        // inner particles meet on even voxels 2s apart, so merging happens in the bulk.
+        let domain = FluidDomain { min: Vec3::ZERO, max: domain_max, cell_size: dx / 2.5 };
+        let block = FluidBlock {
+            min: Vec3::ZERO,
+            max: block_max,
+            sampling: BlockSampling::Spacing(dx),
+            velocity: Vec3::ZERO,
+            hydrostatic: true,
+        };
+        let mut sph = SphParams::default();
+        // c_s = 10 v_max with v_max = sqrt(2 g H) over the fluid height (at least 20 m/s).
+        sph.speed_of_sound = (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0);
+        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default() }
+    }
+
+    /// A built-in scene by name, with an optional particle count.
+    pub fn builtin(name: &str, particles: Option<u32>) -> Option<Self> {
+        match name {
+            "dam_break" => Some(Self::dam_break(particles)),
+            "hydrostatic" => Some(Self::hydrostatic(particles)),
+            "paper" => Some(Self::paper(particles)),
+            _ => None,
+        }
+    }
+
+    /// A built-in scene by name, or else a RON file at that path.
+    pub fn resolve(name_or_path: &str, particles: Option<u32>) -> Result<Self, SceneError> {
+        if let Some(scene) = Self::builtin(name_or_path, particles) {
+            return Ok(scene);
+        }
+        let path = Path::new(name_or_path);
+        if path.is_file() {
+            return Self::load(path);
+        }
+        Err(SceneError::Unknown(name_or_path.to_string()))
+    }
+
+    /// Parses a scene from RON text.
+    pub fn from_ron(text: &str) -> Result<Self, SceneError> {
+        ron::from_str(text).map_err(|e| SceneError::Parse(format!("invalid RON: {e}")))
+    }
+
+    /// The scene as pretty RON text.
+    pub fn to_ron(&self) -> String {
+        ron::ser::to_string_pretty(self, ron::ser::PrettyConfig::default()).expect("scene types serialise to RON")
+    }
+
+    /// Reads a scene from a RON file.
+    pub fn load(path: &Path) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError::Parse(format!("cannot read {}: {e}", path.display())))?;
+        Self::from_ron(&text)
+    }
+
+    /// Total number of particles of all blocks.
+    pub fn particle_count(&self) -> u64 {
+        self.blocks.iter().map(FluidBlock::particle_count).sum()
+    }
+
+    /// The smallest lattice spacing of all blocks (m).
+    pub fn min_spacing(&self) -> f32 {
+        self.blocks.iter().map(FluidBlock::spacing).fold(f32::INFINITY, f32::min)
+    }
+
+    /// Checks the domain, the blocks and the parameters.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let d = &self.domain;
+        if !(d.min.is_finite() && d.max.is_finite()) {
+            return Err(SceneError::NotFinite("domain corner"));
+        }
+        if !d.cell_size.is_finite() {
+            return Err(SceneError::NotFinite("domain cell_size"));
+        }
+        if !(d.cell_size > 0.0) || d.extent().cmple(Vec3::splat(4.0 * d.cell_size)).any() {
+            return Err(SceneError::DomainTooSmall { extent: d.extent(), cell_size: d.cell_size });
+        }
+        let dims = d.bucket_dims();
+        let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
+        if voxels > MAX_BUCKET_VOXELS {
+            return Err(SceneError::TooManyVoxels { voxels, limit: MAX_BUCKET_VOXELS });
+        }
+        self.sph.validate()?;
+        self.adaptive.validate(&self.sph, d.cell_size)?;
+        let tol = 1e-5 * d.extent().max_element();
+        for (i, b) in self.blocks.iter().enumerate() {
+            if !(b.min.is_finite() && b.max.is_finite() && b.velocity.is_finite()) {
+                return Err(SceneError::NotFinite("block corner or velocity"));
+            }
+            if b.max.cmple(b.min).any() {
+                return Err(SceneError::EmptyBlock(i));
+            }
+            if b.min.cmplt(d.min - Vec3::splat(tol)).any() || b.max.cmpgt(d.max + Vec3::splat(tol)).any() {
+                return Err(SceneError::BlockOutsideDomain(i));
+            }
+            let dx = b.spacing();
+            if !dx.is_finite() || dx <= 0.0 {
+                return Err(SceneError::NotFinite("block spacing"));
+            }
+            if dx < d.cell_size {
+                return Err(SceneError::SpacingBelowCell { index: i, spacing: dx, cell_size: d.cell_size });
+            }
+            if b.particle_count() == 0 {
+                return Err(SceneError::NoParticles(i));
+            }
+        }
+        let particles = self.particle_count();
+        if particles > self.adaptive.particle_capacity as u64 {
+            return Err(SceneError::OverCapacity { particles, capacity: self.adaptive.particle_capacity });
+        }
+        Ok(())
+    }
+
+    /// Validates the scene and samples its blocks into particles (block by block, lattice order
+    /// x fastest, then y, then z).
+    pub fn spawn_particles(&self) -> Result<Vec<Particle>, SceneError> {
+        self.validate()?;
+        let sph = &self.sph;
+        let b_const = sph.tait_b();
+        let g = sph.gravity.length();
+        let up = if g > 0.0 { -sph.gravity / g } else { Vec3::Y };
+        let mut out = Vec::with_capacity(self.particle_count() as usize);
+        for block in &self.blocks {
+            let dx = block.spacing();
+            let dims = block.lattice_dims();
+            let mass = sph.rest_density * dx * dx * dx;
+            // The free surface is the block's highest corner along -g.
+            let corners = [block.min, block.max];
+            let mut top = f32::NEG_INFINITY;
+            for cx in corners {
+                for cy in corners {
+                    for cz in corners {
+                        top = top.max(Vec3::new(cx.x, cy.y, cz.z).dot(up));
+                    }
+                }
+            }
+            for k in 0..dims.z {
+                for j in 0..dims.y {
+                    for i in 0..dims.x {
+                        let p = block.min + (UVec3::new(i, j, k).as_vec3() + Vec3::splat(0.5)) * dx;
+                        let density = if block.hydrostatic {
+                            let depth = (top - p.dot(up)).max(0.0);
+                            kernel::tait_density(sph.rest_density * g * depth, sph.rest_density, b_const, sph.gamma)
+                        } else {
+                            sph.rest_density
+                        };
+                        let h = kernel::smoothing_length(mass, density, sph.sigma);
+                        out.push(Particle::new(p, block.velocity, mass, density, h));
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Spacing of a cubic lattice putting about `n` particles into a box of size `size`.
+fn lattice_spacing(size: Vec3, n: u32) -> f32 {
+    (size.element_product() / n.max(1) as f32).cbrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_scenes_are_valid_and_sized() {
+        for name in SceneDescription::BUILTIN {
+            let scene = SceneDescription::builtin(name, None).unwrap();
+            scene.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            let n = scene.particle_count();
+            assert!(n > 1000, "{name}: {n}");
+        }
+        let dam = SceneDescription::dam_break(Some(8000));
+        assert_eq!(dam.particle_count(), 20 * 40 * 10);
+        let paper = SceneDescription::paper(Some(19_964));
+        let n = paper.particle_count() as f64;
+        assert!((n - 19_964.0).abs() / 19_964.0 < 0.05, "paper scene has {n} particles");
+    }
+
+    #[test]
+    fn ron_round_trip() {
+        let scene = SceneDescription::dam_break(Some(2000));
+        let text = scene.to_ron();
+        let back = SceneDescription::from_ron(&text).unwrap();
+        assert_eq!(scene, back);
+        // Missing parameter sections take their defaults.
+        let minimal = "(name: \"m\", domain: (min: (0, 0, 0), max: (1, 1, 1), cell_size: 0.01), \
+                       blocks: [(min: (0, 0, 0), max: (0.2, 0.2, 0.2), sampling: Spacing(0.02))])";
+        let m = SceneDescription::from_ron(minimal).unwrap();
+        assert_eq!(m.sph, SphParams::default());
+        assert!(m.blocks[0].hydrostatic);
+        assert_eq!(m.particle_count(), 1000);
+        assert!(matches!(SceneDescription::from_ron("(name: 3)"), Err(SceneError::Parse(_))));
+    }
+
+    #[test]
+    fn bad_scenes_are_refused() {
+        let base = SceneDescription::dam_break(Some(2000));
+        let mut s = base.clone();
+        s.blocks[0].max.x = 10.0;
+        assert_eq!(s.validate(), Err(SceneError::BlockOutsideDomain(0)));
+        let mut s = base.clone();
+        s.blocks[0].max.y = s.blocks[0].min.y;
+        assert_eq!(s.validate(), Err(SceneError::EmptyBlock(0)));
+        let mut s = base.clone();
+        s.blocks[0].sampling = BlockSampling::Spacing(base.domain.cell_size * 0.5);
+        assert!(matches!(s.validate(), Err(SceneError::SpacingBelowCell { index: 0, .. })));
+        let mut s = base.clone();
+        s.adaptive.particle_capacity = 100;
+        assert!(matches!(s.validate(), Err(SceneError::OverCapacity { capacity: 100, .. })));
+        let mut s = base.clone();
+        s.domain.max = Vec3::splat(base.domain.cell_size * 2.0);
+        assert!(matches!(s.validate(), Err(SceneError::DomainTooSmall { .. })));
+        let mut s = base.clone();
+        s.domain.cell_size = 1e-5;
+        assert!(matches!(s.validate(), Err(SceneError::TooManyVoxels { .. })));
+        let mut s = base.clone();
+        s.domain.min.x = f32::NAN;
+        assert!(matches!(s.validate(), Err(SceneError::NotFinite(_))));
+        let mut s = base.clone();
+        s.sph.speed_of_sound = 0.0;
+        assert!(matches!(s.validate(), Err(SceneError::Param(_))));
+        let mut s = base.clone();
+        s.blocks[0].max = s.blocks[0].min + Vec3::splat(1e-4);
+        assert_eq!(s.validate(), Err(SceneError::NoParticles(0)));
+        let msg = SceneError::OverCapacity { particles: 9, capacity: 4 }.to_string();
+        assert!(msg.contains("capacity"));
+        assert!(SceneDescription::resolve("no_such_scene", None).unwrap_err().to_string().contains("dam_break"));
+    }
+
+    #[test]
+    fn spawned_particles_fill_the_block_hydrostatically() {
+        let scene = SceneDescription::hydrostatic(Some(2000));
+        let ps = scene.spawn_particles().unwrap();
+        assert_eq!(ps.len() as u64, scene.particle_count());
+        let rho0 = scene.sph.rest_density;
+        for p in &ps {
+            assert!(scene.blocks[0].min.cmple(p.position).all() && p.position.cmple(scene.blocks[0].max).all());
+            assert!(p.density >= rho0 && p.density < 1.01 * rho0);
+        }
+        // Deeper is denser.
+        let low = ps.iter().min_by(|a, b| a.position.y.total_cmp(&b.position.y)).unwrap();
+        let high = ps.iter().max_by(|a, b| a.position.y.total_cmp(&b.position.y)).unwrap();
+        assert!(low.density > high.density);
+    }
+}

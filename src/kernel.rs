@@ -120,10 +120,14 @@ pub fn intersection_volume(r1: f32, r2: f32, d: f32) -> f32 {
 /// therefore normalise by the intersection an equal-sized neighbour would have: `kappa = 1` for equal
 /// particles, `kappa -> (h_small / h_large)^3` when the large sphere contains the small one (the
 /// containment limit of Eq 6), and `kappa` is continuous in between. Bitwise symmetric in `h_a, h_b`.
+///
+/// Pairs whose smoothing lengths differ by less than [`MASS_CORRECTION_TOLERANCE`] (relative) get
+/// `kappa = 1` without evaluating Eq 7: `1 - kappa` is about `3 (h_l - h_s) / h_l`, below 3e-4 there,
+/// and fixed-sampling fluids (where `h` varies only with the density) take this path for every pair.
 #[inline]
 pub fn mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
     let (hs, hl) = if h_a <= h_b { (h_a, h_b) } else { (h_b, h_a) };
-    if hs == hl {
+    if hl - hs <= MASS_CORRECTION_TOLERANCE * hl {
         return 1.0;
     }
     let rs = SUPPORT * hs;
@@ -134,6 +138,9 @@ pub fn mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
     }
     (intersection_volume(rs, rl, d) / reference).min(1.0)
 }
+
+/// Relative difference of smoothing lengths below which [`mass_correction`] is 1.
+pub const MASS_CORRECTION_TOLERANCE: f32 = 1e-4;
 
 /// Eq 9: the smallest mass a particle may be split from, given the bucket cell size `s`:
 /// `epsilon_m >= rho (sqrt(9/8) s / (alpha sigma))^3`, so that the four children (pairwise

@@ -39,7 +39,10 @@
 //! None yet: the GPU plugin, the metaball material and the egui panel arrive in later releases.
 #![deny(missing_docs)]
 
+pub mod gpu;
 pub mod kernel;
+pub mod output;
+pub mod overrides;
 pub mod params;
 pub mod particle;
 pub mod reference;

@@ -13,6 +13,14 @@
 //!
 //! The pair factor is bitwise symmetric in `a, b`, so pair forces are equal and opposite.
 //!
+//! **Two gathers.** The paper evaluates Eq 4 and Eq 2 in one pass and then advances both `rho` and
+//! `v` from the same old state. For the acoustic mode of the fluid that is the explicit Euler
+//! method, which amplifies every pressure wave at any time step (we measured a still tank blowing up
+//! within 0.1 s even at a Courant number of 0.1). We therefore gather twice: [`interact_density`]
+//! computes `d rho/dt` (and Eq 8) from `x^n, v^n`; the density is advanced; [`interact_forces`]
+//! then computes Eq 2 with the new pressures. In `(rho, v)` this is the symplectic Euler method,
+//! stable under the usual CFL bound.
+//!
 //! **Walls.** Each wall of the domain is a mirror: a particle within reach of a wall also interacts
 //! with the mirror images of the particles near it (position reflected, normal velocity reversed),
 //! including its own image. This is the free-slip ghost-particle boundary; it keeps the density
@@ -111,47 +119,23 @@ fn mirrors(x: Vec3, domain: &FluidDomain, reach: f32, out: &mut Vec<Mirror>) {
     }
 }
 
-/// Computes the [`Interaction`] of every particle. `grid` must have a cell size of at least
-/// `2 max h`.
-pub fn interact(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
-    let pressure_terms: Vec<f32> = particles
-        .iter()
-        .map(|p| kernel::tait_pressure(p.density, k.rest_density, k.b, k.gamma) / (p.density * p.density))
-        .collect();
-    let reach = grid.cell_size();
-    (0..particles.len())
-        .into_par_iter()
-        .with_min_len(256)
-        .map_init(Vec::new, |mirror_buf, i| interact_one(i, particles, &pressure_terms, grid, domain, reach, k, mirror_buf))
-        .collect()
-}
-
-#[allow(clippy::too_many_arguments)]
+/// Calls `f(j, x_b, v_b, r_vec, r2)` for every neighbour `b` of particle `i` (real particles and
+/// wall mirror images) with `0 < r < 2 max(h_a, h_b)`; returns the number of candidates examined.
 #[inline]
-fn interact_one(
+fn for_each_neighbour(
     i: usize,
     particles: &[Particle],
-    pressure_terms: &[f32],
     grid: &CellGrid,
     domain: &FluidDomain,
-    reach: f32,
-    k: &InteractionConstants,
     mirror_buf: &mut Vec<Mirror>,
-) -> Interaction {
+    mut f: impl FnMut(usize, Vec3, Vec3, Vec3, f32),
+) -> u32 {
     let a = &particles[i];
-    let (xa, va, ha) = (a.position, a.velocity, a.h);
-    let pa = pressure_terms[i];
-    let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
-    let mut acc = Vec3::ZERO;
-    let mut drho = 0.0f32;
-    let mut chi = Vec3::ZERO; // sum m_c (x_b - x_a)
-    let mut msum = 0.0f32;
-    let mut neighbours = 0u32;
+    let (xa, ha) = (a.position, a.h);
     let mut candidates = 0u32;
-    mirrors(xa, domain, reach, mirror_buf);
+    mirrors(xa, domain, grid.cell_size(), mirror_buf);
     for (mi, mirror) in mirror_buf.iter().enumerate() {
-        let q = mirror.apply(xa);
-        grid.for_each_candidate(q, |j| {
+        grid.for_each_candidate(mirror.apply(xa), |j| {
             candidates += 1;
             let j = j as usize;
             if mi == 0 && j == i {
@@ -161,43 +145,99 @@ fn interact_one(
             let xb = mirror.apply(b.position);
             let r_vec = xa - xb;
             let r2 = r_vec.length_squared();
-            let hb = b.h;
-            let hmax = ha.max(hb);
-            if r2 >= (kernel::SUPPORT * hmax) * (kernel::SUPPORT * hmax) || r2 == 0.0 {
+            let support = kernel::SUPPORT * ha.max(b.h);
+            if r2 >= support * support || r2 == 0.0 {
                 return;
             }
-            neighbours += 1;
+            f(j, xb, mirror.sign * b.velocity, r_vec, r2);
+        });
+    }
+    candidates
+}
+
+/// The density pass: fills `density_rate` (Eq 4), `centre_offset` (Eq 8), `neighbour_mass`,
+/// `neighbours` and `candidates` of each particle from positions and velocities. `grid` must have a
+/// cell size of at least `2 max h`.
+pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+    (0..particles.len())
+        .into_par_iter()
+        .with_min_len(256)
+        .map_init(Vec::new, |mirror_buf, i| {
+            let a = &particles[i];
+            let (xa, va, ha) = (a.position, a.velocity, a.h);
+            let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
+            let (mut drho, mut chi, mut msum, mut neighbours) = (0.0f32, Vec3::ZERO, 0.0f32, 0u32);
+            let candidates = for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, xb, vb, r_vec, r2| {
+                let b = &particles[j];
+                neighbours += 1;
+                let r = r2.sqrt();
+                let mb = b.mass * pair_correction(k, ha, b.h, r);
+                let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r; // grad W = grad * r_vec
+                drho += mb * grad * (va - vb).dot(r_vec);
+                if r2 < support_a2 {
+                    chi += mb * (xb - xa); // sum m_c (x_b - x_a)
+                    msum += mb;
+                }
+            });
+            Interaction {
+                acceleration: Vec3::ZERO,
+                density_rate: drho,
+                centre_offset: if msum > 0.0 { -chi / msum } else { Vec3::ZERO },
+                neighbour_mass: msum / a.mass,
+                neighbours,
+                candidates,
+            }
+        })
+        .collect()
+}
+
+/// The force pass: writes the pressure + viscosity acceleration (Eq 2 with Eq 5 and `Pi_ab`) into
+/// `interactions[i].acceleration`, from the densities (already advanced by the density pass).
+pub fn interact_forces(
+    particles: &[Particle],
+    grid: &CellGrid,
+    domain: &FluidDomain,
+    k: &InteractionConstants,
+    interactions: &mut [Interaction],
+) {
+    let pressure_terms: Vec<f32> = particles
+        .iter()
+        .map(|p| kernel::tait_pressure(p.density, k.rest_density, k.b, k.gamma) / (p.density * p.density))
+        .collect();
+    interactions.par_iter_mut().enumerate().with_min_len(256).for_each_init(Vec::new, |mirror_buf, (i, out)| {
+        let a = &particles[i];
+        let (va, ha, pa) = (a.velocity, a.h, pressure_terms[i]);
+        let mut acc = Vec3::ZERO;
+        for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, _xb, vb, r_vec, r2| {
+            let b = &particles[j];
             let r = r2.sqrt();
-            let kappa = if k.mass_correction { kernel::mass_correction(ha, hb, r) } else { 1.0 };
-            let mb = b.mass * kappa;
-            let grad = kernel::kernel_derivative_sym(r, ha, hb) / r; // grad W = grad * r_vec
-            let vb = mirror.sign * b.velocity;
+            let mb = b.mass * pair_correction(k, ha, b.h, r);
+            let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r;
             let vr = (va - vb).dot(r_vec);
             let pi = if vr < 0.0 {
-                let h_ab = 0.5 * (ha + hb);
+                let h_ab = 0.5 * (ha + b.h);
                 let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
                 -k.viscosity * k.speed_of_sound * mu / (0.5 * (a.density + b.density))
             } else {
                 0.0
             };
-            let s = mb * (pa + pressure_terms[j] + pi) * grad;
-            acc -= s * r_vec;
-            drho += mb * grad * vr;
-            if r2 < support_a2 {
-                chi += mb * (xb - xa);
-                msum += mb;
-            }
+            acc -= mb * (pa + pressure_terms[j] + pi) * grad * r_vec;
         });
-    }
-    let centre_offset = if msum > 0.0 { -chi / msum } else { Vec3::ZERO };
-    Interaction {
-        acceleration: acc,
-        density_rate: drho,
-        centre_offset,
-        neighbour_mass: msum / a.mass,
-        neighbours,
-        candidates,
-    }
+        out.acceleration = acc;
+    });
+}
+
+/// Both passes on a fixed state (density pass, then the force pass with the same densities);
+/// used by tests and tools that want all terms of one configuration.
+pub fn interact(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+    let mut out = interact_density(particles, grid, domain, k);
+    interact_forces(particles, grid, domain, k, &mut out);
+    out
+}
+
+#[inline]
+fn pair_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
+    if k.mass_correction { kernel::mass_correction(ha, hb, r) } else { 1.0 }
 }
 
 #[cfg(test)]

@@ -9,8 +9,8 @@
 //! | bin (voxel per particle, inner particles on even voxels, sort) | [`bin`] | 5.2, 5.3 step 1 |
 //! | merge (co-located particles become one, compaction) | [`merge`] | 4.2, 5.3 step 2 |
 //! | neighbour grid (counting sort) | [`neighbors`] | 5.1 |
-//! | interact (Eq 2, 4, 5, 6-7, 8, delta) | [`interact`] | 3, 4.1, 5.3 step 3 |
-//! | update + classify (integrate, walls, Eq 3) | [`update`] | 5.3 step 4 |
+//! | interact: density gather (Eq 4, 6-7, 8, delta), then force gather (Eq 2, 5) | [`interact`] | 3, 4.1, 5.3 step 3 |
+//! | update: density + Eq 3 (between the gathers); integrate, walls, classify | [`update`] | 5.3 step 4 |
 //! | split (tetrahedron, prefix-sum slots, capacity) | [`split`] | 4.1, 5.2 |
 //! | prefix sum | [`scan`] | |
 //!
@@ -111,6 +111,7 @@ pub struct ReferenceSolver {
     time: f64,
     step: u64,
     pending: StepCounts,
+    last_a_max: f32,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -142,7 +143,7 @@ impl ReferenceSolver {
         if let Some(index) = particles.iter().position(|p| !p.is_finite() || !domain.contains(p.position) || !(p.mass > 0.0) || !(p.density > 0.0)) {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), last_a_max: 0.0 })
     }
 
     /// The particles.
@@ -231,36 +232,59 @@ impl ReferenceSolver {
         counts
     }
 
-    /// Phase 3: the interaction pass (fills [`Self::interactions`]).
-    pub fn interact_phase(&mut self) {
-        let h_max = self.particles.iter().map(|p| p.h).fold(0.0, f32::max);
-        let cell = (kernel::SUPPORT * h_max).max(1e-6);
-        let grid = CellGrid::build(&self.particles, &self.domain, cell);
+    /// Phase 3: the interaction, as two gathers around the density update (see
+    /// [`interact`](mod@interact)): density pass (Eq 4, Eq 8), time step, `rho` and `h` advanced,
+    /// force pass (Eq 2, Eq 5). Returns the time step chosen (s).
+    pub fn interact_phase(&mut self) -> f32 {
         let k = InteractionConstants::new(&self.sph, self.adaptive.mass_correction);
-        self.interactions = interact::interact(&self.particles, &grid, &self.domain, &k);
+        let mut grid = self.neighbour_grid(1.0);
+        self.interactions = interact::interact_density(&self.particles, &grid, &self.domain, &k);
+        let dt = self.time_step();
+        update::advance_density(&mut self.particles, &self.interactions, dt, &self.sph);
+        if self.h_max() * kernel::SUPPORT > grid.cell_size() {
+            grid = self.neighbour_grid(1.0);
+        }
+        interact::interact_forces(&self.particles, &grid, &self.domain, &k, &mut self.interactions);
+        self.pending.dt = dt;
+        dt
     }
 
-    /// The time step for the current state: `min(time_step, CFL bound)` (s).
+    fn h_max(&self) -> f32 {
+        self.particles.iter().map(|p| p.h).fold(0.0, f32::max)
+    }
+
+    /// The neighbour grid over the current positions, cells `2 h_max * scale` wide.
+    fn neighbour_grid(&self, scale: f32) -> CellGrid {
+        // A little slack so that the density update rarely forces a rebuild.
+        let cell = (kernel::SUPPORT * self.h_max() * 1.02 * scale).max(1e-6);
+        CellGrid::build(&self.particles, &self.domain, cell)
+    }
+
+    /// The time step for the current state: `min(time_step, CFL bound)` (s), with the largest
+    /// acceleration of the previous step in the force criterion.
     pub fn time_step(&self) -> f32 {
-        let (mut h_min, mut v_max, mut a_max) = (f32::INFINITY, 0.0f32, 0.0f32);
-        for (p, i) in self.particles.iter().zip(&self.interactions) {
+        let (mut h_min, mut v_max) = (f32::INFINITY, 0.0f32);
+        for p in &self.particles {
             h_min = h_min.min(p.h);
             v_max = v_max.max(p.velocity.length());
-            a_max = a_max.max((i.acceleration + self.sph.gravity).length());
         }
         if !h_min.is_finite() {
             return self.sph.time_step;
         }
+        let a_max = self.last_a_max.max(self.sph.gravity.length());
         self.sph.time_step.min(kernel::cfl_time_step(self.sph.courant, h_min, self.sph.speed_of_sound, v_max, a_max))
     }
 
-    /// Phase 4a: integrate, walls, Eq 3, classify. Returns the time step taken (s).
-    pub fn update_phase(&mut self) -> f32 {
+    /// Phase 4a: integrate velocity and position with the forces of the interaction phase, walls,
+    /// classify.
+    pub fn update_phase(&mut self) {
         assert_eq!(self.interactions.len(), self.particles.len(), "update_phase needs interact_phase first");
-        let dt = self.time_step();
-        update::update(&mut self.particles, &self.interactions, dt, &self.sph, &self.adaptive, &self.domain);
-        self.pending.dt = dt;
-        dt
+        self.last_a_max = self
+            .interactions
+            .iter()
+            .map(|i| (i.acceleration + self.sph.gravity).length())
+            .fold(0.0, f32::max);
+        update::integrate(&mut self.particles, &self.interactions, self.pending.dt, &self.sph, &self.adaptive, &self.domain);
     }
 
     /// Phase 4b: split surface particles heavier than `epsilon_m` (adaptive mode only).

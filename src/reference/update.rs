@@ -2,8 +2,8 @@
 //! classify.
 //!
 //! ```text
-//! v' = v + dt (dv/dt + g)      x' = x + dt v'      rho' = rho + dt d rho/dt   (symplectic Euler)
-//! h' = sigma (m / rho')^(1/3)                                                  (Eq 3)
+//! rho' = rho + dt d rho/dt,  h' = sigma (m / rho')^(1/3)   (Eq 4, Eq 3; before the force gather)
+//! v' = v + dt (dv/dt + g)      x' = x + dt v'               (after the force gather)
 //! surface: |x - chi| > t_s h   or   sum m_c / m < delta                       (Eq 8, section 4.1)
 //! inner:   not surface and |x - chi| < t_i h                                   (section 4.2)
 //! ```
@@ -36,8 +36,19 @@ pub fn classify(p: &Particle, inter: &Interaction, adaptive: &AdaptiveParams) ->
     }
 }
 
-/// Integrates all particles over `dt` seconds and classifies them (see the module docs).
-pub fn update(
+/// Advances the density over `dt` seconds with the rate of the density pass and recomputes `h`
+/// (Eq 3). Runs between the density and the force gathers.
+pub fn advance_density(particles: &mut [Particle], interactions: &[Interaction], dt: f32, sph: &SphParams) {
+    let (rho_lo, rho_hi) = (0.5 * sph.rest_density, 2.0 * sph.rest_density);
+    particles.par_iter_mut().zip(interactions.par_iter()).with_min_len(512).for_each(|(p, inter)| {
+        p.density = (p.density + dt * inter.density_rate).clamp(rho_lo, rho_hi);
+        p.h = kernel::smoothing_length(p.mass, p.density, sph.sigma);
+    });
+}
+
+/// Integrates velocity and position over `dt` seconds, applies the walls and classifies (see the
+/// module docs).
+pub fn integrate(
     particles: &mut [Particle],
     interactions: &[Interaction],
     dt: f32,
@@ -48,7 +59,6 @@ pub fn update(
     let margin = 1e-5 * domain.extent().max_element();
     let lo = domain.min + Vec3::splat(margin);
     let hi = domain.max - Vec3::splat(margin);
-    let (rho_lo, rho_hi) = (0.5 * sph.rest_density, 2.0 * sph.rest_density);
     particles.par_iter_mut().zip(interactions.par_iter()).with_min_len(512).for_each(|(p, inter)| {
         let class = classify(p, inter, adaptive);
         let mut v = p.velocity + dt * (inter.acceleration + sph.gravity);
@@ -70,11 +80,8 @@ pub fn update(
                 }
             }
         }
-        let density = (p.density + dt * inter.density_rate).clamp(rho_lo, rho_hi);
         p.position = x;
         p.velocity = v;
-        p.density = density;
-        p.h = kernel::smoothing_length(p.mass, density, sph.sigma);
         p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
     });
 }
@@ -103,7 +110,7 @@ mod tests {
         let sph = SphParams { wall_restitution: 0.5, ..default() };
         let mut ps = vec![Particle::new(Vec3::new(0.5, 0.001, 0.999), Vec3::new(0.0, -10.0, 5.0), 1e-3, 1000.0, 0.01)];
         let inter = vec![Interaction::default()];
-        update(&mut ps, &inter, 0.01, &sph, &AdaptiveParams::default(), &domain);
+        integrate(&mut ps, &inter, 0.01, &sph, &AdaptiveParams::default(), &domain);
         let p = ps[0];
         assert!(domain.contains(p.position), "{:?}", p.position);
         assert!(p.velocity.y > 0.0 && p.velocity.z < 0.0, "{:?}", p.velocity);

@@ -1,0 +1,11 @@
+//! Helpers shared by the validation scenarios.
+
+use bevy_adaptive_sph::prelude::*;
+
+/// Runs the solver until the simulated time reaches `t_end`, calling `each` after every step.
+pub fn run_until(solver: &mut ReferenceSolver, t_end: f64, mut each: impl FnMut(&ReferenceSolver, &FluidStats)) {
+    while solver.time() < t_end {
+        let stats = solver.step().unwrap_or_else(|e| panic!("step {} failed: {e}", solver.step_count() + 1));
+        each(solver, &stats);
+    }
+}

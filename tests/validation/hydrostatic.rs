@@ -1,0 +1,57 @@
+//! A still tank settles to rest with the hydrostatic pressure profile `P = rho0 g (H - y)`.
+
+use bevy_adaptive_sph::kernel;
+use bevy_adaptive_sph::prelude::*;
+
+use super::common::run_until;
+
+#[test]
+fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
+    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.adaptive.enabled = false;
+    let height = scene.blocks[0].max.y - scene.blocks[0].min.y;
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    run_until(&mut solver, 1.2, |_, _| {});
+    let sph = solver.sph().clone();
+    let (rho0, g) = (sph.rest_density, sph.gravity.length());
+    let b = sph.tait_b();
+    let stats = solver.stats();
+
+    let v_limit = 0.05 * (g * height).sqrt();
+    let density_error = (stats.rho_avg - rho0).abs() / rho0;
+    // Pressure against depth, normalised by the bottom pressure rho0 g H.
+    let scale = rho0 * g * height;
+    let errors: Vec<(f32, f32)> = solver
+        .particles()
+        .iter()
+        .map(|p| {
+            let pressure = kernel::tait_pressure(p.density, rho0, b, sph.gamma);
+            (p.position.y, (pressure - rho0 * g * (height - p.position.y)) / scale)
+        })
+        .collect();
+    let rms = (errors.iter().map(|(_, e)| e * e).sum::<f32>() / errors.len() as f32).sqrt();
+    let layers = 5;
+    let mut worst_layer = 0.0f32;
+    for l in 0..layers {
+        let (lo, hi) = (l as f32 * height / layers as f32, (l + 1) as f32 * height / layers as f32);
+        let sel: Vec<f32> = errors.iter().filter(|(y, _)| (lo..hi).contains(y)).map(|(_, e)| *e).collect();
+        let mean = sel.iter().sum::<f32>() / sel.len().max(1) as f32;
+        worst_layer = worst_layer.max(mean.abs());
+    }
+    println!(
+        "hydrostatic after {:.2} s ({} steps, {} particles): mean density error {:.3}%, v_max {:.4} m/s (limit {:.4}), \
+         pressure error vs rho0 g (H - y): RMS {:.2}% and worst layer mean {:.2}% of rho0 g H",
+        stats.time,
+        stats.step,
+        stats.particles,
+        100.0 * density_error,
+        stats.v_max,
+        v_limit,
+        100.0 * rms,
+        100.0 * worst_layer
+    );
+    assert!(density_error < 0.01, "mean density {} is not within 1% of rho0", stats.rho_avg);
+    assert!(stats.v_max < v_limit, "still moving: v_max = {} m/s", stats.v_max);
+    assert!(rms < 0.05, "pressure profile RMS error {rms}");
+    assert!(worst_layer < 0.03, "pressure profile layer error {worst_layer}");
+}

@@ -484,6 +484,25 @@ mod tests {
     }
 
     #[test]
+    fn asset_presets_load_and_validate() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
+        let mut names = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "ron") {
+                let scene = SceneDescription::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                scene.validate().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert!(scene.particle_count() > 0);
+                names.push(scene.name.clone());
+            }
+        }
+        names.sort();
+        assert_eq!(names, ["dam_break", "hydrostatic", "paper"]);
+        // The dam-break preset is the built-in scene.
+        assert_eq!(SceneDescription::load(&dir.join("dam_break.ron")).unwrap(), SceneDescription::dam_break(None));
+    }
+
+    #[test]
     fn bad_scenes_are_refused() {
         let base = SceneDescription::dam_break(Some(2000));
         let mut s = base.clone();

@@ -47,6 +47,7 @@ pub mod params;
 pub mod particle;
 pub mod reference;
 pub mod scene;
+pub mod sim;
 pub mod stats;
 
 /// The types most users need.

@@ -26,16 +26,21 @@ impl BucketGrid {
         Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims() }
     }
 
-    /// Closest voxel to `x` (clamped into the grid).
+    /// `1 / s`: both the CPU and the GPU multiply by it (no division), so they agree bitwise.
+    pub fn inv_cell(&self) -> f32 {
+        1.0 / self.cell_size
+    }
+
+    /// Closest voxel to `x`: `floor((x - origin) / s + 0.5)`, clamped into the grid.
     pub fn closest(&self, x: Vec3) -> UVec3 {
-        let v = ((x - self.origin) / self.cell_size).round();
+        let v = ((x - self.origin) * self.inv_cell() + Vec3::splat(0.5)).floor();
         let max = (self.dims - UVec3::ONE).as_vec3();
         v.clamp(Vec3::ZERO, max).as_uvec3()
     }
 
     /// Closest voxel with even coordinates to `x` (clamped to the largest even index in the grid).
     pub fn closest_even(&self, x: Vec3) -> UVec3 {
-        let v = ((x - self.origin) / (2.0 * self.cell_size)).round() * 2.0;
+        let v = ((x - self.origin) * (0.5 * self.inv_cell()) + Vec3::splat(0.5)).floor() * 2.0;
         let max_even = ((self.dims - UVec3::ONE) / 2 * 2).as_vec3();
         v.clamp(Vec3::ZERO, max_even).as_uvec3()
     }

@@ -1,0 +1,164 @@
+//! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_scatter.wgsl`): the twin of
+//! [`crate::reference::bin`]. A counting sort by voxel: atomic counts (each particle keeps its rank
+//! within its voxel), an exclusive scan of the dense voxel counts, a scatter. Afterwards
+//! `sorted[offsets[v] .. offsets[v] + count[v]]` are the particles of voxel `v`, in an order the
+//! atomics chose (the merge pass restores index order).
+
+use bytemuck::{Pod, Zeroable};
+
+use super::context::GpuContext;
+use super::dispatch::ParticleDispatch;
+use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::shader::with_common;
+use crate::reference::bin::BucketGrid;
+
+/// Mirror of the WGSL `BucketGrid` (32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct GpuBucketGrid {
+    /// Centre of voxel (0, 0, 0).
+    pub origin: [f32; 3],
+    /// `1 / s`.
+    pub inv_cell: f32,
+    /// Voxels per axis.
+    pub dims: [u32; 3],
+    /// Merge cap (kg).
+    pub merge_cap: f32,
+}
+
+impl GpuBucketGrid {
+    /// From the CPU grid and the merge cap.
+    pub fn new(grid: &BucketGrid, merge_cap: f32) -> Self {
+        Self { origin: grid.origin.to_array(), inv_cell: grid.inv_cell(), dims: grid.dims.to_array(), merge_cap }
+    }
+}
+
+/// Buffers and pipelines of the bin pass for a particle buffer.
+pub struct GpuBin {
+    count: wgpu::ComputePipeline,
+    scatter: wgpu::ComputePipeline,
+    count_group: wgpu::BindGroup,
+    scatter_group: wgpu::BindGroup,
+    scan: GpuScan,
+    scan_bindings: ScanBindings,
+    /// Dense voxel counts, scanned in place into offsets.
+    pub voxel_offsets: wgpu::Buffer,
+    /// Voxel of each particle.
+    pub particle_voxel: wgpu::Buffer,
+    /// Rank of each particle within its voxel.
+    pub particle_rank: wgpu::Buffer,
+    /// Particle indices in voxel order.
+    pub sorted: wgpu::Buffer,
+    voxel_bytes: u64,
+}
+
+impl GpuBin {
+    /// The bin pass over `particles` (capacity `capacity`), whose live count is `live[0]`.
+    pub fn new(
+        ctx: &GpuContext,
+        grid: &GpuBucketGrid,
+        particles: &wgpu::Buffer,
+        live: &wgpu::Buffer,
+        capacity: u32,
+    ) -> Result<Self, String> {
+        let voxels = grid.dims.iter().map(|&d| d as u64).product::<u64>();
+        let voxels = u32::try_from(voxels).map_err(|_| format!("{voxels} voxels do not fit a u32 index"))?;
+        let count = ctx.compute_pipeline("sph:pipeline:bin-count", &with_common(include_str!("../../shaders/bin.wgsl")), "count_voxels")?;
+        let scatter = ctx.compute_pipeline("sph:pipeline:bin-scatter", &with_common(include_str!("../../shaders/bin_scatter.wgsl")), "scatter")?;
+        let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
+        let voxel_bytes = voxels as u64 * 4;
+        let voxel_offsets = ctx.storage("sph:buffer:voxel-offsets", voxel_bytes, wgpu::BufferUsages::empty());
+        let per_particle = capacity as u64 * 4;
+        let particle_voxel = ctx.storage("sph:buffer:particle-voxel", per_particle, wgpu::BufferUsages::empty());
+        let particle_rank = ctx.storage("sph:buffer:particle-rank", per_particle, wgpu::BufferUsages::empty());
+        let sorted = ctx.storage("sph:buffer:sorted", per_particle, wgpu::BufferUsages::empty());
+        let count_group = ctx.bind_group("sph:bind-group:bin-count", &count.get_bind_group_layout(0), &[
+                (0, &grid_buffer),
+                (1, particles),
+                (2, live),
+                (3, &voxel_offsets),
+                (4, &particle_voxel),
+                (5, &particle_rank),
+            ]);
+        let scatter_group = ctx.bind_group("sph:bind-group:bin-scatter", &scatter.get_bind_group_layout(0), &[(0, live), (1, &voxel_offsets), (2, &particle_voxel), (3, &particle_rank), (4, &sorted)]);
+        let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Static(voxels))?;
+        let scan_bindings = scan.bind(ctx, &voxel_offsets, None);
+        Ok(Self { count, scatter, count_group, scatter_group, scan, scan_bindings, voxel_offsets, particle_voxel, particle_rank, sorted, voxel_bytes })
+    }
+
+    /// Records the pass; `dispatch` must have been encoded for the current live count.
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
+        encoder.clear_buffer(&self.voxel_offsets, 0, Some(self.voxel_bytes));
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-count"), timestamp_writes: None });
+            pass.set_pipeline(&self.count);
+            pass.set_bind_group(0, &self.count_group, &[]);
+            pass.dispatch_workgroups_indirect(&dispatch.args, 0);
+        }
+        self.scan.encode(encoder, &self.scan_bindings);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-scatter"), timestamp_writes: None });
+        pass.set_pipeline(&self.scatter);
+        pass.set_bind_group(0, &self.scatter_group, &[]);
+        pass.dispatch_workgroups_indirect(&dispatch.args, 0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::particle::{Particle, ParticleFlags};
+    use crate::reference::bin::bin;
+    use crate::scene::FluidDomain;
+    use bevy::math::Vec3;
+
+    #[test]
+    fn gpu_bin_matches_cpu() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let domain = FluidDomain { min: Vec3::new(-0.1, 0.0, 0.2), max: Vec3::new(0.5, 0.3, 0.35), cell_size: 0.004 };
+        let grid = BucketGrid::new(&domain);
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let n = 20_011usize;
+        let capacity = 30_000u32;
+        let mut particles: Vec<Particle> = (0..n)
+            .map(|_| {
+                let x = domain.min + Vec3::new(rnd(), rnd(), rnd()) * domain.extent();
+                let mut p = Particle::new(x, Vec3::ZERO, if rnd() < 0.1 { 9.0 } else { 1.0 }, 1000.0, 0.01);
+                if rnd() < 0.5 {
+                    p.flags = ParticleFlags::INNER;
+                }
+                p
+            })
+            .collect();
+        let expect = bin(&particles, &grid, 5.0);
+        particles.resize(capacity as usize, Particle::default());
+        let buffer = ctx.storage_init("sph:buffer:particles", &particles);
+        let live = ctx.storage_init("sph:buffer:live", &[n as u32, 0, 0, 0]);
+        let gpu_grid = GpuBucketGrid::new(&grid, 5.0);
+        let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
+        let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity).unwrap();
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        dispatch.encode(&mut encoder);
+        pass.encode(&mut encoder, &dispatch);
+        ctx.queue.submit([encoder.finish()]);
+        let voxel: Vec<u32> = ctx.read_back(&pass.particle_voxel, n);
+        assert_eq!(voxel, expect.voxel, "voxel of each particle");
+        let sorted: Vec<u32> = ctx.read_back(&pass.sorted, n);
+        // Voxels are non-decreasing along the sorted order, and within each voxel the same set.
+        let mut pairs: Vec<(u32, u32)> = sorted.iter().map(|&i| (voxel[i as usize], i)).collect();
+        assert!(pairs.windows(2).all(|w| w[0].0 <= w[1].0), "not sorted by voxel");
+        pairs.sort_unstable();
+        let order: Vec<u32> = pairs.into_iter().map(|(_, i)| i).collect();
+        assert_eq!(order, expect.order);
+        // Running it again (counts cleared each time) gives the same voxels and offsets.
+        let offsets: Vec<u32> = ctx.read_back(&pass.voxel_offsets, grid.voxel_count() as usize);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        dispatch.encode(&mut encoder);
+        pass.encode(&mut encoder, &dispatch);
+        ctx.queue.submit([encoder.finish()]);
+        assert_eq!(ctx.read_back::<u32>(&pass.voxel_offsets, grid.voxel_count() as usize), offsets);
+    }
+}

@@ -1,0 +1,188 @@
+//! The wgpu device the simulation runs on, and small buffer helpers.
+
+use wgpu::util::DeviceExt;
+
+use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
+
+/// A device and its queue. In a Bevy app these come from the render world; tests and the bench
+/// create their own with [`GpuContext::new`].
+pub struct GpuContext {
+    /// The device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// What the adapter is.
+    pub adapter: AdapterSummary,
+}
+
+/// How a buffer is bound in a compute shader.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BufferKind {
+    /// `var<uniform>`.
+    Uniform,
+    /// `var<storage, read>`.
+    ReadOnly,
+    /// `var<storage, read_write>`.
+    ReadWrite,
+}
+
+/// Why no device could be created.
+#[derive(Debug)]
+pub enum GpuError {
+    /// No adapter.
+    NoAdapter(NoAdapter),
+    /// The adapter refused the device.
+    Device(String),
+}
+
+impl std::fmt::Display for GpuError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GpuError::NoAdapter(e) => write!(f, "{e}"),
+            GpuError::Device(e) => write!(f, "the GPU adapter refused to create a device: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for GpuError {}
+
+impl GpuContext {
+    /// Creates a device on the adapter chosen by the environment (see [`crate::gpu`]), with the
+    /// adapter's own limits.
+    pub fn new() -> Result<Self, GpuError> {
+        let summary = probe_adapter().map_err(GpuError::NoAdapter)?;
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = bevy::tasks::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
+            .map_err(|e| GpuError::NoAdapter(NoAdapter { reason: e.to_string() }))?;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("sph:device"),
+            required_limits: adapter.limits(),
+            ..Default::default()
+        };
+        let (device, queue) = bevy::tasks::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device(e.to_string()))?;
+        Ok(Self { device, queue, adapter: summary })
+    }
+
+    /// A storage buffer initialised with `data`.
+    pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(data),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+        })
+    }
+
+    /// A zeroed storage buffer of `size` bytes (at least 16).
+    pub fn storage(&self, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(16),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST | extra,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// A uniform buffer holding `value`.
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
+    }
+
+    /// Copies `len` elements of `buffer` back to the CPU (blocking; tests and tools only, never
+    /// inside a simulation step).
+    pub fn read_back<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, len: usize) -> Vec<T> {
+        let size = (len * std::mem::size_of::<T>()) as u64;
+        if size == 0 {
+            return Vec::new();
+        }
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("sph:buffer:readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:readback") });
+        encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+        self.queue.submit([encoder.finish()]);
+        let slice = staging.slice(..);
+        slice.map_async(wgpu::MapMode::Read, |r| r.expect("map readback buffer"));
+        self.device.poll(wgpu::PollType::wait_indefinitely()).expect("device poll");
+        let data = bytemuck::cast_slice(&slice.get_mapped_range()).to_vec();
+        staging.unmap();
+        data
+    }
+
+    /// Creates a compute pipeline from WGSL source (layout from the shader), turning shader and
+    /// pipeline errors into a `Result` instead of a panic.
+    pub fn compute_pipeline(&self, label: &str, source: &str, entry: &str) -> Result<wgpu::ComputePipeline, String> {
+        self.compute_pipeline_with_layout(label, source, entry, None)
+    }
+
+    /// A bind group of whole buffers at the given bindings.
+    pub fn bind_group(&self, label: &str, layout: &wgpu::BindGroupLayout, buffers: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry<'_>> =
+            buffers.iter().map(|&(binding, buffer)| wgpu::BindGroupEntry { binding, resource: buffer.as_entire_binding() }).collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(label), layout, entries: &entries })
+    }
+
+    /// A bind group layout of compute-stage buffers, in binding order `0..`.
+    pub fn buffer_layout(&self, label: &str, kinds: &[BufferKind]) -> wgpu::BindGroupLayout {
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = kinds
+            .iter()
+            .enumerate()
+            .map(|(i, kind)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: match kind {
+                        BufferKind::Uniform => wgpu::BufferBindingType::Uniform,
+                        BufferKind::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
+                        BufferKind::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(label), entries: &entries })
+    }
+
+    /// Creates a compute pipeline with an explicit bind group layout for group 0 (so that several
+    /// pipelines can share bind groups).
+    pub fn compute_pipeline_with_layout(
+        &self,
+        label: &str,
+        source: &str,
+        entry: &str,
+        layout: Option<&wgpu::BindGroupLayout>,
+    ) -> Result<wgpu::ComputePipeline, String> {
+        let pipeline_layout = layout.map(|l| {
+            self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(label),
+                bind_group_layouts: &[Some(l)],
+                immediate_size: 0,
+            })
+        });
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(label),
+            layout: pipeline_layout.as_ref(),
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        match bevy::tasks::block_on(scope.pop()) {
+            Some(e) => Err(format!("{label}: {e}")),
+            None => Ok(pipeline),
+        }
+    }
+}

@@ -1,0 +1,33 @@
+//! Indirect dispatch arguments for passes over the live particles (`shaders/dispatch.wgsl`): the
+//! GPU turns its own particle count into workgroup counts, so the CPU never reads the count.
+
+use super::context::GpuContext;
+
+/// Workgroup size of every per-particle pass.
+pub const WORKGROUP: u32 = 256;
+
+/// The pipeline writing `(x, y, 1)` for `ceil(live / 256)` workgroups.
+pub struct ParticleDispatch {
+    pipeline: wgpu::ComputePipeline,
+    bind_group: wgpu::BindGroup,
+    /// The indirect arguments (12 bytes).
+    pub args: wgpu::Buffer,
+}
+
+impl ParticleDispatch {
+    /// Arguments computed from `live[0]`.
+    pub fn new(ctx: &GpuContext, live: &wgpu::Buffer) -> Result<Self, String> {
+        let pipeline = ctx.compute_pipeline("sph:pipeline:particle-args", include_str!("../../shaders/dispatch.wgsl"), "write_particle_args")?;
+        let args = ctx.storage("sph:buffer:particle-args", 12, wgpu::BufferUsages::INDIRECT);
+        let bind_group = ctx.bind_group("sph:bind-group:particle-args", &pipeline.get_bind_group_layout(0), &[(0, live), (1, &args)]);
+        Ok(Self { pipeline, bind_group, args })
+    }
+
+    /// Records the argument pass (its own compute pass: the arguments are then used as INDIRECT).
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:particle-args"), timestamp_writes: None });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(1, 1, 1);
+    }
+}

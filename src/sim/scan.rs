@@ -1,0 +1,187 @@
+//! GPU exclusive prefix sum (`shaders/scan.wgsl`): the twin of [`crate::reference::scan`].
+//!
+//! A multi-level scan in blocks of 256: level `k` scans `A_k` in place and writes block totals to
+//! `A_(k+1)`; the totals are scanned in turn and added back. The last level holds the grand total,
+//! readable on the GPU by later passes ([`GpuScan::total_buffer`]). The length may be a
+//! GPU-resident value (the live particle count); the dispatch sizes then come from indirect
+//! arguments that a one-thread pass writes, so nothing is read back.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::context::GpuContext;
+
+const BLOCK: u32 = 256;
+const SOURCE: &str = include_str!("../../shaders/scan.wgsl");
+
+/// Mirror of the WGSL `ScanParams`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct GpuScanParams {
+    level: u32,
+    static_len: u32,
+    dynamic_len: u32,
+    length_index: u32,
+}
+
+/// Where the scan's length comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScanLength {
+    /// A fixed length (e.g. the number of voxels).
+    Static(u32),
+    /// The `u32` at this index of the length buffer given to [`GpuScan::bind`].
+    Dynamic(u32),
+}
+
+/// The pipelines and scratch buffers of a scan of at most `max_len` elements.
+pub struct GpuScan {
+    scan: wgpu::ComputePipeline,
+    add: wgpu::ComputePipeline,
+    write_args: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    params: Vec<wgpu::Buffer>,
+    args_params: wgpu::Buffer,
+    sums: Vec<wgpu::Buffer>,
+    args: wgpu::Buffer,
+    dummy_length: wgpu::Buffer,
+}
+
+/// Bind groups of a [`GpuScan`] over one data buffer.
+pub struct ScanBindings {
+    args: wgpu::BindGroup,
+    levels: Vec<wgpu::BindGroup>,
+}
+
+impl GpuScan {
+    /// Pipelines and scratch space for scanning up to `max_len` `u32`s.
+    pub fn new(ctx: &GpuContext, label: &str, max_len: u32, length: ScanLength) -> Result<Self, String> {
+        use super::context::BufferKind::*;
+        let layout = ctx.buffer_layout(&format!("sph:layout:{label}:scan"), &[Uniform, ReadWrite, ReadWrite, ReadOnly]);
+        let scan = ctx.compute_pipeline_with_layout(&format!("sph:pipeline:{label}:scan"), SOURCE, "scan_blocks", Some(&layout))?;
+        let add = ctx.compute_pipeline_with_layout(&format!("sph:pipeline:{label}:add"), SOURCE, "add_block_sums", Some(&layout))?;
+        let write_args = ctx.compute_pipeline(&format!("sph:pipeline:{label}:args"), SOURCE, "write_args")?;
+        // Sizes of A_1 .. A_L; the last has one element (the total).
+        let mut sizes = Vec::new();
+        let mut n = max_len.max(1);
+        loop {
+            n = n.div_ceil(BLOCK);
+            sizes.push(n);
+            if n == 1 {
+                break;
+            }
+        }
+        let levels = sizes.len() as u32;
+        let (static_len, dynamic_len, length_index) = match length {
+            ScanLength::Static(n) => (n, 0, 0),
+            ScanLength::Dynamic(i) => (0, 1, i),
+        };
+        let params = (0..levels)
+            .map(|level| {
+                ctx.uniform(&format!("sph:buffer:{label}:scan-params"), &GpuScanParams { level, static_len, dynamic_len, length_index })
+            })
+            .collect();
+        let args_params = ctx.uniform(
+            &format!("sph:buffer:{label}:scan-args-params"),
+            &GpuScanParams { level: levels, static_len, dynamic_len, length_index },
+        );
+        let sums = sizes.iter().map(|&s| ctx.storage(&format!("sph:buffer:{label}:scan-sums"), s as u64 * 4, wgpu::BufferUsages::empty())).collect();
+        let args = ctx.storage(&format!("sph:buffer:{label}:scan-args"), levels as u64 * 12, wgpu::BufferUsages::INDIRECT);
+        let dummy_length = ctx.storage(&format!("sph:buffer:{label}:scan-length"), 16, wgpu::BufferUsages::empty());
+        Ok(Self { scan, add, write_args, layout, params, args_params, sums, args, dummy_length })
+    }
+
+    /// Number of scan levels.
+    pub fn levels(&self) -> usize {
+        self.sums.len()
+    }
+
+    /// The buffer whose first `u32` is the grand total after [`GpuScan::encode`].
+    pub fn total_buffer(&self) -> &wgpu::Buffer {
+        self.sums.last().expect("at least one level")
+    }
+
+    /// Bind groups scanning `data` in place; `length` holds the dynamic length (ignored for a
+    /// static length).
+    pub fn bind(&self, ctx: &GpuContext, data: &wgpu::Buffer, length: Option<&wgpu::Buffer>) -> ScanBindings {
+        let length = length.unwrap_or(&self.dummy_length);
+        let args = ctx.bind_group("sph:bind-group:scan-args", &self.write_args.get_bind_group_layout(0), &[(0, &self.args_params), (3, length), (4, &self.args)]);
+        let levels = (0..self.levels())
+            .map(|k| {
+                let src = if k == 0 { data } else { &self.sums[k - 1] };
+                ctx.bind_group("sph:bind-group:scan-level", &self.layout, &[(0, &self.params[k]), (1, src), (2, &self.sums[k]), (3, length)])
+            })
+            .collect();
+        ScanBindings { args, levels }
+    }
+
+    /// Records the scan into `encoder`.
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, bindings: &ScanBindings) {
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan-args"), timestamp_writes: None });
+            pass.set_pipeline(&self.write_args);
+            pass.set_bind_group(0, &bindings.args, &[]);
+            pass.dispatch_workgroups(1, 1, 1);
+        }
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan"), timestamp_writes: None });
+        pass.set_pipeline(&self.scan);
+        for (k, bg) in bindings.levels.iter().enumerate() {
+            pass.set_bind_group(0, bg, &[]);
+            pass.dispatch_workgroups_indirect(&self.args, 12 * k as u64);
+        }
+        // The add pass shares the scan's bind group layout (same bindings 0-3).
+        pass.set_pipeline(&self.add);
+        for k in (0..self.levels().saturating_sub(1)).rev() {
+            pass.set_bind_group(0, &bindings.levels[k], &[]);
+            pass.dispatch_workgroups_indirect(&self.args, 12 * k as u64);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::scan::exclusive_scan;
+
+    fn run(ctx: &GpuContext, input: &[u32], length: ScanLength, max_len: u32) -> (Vec<u32>, u32) {
+        let scan = GpuScan::new(ctx, "test", max_len, length).unwrap();
+        let data = ctx.storage_init("sph:buffer:test-data", input);
+        let len_buf = ctx.storage_init("sph:buffer:test-length", &[0u32, input.len() as u32, 0, 0]);
+        let bindings = scan.bind(ctx, &data, Some(&len_buf));
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        scan.encode(&mut encoder, &bindings);
+        ctx.queue.submit([encoder.finish()]);
+        let out = ctx.read_back::<u32>(&data, input.len());
+        let total = ctx.read_back::<u32>(scan.total_buffer(), 1)[0];
+        (out, total)
+    }
+
+    #[test]
+    fn gpu_scan_matches_cpu_on_odd_lengths() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        for n in [1usize, 255, 256, 257, 15_071, 65_537, 1_000_003] {
+            let input: Vec<u32> = (0..n as u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 28) & 7).collect();
+            let (expect, expect_total) = exclusive_scan(&input);
+            let (out, total) = run(&ctx, &input, ScanLength::Static(n as u32), n as u32);
+            assert_eq!(total, expect_total, "n = {n}");
+            assert!(out == expect, "n = {n}: first mismatch at {:?}", out.iter().zip(&expect).position(|(a, b)| a != b));
+        }
+    }
+
+    #[test]
+    fn gpu_scan_takes_its_length_from_the_gpu() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        // Capacity for 100,000 but the GPU-resident length says 15,071: the tail is untouched.
+        let input: Vec<u32> = (0..100_000u32).map(|i| i % 5).collect();
+        let (expect, expect_total) = exclusive_scan(&input[..15_071]);
+        let scan = GpuScan::new(&ctx, "test", 100_000, ScanLength::Dynamic(1)).unwrap();
+        let data = ctx.storage_init("sph:buffer:test-data", &input);
+        let len_buf = ctx.storage_init("sph:buffer:test-length", &[0u32, 15_071, 0, 0]);
+        let bindings = scan.bind(&ctx, &data, Some(&len_buf));
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        scan.encode(&mut encoder, &bindings);
+        ctx.queue.submit([encoder.finish()]);
+        let out = ctx.read_back::<u32>(&data, input.len());
+        assert_eq!(&out[..15_071], &expect[..]);
+        assert_eq!(&out[15_071..], &input[15_071..]);
+        assert_eq!(ctx.read_back::<u32>(scan.total_buffer(), 1)[0], expect_total);
+    }
+}

@@ -58,3 +58,147 @@ fn voxel_of(grid: BucketGrid, p: Particle) -> u32 {
 fn linear_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wg.x + wg.y * nwg.x;
 }
+
+// ---------------------------------------------------------------------------------------------
+// Step state: one u32 word array shared by all passes (src/sim/state.rs). Floats are stored as
+// their bits; positive floats order like their bits, so atomicMax/atomicMin reduce them.
+const STATE_LIVE: u32 = 0u;        // live particle count
+const STATE_H_MAX: u32 = 1u;       // largest h (f32 bits)
+const STATE_H_MIN: u32 = 2u;       // smallest h (f32 bits)
+const STATE_V_MAX: u32 = 3u;       // largest speed (f32 bits)
+const STATE_A_MAX: u32 = 4u;       // largest |dv/dt + g| of the last update (f32 bits)
+const STATE_CELL: u32 = 5u;        // neighbour-grid cell size (f32 bits)
+const STATE_DIMS: u32 = 6u;        // neighbour-grid dims x, y, z (3 words)
+const STATE_CELLS: u32 = 9u;       // neighbour-grid cell count
+const STATE_DT: u32 = 10u;         // time step of this step (f32 bits)
+const STATE_SPLITS: u32 = 11u;     // splits performed in the last split pass
+const STATE_SUPPRESSED: u32 = 12u; // splits suppressed by the capacity
+const STATE_MERGED: u32 = 13u;     // particles removed by the last merge
+const STATE_BEFORE_MERGE: u32 = 14u; // live count before the last merge
+const STATE_WORDS: u32 = 16u;
+
+// Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.
+struct SphParams {
+    gravity: vec3<f32>,
+    rest_density: f32,
+    domain_min: vec3<f32>,
+    speed_of_sound: f32,
+    domain_max: vec3<f32>,
+    gamma: f32,
+    sigma: f32,
+    viscosity: f32,
+    time_step: f32,
+    courant: f32,
+    wall_restitution: f32,
+    wall_friction: f32,
+    tait_b: f32,
+    mass_correction: u32,
+}
+
+// Mirror of `Interaction` (src/reference/interact.rs): 48 bytes.
+struct Interaction {
+    acceleration: vec3<f32>,
+    density_rate: f32,
+    centre_offset: vec3<f32>,
+    neighbour_mass: f32,
+    neighbours: u32,
+    candidates: u32,
+    pad0: u32,
+    pad1: u32,
+}
+
+const PI: f32 = 3.14159265358979;
+const SUPPORT: f32 = 2.0;
+const MASS_CORRECTION_TOLERANCE: f32 = 1e-4;
+
+// Wendland C2, support 2h (kernel::kernel).
+fn kernel_w(r: f32, h: f32) -> f32 {
+    let q = r / h;
+    if q >= SUPPORT {
+        return 0.0;
+    }
+    let t = 1.0 - 0.5 * q;
+    let t2 = t * t;
+    return 21.0 / (16.0 * PI * h * h * h) * t2 * t2 * (2.0 * q + 1.0);
+}
+
+// dW/dr (kernel::kernel_derivative).
+fn kernel_dw(r: f32, h: f32) -> f32 {
+    let q = r / h;
+    if q >= SUPPORT {
+        return 0.0;
+    }
+    let t = 1.0 - 0.5 * q;
+    return -105.0 / (16.0 * PI * h * h * h * h) * q * t * t * t;
+}
+
+fn kernel_dw_sym(r: f32, ha: f32, hb: f32) -> f32 {
+    return 0.5 * (kernel_dw(r, ha) + kernel_dw(r, hb));
+}
+
+// (1 + e)^gamma - 1 by the binomial Horner form for integer gamma (kernel::power_minus_one).
+fn power_minus_one(e: f32, gamma: f32) -> f32 {
+    if gamma == round(gamma) && gamma >= 1.0 && gamma <= 15.0 {
+        let n = u32(gamma);
+        var coeff = 1.0;
+        var acc = 0.0;
+        for (var k = n; k >= 1u; k--) {
+            acc = coeff + e * acc;
+            coeff = coeff * f32(k) / f32(n - k + 1u);
+        }
+        return e * acc;
+    }
+    return pow(1.0 + e, gamma) - 1.0;
+}
+
+// Eq 5 (kernel::tait_pressure).
+fn tait_pressure(rho: f32, params: SphParams) -> f32 {
+    let e = (rho - params.rest_density) / params.rest_density;
+    return params.tait_b * power_minus_one(e, params.gamma);
+}
+
+fn ball_volume(r: f32) -> f32 {
+    return 4.0 / 3.0 * PI * r * r * r;
+}
+
+// Eq 7 with the containment and separation clamps (kernel::intersection_volume).
+fn intersection_volume(r1: f32, r2: f32, d: f32) -> f32 {
+    if d >= r1 + r2 {
+        return 0.0;
+    }
+    if d <= abs(r1 - r2) {
+        return ball_volume(min(r1, r2));
+    }
+    let s = r1 + r2 - d;
+    let diff = r1 - r2;
+    return PI * s * s * (d * d + 2.0 * d * (r1 + r2) - 3.0 * diff * diff) / (12.0 * d);
+}
+
+// Eq 6-7 pair factor (kernel::mass_correction).
+fn mass_correction(ha: f32, hb: f32, d: f32) -> f32 {
+    let hs = min(ha, hb);
+    let hl = max(ha, hb);
+    let delta = (hl - hs) / hl;
+    if delta <= MASS_CORRECTION_TOLERANCE {
+        return 1.0;
+    }
+    let reference = intersection_volume(SUPPORT * hl, SUPPORT * hl, d);
+    if reference <= 0.0 {
+        return 0.0;
+    }
+    let kappa = min(intersection_volume(SUPPORT * hs, SUPPORT * hl, d) / reference, 1.0);
+    return 1.0 - (1.0 - kappa) * ((delta - MASS_CORRECTION_TOLERANCE) / delta);
+}
+
+// Mirror of `GpuAdaptiveParams` (src/sim/params.rs): AdaptiveParams with the effective epsilon_m
+// and merge cap.
+struct AdaptiveParams {
+    surface_threshold: f32,
+    inner_threshold: f32,
+    delta: f32,
+    split_mass: f32,
+    split_distance: f32,
+    merge_cap: f32,
+    capacity: u32,
+    enabled: u32,
+}

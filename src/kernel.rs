@@ -62,9 +62,36 @@ pub fn tait_b(rest_density: f32, speed_of_sound: f32, gamma: f32) -> f32 {
 }
 
 /// Tait equation of state, Eq 5: `P = B ((rho / rho0)^gamma - 1)`. Unit: Pa.
+///
+/// Near rest `(rho / rho0)^gamma - 1` cancels badly in `f32` (a 1e-3 compression keeps only four
+/// digits). For integer `gamma` (the paper's 7) we evaluate it as the binomial polynomial in
+/// `e = (rho - rho0) / rho0`, `(1 + e)^n - 1 = e (C(n,1) + e (C(n,2) + ... + e C(n,n)))`, which has
+/// no cancellation; the WGSL twin does the same, so CPU and GPU agree to a few ulps.
 #[inline]
 pub fn tait_pressure(density: f32, rest_density: f32, b: f32, gamma: f32) -> f32 {
-    b * ((density / rest_density).powf(gamma) - 1.0)
+    let e = (density - rest_density) / rest_density;
+    b * power_minus_one(e, gamma)
+}
+
+/// `(1 + e)^gamma - 1`, by the binomial Horner form for integer `gamma` in [1, 15].
+#[inline]
+pub fn power_minus_one(e: f32, gamma: f32) -> f32 {
+    if gamma == gamma.round() && (1.0..=15.0).contains(&gamma) {
+        let n = gamma as u32;
+        // Coefficients C(n, k) for k = n down to 1: acc = C(n, k) + e acc.
+        let mut coeff = 1.0f32; // C(n, n)
+        let mut acc = 0.0f32;
+        let mut k = n;
+        while k >= 1 {
+            acc = coeff + e * acc;
+            // C(n, k - 1) = C(n, k) k / (n - k + 1)
+            coeff = coeff * k as f32 / (n - k + 1) as f32;
+            k -= 1;
+        }
+        e * acc
+    } else {
+        (1.0 + e).powf(gamma) - 1.0
+    }
 }
 
 /// Inverse of [`tait_pressure`]: the density at which the pressure is `p` (used for hydrostatic
@@ -121,13 +148,17 @@ pub fn intersection_volume(r1: f32, r2: f32, d: f32) -> f32 {
 /// particles, `kappa -> (h_small / h_large)^3` when the large sphere contains the small one (the
 /// containment limit of Eq 6), and `kappa` is continuous in between. Bitwise symmetric in `h_a, h_b`.
 ///
-/// Pairs whose smoothing lengths differ by less than [`MASS_CORRECTION_TOLERANCE`] (relative) get
-/// `kappa = 1` without evaluating Eq 7: `1 - kappa` is about `3 (h_l - h_s) / h_l`, below 3e-4 there,
-/// and fixed-sampling fluids (where `h` varies only with the density) take this path for every pair.
+/// Pairs whose smoothing lengths differ by at most [`MASS_CORRECTION_TOLERANCE`] (relative,
+/// `delta = (h_l - h_s) / h_l`) get `kappa = 1` without evaluating Eq 7, so fixed-sampling fluids
+/// (where `h` varies only with the density) skip it for every pair. Above the tolerance the
+/// deficit `1 - kappa` is scaled by `(delta - tol) / delta`, which keeps `kappa` continuous (a jump
+/// would let a one-ulp difference in `h` change a pair's force by 3e-4) and differs from Eq 7 by at
+/// most `3 tol`.
 #[inline]
 pub fn mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
     let (hs, hl) = if h_a <= h_b { (h_a, h_b) } else { (h_b, h_a) };
-    if hl - hs <= MASS_CORRECTION_TOLERANCE * hl {
+    let delta = (hl - hs) / hl;
+    if delta <= MASS_CORRECTION_TOLERANCE {
         return 1.0;
     }
     let rs = SUPPORT * hs;
@@ -136,7 +167,8 @@ pub fn mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
     if reference <= 0.0 {
         return 0.0;
     }
-    (intersection_volume(rs, rl, d) / reference).min(1.0)
+    let kappa = (intersection_volume(rs, rl, d) / reference).min(1.0);
+    1.0 - (1.0 - kappa) * ((delta - MASS_CORRECTION_TOLERANCE) / delta)
 }
 
 /// Relative difference of smoothing lengths below which [`mass_correction`] is 1.
@@ -247,6 +279,19 @@ mod tests {
     }
 
     #[test]
+    fn tait_polynomial_matches_power() {
+        for gamma in [1.0f32, 2.0, 7.0, 15.0, 7.5] {
+            for e in [-0.3f64, -1e-2, 0.0, 2e-2, 0.5] {
+                let exact = (1.0 + e).powf(gamma as f64) - 1.0;
+                let got = power_minus_one(e as f32, gamma) as f64;
+                // Integer gamma: no cancellation. Otherwise pow(1 + e) - 1 loses digits near e = 0.
+                let tol = if gamma == gamma.round() { 1e-6 } else { 1e-4 };
+                assert!((got - exact).abs() <= tol * exact.abs() + 1e-9, "gamma {gamma} e {e}: {got} vs {exact}");
+            }
+        }
+    }
+
+    #[test]
     fn tait_round_trip_and_rest_state() {
         let b = tait_b(1000.0, 20.0, 7.0);
         assert!((b - 1000.0 * 400.0 / 7.0).abs() < 1e-2);
@@ -318,7 +363,13 @@ mod tests {
         assert_eq!(mass_correction(0.01, 0.01, 0.013), 1.0);
         // A large particle containing a small one counts with its volume fraction (Eq 6 limit).
         let k = mass_correction(0.01, 0.04, 0.001);
-        assert!((k - (0.25f32).powi(3)).abs() < 0.01 * (0.25f32).powi(3), "kappa {k}");
+        assert!((k - (0.25f32).powi(3)).abs() < 0.02 * (0.25f32).powi(3), "kappa {k}");
+        // Continuous across the tolerance.
+        let h = 0.01f32;
+        let below = mass_correction(h, h * (1.0 + 0.99 * MASS_CORRECTION_TOLERANCE), 0.01);
+        let above = mass_correction(h, h * (1.0 + 1.01 * MASS_CORRECTION_TOLERANCE), 0.01);
+        assert_eq!(below, 1.0);
+        assert!((1.0 - above) < 1e-5, "jump at the tolerance: {above}");
         // Symmetric and bounded.
         assert_eq!(mass_correction(0.02, 0.03, 0.05), mass_correction(0.03, 0.02, 0.05));
         for i in 1..50 {

@@ -5,6 +5,7 @@ mod validation {
     pub mod common;
     mod conservation;
     mod dam_break;
+    mod gpu;
     mod headless_cli;
     mod hydrostatic;
     mod stability;

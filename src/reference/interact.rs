@@ -36,8 +36,9 @@ use crate::params::SphParams;
 use crate::particle::Particle;
 use crate::scene::FluidDomain;
 
-/// What the interaction pass computes for one particle.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// What the interaction pass computes for one particle (laid out like the WGSL `Interaction`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Interaction {
     /// Pressure + viscosity acceleration `dv/dt` without gravity (m/s^2).
     pub acceleration: Vec3,
@@ -51,6 +52,8 @@ pub struct Interaction {
     pub neighbours: u32,
     /// Candidates examined in the grid cells (for the neighbour-search efficiency figure).
     pub candidates: u32,
+    /// Padding to the WGSL struct's 16-byte alignment.
+    pub _pad: [u32; 2],
 }
 
 /// Constants of the interaction, derived once per step from the parameters.
@@ -186,6 +189,7 @@ pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidD
                 neighbour_mass: msum / a.mass,
                 neighbours,
                 candidates,
+                _pad: [0; 2],
             }
         })
         .collect()

@@ -237,13 +237,12 @@ impl ReferenceSolver {
     /// force pass (Eq 2, Eq 5). Returns the time step chosen (s).
     pub fn interact_phase(&mut self) -> f32 {
         let k = InteractionConstants::new(&self.sph, self.adaptive.mass_correction);
-        let mut grid = self.neighbour_grid(1.0);
+        let grid = self.neighbour_grid();
         self.interactions = interact::interact_density(&self.particles, &grid, &self.domain, &k);
         let dt = self.time_step();
         update::advance_density(&mut self.particles, &self.interactions, dt, &self.sph);
-        if self.h_max() * kernel::SUPPORT > grid.cell_size() {
-            grid = self.neighbour_grid(1.0);
-        }
+        // h changed with the density: the force gather gets a grid for the new h_max (as on the GPU).
+        let grid = self.neighbour_grid();
         interact::interact_forces(&self.particles, &grid, &self.domain, &k, &mut self.interactions);
         self.pending.dt = dt;
         dt
@@ -253,10 +252,10 @@ impl ReferenceSolver {
         self.particles.iter().map(|p| p.h).fold(0.0, f32::max)
     }
 
-    /// The neighbour grid over the current positions, cells `2 h_max * scale` wide.
-    fn neighbour_grid(&self, scale: f32) -> CellGrid {
-        // A little slack so that the density update rarely forces a rebuild.
-        let cell = (kernel::SUPPORT * self.h_max() * 1.02 * scale).max(1e-6);
+    /// The neighbour grid over the current positions, cells `2.04 h_max` wide (2% slack covers
+    /// the rounding of cell indices; the same formula as `setup_grid` in `shaders/grid.wgsl`).
+    fn neighbour_grid(&self) -> CellGrid {
+        let cell = (kernel::SUPPORT * self.h_max() * 1.02).max(1e-6);
         CellGrid::build(&self.particles, &self.domain, cell)
     }
 

@@ -40,11 +40,23 @@ pub const TETRAHEDRON: [Vec3; 4] = [
     Vec3::new(-0.471_404_52, -0.816_496_6, -1.0 / 3.0),
 ];
 
-/// The split frame `(X, Y, Z)` for an outward direction `x_p - chi_p` (falls back to `+y` when the
-/// offset vanishes, and to `X = +x` when `Z` is vertical).
+/// Below this horizontal length of `Z` (about 15 degrees from vertical) the paper's
+/// `X = normalize(-Z.z, 0, Z.x)` is replaced by the world x axis made orthogonal to `Z`.
+pub const SPLIT_FRAME_VERTICAL: f32 = 0.25;
+
+/// The split frame `(X, Y, Z)` for an outward direction `x_p - chi_p`: the paper's frame, except
+/// that `Z` falls back to `+y` when the offset vanishes, and near vertical `Z` (flat free surfaces,
+/// the common case) `X` comes from the world x axis. The paper's `X` is undefined for a vertical
+/// `Z` and, close to it, turns with the round-off in the tiny horizontal part of `Z`, so that the
+/// same particle would split differently on the CPU and the GPU.
 pub fn split_frame(outward: Vec3) -> (Vec3, Vec3, Vec3) {
     let z = outward.try_normalize().unwrap_or(Vec3::Y);
-    let x = Vec3::new(-z.z, 0.0, z.x).try_normalize().unwrap_or(Vec3::X);
+    let horizontal = Vec3::new(-z.z, 0.0, z.x);
+    let x = if horizontal.length() >= SPLIT_FRAME_VERTICAL {
+        horizontal.normalize()
+    } else {
+        (Vec3::X - z.x * z).normalize()
+    };
     let y = x.cross(z);
     (x, y, z)
 }
@@ -122,7 +134,7 @@ mod tests {
 
     #[test]
     fn frame_is_orthonormal_and_follows_the_paper() {
-        for outward in [Vec3::new(0.3, -0.2, 0.9), Vec3::Y, -Vec3::Y, Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)] {
+        for outward in [Vec3::new(0.3, -0.2, 0.9), Vec3::Y, -Vec3::Y, Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0), Vec3::new(1e-4, 1.0, -2e-4)] {
             let (x, y, z) = split_frame(outward);
             for v in [x, y, z] {
                 assert!((v.length() - 1.0).abs() < 1e-5);
@@ -132,6 +144,13 @@ mod tests {
                 assert!(z.dot(outward.normalize()) > 0.9999);
             }
         }
+        // Away from vertical the frame is the paper's.
+        let z = Vec3::new(0.6, 0.0, 0.8);
+        assert!((split_frame(z).0 - Vec3::new(-0.8, 0.0, 0.6)).length() < 1e-6);
+        // Near vertical it no longer turns with the round-off of the horizontal part.
+        let a = split_frame(Vec3::new(1e-6, 1.0, 0.0)).0;
+        let b = split_frame(Vec3::new(0.0, 1.0, 1e-6)).0;
+        assert!((a - b).length() < 1e-5, "{a} vs {b}");
         // The first child points along Z, away from the mass centre.
         let xs = child_positions(Vec3::ZERO, Vec3::new(0.0, 0.0, 2.0), 0.1);
         assert!((xs[0] - Vec3::new(0.0, 0.0, 0.1)).length() < 1e-6);

@@ -121,6 +121,18 @@ impl GpuContext {
         self.compute_pipeline_with_layout(label, source, entry, None)
     }
 
+    /// Records one compute pass with one dispatch: indirect from `args` (at byte 0), or a single
+    /// workgroup when `args` is `None`.
+    pub fn pass(encoder: &mut wgpu::CommandEncoder, label: &str, pipeline: &wgpu::ComputePipeline, group: &wgpu::BindGroup, args: Option<&wgpu::Buffer>) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, group, &[]);
+        match args {
+            Some(args) => pass.dispatch_workgroups_indirect(args, 0),
+            None => pass.dispatch_workgroups(1, 1, 1),
+        }
+    }
+
     /// A bind group of whole buffers at the given bindings.
     pub fn bind_group(&self, label: &str, layout: &wgpu::BindGroupLayout, buffers: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
         let entries: Vec<wgpu::BindGroupEntry<'_>> =

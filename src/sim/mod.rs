@@ -8,6 +8,12 @@
 //! | dispatch arguments from the live count | `dispatch.wgsl` | [`dispatch`] | |
 //! | bin (counting sort by voxel) | `bin.wgsl`, `bin_scatter.wgsl` | [`bin`] | [`crate::reference::bin`] |
 //! | merge (runs of a voxel become one, compaction) | `merge.wgsl`, `merge_runs.wgsl` | [`merge`] | [`crate::reference::merge`] |
+//! | reductions, time step, neighbour grid | `grid.wgsl`, `bin_scatter.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
+//! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
+//! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
+//! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
+//!
+//! [`engine::GpuSimulation`] strings them into the step.
 //!
 //! The engine works on a plain `wgpu::Device`, so it runs in Bevy's render world (whose
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
@@ -15,6 +21,12 @@
 pub mod bin;
 pub mod context;
 pub mod dispatch;
+pub mod engine;
+pub mod grid;
+pub mod interact;
 pub mod merge;
+pub mod params;
 pub mod scan;
 pub mod shader;
+pub mod split;
+pub mod update;

@@ -1,0 +1,151 @@
+// Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; driver:
+// src/sim/grid.rs): cells 2.04 h_max wide, built by counting sort like the bucket grid.
+// `reduce_h` finds h_max / h_min / v_max with atomics, `setup_grid` (one thread) derives the cell
+// size, the dims and the dispatch arguments of the cell scan, `count_cells` counts with ranks;
+// the scan and the scatter are scan.wgsl and bin_scatter.wgsl.
+
+struct GridBounds {
+    // Most cells per axis the buffers were sized for.
+    max_dims: vec3<u32>,
+    pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: SphParams;
+@group(0) @binding(1) var<uniform> bounds: GridBounds;
+@group(0) @binding(2) var<storage, read> particles: array<Particle>;
+@group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
+@group(0) @binding(4) var<storage, read_write> cell_counts: array<atomic<u32>>;
+@group(0) @binding(5) var<storage, read_write> particle_cell: array<u32>;
+@group(0) @binding(6) var<storage, read_write> particle_rank: array<u32>;
+
+@compute @workgroup_size(256)
+fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+            @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let p = particles[i];
+    atomicMax(&state[STATE_H_MAX], bitcast<u32>(p.h));
+    atomicMin(&state[STATE_H_MIN], bitcast<u32>(p.h));
+    atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(p.velocity)));
+}
+
+fn cell_of(x: vec3<f32>, cell: f32, dims: vec3<u32>) -> u32 {
+    let c = clamp(floor((x - params.domain_min) / cell), vec3<f32>(0.0), vec3<f32>(dims - vec3<u32>(1u)));
+    let u = vec3<u32>(c);
+    return u.x + dims.x * (u.y + dims.y * u.z);
+}
+
+@compute @workgroup_size(1)
+fn setup_grid() {
+    let h_max = bitcast<f32>(atomicLoad(&state[STATE_H_MAX]));
+    let extent = params.domain_max - params.domain_min;
+    var cell = max(SUPPORT * h_max * 1.02, 1e-6);
+    // Never more cells than the buffers hold (only a guard: the bounds come from the smallest h).
+    let needed = extent / vec3<f32>(bounds.max_dims);
+    cell = max(cell, max(needed.x, max(needed.y, needed.z)));
+    let dims = max(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u));
+    atomicStore(&state[STATE_CELL], bitcast<u32>(cell));
+    atomicStore(&state[STATE_DIMS], dims.x);
+    atomicStore(&state[STATE_DIMS + 1u], dims.y);
+    atomicStore(&state[STATE_DIMS + 2u], dims.z);
+    atomicStore(&state[STATE_CELLS], dims.x * dims.y * dims.z);
+}
+
+@compute @workgroup_size(256)
+fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let cell = bitcast<f32>(atomicLoad(&state[STATE_CELL]));
+    let dims = vec3<u32>(atomicLoad(&state[STATE_DIMS]), atomicLoad(&state[STATE_DIMS + 1u]), atomicLoad(&state[STATE_DIMS + 2u]));
+    let c = cell_of(particles[i].position, cell, dims);
+    particle_cell[i] = c;
+    particle_rank[i] = atomicAdd(&cell_counts[c], 1u);
+}
+
+// Clears the reductions before `reduce_h`.
+@compute @workgroup_size(1)
+fn reset_reductions() {
+    atomicStore(&state[STATE_H_MAX], 0u);
+    atomicStore(&state[STATE_H_MIN], 0x7f800000u); // +inf
+    atomicStore(&state[STATE_V_MAX], 0u);
+}
+
+// The time step: min(time_step, courant h_min / (c_s + v_max), 0.25 sqrt(h_min / a_max)) with
+// a_max from the previous update (at least |g|) (ReferenceSolver::time_step). Clears a_max for the
+// coming update.
+@compute @workgroup_size(1)
+fn choose_dt() {
+    let h_min = bitcast<f32>(atomicLoad(&state[STATE_H_MIN]));
+    let v_max = bitcast<f32>(atomicLoad(&state[STATE_V_MAX]));
+    let a_max = max(bitcast<f32>(atomicLoad(&state[STATE_A_MAX])), length(params.gravity));
+    var dt = params.time_step;
+    if h_min < 3.0e38 {
+        var bound = params.courant * h_min / (params.speed_of_sound + v_max);
+        if a_max > 0.0 {
+            bound = min(bound, 0.25 * sqrt(h_min / a_max));
+        }
+        dt = min(dt, bound);
+    }
+    atomicStore(&state[STATE_DT], bitcast<u32>(dt));
+    atomicStore(&state[STATE_A_MAX], 0u);
+}
+
+// Remembers the live count before the merge pass.
+@compute @workgroup_size(1)
+fn mark_step_start() {
+    atomicStore(&state[STATE_BEFORE_MERGE], atomicLoad(&state[STATE_LIVE]));
+    atomicStore(&state[STATE_MERGED], 0u);
+}
+
+// Particles removed by the merge pass.
+@compute @workgroup_size(1)
+fn count_merges() {
+    atomicStore(&state[STATE_MERGED], atomicLoad(&state[STATE_BEFORE_MERGE]) - atomicLoad(&state[STATE_LIVE]));
+}
+
+// Sorts each cell's particle indices ascending (one thread per cell, insertion sort), so that the
+// gathers visit neighbours in the same order as the CPU twin and the GPU result is deterministic.
+// Bound separately: the scanned offsets and the scattered indices.
+@group(1) @binding(0) var<storage, read> sort_offsets: array<u32>;
+@group(1) @binding(1) var<storage, read_write> sort_indices: array<u32>;
+
+@compute @workgroup_size(256)
+fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let c = linear_workgroup(wg, nwg) * 256u + lid;
+    let cells = atomicLoad(&state[STATE_CELLS]);
+    if c >= cells {
+        return;
+    }
+    let start = sort_offsets[c];
+    var end = atomicLoad(&state[STATE_LIVE]);
+    if c + 1u < cells {
+        end = sort_offsets[c + 1u];
+    }
+    for (var i = start + 1u; i < end; i++) {
+        let v = sort_indices[i];
+        var j = i;
+        while j > start && sort_indices[j - 1u] > v {
+            sort_indices[j] = sort_indices[j - 1u];
+            j--;
+        }
+        sort_indices[j] = v;
+    }
+}
+
+// Dispatch arguments for one thread per neighbour cell.
+@group(1) @binding(2) var<storage, read_write> cell_args: array<u32>;
+
+@compute @workgroup_size(1)
+fn write_cell_args() {
+    let groups = max((atomicLoad(&state[STATE_CELLS]) + 255u) / 256u, 1u);
+    let x = min(groups, 65535u);
+    cell_args[0] = x;
+    cell_args[1] = (groups + x - 1u) / x;
+    cell_args[2] = 1u;
+}

@@ -1,0 +1,102 @@
+// Pass 4b, split (paper section 4.1; CPU twin: src/reference/split.rs; driver: src/sim/split.rs).
+// `mark_splits` flags the surface particles heavier than epsilon_m; the flags are scanned
+// (scan.wgsl); `write_split` copies each particle to slot i + 3 min(rank, allowed), or writes its
+// four children there, with allowed = min(requests, (capacity - n) / 3); `finish_split` (one
+// thread) stores the new count and the split / suppressed counters.
+
+@group(0) @binding(0) var<uniform> params: SphParams;
+@group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
+@group(0) @binding(2) var<storage, read_write> state: array<u32>;
+@group(0) @binding(3) var<storage, read> particles_in: array<Particle>;
+@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(5) var<storage, read_write> split_rank: array<u32>;
+@group(0) @binding(6) var<storage, read_write> particles_out: array<Particle>;
+@group(0) @binding(7) var<storage, read> split_total: array<u32>;
+
+fn wants_split(p: Particle) -> bool {
+    return (p.flags & FLAG_SURFACE) != 0u && p.mass > adaptive.split_mass;
+}
+
+@compute @workgroup_size(256)
+fn mark_splits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= state[STATE_LIVE] {
+        return;
+    }
+    split_rank[i] = select(0u, 1u, wants_split(particles_in[i]));
+}
+
+fn allowed_splits() -> u32 {
+    let n = state[STATE_LIVE];
+    var room = 0u;
+    if adaptive.capacity > n {
+        room = (adaptive.capacity - n) / 3u;
+    }
+    return min(room, split_total[0]);
+}
+
+// The unit tetrahedron of split::TETRAHEDRON.
+const TETRA = array<vec3<f32>, 4>(
+    vec3<f32>(0.0, 0.0, 1.0),
+    vec3<f32>(0.94280904, 0.0, -0.33333334),
+    vec3<f32>(-0.47140452, 0.8164966, -0.33333334),
+    vec3<f32>(-0.47140452, -0.8164966, -0.33333334),
+);
+
+fn normalize_or(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
+    let l = length(v);
+    if l > 0.0 && l < 3.0e38 {
+        return v / l;
+    }
+    return fallback;
+}
+
+@compute @workgroup_size(256)
+fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= state[STATE_LIVE] {
+        return;
+    }
+    let p = particles_in[i];
+    let allowed = allowed_splits();
+    let rank = split_rank[i];
+    let slot = i + 3u * min(rank, allowed);
+    if !(wants_split(p) && rank < allowed) {
+        particles_out[slot] = p;
+        return;
+    }
+    // Frame: Z = normalize(x - chi), X = normalize(-Z.z, 0, Z.x), Y = cross(X, Z).
+    // (split::split_frame: the paper's X, or the world x axis near vertical Z)
+    let z = normalize_or(interactions[i].centre_offset, vec3<f32>(0.0, 1.0, 0.0));
+    let horizontal = vec3<f32>(-z.z, 0.0, z.x);
+    var x: vec3<f32>;
+    if length(horizontal) >= 0.25 {
+        x = normalize(horizontal);
+    } else {
+        x = normalize(vec3<f32>(1.0, 0.0, 0.0) - z.x * z);
+    }
+    let y = cross(x, z);
+    let d = adaptive.split_distance * p.h;
+    let margin = 1e-5 * max(max(params.domain_max.x - params.domain_min.x, params.domain_max.y - params.domain_min.y),
+                            params.domain_max.z - params.domain_min.z);
+    var child = p;
+    child.mass = 0.25 * p.mass;
+    child.h = params.sigma * pow(child.mass / p.density, 1.0 / 3.0);
+    child.flags = FLAG_SURFACE | FLAG_SPLIT;
+    for (var c = 0u; c < 4u; c++) {
+        let t = TETRA[c];
+        child.position = clamp(p.position + d * (t.x * x + t.y * y + t.z * z),
+                               params.domain_min + vec3<f32>(margin), params.domain_max - vec3<f32>(margin));
+        particles_out[slot + c] = child;
+    }
+}
+
+@compute @workgroup_size(1)
+fn finish_split() {
+    let allowed = allowed_splits();
+    state[STATE_SPLITS] = allowed;
+    state[STATE_SUPPRESSED] = split_total[0] - allowed;
+    state[STATE_LIVE] = state[STATE_LIVE] + 3u * allowed;
+}

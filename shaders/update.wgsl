@@ -1,0 +1,80 @@
+// Pass 4a, update (paper section 5.3 step 4; CPU twin: src/reference/update.rs; driver:
+// src/sim/update.rs). `advance_density` runs between the two gathers: rho += dt d rho/dt
+// (clamped to [rho0/2, 2 rho0]), h from Eq 3, and the pressure term P / rho^2 of Eq 2.
+// `integrate` runs after the force gather: symplectic Euler, the walls, surface/inner
+// classification (Eq 8 distance and the delta criterion), and the a_max reduction for the next
+// step's time step.
+
+@group(0) @binding(0) var<uniform> params: SphParams;
+@group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
+@group(0) @binding(2) var<storage, read_write> state: array<atomic<u32>>;
+@group(0) @binding(3) var<storage, read_write> particles: array<Particle>;
+@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(5) var<storage, read_write> pressure_terms: array<f32>;
+
+@compute @workgroup_size(256)
+fn advance_density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    var p = particles[i];
+    p.density = clamp(p.density + dt * interactions[i].density_rate, 0.5 * params.rest_density, 2.0 * params.rest_density);
+    p.h = params.sigma * pow(p.mass / p.density, 1.0 / 3.0);
+    particles[i] = p;
+    pressure_terms[i] = tait_pressure(p.density, params) / (p.density * p.density);
+}
+
+// Surface / inner classification (update::classify).
+fn classify(p: Particle, inter: Interaction) -> u32 {
+    let off = length(inter.centre_offset);
+    if off > adaptive.surface_threshold * p.h || inter.neighbour_mass < adaptive.delta {
+        return FLAG_SURFACE;
+    }
+    if off < adaptive.inner_threshold * p.h {
+        return FLAG_INNER;
+    }
+    return 0u;
+}
+
+@compute @workgroup_size(256)
+fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    var p = particles[i];
+    let inter = interactions[i];
+    let kind = classify(p, inter);
+    let a = inter.acceleration + params.gravity;
+    atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(a)));
+    var v = p.velocity + dt * a;
+    var x = p.position + dt * v;
+    let margin = 1e-5 * max(max(params.domain_max.x - params.domain_min.x, params.domain_max.y - params.domain_min.y),
+                            params.domain_max.z - params.domain_min.z);
+    let lo = params.domain_min + vec3<f32>(margin);
+    let hi = params.domain_max - vec3<f32>(margin);
+    for (var axis = 0u; axis < 3u; axis++) {
+        var outward = false;
+        if x[axis] < lo[axis] {
+            x[axis] = lo[axis];
+            outward = v[axis] < 0.0;
+        } else if x[axis] > hi[axis] {
+            x[axis] = hi[axis];
+            outward = v[axis] > 0.0;
+        }
+        if outward {
+            v[axis] = -params.wall_restitution * v[axis];
+            v[(axis + 1u) % 3u] *= 1.0 - params.wall_friction;
+            v[(axis + 2u) % 3u] *= 1.0 - params.wall_friction;
+        }
+    }
+    p.position = x;
+    p.velocity = v;
+    p.flags = (p.flags & ~(FLAG_SURFACE | FLAG_INNER)) | kind;
+    particles[i] = p;
+}

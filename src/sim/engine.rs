@@ -1,0 +1,300 @@
+//! The whole adaptive step on the GPU, in the order of DESIGN section 3 (and of
+//! [`ReferenceSolver::step`](crate::reference::ReferenceSolver::step)):
+//!
+//! ```text
+//! adaptive: bin A -> merge A into B        fixed: copy A to B
+//! reduce h, v -> time step -> neighbour grid -> density gather
+//! advance density (Eq 4), h (Eq 3) -> reduce h -> neighbour grid -> force gather
+//! integrate, walls, classify B -> split B into A (nothing splits in fixed mode)
+//! ```
+//!
+//! The live count stays in the GPU step state; every dispatch size comes from indirect arguments
+//! the GPU writes; nothing is read back inside a step.
+
+use bevy::math::Vec3;
+use bytemuck::{Pod, Zeroable};
+
+use super::bin::{GpuBin, GpuBucketGrid};
+use super::context::GpuContext;
+use super::dispatch::ParticleDispatch;
+use super::grid::GpuGrid;
+use super::interact::GpuInteract;
+use super::merge::GpuMerge;
+use super::params::{GpuAdaptiveParams, GpuSphParams};
+use super::shader::with_common;
+use super::split::GpuSplit;
+use super::update::GpuUpdate;
+use crate::kernel;
+use crate::params::{AdaptiveParams, SphParams};
+use crate::particle::Particle;
+use crate::reference::bin::BucketGrid;
+use crate::reference::interact::Interaction;
+use crate::scene::FluidDomain;
+
+/// The GPU step state (WGSL `STATE_*` words), as read back by tools and tests.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuStepState {
+    /// Live particles.
+    pub live: u32,
+    /// Largest `h` (bits of f32).
+    pub h_max: u32,
+    /// Smallest `h` (bits of f32).
+    pub h_min: u32,
+    /// Largest speed (bits of f32).
+    pub v_max: u32,
+    /// Largest acceleration of the last update (bits of f32).
+    pub a_max: u32,
+    /// Neighbour cell size (bits of f32).
+    pub cell: u32,
+    /// Neighbour grid dims.
+    pub dims: [u32; 3],
+    /// Neighbour cells.
+    pub cells: u32,
+    /// Time step of the last step (bits of f32).
+    pub dt: u32,
+    /// Splits in the last step.
+    pub splits: u32,
+    /// Splits suppressed by the capacity in the last step.
+    pub suppressed: u32,
+    /// Particles removed by merging in the last step.
+    pub merged: u32,
+    /// Live particles before the last merge.
+    pub before_merge: u32,
+    /// Unused.
+    pub _pad: u32,
+}
+
+impl GpuStepState {
+    /// The time step of the last step (s).
+    pub fn dt(&self) -> f32 {
+        f32::from_bits(self.dt)
+    }
+}
+
+/// Why the GPU simulation could not be created.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GpuSimError {
+    /// More particles than the capacity.
+    OverCapacity {
+        /// Particles given.
+        particles: usize,
+        /// Buffer capacity.
+        capacity: u32,
+    },
+    /// A buffer would exceed the device's limit.
+    BufferTooLarge {
+        /// What.
+        what: &'static str,
+        /// Bytes needed.
+        bytes: u64,
+        /// The device's `max_storage_buffer_binding_size`.
+        limit: u64,
+    },
+    /// A shader or pipeline failed to build.
+    Pipeline(String),
+}
+
+impl std::fmt::Display for GpuSimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GpuSimError::OverCapacity { particles, capacity } => write!(f, "{particles} particles exceed the GPU capacity of {capacity}"),
+            GpuSimError::BufferTooLarge { what, bytes, limit } => write!(
+                f,
+                "the {what} buffer needs {bytes} bytes, more than this device's max_storage_buffer_binding_size of {limit}"
+            ),
+            GpuSimError::Pipeline(e) => write!(f, "GPU pipeline failed: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for GpuSimError {}
+
+/// The simulation's GPU buffers and passes.
+pub struct GpuSimulation {
+    /// Particle capacity of the buffers.
+    pub capacity: u32,
+    /// Particle buffers: the step starts and ends in `particles[0]`.
+    pub particles: [wgpu::Buffer; 2],
+    /// The step state (`GpuStepState`).
+    pub state: wgpu::Buffer,
+    /// Per-particle interaction results (same order as `particles[1]` during the step).
+    pub interactions: wgpu::Buffer,
+    params_buffer: wgpu::Buffer,
+    adaptive_buffer: wgpu::Buffer,
+    adaptive_enabled: bool,
+    dispatch: ParticleDispatch,
+    bin: GpuBin,
+    merge: GpuMerge,
+    copy: wgpu::ComputePipeline,
+    copy_group: wgpu::BindGroup,
+    grid: GpuGrid,
+    interact: GpuInteract,
+    update: GpuUpdate,
+    split: GpuSplit,
+}
+
+impl GpuSimulation {
+    /// Uploads `particles` and builds every pass for buffers of `capacity` particles.
+    pub fn new(
+        ctx: &GpuContext,
+        domain: &FluidDomain,
+        sph: &SphParams,
+        adaptive: &AdaptiveParams,
+        particles: &[Particle],
+        capacity: u32,
+    ) -> Result<Self, GpuSimError> {
+        if particles.len() > capacity as usize {
+            return Err(GpuSimError::OverCapacity { particles: particles.len(), capacity });
+        }
+        let limit = ctx.device.limits().max_storage_buffer_binding_size as u64;
+        let check = |what: &'static str, bytes: u64| {
+            if bytes > limit { Err(GpuSimError::BufferTooLarge { what, bytes, limit }) } else { Ok(()) }
+        };
+        let particle_bytes = capacity as u64 * std::mem::size_of::<Particle>() as u64;
+        check("particle", particle_bytes)?;
+        let bucket = BucketGrid::new(domain);
+        check("bucket grid", bucket.voxel_count() * 4)?;
+        let max_dims = neighbour_grid_bound(domain, sph, adaptive, particles);
+        check("neighbour grid", max_dims.iter().map(|&d| d as u64).product::<u64>() * 4)?;
+
+        let mut initial = particles.to_vec();
+        initial.resize(capacity as usize, Particle::default());
+        let a = ctx.storage_init("sph:buffer:particles-a", &initial);
+        let b = ctx.storage("sph:buffer:particles-b", particle_bytes, wgpu::BufferUsages::empty());
+        let state0 = GpuStepState { live: particles.len() as u32, ..Default::default() };
+        let state = ctx.storage_init("sph:buffer:state", &[state0]);
+        let interactions = ctx.storage("sph:buffer:interactions", capacity as u64 * std::mem::size_of::<Interaction>() as u64, wgpu::BufferUsages::empty());
+        let pressure_terms = ctx.storage("sph:buffer:pressure-terms", capacity as u64 * 4, wgpu::BufferUsages::empty());
+        let params_buffer = ctx.uniform("sph:buffer:sph-params", &GpuSphParams::new(sph, adaptive, domain));
+        let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, capacity);
+        let adaptive_buffer = ctx.uniform("sph:buffer:adaptive-params", &gpu_adaptive);
+
+        let p = GpuSimError::Pipeline;
+        let dispatch = ParticleDispatch::new(ctx, &state).map_err(p)?;
+        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, gpu_adaptive.merge_cap), &a, &state, capacity).map_err(p)?;
+        let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
+        let copy = ctx.compute_pipeline("sph:pipeline:copy", &with_common(include_str!("../../shaders/copy.wgsl")), "copy_particles").map_err(p)?;
+        let copy_group = ctx.bind_group("sph:bind-group:copy", &copy.get_bind_group_layout(0), &[(0, &state), (1, &a), (2, &b)]);
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, max_dims).map_err(p)?;
+        let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
+        let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
+        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
+        Ok(Self {
+            capacity,
+            particles: [a, b],
+            state,
+            interactions,
+            params_buffer,
+            adaptive_buffer,
+            adaptive_enabled: adaptive.enabled,
+            dispatch,
+            bin,
+            merge,
+            copy,
+            copy_group,
+            grid,
+            interact,
+            update,
+            split,
+        })
+    }
+
+    /// Replaces the parameters (already validated by the caller) for the following steps.
+    pub fn set_params(&mut self, ctx: &GpuContext, domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams) {
+        ctx.queue.write_buffer(&self.params_buffer, 0, bytemuck::bytes_of(&GpuSphParams::new(sph, adaptive, domain)));
+        let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, self.capacity);
+        ctx.queue.write_buffer(&self.adaptive_buffer, 0, bytemuck::bytes_of(&gpu_adaptive));
+        self.adaptive_enabled = adaptive.enabled;
+    }
+
+    /// Records one whole step.
+    pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.encode_merge_phase(encoder);
+        self.encode_interact_phase(encoder);
+        self.encode_update_phase(encoder);
+        self.encode_split_phase(encoder);
+    }
+
+    /// Phase 1-2: bin and merge `particles[0]` into `particles[1]` (a plain copy in fixed mode).
+    pub fn encode_merge_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.dispatch.encode(encoder);
+        self.grid.encode_step_start(encoder);
+        if self.adaptive_enabled {
+            self.bin.encode(encoder, &self.dispatch);
+            self.merge.encode(encoder, &self.dispatch, &self.state);
+            self.grid.encode_count_merges(encoder);
+            self.dispatch.encode(encoder);
+        } else {
+            GpuContext::pass(encoder, "sph:pass:copy", &self.copy, &self.copy_group, Some(&self.dispatch.args));
+        }
+    }
+
+    /// Phase 3: time step, density gather, density update, force gather (on `particles[1]`).
+    pub fn encode_interact_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.grid.encode_reduce(encoder, &self.dispatch);
+        self.grid.encode_choose_dt(encoder);
+        self.grid.encode_build(encoder, &self.dispatch);
+        self.interact.encode_density(encoder, &self.dispatch);
+        self.update.encode_advance_density(encoder, &self.dispatch);
+        self.grid.encode_reduce(encoder, &self.dispatch);
+        self.grid.encode_build(encoder, &self.dispatch);
+        self.interact.encode_forces(encoder, &self.dispatch);
+    }
+
+    /// Phase 4a: integrate, walls, classify (on `particles[1]`).
+    pub fn encode_update_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.update.encode_integrate(encoder, &self.dispatch);
+    }
+
+    /// Phase 4b: split `particles[1]` into `particles[0]`.
+    pub fn encode_split_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.split.encode(encoder, &self.dispatch);
+    }
+
+    /// Runs `steps` steps (one submission).
+    pub fn step(&self, ctx: &GpuContext, steps: u32) {
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:step") });
+        for _ in 0..steps {
+            self.encode_step(&mut encoder);
+        }
+        ctx.queue.submit([encoder.finish()]);
+    }
+
+    /// Reads the step state back (blocking; tools and tests only).
+    pub fn read_state(&self, ctx: &GpuContext) -> GpuStepState {
+        ctx.read_back::<GpuStepState>(&self.state, 1)[0]
+    }
+
+    /// Reads the live particles of `particles[buffer]` back (blocking; tools and tests only).
+    pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
+        let n = self.read_state(ctx).live as usize;
+        ctx.read_back(&self.particles[buffer], n)
+    }
+
+    /// Reads the interaction results of the live particles back (tests only).
+    pub fn read_interactions(&self, ctx: &GpuContext) -> Vec<Interaction> {
+        let n = self.read_state(ctx).live as usize;
+        ctx.read_back(&self.interactions, n)
+    }
+}
+
+/// Most neighbour cells per axis: cells are never narrower than `2.04 h` for the smallest `h` that
+/// can occur (the smallest initial `h` or split child, at the density cap `2 rho0`).
+fn neighbour_grid_bound(domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams, particles: &[Particle]) -> [u32; 3] {
+    let mut m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
+    if adaptive.enabled {
+        m_min = m_min.min(0.25 * adaptive.split_mass(sph, domain.cell_size));
+    }
+    if !m_min.is_finite() {
+        m_min = sph.rest_density * domain.cell_size.powi(3);
+    }
+    let h_lower = kernel::smoothing_length(m_min, 2.0 * sph.rest_density, sph.sigma);
+    let cell = kernel::SUPPORT * h_lower * 1.02;
+    let dims = (domain.extent() / cell).ceil() + Vec3::ONE;
+    // At most 2^24 cells in all (64 MiB of counters); beyond that the cells widen on the GPU.
+    let total = dims.x as f64 * dims.y as f64 * dims.z as f64;
+    let scale = if total > (1u64 << 24) as f64 { (total / (1u64 << 24) as f64).cbrt() } else { 1.0 };
+    let d = (dims / scale as f32).floor().max(Vec3::ONE);
+    [d.x as u32, d.y as u32, d.z as u32]
+}

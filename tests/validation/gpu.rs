@@ -1,0 +1,117 @@
+//! GPU passes against their CPU twins on a real wgpu device (lavapipe here; DESIGN tier 3), and
+//! whole GPU steps against the reference solver.
+
+use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::reference::merge::mass_and_momentum;
+use bevy_adaptive_sph::sim::context::GpuContext;
+use bevy_adaptive_sph::sim::engine::GpuSimulation;
+
+fn context() -> GpuContext {
+    GpuContext::new().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A dam break a few adaptive steps in, so that particles of several sizes, surface and inner
+/// flags, and merged and split particles are all present.
+fn evolved_solver(particles: u32, steps: u32) -> ReferenceSolver {
+    let scene = SceneDescription::dam_break(Some(particles));
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    for _ in 0..steps {
+        solver.step().unwrap();
+    }
+    solver
+}
+
+fn gpu_for(ctx: &GpuContext, solver: &ReferenceSolver, capacity: u32) -> GpuSimulation {
+    GpuSimulation::new(ctx, solver.domain(), solver.sph(), solver.adaptive(), solver.particles(), capacity).unwrap()
+}
+
+fn relative(a: f32, b: f32, scale: f32) -> f32 {
+    (a - b).abs() / scale.max(1e-30)
+}
+
+#[test]
+fn gpu_phases_match_the_reference() {
+    let ctx = context();
+    let mut cpu = evolved_solver(3000, 30);
+    let gpu = gpu_for(&ctx, &cpu, 20_000);
+
+    // Phase 1-2: bin + merge.
+    let merge = cpu.merge_phase();
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    gpu.encode_merge_phase(&mut encoder);
+    ctx.queue.submit([encoder.finish()]);
+    let state = gpu.read_state(&ctx);
+    assert_eq!(state.live as usize, cpu.particles().len(), "count after merge");
+    assert_eq!(state.merged, merge.removed, "merged particles");
+    let merged: Vec<Particle> = ctx.read_back(&gpu.particles[1], state.live as usize);
+    for (g, c) in merged.iter().zip(cpu.particles()) {
+        assert!((g.position - c.position).length() < 1e-6 && relative(g.mass, c.mass, c.mass) < 1e-5, "{g:?} vs {c:?}");
+    }
+
+    // Phase 3: time step, both gathers.
+    cpu.interact_phase();
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    gpu.encode_interact_phase(&mut encoder);
+    ctx.queue.submit([encoder.finish()]);
+    let state = gpu.read_state(&ctx);
+    let dt_cpu = cpu.stats().dt;
+    assert!(relative(state.dt(), dt_cpu, dt_cpu) < 1e-5, "dt {} vs {dt_cpu}", state.dt());
+    let inter = gpu.read_interactions(&ctx);
+    let acc_scale = cpu.interactions().iter().map(|i| i.acceleration.length()).fold(0.0, f32::max);
+    let rate_scale = cpu.interactions().iter().map(|i| i.density_rate.abs()).fold(0.0, f32::max);
+    let (mut worst_acc, mut worst_rate) = (0.0f32, 0.0f32);
+    for (k, (g, c)) in inter.iter().zip(cpu.interactions()).enumerate() {
+        assert_eq!(g.neighbours, c.neighbours, "particle {k}: neighbour count");
+        worst_acc = worst_acc.max((g.acceleration - c.acceleration).length() / acc_scale);
+        worst_rate = worst_rate.max(relative(g.density_rate, c.density_rate, rate_scale));
+        assert!((g.centre_offset - c.centre_offset).length() < 1e-4 * cpu.particles()[k].h, "particle {k}: {g:?} vs {c:?}");
+        assert!(relative(g.neighbour_mass, c.neighbour_mass, c.neighbour_mass) < 1e-4, "particle {k}");
+    }
+    println!("interaction on the GPU vs the reference: worst acceleration error {worst_acc:e}, density rate {worst_rate:e} (of the largest)");
+    assert!(worst_acc < 1e-4 && worst_rate < 1e-4);
+
+    // Phase 4: update and split.
+    cpu.update_phase();
+    let split = cpu.split_phase();
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    gpu.encode_update_phase(&mut encoder);
+    gpu.encode_split_phase(&mut encoder);
+    ctx.queue.submit([encoder.finish()]);
+    let state = gpu.read_state(&ctx);
+    assert_eq!(state.splits, split.splits, "splits");
+    assert_eq!(state.live as usize, cpu.particles().len(), "count after split");
+    let out = gpu.read_particles(&ctx, 0);
+    for (k, (g, c)) in out.iter().zip(cpu.particles()).enumerate() {
+        assert_eq!(g.flags, c.flags, "particle {k}: flags");
+        assert!((g.position - c.position).length() < 1e-5 * c.h.max(1e-3), "particle {k}: {g:?} vs {c:?}");
+        assert!((g.velocity - c.velocity).length() < 1e-4, "particle {k}: {g:?} vs {c:?}");
+        assert!(relative(g.density, c.density, c.density) < 1e-5 && relative(g.h, c.h, c.h) < 1e-5, "particle {k}: {g:?} vs {c:?}");
+    }
+}
+
+#[test]
+fn gpu_steps_track_the_reference() {
+    let ctx = context();
+    let mut cpu = evolved_solver(2500, 0);
+    let gpu = gpu_for(&ctx, &cpu, 20_000);
+    let (m0, _) = mass_and_momentum(cpu.particles());
+    let mut worst_position = 0.0f32;
+    for step in 1..=20 {
+        let stats = cpu.step().unwrap();
+        gpu.step(&ctx, 1);
+        let state = gpu.read_state(&ctx);
+        assert_eq!(state.live, stats.particles, "step {step}: particle count");
+        assert_eq!(state.splits, stats.splits, "step {step}: splits");
+        assert_eq!(state.merged, stats.merges, "step {step}: merges");
+        let g = gpu.read_particles(&ctx, 0);
+        for (a, b) in g.iter().zip(cpu.particles()) {
+            worst_position = worst_position.max((a.position - b.position).length() / b.h);
+        }
+    }
+    let g = gpu.read_particles(&ctx, 0);
+    let (m_gpu, _) = mass_and_momentum(&g);
+    let (m_cpu, _) = mass_and_momentum(cpu.particles());
+    println!("20 adaptive steps: GPU and reference agree on counts; worst position difference {worst_position:e} h; mass {m_gpu} vs {m_cpu} (start {m0})");
+    assert!((m_gpu - m_cpu).abs() <= 1e-6 * m_cpu);
+    assert!(worst_position < 1e-3, "positions drifted apart: {worst_position} h");
+}

@@ -9,7 +9,9 @@
 //! Outputs in `DIR`: `stats.csv` (one row per `--stats-every` steps, step 0 included),
 //! `particles_<step>.ply` (every `--snapshot-every` steps, and always the first and last state),
 //! and `scene.ron` (the scene with every parameter as run). Bad arguments end the program with exit
-//! code 2 and a one-line reason; a failed run with exit code 1.
+//! code 2 and a one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs
+//! the GPU engine (`bevy_adaptive_sph::sim`) directly on a wgpu device; `--backend cpu` the
+//! reference solver.
 
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
@@ -21,6 +23,8 @@ use bevy_adaptive_sph::output::{write_ply, write_stats_row, STATS_HEADER};
 use bevy_adaptive_sph::overrides::ParamSet;
 use bevy_adaptive_sph::params::MetaballParams;
 use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::sim::context::GpuContext;
+use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
 const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--particles N] [--adaptive on|off] \
 (--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...]";
@@ -53,7 +57,7 @@ struct Args {
 fn parse_args(raw: Vec<String>) -> Result<Args, String> {
     let mut args = Args {
         scene: "dam_break".into(),
-        backend: Backend::Cpu,
+        backend: Backend::Gpu,
         particles: None,
         adaptive: None,
         duration: Duration::Steps(100),
@@ -170,15 +174,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if args.backend == Backend::Gpu {
-        let adapter = match bevy_adaptive_sph::gpu::probe_adapter() {
-            Ok(a) => format!("adapter found: {a}"),
-            Err(e) => e.to_string(),
-        };
-        eprintln!("error: the GPU backend is not built yet; use --backend cpu (the CPU reference solver); {adapter}");
-        return ExitCode::from(2);
-    }
-    match run_cpu(&args, &scene) {
+    match run(&args, &scene) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("error: {msg}");
@@ -193,25 +189,136 @@ fn snapshot(dir: &std::path::Path, step: u64, particles: &[Particle]) -> Result<
     write_ply(&mut w, particles).and_then(|_| w.flush()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-fn run_cpu(args: &Args, scene: &SceneDescription) -> Result<(), String> {
+/// The simulation behind the runner: the CPU reference or the GPU engine.
+enum Simulation {
+    Cpu(Box<ReferenceSolver>),
+    Gpu { ctx: GpuContext, sim: Box<GpuSimulation>, time: f64, step: u64, adapter: String },
+}
+
+/// What one step reports (the GPU reads back only its 64-byte step state here).
+struct StepReport {
+    step: u64,
+    time: f64,
+    particles: u32,
+    splits: u32,
+    merges: u32,
+    suppressed: u32,
+    wall_ms: f64,
+}
+
+impl Simulation {
+    fn new(backend: Backend, scene: &SceneDescription) -> Result<Self, String> {
+        match backend {
+            Backend::Cpu => Ok(Simulation::Cpu(Box::new(ReferenceSolver::new(scene).map_err(|e| e.to_string())?))),
+            Backend::Gpu => {
+                let ctx = GpuContext::new().map_err(|e| e.to_string())?;
+                let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
+                // Room for the splits of the first steps; splits beyond it are suppressed and counted.
+                let capacity = scene.adaptive.particle_capacity.min((8 * particles.len() as u32).max(65_536));
+                let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
+                    .map_err(|e| e.to_string())?;
+                let adapter = ctx.adapter.to_string();
+                Ok(Simulation::Gpu { ctx, sim: Box::new(sim), time: 0.0, step: 0, adapter })
+            }
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Simulation::Cpu(_) => "the CPU reference".to_string(),
+            Simulation::Gpu { adapter, .. } => format!("the GPU ({adapter})"),
+        }
+    }
+
+    fn time(&self) -> f64 {
+        match self {
+            Simulation::Cpu(s) => s.time(),
+            Simulation::Gpu { time, .. } => *time,
+        }
+    }
+
+    fn step_count(&self) -> u64 {
+        match self {
+            Simulation::Cpu(s) => s.step_count(),
+            Simulation::Gpu { step, .. } => *step,
+        }
+    }
+
+    fn step(&mut self) -> Result<StepReport, String> {
+        let start = Instant::now();
+        match self {
+            Simulation::Cpu(s) => {
+                let st = s.step().map_err(|e| e.to_string())?;
+                Ok(StepReport { step: st.step, time: st.time, particles: st.particles, splits: st.splits, merges: st.merges, suppressed: st.suppressed_splits, wall_ms: st.wall_ms })
+            }
+            Simulation::Gpu { ctx, sim, time, step, .. } => {
+                sim.step(ctx, 1);
+                let state = sim.read_state(ctx);
+                *time += state.dt() as f64;
+                *step += 1;
+                Ok(StepReport {
+                    step: *step,
+                    time: *time,
+                    particles: state.live,
+                    splits: state.splits,
+                    merges: state.merged,
+                    suppressed: state.suppressed,
+                    wall_ms: start.elapsed().as_secs_f64() * 1e3,
+                })
+            }
+        }
+    }
+
+    /// Full statistics of the current state.
+    fn stats(&self, report: Option<&StepReport>) -> Result<FluidStats, String> {
+        let mut stats = match self {
+            Simulation::Cpu(s) => s.stats(),
+            Simulation::Gpu { ctx, sim, .. } => {
+                let st = sim.read_stats(ctx).to_fluid_stats();
+                if !(st.rho_min.is_finite() && st.rho_max.is_finite() && st.v_max.is_finite()) {
+                    return Err(format!("step {} produced a non-finite value on the GPU", self.step_count()));
+                }
+                st
+            }
+        };
+        stats.step = self.step_count();
+        stats.time = self.time();
+        if let Some(r) = report {
+            stats.wall_ms = r.wall_ms;
+        }
+        Ok(stats)
+    }
+
+    fn particles(&self) -> Vec<Particle> {
+        match self {
+            Simulation::Cpu(s) => s.particles().to_vec(),
+            Simulation::Gpu { ctx, sim, .. } => sim.read_particles(ctx, 0),
+        }
+    }
+}
+
+fn run(args: &Args, scene: &SceneDescription) -> Result<(), String> {
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     fs::write(dir.join("scene.ron"), scene.to_ron()).map_err(|e| format!("cannot write scene.ron: {e}"))?;
-    let mut solver = ReferenceSolver::new(scene).map_err(|e| e.to_string())?;
-    for w in solver.warnings() {
-        eprintln!("warning: {w}");
+    let mut sim = Simulation::new(args.backend, scene)?;
+    if let Simulation::Cpu(solver) = &sim {
+        for w in solver.warnings() {
+            eprintln!("warning: {w}");
+        }
     }
     let stats_path = dir.join("stats.csv");
     let mut csv = BufWriter::new(File::create(&stats_path).map_err(|e| format!("cannot create {}: {e}", stats_path.display()))?);
     let io = |e: std::io::Error| format!("cannot write {}: {e}", stats_path.display());
     writeln!(csv, "{STATS_HEADER}").map_err(io)?;
-    let initial = solver.stats();
+    let initial = sim.stats(None)?;
     write_stats_row(&mut csv, &initial).map_err(io)?;
-    snapshot(&dir, 0, solver.particles())?;
+    snapshot(&dir, 0, &sim.particles())?;
 
     eprintln!(
-        "running '{}' on the CPU reference: {} particles, adaptive {}, {}",
+        "running '{}' on {}: {} particles, adaptive {}, {}",
         scene.name,
+        sim.describe(),
         initial.particles,
         if scene.adaptive.enabled { "on" } else { "off" },
         match args.duration {
@@ -223,62 +330,63 @@ fn run_cpu(args: &Args, scene: &SceneDescription) -> Result<(), String> {
     let mut last_report = Instant::now();
     let (mut min_n, mut max_n) = (initial.particles, initial.particles);
     let (mut total_splits, mut total_merges, mut total_suppressed) = (0u64, 0u64, 0u64);
-    let mut last = initial;
+    let mut last: Option<StepReport> = None;
     loop {
         let done = match args.duration {
-            Duration::Time(t) => solver.time() >= t - 1e-12,
-            Duration::Steps(n) => solver.step_count() >= n,
+            Duration::Time(t) => sim.time() >= t - 1e-12,
+            Duration::Steps(n) => sim.step_count() >= n,
         };
         if done {
             break;
         }
-        let stats = solver.step().map_err(|e| e.to_string())?;
-        min_n = min_n.min(stats.particles);
-        max_n = max_n.max(stats.particles);
-        total_splits += stats.splits as u64;
-        total_merges += stats.merges as u64;
-        total_suppressed += stats.suppressed_splits as u64;
-        if stats.step % args.stats_every == 0 {
-            write_stats_row(&mut csv, &stats).map_err(io)?;
+        let report = sim.step()?;
+        min_n = min_n.min(report.particles);
+        max_n = max_n.max(report.particles);
+        total_splits += report.splits as u64;
+        total_merges += report.merges as u64;
+        total_suppressed += report.suppressed as u64;
+        if report.step % args.stats_every == 0 {
+            write_stats_row(&mut csv, &sim.stats(Some(&report))?).map_err(io)?;
         }
-        if args.snapshot_every > 0 && stats.step % args.snapshot_every == 0 {
-            snapshot(&dir, stats.step, solver.particles())?;
+        if args.snapshot_every > 0 && report.step % args.snapshot_every == 0 {
+            snapshot(&dir, report.step, &sim.particles())?;
         }
         if last_report.elapsed().as_secs_f64() > 2.0 {
             last_report = Instant::now();
             let fraction = match args.duration {
-                Duration::Time(t) => stats.time / t,
-                Duration::Steps(n) => stats.step as f64 / n as f64,
+                Duration::Time(t) => report.time / t,
+                Duration::Steps(n) => report.step as f64 / n as f64,
             };
             eprintln!(
                 "  {:5.1}%  step {}  t = {:.4} s  {} particles  {:.1} steps/s",
                 100.0 * fraction.min(1.0),
-                stats.step,
-                stats.time,
-                stats.particles,
-                stats.step as f64 / start.elapsed().as_secs_f64()
+                report.step,
+                report.time,
+                report.particles,
+                report.step as f64 / start.elapsed().as_secs_f64()
             );
         }
-        last = stats;
+        last = Some(report);
     }
-    if last.step % args.stats_every != 0 {
-        write_stats_row(&mut csv, &last).map_err(io)?;
+    let final_stats = sim.stats(last.as_ref())?;
+    if final_stats.step % args.stats_every != 0 {
+        write_stats_row(&mut csv, &final_stats).map_err(io)?;
     }
     csv.flush().map_err(io)?;
-    if args.snapshot_every == 0 || last.step % args.snapshot_every != 0 {
-        snapshot(&dir, last.step, solver.particles())?;
+    if args.snapshot_every == 0 || final_stats.step % args.snapshot_every != 0 {
+        snapshot(&dir, final_stats.step, &sim.particles())?;
     }
     let wall = start.elapsed().as_secs_f64();
-    let drift = (last.mass - initial.mass) / initial.mass;
+    let drift = (final_stats.mass - initial.mass) / initial.mass;
     println!(
         "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s); particles {} -> {} (min {}, max {}); \
          splits {}, merges {}, suppressed {}; mass drift {:.2e}; output in {}",
-        last.step,
-        last.time,
+        final_stats.step,
+        final_stats.time,
         wall,
-        last.step as f64 / wall.max(1e-9),
+        final_stats.step as f64 / wall.max(1e-9),
         initial.particles,
-        last.particles,
+        final_stats.particles,
         min_n,
         max_n,
         total_splits,

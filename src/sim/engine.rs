@@ -23,6 +23,7 @@ use super::merge::GpuMerge;
 use super::params::{GpuAdaptiveParams, GpuSphParams};
 use super::shader::with_common;
 use super::split::GpuSplit;
+use super::stats::{GpuFluidStats, GpuStats};
 use super::update::GpuUpdate;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
@@ -132,6 +133,7 @@ pub struct GpuSimulation {
     interact: GpuInteract,
     update: GpuUpdate,
     split: GpuSplit,
+    stats: GpuStats,
 }
 
 impl GpuSimulation {
@@ -180,6 +182,7 @@ impl GpuSimulation {
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
+        let stats = GpuStats::new(ctx, &state, &a, capacity).map_err(p)?;
         Ok(Self {
             capacity,
             particles: [a, b],
@@ -197,6 +200,7 @@ impl GpuSimulation {
             interact,
             update,
             split,
+            stats,
         })
     }
 
@@ -259,6 +263,25 @@ impl GpuSimulation {
             self.encode_step(&mut encoder);
         }
         ctx.queue.submit([encoder.finish()]);
+    }
+
+    /// Records the statistics reduction of the current state into [`GpuSimulation::stats_buffer`].
+    pub fn encode_stats(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.dispatch.encode(encoder);
+        self.stats.encode(encoder, &self.dispatch);
+    }
+
+    /// The buffer holding a `GpuFluidStats` after [`GpuSimulation::encode_stats`].
+    pub fn stats_buffer(&self) -> &wgpu::Buffer {
+        &self.stats.buffer
+    }
+
+    /// Computes and reads the statistics (blocking; tools and tests only).
+    pub fn read_stats(&self, ctx: &GpuContext) -> GpuFluidStats {
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:stats") });
+        self.encode_stats(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        ctx.read_back::<GpuFluidStats>(&self.stats.buffer, 1)[0]
     }
 
     /// Reads the step state back (blocking; tools and tests only).

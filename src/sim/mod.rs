@@ -13,6 +13,8 @@
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
 //!
+//! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | [`stats`] | [`crate::stats::FluidStats::measure`] |
+//!
 //! [`engine::GpuSimulation`] strings them into the step.
 //!
 //! The engine works on a plain `wgpu::Device`, so it runs in Bevy's render world (whose
@@ -29,4 +31,5 @@ pub mod params;
 pub mod scan;
 pub mod shader;
 pub mod split;
+pub mod stats;
 pub mod update;

@@ -109,6 +109,14 @@ fn gpu_steps_track_the_reference() {
         }
     }
     let g = gpu.read_particles(&ctx, 0);
+    // The GPU statistics reduction agrees with FluidStats::measure.
+    let gs = gpu.read_stats(&ctx).to_fluid_stats();
+    let cs = FluidStats::measure(&g);
+    assert_eq!((gs.particles, gs.surface, gs.inner), (cs.particles, cs.surface, cs.inner));
+    assert_eq!((gs.rho_min, gs.rho_max, gs.v_max), (cs.rho_min, cs.rho_max, cs.v_max));
+    assert!((gs.mass - cs.mass).abs() < 1e-5 * cs.mass && (gs.rho_avg - cs.rho_avg).abs() < 1e-3);
+    assert!((gs.momentum - cs.momentum).length() < 1e-4 * cs.momentum.length().max(1e-6) + 1e-7);
+    assert!((gs.kinetic_energy - cs.kinetic_energy).abs() < 1e-4 * cs.kinetic_energy);
     let (m_gpu, _) = mass_and_momentum(&g);
     let (m_cpu, _) = mass_and_momentum(cpu.particles());
     println!("20 adaptive steps: GPU and reference agree on counts; worst position difference {worst_position:e} h; mass {m_gpu} vs {m_cpu} (start {m0})");

@@ -66,3 +66,26 @@ fn bad_arguments_exit_non_zero_with_one_line() {
         assert!(stderr.starts_with("error: "), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn gpu_backend_writes_the_same_outputs_as_the_cpu_backend() {
+    let mut counts = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let out = temp_dir(&format!("backend-{backend}"));
+        let run = headless()
+            .args(["--scene", "dam_break", "--backend", backend, "--particles", "1500", "--steps", "15", "--snapshot-every", "15", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{backend}: {}", String::from_utf8_lossy(&run.stderr));
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        let rows: Vec<Vec<String>> = csv.lines().skip(1).map(|l| l.split(',').map(str::to_string).collect()).collect();
+        assert_eq!(rows.len(), 16, "{backend}: a row for step 0 and each of 15 steps");
+        // step, particles, splits, merges, suppressed per row.
+        counts.push(rows.iter().map(|r| (r[0].clone(), r[2].clone(), r[5].clone(), r[6].clone(), r[7].clone())).collect::<Vec<_>>());
+        let ply = std::fs::read_to_string(out.join("particles_000015.ply")).unwrap();
+        assert_eq!(read_ply(&ply).unwrap().len().to_string(), rows[15][2], "{backend}: snapshot size");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert_eq!(counts[0], counts[1], "GPU and CPU backends disagree on particle, split or merge counts");
+}

@@ -1,0 +1,103 @@
+//! Statistics on the GPU (`shaders/stats.wgsl`): the twin of
+//! [`FluidStats::measure`](crate::stats::FluidStats::measure), reduced in a fixed order into a small
+//! buffer that the app copies back asynchronously (throttled, and skippable).
+
+use bytemuck::{Pod, Zeroable};
+
+use super::context::GpuContext;
+use super::dispatch::ParticleDispatch;
+use super::shader::with_common;
+use crate::stats::FluidStats;
+
+/// Mirror of the WGSL `Stats` (80 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuFluidStats {
+    /// Live particles.
+    pub particles: u32,
+    /// Surface particles.
+    pub surface: u32,
+    /// Inner particles.
+    pub inner: u32,
+    /// Splits in the last step.
+    pub splits: u32,
+    /// Particles removed by merging in the last step.
+    pub merges: u32,
+    /// Splits suppressed by the capacity in the last step.
+    pub suppressed: u32,
+    /// Padding.
+    pub _pad0: [u32; 2],
+    /// Smallest density.
+    pub rho_min: f32,
+    /// Largest density.
+    pub rho_max: f32,
+    /// Mean density.
+    pub rho_avg: f32,
+    /// Largest speed.
+    pub v_max: f32,
+    /// Total mass.
+    pub mass: f32,
+    /// Kinetic energy.
+    pub kinetic_energy: f32,
+    /// Time step of the last step.
+    pub dt: f32,
+    /// Padding.
+    pub _pad1: f32,
+    /// Total momentum.
+    pub momentum: [f32; 3],
+    /// Padding.
+    pub _pad2: f32,
+}
+
+impl GpuFluidStats {
+    /// Into the `FluidStats` resource (step counter, time and wall time are the caller's).
+    pub fn to_fluid_stats(&self) -> FluidStats {
+        FluidStats {
+            particles: self.particles,
+            surface: self.surface,
+            inner: self.inner,
+            splits: self.splits,
+            merges: self.merges,
+            suppressed_splits: self.suppressed,
+            rho_min: self.rho_min,
+            rho_avg: self.rho_avg,
+            rho_max: self.rho_max,
+            v_max: self.v_max,
+            mass: self.mass as f64,
+            momentum: bevy::math::Vec3::from_array(self.momentum).as_dvec3(),
+            kinetic_energy: self.kinetic_energy as f64,
+            dt: self.dt,
+            ..Default::default()
+        }
+    }
+}
+
+/// The two reduction passes and the stats buffer.
+pub struct GpuStats {
+    partial: wgpu::ComputePipeline,
+    finish: wgpu::ComputePipeline,
+    partial_group: wgpu::BindGroup,
+    finish_group: wgpu::BindGroup,
+    /// The result (`GpuFluidStats`), COPY_SRC for readback.
+    pub buffer: wgpu::Buffer,
+}
+
+impl GpuStats {
+    /// Statistics of `particles` (capacity `capacity`).
+    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, String> {
+        let source = with_common(include_str!("../../shaders/stats.wgsl"));
+        let partial = ctx.compute_pipeline("sph:pipeline:stats-partial", &source, "partial_stats")?;
+        let finish = ctx.compute_pipeline("sph:pipeline:stats-final", &source, "final_stats")?;
+        let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(256).max(1) as u64 * 48, wgpu::BufferUsages::empty());
+        let buffer = ctx.storage("sph:buffer:stats", std::mem::size_of::<GpuFluidStats>() as u64, wgpu::BufferUsages::empty());
+        let partial_group = ctx.bind_group("sph:bind-group:stats-partial", &partial.get_bind_group_layout(0), &[(0, state), (1, particles), (2, &partials)]);
+        let finish_group = ctx.bind_group("sph:bind-group:stats-final", &finish.get_bind_group_layout(0), &[(0, state), (2, &partials), (3, &buffer)]);
+        Ok(Self { partial, finish, partial_group, finish_group, buffer })
+    }
+
+    /// Records the reduction (after a step, with `dispatch` encoded for the current count).
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
+        GpuContext::pass(encoder, "sph:pass:stats-partial", &self.partial, &self.partial_group, Some(&dispatch.args));
+        GpuContext::pass(encoder, "sph:pass:stats-final", &self.finish, &self.finish_group, None);
+    }
+}

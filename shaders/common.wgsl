@@ -75,7 +75,10 @@ const STATE_SPLITS: u32 = 11u;     // splits performed in the last split pass
 const STATE_SUPPRESSED: u32 = 12u; // splits suppressed by the capacity
 const STATE_MERGED: u32 = 13u;     // particles removed by the last merge
 const STATE_BEFORE_MERGE: u32 = 14u; // live count before the last merge
-const STATE_WORDS: u32 = 16u;
+const STATE_STEP: u32 = 15u;       // steps taken
+const STATE_TIME: u32 = 16u;       // simulated time: Kahan sum (f32 bits) ...
+const STATE_TIME_C: u32 = 17u;     // ... and its compensation (f32 bits)
+const STATE_WORDS: u32 = 20u;
 
 // Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.
 struct SphParams {

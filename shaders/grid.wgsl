@@ -149,3 +149,16 @@ fn write_cell_args() {
     cell_args[1] = (groups + x - 1u) / x;
     cell_args[2] = 1u;
 }
+
+// Ends a step: counts it and adds dt to the simulated time (Kahan-compensated f32 sum).
+@compute @workgroup_size(1)
+fn finish_step() {
+    atomicAdd(&state[STATE_STEP], 1u);
+    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    let sum = bitcast<f32>(atomicLoad(&state[STATE_TIME]));
+    let c = bitcast<f32>(atomicLoad(&state[STATE_TIME_C]));
+    let y = dt - c;
+    let t = sum + y;
+    atomicStore(&state[STATE_TIME_C], bitcast<u32>((t - sum) - y));
+    atomicStore(&state[STATE_TIME], bitcast<u32>(t));
+}

@@ -4,9 +4,35 @@
 //! sampling (particles split into four near the surface and merge deep inside), after Zhang,
 //! Solenthaler & Pajarola, *Adaptive Sampling and Rendering of Fluids on the GPU* (2008).
 //!
-//! This release contains the core: the parameters as documented resources ([`params`]), the
-//! scene API ([`scene`]), every formula of the method ([`kernel`]) and the CPU reference solver
-//! ([`reference`]) that performs the whole adaptive step and is the oracle for the GPU passes.
+//! The crate has four layers:
+//! - [`params`], [`scene`], [`control`]: the parameters and the scene as documented Bevy
+//!   resources and components, validated with typed errors;
+//! - [`kernel`]: every formula of the method in one place;
+//! - [`reference`]: the CPU reference solver, the whole adaptive step in plain Rust, the oracle the
+//!   GPU passes are tested against;
+//! - [`sim`]: the GPU engine (one WGSL compute shader per pass, each paired with its Rust driver)
+//!   and [`AdaptiveSphPlugin`](sim::plugin::AdaptiveSphPlugin), which runs it in Bevy's render world.
+//!
+//! ## Getting started (Bevy)
+//! ```no_run
+//! use bevy::prelude::*;
+//! use bevy_adaptive_sph::prelude::*;
+//!
+//! App::new()
+//!     .add_plugins((DefaultPlugins, AdaptiveSphPlugin))
+//!     .insert_resource(SphParams { speed_of_sound: 30.0, ..default() })
+//!     .add_systems(Startup, |mut commands: Commands| {
+//!         commands.spawn(FluidDomain::new(Vec3::ZERO, Vec3::new(1.6, 0.8, 0.6)));
+//!         commands.spawn(FluidBlock::new(Vec3::ZERO, Vec3::new(0.4, 0.6, 0.6)));
+//!     })
+//!     .add_systems(Update, |stats: Res<FluidStats>| info!("{} particles", stats.particles))
+//!     .run();
+//! ```
+//! The simulation runs entirely on the GPU: the particle count, the dispatch sizes and the time
+//! step live in GPU buffers; [`FluidStats`](stats::FluidStats) arrives asynchronously from a small
+//! statistics buffer. [`SimulationControl`](control::SimulationControl) pauses, steps, paces and
+//! resets; an invalid parameter change is refused (the previous value kept), logged, and reported
+//! in [`ParamRejection`](control::ParamRejection).
 //!
 //! ## Getting started (CPU reference)
 //! ```no_run
@@ -36,9 +62,10 @@
 //! ```
 //!
 //! ## Feature flags
-//! None yet: the GPU plugin, the metaball material and the egui panel arrive in later releases.
+//! None yet: the metaball material and the egui panel arrive in later releases.
 #![deny(missing_docs)]
 
+pub mod control;
 pub mod gpu;
 pub mod kernel;
 pub mod output;
@@ -56,5 +83,7 @@ pub mod prelude {
     pub use crate::particle::{Particle, ParticleFlags};
     pub use crate::reference::{ReferenceSolver, SolverError};
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, SceneDescription, SceneError};
+    pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+    pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};
     pub use crate::stats::FluidStats;
 }

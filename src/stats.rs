@@ -42,8 +42,10 @@ pub struct FluidStats {
     pub momentum: DVec3,
     /// Total kinetic energy (J).
     pub kinetic_energy: f64,
-    /// Wall-clock time of the last step (ms).
+    /// Wall-clock time of the last step (ms; CPU reference and runner).
     pub wall_ms: f64,
+    /// Steps per second of wall-clock time, measured between readbacks (plugin).
+    pub steps_per_second: f64,
 }
 
 impl FluidStats {

@@ -2,6 +2,7 @@
 //! One integration-test binary (each links all of Bevy); the scenarios are its modules.
 
 mod validation {
+    mod app;
     pub mod common;
     mod conservation;
     mod dam_break;

@@ -62,14 +62,25 @@ pub struct GpuStepState {
     pub merged: u32,
     /// Live particles before the last merge.
     pub before_merge: u32,
+    /// Steps taken.
+    pub step: u32,
+    /// Simulated time: compensated sum (bits of f32) ...
+    pub time: u32,
+    /// ... and its compensation (bits of f32).
+    pub time_compensation: u32,
     /// Unused.
-    pub _pad: u32,
+    pub _pad: [u32; 2],
 }
 
 impl GpuStepState {
     /// The time step of the last step (s).
     pub fn dt(&self) -> f32 {
         f32::from_bits(self.dt)
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        f32::from_bits(self.time) as f64 - f32::from_bits(self.time_compensation) as f64
     }
 }
 
@@ -115,6 +126,8 @@ impl std::error::Error for GpuSimError {}
 pub struct GpuSimulation {
     /// Particle capacity of the buffers.
     pub capacity: u32,
+    /// Smallest initial particle mass (bounds the neighbour grid).
+    m_min: f32,
     /// Particle buffers: the step starts and ends in `particles[0]`.
     pub particles: [wgpu::Buffer; 2],
     /// The step state (`GpuStepState`).
@@ -146,6 +159,37 @@ impl GpuSimulation {
         particles: &[Particle],
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
+        let m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
+        Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity)
+    }
+
+    /// A simulation with larger buffers holding the same state: the live particles and the step
+    /// state are copied on the GPU (nothing is read back). Used when splits were suppressed.
+    pub fn grow(
+        &self,
+        ctx: &GpuContext,
+        domain: &FluidDomain,
+        sph: &SphParams,
+        adaptive: &AdaptiveParams,
+        capacity: u32,
+    ) -> Result<Self, GpuSimError> {
+        let grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
+        encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
+        encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
+        ctx.queue.submit([encoder.finish()]);
+        Ok(grown)
+    }
+
+    fn build(
+        ctx: &GpuContext,
+        domain: &FluidDomain,
+        sph: &SphParams,
+        adaptive: &AdaptiveParams,
+        particles: &[Particle],
+        m_min: f32,
+        capacity: u32,
+    ) -> Result<Self, GpuSimError> {
         if particles.len() > capacity as usize {
             return Err(GpuSimError::OverCapacity { particles: particles.len(), capacity });
         }
@@ -157,7 +201,7 @@ impl GpuSimulation {
         check("particle", particle_bytes)?;
         let bucket = BucketGrid::new(domain);
         check("bucket grid", bucket.voxel_count() * 4)?;
-        let max_dims = neighbour_grid_bound(domain, sph, adaptive, particles);
+        let max_dims = neighbour_grid_bound(domain, sph, adaptive, m_min);
         check("neighbour grid", max_dims.iter().map(|&d| d as u64).product::<u64>() * 4)?;
 
         let mut initial = particles.to_vec();
@@ -185,6 +229,7 @@ impl GpuSimulation {
         let stats = GpuStats::new(ctx, &state, &a, capacity).map_err(p)?;
         Ok(Self {
             capacity,
+            m_min,
             particles: [a, b],
             state,
             interactions,
@@ -218,6 +263,7 @@ impl GpuSimulation {
         self.encode_interact_phase(encoder);
         self.encode_update_phase(encoder);
         self.encode_split_phase(encoder);
+        self.grid.encode_finish_step(encoder);
     }
 
     /// Phase 1-2: bin and merge `particles[0]` into `particles[1]` (a plain copy in fixed mode).
@@ -304,8 +350,8 @@ impl GpuSimulation {
 
 /// Most neighbour cells per axis: cells are never narrower than `2.04 h` for the smallest `h` that
 /// can occur (the smallest initial `h` or split child, at the density cap `2 rho0`).
-fn neighbour_grid_bound(domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams, particles: &[Particle]) -> [u32; 3] {
-    let mut m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
+fn neighbour_grid_bound(domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams, m_min: f32) -> [u32; 3] {
+    let mut m_min = m_min;
     if adaptive.enabled {
         m_min = m_min.min(0.25 * adaptive.split_mass(sph, domain.cell_size));
     }

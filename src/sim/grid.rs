@@ -37,7 +37,8 @@ pub struct GpuGrid {
     cell_args_groups: [wgpu::BindGroup; 2],
     cell_args: wgpu::Buffer,
     groups: [wgpu::BindGroup; 5],
-    counters: [wgpu::BindGroup; 2],
+    counters: [wgpu::BindGroup; 3],
+    finish_step: wgpu::ComputePipeline,
     scatter_group: wgpu::BindGroup,
     scan: GpuScan,
     scan_bindings: ScanBindings,
@@ -74,7 +75,8 @@ impl GpuGrid {
         let particle_rank = ctx.storage("sph:buffer:particle-cell-rank", per_particle, wgpu::BufferUsages::empty());
         let cell_sorted = ctx.storage("sph:buffer:cell-sorted", per_particle, wgpu::BufferUsages::empty());
         let group = |p: &wgpu::ComputePipeline, entries: &[(u32, &wgpu::Buffer)]| ctx.bind_group("sph:bind-group:grid", &p.get_bind_group_layout(0), entries);
-        let counters = [group(&step_start, &[(3, state)]), group(&count_merges, &[(3, state)])];
+        let finish_step = pipeline("finish_step")?;
+        let counters = [group(&step_start, &[(3, state)]), group(&count_merges, &[(3, state)]), group(&finish_step, &[(3, state)])];
         let groups = [
             group(&reset, &[(3, state)]),
             group(&reduce, &[(2, particles), (3, state)]),
@@ -96,12 +98,17 @@ impl GpuGrid {
         ];
         let scan = GpuScan::new(ctx, "cells", max_cells, ScanLength::Dynamic(STATE_CELLS))?;
         let scan_bindings = scan.bind(ctx, &cell_offsets, Some(state));
-        Ok(Self { sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, cell_bytes })
+        Ok(Self { finish_step, sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, cell_bytes })
     }
 
     /// Remembers the live count before the merge pass.
     pub fn encode_step_start(&self, encoder: &mut wgpu::CommandEncoder) {
         GpuContext::pass(encoder, "sph:pass:step-start", &self.step_start, &self.counters[0], None);
+    }
+
+    /// Counts the step and adds its time step to the simulated time.
+    pub fn encode_finish_step(&self, encoder: &mut wgpu::CommandEncoder) {
+        GpuContext::pass(encoder, "sph:pass:finish-step", &self.finish_step, &self.counters[2], None);
     }
 
     /// Counts the particles the merge pass removed.

@@ -28,6 +28,8 @@ pub mod grid;
 pub mod interact;
 pub mod merge;
 pub mod params;
+pub mod plugin;
+pub mod render;
 pub mod scan;
 pub mod shader;
 pub mod split;

@@ -123,3 +123,28 @@ fn gpu_steps_track_the_reference() {
     assert!((m_gpu - m_cpu).abs() <= 1e-6 * m_cpu);
     assert!(worst_position < 1e-3, "positions drifted apart: {worst_position} h");
 }
+
+#[test]
+fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
+    let ctx = context();
+    let cpu = evolved_solver(2000, 0);
+    let gpu = gpu_for(&ctx, &cpu, 2300);
+    gpu.step(&ctx, 3);
+    let state = gpu.read_state(&ctx);
+    assert!(state.live <= 2300, "capacity exceeded: {}", state.live);
+    assert!(state.suppressed > 0, "the capacity never bound");
+    let before = gpu.read_particles(&ctx, 0);
+    let (m0, p0) = mass_and_momentum(&before);
+    let grown = gpu.grow(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), 8000).unwrap();
+    assert_eq!(grown.capacity, 8000);
+    assert_eq!(grown.read_state(&ctx), state, "the step state moves over unchanged");
+    assert_eq!(grown.read_particles(&ctx, 0), before, "every particle moves over unchanged");
+    grown.step(&ctx, 2);
+    let after = grown.read_state(&ctx);
+    assert!(after.live > state.live, "the grown buffers take the suppressed splits");
+    assert_eq!(after.step, state.step + 2);
+    let (m1, _) = mass_and_momentum(&grown.read_particles(&ctx, 0));
+    println!("capacity 2300: {} splits suppressed; grown to 8000: {} -> {} particles", state.suppressed, state.live, after.live);
+    assert!((m1 - m0).abs() < 1e-6 * m0);
+    let _ = p0;
+}

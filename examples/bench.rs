@@ -1,0 +1,233 @@
+//! Benchmark: simulation steps per second for the paper's configurations, on the GPU engine and
+//! on the CPU reference, printed beside the paper's figures (8800 GTX, 2008).
+//!
+//! ```text
+//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million]
+//! ```
+//!
+//! Each configuration is the `paper` scene (a column of water at 1 cm spacing) with the given
+//! initial particle count, adaptive (Table 1) or fixed (Table 2). Steps are submitted in batches
+//! and timed to the device's completion; the average particle count is sampled after each batch.
+//! Phase times are wall-clock times of each phase submitted alone and waited for (this build does
+//! not use timestamp queries), so they include submission overhead.
+
+use std::fs;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::sim::context::GpuContext;
+use bevy_adaptive_sph::sim::engine::GpuSimulation;
+
+struct Config {
+    name: &'static str,
+    adaptive: bool,
+    particles: u32,
+    /// The paper's steps per second (simulation only).
+    paper: Option<f64>,
+}
+
+const CONFIGS: [Config; 7] = [
+    Config { name: "table1-3003", adaptive: true, particles: 3_003, paper: Some(129.71) },
+    Config { name: "table1-6992", adaptive: true, particles: 6_992, paper: Some(75.61) },
+    Config { name: "table1-19964", adaptive: true, particles: 19_964, paper: Some(19.34) },
+    Config { name: "table2-6992", adaptive: false, particles: 6_992, paper: Some(388.00) },
+    Config { name: "table2-19964", adaptive: false, particles: 19_964, paper: Some(126.69) },
+    Config { name: "table2-61336", adaptive: false, particles: 61_336, paper: Some(43.16) },
+    Config { name: "table2-127452", adaptive: false, particles: 127_452, paper: Some(21.18) },
+];
+
+struct Row {
+    name: String,
+    adaptive: bool,
+    initial: u32,
+    avg: f64,
+    steps_per_s: f64,
+    cpu_steps_per_s: Option<f64>,
+    paper: Option<f64>,
+    candidates_per_neighbour: f64,
+    phases_ms: [f64; 4],
+}
+
+fn scene(config: &Config) -> SceneDescription {
+    let mut scene = SceneDescription::paper(Some(config.particles));
+    scene.adaptive.enabled = config.adaptive;
+    scene
+}
+
+fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64, f64, [f64; 4], u32), String> {
+    let scene = scene(config);
+    let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
+    let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
+    let sim = GpuSimulation::new(ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).map_err(|e| e.to_string())?;
+    let wait = || ctx.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| e.to_string());
+    // Warm up (pipelines, the first splits).
+    sim.step(ctx, 10);
+    wait()?;
+    let batch = 10u32;
+    let (mut done, mut count_sum, mut samples) = (0u32, 0f64, 0u32);
+    let start = Instant::now();
+    while done < steps {
+        sim.step(ctx, batch);
+        done += batch;
+        count_sum += sim.read_state(ctx).live as f64; // waits for the batch
+        samples += 1;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    // Neighbour search efficiency from one interaction pass.
+    let inter = sim.read_interactions(ctx);
+    let (cand, neigh) = inter.iter().fold((0u64, 0u64), |(c, n), i| (c + i.candidates as u64, n + i.neighbours as u64));
+    // Phase times: each phase submitted alone.
+    let mut phases = [0.0f64; 4];
+    let reps = 5;
+    for _ in 0..reps {
+        for (k, phase) in phases.iter_mut().enumerate() {
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            match k {
+                0 => sim.encode_merge_phase(&mut encoder),
+                1 => sim.encode_interact_phase(&mut encoder),
+                2 => sim.encode_update_phase(&mut encoder),
+                _ => sim.encode_split_phase(&mut encoder),
+            }
+            let t = Instant::now();
+            ctx.queue.submit([encoder.finish()]);
+            wait()?;
+            *phase += t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        }
+    }
+    let suppressed = sim.read_state(ctx).suppressed;
+    Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed))
+}
+
+fn bench_cpu(config: &Config, steps: u32) -> Result<f64, String> {
+    let mut solver = ReferenceSolver::new(&scene(config)).map_err(|e| e.to_string())?;
+    for _ in 0..3 {
+        solver.step().map_err(|e| e.to_string())?;
+    }
+    let start = Instant::now();
+    for _ in 0..steps {
+        solver.step().map_err(|e| e.to_string())?;
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    let no_cpu = args.iter().any(|a| a == "--no-cpu");
+    let million = args.iter().any(|a| a == "--million");
+    let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
+    if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
+        !["--quick", "--no-cpu", "--million", "--json"].contains(&a.as_str()) && !(*i > 0 && args[i - 1] == "--json")
+    }) {
+        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million)", unknown.1);
+        return ExitCode::from(2);
+    }
+    let json = match json {
+        Some(Some(path)) => Some(path),
+        Some(None) => {
+            eprintln!("error: --json needs a file name");
+            return ExitCode::from(2);
+        }
+        None => None,
+    };
+    let ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let device = ctx.adapter.to_string();
+    println!("device: {device}");
+    let (gpu_steps, cpu_steps) = if quick { (20, 3) } else { (100, 10) };
+    let mut configs: Vec<Config> = CONFIGS.into_iter().collect();
+    if quick {
+        configs.retain(|c| c.particles <= 20_000);
+    }
+    if million {
+        configs.push(Config { name: "fixed-1M", adaptive: false, particles: 1_000_000, paper: None });
+    }
+    let mut rows = Vec::new();
+    for config in &configs {
+        eprintln!("  {} ...", config.name);
+        let (steps_per_s, avg, cpn, phases, suppressed) = match bench_gpu(&ctx, config, gpu_steps) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: {}: {e}", config.name);
+                return ExitCode::from(1);
+            }
+        };
+        if suppressed > 0 {
+            eprintln!("  note: {} splits suppressed by the capacity in {}", suppressed, config.name);
+        }
+        let cpu = if no_cpu || (quick && config.particles > 7_000) {
+            None
+        } else {
+            match bench_cpu(config, cpu_steps) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    eprintln!("error: {} on the CPU: {e}", config.name);
+                    return ExitCode::from(1);
+                }
+            }
+        };
+        rows.push(Row {
+            name: config.name.to_string(),
+            adaptive: config.adaptive,
+            initial: config.particles,
+            avg,
+            steps_per_s,
+            cpu_steps_per_s: cpu,
+            paper: config.paper,
+            candidates_per_neighbour: cpn,
+            phases_ms: phases,
+        });
+    }
+    println!();
+    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | candidates/neighbour | merge / interact / update / split ms |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        let cpu = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{c:.2}"));
+        let ratio = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{:.2}", r.steps_per_s / c));
+        let paper = r.paper.map_or("-".to_string(), |p| format!("{p:.2}"));
+        println!(
+            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} |",
+            r.name,
+            if r.adaptive { "yes" } else { "no" },
+            r.initial,
+            r.avg,
+            r.steps_per_s,
+            r.candidates_per_neighbour,
+            r.phases_ms[0],
+            r.phases_ms[1],
+            r.phases_ms[2],
+            r.phases_ms[3]
+        );
+    }
+    if let Some(path) = json {
+        let entries: Vec<String> = rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}}}",
+                    r.name,
+                    r.adaptive,
+                    r.initial,
+                    r.avg,
+                    r.steps_per_s,
+                    r.cpu_steps_per_s.map_or("null".to_string(), |c| format!("{c:.4}")),
+                    device.replace('"', "'"),
+                    r.paper.map_or("null".to_string(), |p| format!("{p}")),
+                    r.candidates_per_neighbour
+                )
+            })
+            .collect();
+        if let Err(e) = fs::write(&path, format!("[\n{}\n]\n", entries.join(",\n"))) {
+            eprintln!("error: cannot write {path}: {e}");
+            return ExitCode::from(1);
+        }
+        println!("\nwrote {path}");
+    }
+    ExitCode::SUCCESS
+}

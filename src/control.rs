@@ -1,0 +1,65 @@
+//! Run-time control of the simulation and its status, as main-world resources.
+
+use bevy::prelude::*;
+
+/// How the simulation advances, read every frame by the plugin.
+#[derive(Resource, Reflect, Clone, Debug, PartialEq)]
+#[reflect(Resource, Default, Debug)]
+pub struct SimulationControl {
+    /// Stop stepping (the state stays on the GPU). Default: false.
+    pub paused: bool,
+    /// Take exactly one step on the next frame, even when paused; cleared by the plugin.
+    pub single_step: bool,
+    /// Steps per rendered frame when `real_time` is off. Default: 4.
+    pub steps_per_frame: u32,
+    /// Pace the simulation to the wall clock: `frame time / dt` steps per frame (dt from the last
+    /// statistics), at most `max_steps_per_frame`. Default: false.
+    pub real_time: bool,
+    /// Cap of steps per frame under real-time pacing. Default: 32.
+    pub max_steps_per_frame: u32,
+    /// Restart from the scene (the `FluidDomain` and `FluidBlock` entities); cleared by the plugin.
+    pub reset: bool,
+    /// Copy statistics back to `FluidStats` (asynchronously, a frame or two late). Default: true.
+    pub stats: bool,
+    /// Frames between statistics readbacks. Default: 4.
+    pub stats_interval: u32,
+    /// Largest particle capacity the GPU buffers may grow to when splits are suppressed; the
+    /// effective limit is also bounded by `AdaptiveParams::particle_capacity`. Default: 4,194,304.
+    pub max_capacity: u32,
+}
+
+impl Default for SimulationControl {
+    fn default() -> Self {
+        Self {
+            paused: false,
+            single_step: false,
+            steps_per_frame: 4,
+            real_time: false,
+            max_steps_per_frame: 32,
+            reset: false,
+            stats: true,
+            stats_interval: 4,
+            max_capacity: 1 << 22,
+        }
+    }
+}
+
+/// What the plugin is doing, for the app and the panel.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub enum SimulationStatus {
+    /// No `FluidDomain` entity yet.
+    #[default]
+    NoScene,
+    /// Simulating.
+    Running,
+    /// The scene was refused (the message says why); nothing is simulated.
+    InvalidScene(String),
+    /// The device cannot run the simulation (the message names the missing capability).
+    Unsupported(String),
+    /// A GPU pipeline or buffer could not be created (the message says which).
+    GpuError(String),
+}
+
+/// The last parameter change that was refused, with its validation message (shown by the panel).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct ParamRejection(pub Option<String>);

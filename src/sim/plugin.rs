@@ -1,0 +1,306 @@
+//! [`AdaptiveSphPlugin`]: the simulation in any Bevy app. The main world holds the parameter
+//! resources, [`SimulationControl`] and the scene entities; each frame they are validated and
+//! extracted to the render world, where [`super::render`] runs the GPU step before the cameras.
+
+use std::sync::{Arc, Mutex};
+
+use bevy::prelude::*;
+use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
+use bevy::render::renderer::{RenderDevice, RenderGraph, RenderGraphSystems};
+use bevy::render::{Render, RenderApp, RenderSystems};
+
+use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
+use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use crate::particle::Particle;
+use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
+use crate::stats::FluidStats;
+
+/// Adds the adaptive SPH simulation. Spawn one [`FluidDomain`] and any number of [`FluidBlock`]s;
+/// tune with [`SphParams`], [`AdaptiveParams`] and [`SimulationControl`]; read [`FluidStats`].
+#[derive(Default)]
+pub struct AdaptiveSphPlugin;
+
+/// System sets of the plugin in the main world's `PostUpdate`.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub enum SphSystems {
+    /// Validates parameter changes (refused ones are reverted and logged).
+    Params,
+    /// Builds the particle set from the scene entities on change or reset.
+    Scene,
+    /// Decides this frame's steps and statistics readback; takes in finished readbacks.
+    Control,
+}
+
+/// Storage buffers per compute stage the widest passes bind (merge runs, force gather, split write).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = 6;
+
+/// The particle set to (re)start from, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphUpload {
+    /// Incremented on every new upload.
+    pub generation: u64,
+    /// The scene.
+    pub domain: Option<FluidDomain>,
+    /// The particles.
+    pub particles: Arc<Vec<Particle>>,
+}
+
+/// The last valid parameters, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct ActiveParams {
+    /// Incremented on every accepted change.
+    pub generation: u64,
+    /// SPH parameters.
+    pub sph: SphParams,
+    /// Adaptive parameters.
+    pub adaptive: AdaptiveParams,
+}
+
+/// This frame's work for the render world.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphFrame {
+    /// Steps to take.
+    pub steps: u32,
+    /// Copy statistics back this frame.
+    pub read_stats: bool,
+    /// Buffer capacity limit.
+    pub max_capacity: u32,
+    /// Frames since the start.
+    pub frame: u64,
+}
+
+/// What the render world hands back: the latest statistics and any GPU error.
+#[derive(Default)]
+pub struct Feedback {
+    /// Latest statistics.
+    pub stats: Option<FluidStats>,
+    /// A GPU error, if one happened.
+    pub error: Option<String>,
+}
+
+/// Shared between the worlds (the render world writes, the main world takes).
+#[derive(Resource, Clone, Default)]
+pub struct SphFeedback(pub Arc<Mutex<Feedback>>);
+
+impl Plugin for AdaptiveSphPlugin {
+    fn build(&self, app: &mut App) {
+        app.register_type::<SphParams>()
+            .register_type::<AdaptiveParams>()
+            .register_type::<MetaballParams>()
+            .register_type::<SimulationControl>()
+            .register_type::<FluidStats>()
+            .register_type::<FluidDomain>()
+            .register_type::<FluidBlock>()
+            .init_resource::<SphParams>()
+            .init_resource::<AdaptiveParams>()
+            .init_resource::<MetaballParams>()
+            .init_resource::<SimulationControl>()
+            .init_resource::<SimulationStatus>()
+            .init_resource::<ParamRejection>()
+            .init_resource::<FluidStats>()
+            .init_resource::<SphUpload>()
+            .init_resource::<ActiveParams>()
+            .init_resource::<SphFrame>()
+            .init_resource::<SphFeedback>()
+            .configure_sets(
+                PostUpdate,
+                (
+                    // A scene is built with the parameters that were accepted this frame.
+                    SphSystems::Scene.after(SphSystems::Params),
+                    // The frame plan reads the status the scene system set.
+                    SphSystems::Control.after(SphSystems::Scene),
+                ),
+            )
+            .add_systems(
+                PostUpdate,
+                (
+                    validate_params.in_set(SphSystems::Params),
+                    sync_scene.in_set(SphSystems::Scene),
+                    (receive_feedback, plan_frame).in_set(SphSystems::Control),
+                ),
+            )
+            .add_plugins((
+                ExtractResourcePlugin::<SphUpload>::default(),
+                ExtractResourcePlugin::<ActiveParams>::default(),
+                ExtractResourcePlugin::<SphFrame>::default(),
+            ));
+    }
+
+    fn finish(&self, app: &mut App) {
+        let feedback = app.world().resource::<SphFeedback>().clone();
+        let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
+            warn!("AdaptiveSphPlugin: no render app (RenderPlugin missing); the fluid is not simulated");
+            app.insert_resource(SimulationStatus::Unsupported("no render app: add RenderPlugin (DefaultPlugins)".into()));
+            return;
+        };
+        let Some(device) = render_app.world().get_resource::<RenderDevice>() else {
+            app.insert_resource(SimulationStatus::Unsupported("no render device".into()));
+            return;
+        };
+        if let Err(reason) = check_capabilities(device) {
+            error!("AdaptiveSphPlugin: {reason}; the fluid is not simulated");
+            app.insert_resource(SimulationStatus::Unsupported(reason));
+            return;
+        }
+        render_app
+            .insert_resource(RenderSph::new(feedback))
+            // New scenes, parameter changes and buffer growth are applied before anything renders.
+            .add_systems(Render, prepare_simulation.in_set(RenderSystems::Prepare))
+            // The step is recorded into the frame's command encoder ahead of the cameras, so the
+            // metaball material of this frame sees this frame's particles.
+            .add_systems(RenderGraph, run_simulation.in_set(RenderGraphSystems::Render).before(bevy::core_pipeline::schedule::camera_driver))
+            // Readback buffers can only be mapped once the frame's commands are submitted.
+            .add_systems(RenderGraph, finish_readback.in_set(RenderGraphSystems::Finish));
+    }
+}
+
+/// The device capabilities the passes need, with a message naming what is missing.
+pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
+    let limits = device.limits();
+    if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
+        return Err(format!(
+            "the GPU allows {} storage buffers per shader stage, the simulation needs {REQUIRED_STORAGE_BUFFERS}",
+            limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    if limits.max_compute_workgroup_size_x < 256 || limits.max_compute_invocations_per_workgroup < 256 {
+        return Err("the GPU does not support compute workgroups of 256 invocations".into());
+    }
+    if limits.max_compute_workgroup_storage_size < 12_288 {
+        return Err(format!(
+            "the GPU offers {} bytes of workgroup memory, the statistics pass needs 12288",
+            limits.max_compute_workgroup_storage_size
+        ));
+    }
+    Ok(())
+}
+
+/// Accepts valid parameter changes; reverts and logs invalid ones.
+fn validate_params(
+    mut sph: ResMut<SphParams>,
+    mut adaptive: ResMut<AdaptiveParams>,
+    mut active: ResMut<ActiveParams>,
+    mut rejection: ResMut<ParamRejection>,
+    domains: Query<&FluidDomain>,
+) {
+    if active.generation > 0 && !(sph.is_changed() || adaptive.is_changed()) {
+        return;
+    }
+    if active.generation > 0 && *sph == active.sph && *adaptive == active.adaptive {
+        return;
+    }
+    let cell = domains.iter().next().map(|d| d.cell_size).unwrap_or(0.01);
+    match sph.validate().and_then(|_| adaptive.validate(&sph, cell)) {
+        Ok(()) => {
+            active.sph = sph.clone();
+            active.adaptive = adaptive.clone();
+            active.generation += 1;
+            rejection.0 = None;
+        }
+        Err(e) => {
+            warn!("AdaptiveSphPlugin: parameter change refused, previous value kept: {e}");
+            rejection.0 = Some(e.to_string());
+            if active.generation == 0 {
+                // Invalid from the start: fall back to the defaults.
+                active.sph = SphParams::default();
+                active.adaptive = AdaptiveParams::default();
+                active.generation = 1;
+            }
+            *sph.bypass_change_detection() = active.sph.clone();
+            *adaptive.bypass_change_detection() = active.adaptive.clone();
+        }
+    }
+}
+
+/// Builds the particle set when the scene entities change or a reset is requested.
+fn sync_scene(
+    domains: Query<Ref<FluidDomain>>,
+    blocks: Query<Ref<FluidBlock>>,
+    active: Res<ActiveParams>,
+    mut control: ResMut<SimulationControl>,
+    mut upload: ResMut<SphUpload>,
+    mut status: ResMut<SimulationStatus>,
+    mut last_blocks: Local<usize>,
+) {
+    let changed = domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
+    if !(changed || control.reset) {
+        return;
+    }
+    control.reset = false;
+    *last_blocks = blocks.iter().len();
+    let domain = match domains.iter().len() {
+        0 => {
+            *status = SimulationStatus::NoScene;
+            return;
+        }
+        1 => *domains.single().expect("one domain"),
+        n => {
+            let msg = format!("{n} FluidDomain entities; the simulation supports exactly one");
+            error!("AdaptiveSphPlugin: {msg}");
+            *status = SimulationStatus::InvalidScene(msg);
+            return;
+        }
+    };
+    let scene = SceneDescription {
+        name: "app".into(),
+        domain,
+        blocks: blocks.iter().map(|b| *b).collect(),
+        sph: active.sph.clone(),
+        adaptive: active.adaptive.clone(),
+    };
+    match scene.spawn_particles() {
+        Ok(particles) => {
+            upload.generation += 1;
+            upload.domain = Some(domain);
+            upload.particles = Arc::new(particles);
+            *status = SimulationStatus::Running;
+        }
+        Err(e) => {
+            error!("AdaptiveSphPlugin: scene refused: {e}");
+            *status = SimulationStatus::InvalidScene(e.to_string());
+        }
+    }
+}
+
+/// Takes in the statistics and errors the render world produced.
+fn receive_feedback(feedback: Res<SphFeedback>, mut stats: ResMut<FluidStats>, mut status: ResMut<SimulationStatus>, time: Res<Time<Real>>, mut last: Local<Option<(u64, f64)>>) {
+    let mut fb = feedback.0.lock().expect("feedback lock");
+    if let Some(error) = fb.error.take() {
+        error!("AdaptiveSphPlugin: {error}");
+        *status = SimulationStatus::GpuError(error);
+    }
+    if let Some(mut new) = fb.stats.take() {
+        let now = time.elapsed_secs_f64();
+        if let Some((step, at)) = *last
+            && now > at
+            && new.step >= step
+        {
+            new.steps_per_second = (new.step - step) as f64 / (now - at);
+        }
+        *last = Some((new.step, now));
+        *stats = new;
+    }
+}
+
+/// Decides this frame's steps from [`SimulationControl`].
+fn plan_frame(mut control: ResMut<SimulationControl>, stats: Res<FluidStats>, status: Res<SimulationStatus>, time: Res<Time<Real>>, mut frame: ResMut<SphFrame>) {
+    frame.frame += 1;
+    let steps = if *status != SimulationStatus::Running {
+        0
+    } else if control.single_step {
+        1
+    } else if control.paused {
+        0
+    } else if control.real_time && stats.dt > 0.0 {
+        ((time.delta_secs() / stats.dt).ceil() as u32).clamp(1, control.max_steps_per_frame.max(1))
+    } else {
+        control.steps_per_frame
+    };
+    if control.single_step {
+        control.single_step = false;
+    }
+    frame.steps = steps;
+    frame.read_stats = control.stats && frame.frame % control.stats_interval.max(1) as u64 == 0;
+    frame.max_capacity = control.max_capacity;
+}

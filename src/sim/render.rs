@@ -1,0 +1,215 @@
+//! The render-world side of [`AdaptiveSphPlugin`](super::plugin::AdaptiveSphPlugin): the GPU
+//! simulation as a resource, the system that records the steps into the frame's command encoder,
+//! and the asynchronous statistics readback.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use bevy::prelude::*;
+use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, RenderQueue};
+
+use super::context::GpuContext;
+use super::engine::{GpuSimulation, GpuStepState};
+use super::plugin::{ActiveParams, SphFeedback, SphFrame, SphUpload};
+use super::stats::GpuFluidStats;
+use crate::gpu::AdapterSummary;
+use crate::scene::FluidDomain;
+
+const STATS_BYTES: u64 = std::mem::size_of::<GpuFluidStats>() as u64;
+const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
+const STAGING_BUFFERS: usize = 3;
+
+struct Staging {
+    buffer: wgpu::Buffer,
+    /// Copied into this frame; to be mapped after submission.
+    copied: bool,
+    /// `map_async` requested.
+    mapping: bool,
+    /// Set by the map callback.
+    ready: Arc<AtomicBool>,
+}
+
+/// The simulation in the render world.
+#[derive(Resource)]
+pub struct RenderSph {
+    ctx: Option<GpuContext>,
+    sim: Option<GpuSimulation>,
+    domain: Option<FluidDomain>,
+    active: ActiveParams,
+    upload_generation: u64,
+    staging: Vec<Staging>,
+    feedback: SphFeedback,
+    /// Splits were suppressed at the current capacity (seen in the last readback).
+    wants_growth: bool,
+}
+
+impl RenderSph {
+    /// Nothing simulated yet.
+    pub fn new(feedback: SphFeedback) -> Self {
+        Self {
+            ctx: None,
+            sim: None,
+            domain: None,
+            active: ActiveParams::default(),
+            upload_generation: 0,
+            staging: Vec::new(),
+            feedback,
+            wants_growth: false,
+        }
+    }
+
+    fn report_error(&self, error: String) {
+        self.feedback.0.lock().expect("feedback lock").error = Some(error);
+    }
+}
+
+/// Applies new scenes, parameter changes and buffer growth.
+pub fn prepare_simulation(
+    mut sph: ResMut<RenderSph>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    info: Res<RenderAdapterInfo>,
+    upload: Option<Res<SphUpload>>,
+    active: Option<Res<ActiveParams>>,
+    frame: Option<Res<SphFrame>>,
+) {
+    let sph = &mut *sph;
+    if sph.ctx.is_none() {
+        let info = &info.0;
+        sph.ctx = Some(GpuContext {
+            device: device.wgpu_device().clone(),
+            queue: wgpu::Queue::clone(&queue.0),
+            adapter: AdapterSummary {
+                name: info.name.clone(),
+                backend: format!("{:?}", info.backend),
+                device_type: format!("{:?}", info.device_type),
+                driver: format!("{} {}", info.driver, info.driver_info),
+            },
+        });
+        sph.staging = (0..STAGING_BUFFERS)
+            .map(|_| Staging {
+                buffer: device.wgpu_device().create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("sph:buffer:stats-staging"),
+                    size: STATS_BYTES + STATE_BYTES,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }),
+                copied: false,
+                mapping: false,
+                ready: Arc::new(AtomicBool::new(false)),
+            })
+            .collect();
+    }
+    let ctx = sph.ctx.as_ref().expect("context created above");
+    if let Some(active) = &active
+        && active.generation != sph.active.generation
+    {
+        sph.active = (**active).clone();
+        if let (Some(sim), Some(domain)) = (&mut sph.sim, &sph.domain) {
+            sim.set_params(ctx, domain, &sph.active.sph, &sph.active.adaptive);
+        }
+    }
+    if let Some(upload) = &upload
+        && upload.generation != sph.upload_generation
+        && let Some(domain) = upload.domain
+    {
+        sph.upload_generation = upload.generation;
+        let n = upload.particles.len() as u32;
+        let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
+        let capacity = (4 * n).max(65_536).min(limit).max(n);
+        match GpuSimulation::new(ctx, &domain, &sph.active.sph, &sph.active.adaptive, &upload.particles, capacity) {
+            Ok(sim) => {
+                sph.sim = Some(sim);
+                sph.domain = Some(domain);
+            }
+            Err(e) => {
+                sph.sim = None;
+                let msg = e.to_string();
+                sph.report_error(msg);
+            }
+        }
+    }
+    if sph.wants_growth {
+        sph.wants_growth = false;
+        let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
+        if let (Some(sim), Some(domain)) = (&sph.sim, &sph.domain)
+            && sim.capacity < limit
+        {
+            let target = sim.capacity.saturating_mul(2).min(limit);
+            match sim.grow(ctx, domain, &sph.active.sph, &sph.active.adaptive, target) {
+                Ok(grown) => {
+                    info!("AdaptiveSphPlugin: particle buffers grown from {} to {target}", sim.capacity);
+                    sph.sim = Some(grown);
+                }
+                Err(e) => warn!("AdaptiveSphPlugin: cannot grow the particle buffers to {target}: {e}"),
+            }
+        }
+    }
+}
+
+/// Records this frame's steps (and the statistics copy) into the frame's command encoder.
+pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderSph>, frame: Option<Res<SphFrame>>) {
+    let Some(frame) = frame else { return };
+    let sph = &mut *sph;
+    let Some(sim) = &sph.sim else { return };
+    let encoder = render_context.command_encoder();
+    for _ in 0..frame.steps {
+        sim.encode_step(encoder);
+    }
+    if frame.read_stats
+        && let Some(staging) = sph.staging.iter_mut().find(|s| !s.copied && !s.mapping)
+    {
+        sim.encode_stats(encoder);
+        encoder.copy_buffer_to_buffer(sim.stats_buffer(), 0, &staging.buffer, 0, STATS_BYTES);
+        encoder.copy_buffer_to_buffer(&sim.state, 0, &staging.buffer, STATS_BYTES, STATE_BYTES);
+        staging.copied = true;
+    }
+}
+
+/// After submission: maps the buffers copied this frame, and hands finished readbacks to the main
+/// world.
+pub fn finish_readback(mut sph: ResMut<RenderSph>) {
+    let sph = &mut *sph;
+    let Some(ctx) = &sph.ctx else { return };
+    for staging in &mut sph.staging {
+        if staging.copied {
+            staging.copied = false;
+            staging.mapping = true;
+            let ready = staging.ready.clone();
+            staging.buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+                if r.is_ok() {
+                    ready.store(true, Ordering::Release);
+                }
+            });
+        }
+    }
+    let _ = ctx.device.poll(wgpu::PollType::Poll);
+    let mut latest: Option<(GpuFluidStats, GpuStepState)> = None;
+    for staging in &mut sph.staging {
+        if staging.mapping && staging.ready.swap(false, Ordering::Acquire) {
+            {
+                let data = staging.buffer.slice(..).get_mapped_range();
+                let stats: GpuFluidStats = bytemuck::pod_read_unaligned(&data[..STATS_BYTES as usize]);
+                let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..]);
+                if latest.is_none_or(|(_, s)| state.step >= s.step) {
+                    latest = Some((stats, state));
+                }
+            }
+            staging.buffer.unmap();
+            staging.mapping = false;
+        }
+    }
+    if let Some((stats, state)) = latest {
+        let mut fluid = stats.to_fluid_stats();
+        fluid.step = state.step as u64;
+        fluid.time = state.time();
+        if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
+            sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
+            sph.sim = None;
+        }
+        if stats.suppressed > 0 {
+            sph.wants_growth = true;
+        }
+        sph.feedback.0.lock().expect("feedback lock").stats = Some(fluid);
+    }
+}

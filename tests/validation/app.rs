@@ -1,0 +1,107 @@
+//! The plugin in a real Bevy app without a window (DESIGN tier 4): frames run, the simulation
+//! steps on the GPU, and `FluidStats` arrives in the main world.
+
+use bevy::prelude::*;
+use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
+use bevy::render::settings::{Backends, RenderCreation, WgpuSettings};
+use bevy::render::RenderPlugin;
+use bevy::window::ExitCondition;
+use bevy_adaptive_sph::prelude::*;
+
+fn headless_app() -> App {
+    // Fail with the fix, not deep inside bevy's renderer, when there is no adapter.
+    if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
+        panic!("{e}");
+    }
+    let mut app = App::new();
+    app.add_plugins(
+        DefaultPlugins
+            .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
+            .set(RenderPlugin {
+                render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
+                synchronous_pipeline_compilation: true,
+                ..default()
+            })
+            .disable::<PipelinedRenderingPlugin>(),
+    )
+    .add_plugins(AdaptiveSphPlugin);
+    app
+}
+
+#[test]
+fn plugin_simulates_in_a_headless_app() {
+    let mut app = headless_app();
+    app.insert_resource(SimulationControl { steps_per_frame: 3, stats_interval: 1, ..default() });
+    let scene = SceneDescription::dam_break(Some(1500));
+    app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
+    app.world_mut().spawn(scene.domain);
+    app.world_mut().spawn(scene.blocks[0]);
+    app.finish();
+    app.cleanup();
+    for _ in 0..12 {
+        app.update();
+    }
+    let status = app.world().resource::<SimulationStatus>().clone();
+    assert_eq!(status, SimulationStatus::Running, "{status:?}");
+    let stats = *app.world().resource::<FluidStats>();
+    println!("headless app after 12 frames: {stats:?}");
+    assert!(stats.step >= 15, "the simulation did not step: {stats:?}");
+    assert_eq!(stats.step % 3, 0, "3 steps per frame");
+    assert!(stats.particles > 1500, "no splits happened: {stats:?}");
+    let mass = scene.particle_count() as f64 * scene.blocks[0].spacing().powi(3) as f64 * scene.sph.rest_density as f64;
+    assert!((stats.mass - mass).abs() < 1e-4 * mass, "mass {} vs {mass}", stats.mass);
+    assert!(stats.time > 0.0 && stats.dt > 0.0);
+
+    // Pause: the step count stops. Single step: exactly one more.
+    app.world_mut().resource_mut::<SimulationControl>().paused = true;
+    for _ in 0..4 {
+        app.update();
+    }
+    let paused = app.world().resource::<FluidStats>().step;
+    for _ in 0..4 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<FluidStats>().step, paused, "paused but stepping");
+    app.world_mut().resource_mut::<SimulationControl>().single_step = true;
+    for _ in 0..4 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<FluidStats>().step, paused + 1, "single step");
+
+    // An invalid parameter change is refused, logged, and the old value kept.
+    app.world_mut().resource_mut::<SphParams>().speed_of_sound = -5.0;
+    app.update();
+    assert_eq!(app.world().resource::<SphParams>().speed_of_sound, scene.sph.speed_of_sound);
+    assert!(app.world().resource::<ParamRejection>().0.as_ref().is_some_and(|m| m.contains("speed_of_sound")));
+
+    // Reset: back to the scene's particle count at step 0.
+    {
+        let mut control = app.world_mut().resource_mut::<SimulationControl>();
+        control.reset = true;
+    }
+    for _ in 0..4 {
+        app.update();
+    }
+    let stats = *app.world().resource::<FluidStats>();
+    assert_eq!(stats.step, 0, "reset restarts at step 0: {stats:?}");
+    assert_eq!(stats.particles as u64, scene.particle_count());
+}
+
+#[test]
+fn an_invalid_scene_is_refused_with_a_status() {
+    let mut app = headless_app();
+    let mut scene = SceneDescription::dam_break(Some(1500));
+    scene.blocks[0].max.x = 10.0; // outside the domain
+    app.world_mut().spawn(scene.domain);
+    app.world_mut().spawn(scene.blocks[0]);
+    app.finish();
+    app.cleanup();
+    for _ in 0..3 {
+        app.update();
+    }
+    match app.world().resource::<SimulationStatus>() {
+        SimulationStatus::InvalidScene(msg) => assert!(msg.contains("not inside the domain"), "{msg}"),
+        other => panic!("expected InvalidScene, got {other:?}"),
+    }
+    assert_eq!(app.world().resource::<FluidStats>().step, 0);
+}

@@ -1,13 +1,15 @@
-//! Validation of the CPU reference solver (DESIGN section 6, tier 2) and of the headless runner.
+//! Validation (DESIGN section 6): the CPU reference (tier 2), the GPU passes against it on a real
+//! wgpu device (tier 3), the plugin in a headless app (tier 4), and the headless runner.
 //! One integration-test binary (each links all of Bevy); the scenarios are its modules.
 
 mod validation {
     mod app;
     pub mod common;
     mod conservation;
-    mod dam_break;
+    pub mod dam_break;
     mod gpu;
+    mod gpu_physics;
     mod headless_cli;
-    mod hydrostatic;
+    pub mod hydrostatic;
     mod stability;
 }

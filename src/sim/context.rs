@@ -198,3 +198,19 @@ impl GpuContext {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_broken_shader_is_an_error_naming_the_pipeline() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let err = ctx
+            .compute_pipeline("sph:pipeline:broken", "@compute @workgroup_size(1) fn main() { let x: u32 = 1.5; }", "main")
+            .unwrap_err();
+        assert!(err.contains("sph:pipeline:broken"), "{err}");
+        let err = ctx.compute_pipeline("sph:pipeline:missing-entry", "@compute @workgroup_size(1) fn main() {}", "nope").unwrap_err();
+        assert!(err.contains("sph:pipeline:missing-entry"), "{err}");
+    }
+}

@@ -367,3 +367,23 @@ fn neighbour_grid_bound(domain: &FluidDomain, sph: &SphParams, adaptive: &Adapti
     let d = (dims / scale as f32).floor().max(Vec3::ONE);
     [d.x as u32, d.y as u32, d.z as u32]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::SceneDescription;
+
+    #[test]
+    fn a_scene_too_large_for_the_device_is_refused_with_the_limit() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let scene = SceneDescription::dam_break(Some(1000));
+        let particles = scene.spawn_particles().unwrap();
+        let limit = ctx.device.limits().max_storage_buffer_binding_size as u64;
+        let capacity = (limit / std::mem::size_of::<Particle>() as u64 + 1) as u32;
+        let err = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).err().expect("refused");
+        assert!(matches!(err, GpuSimError::BufferTooLarge { what: "particle", .. }), "{err}");
+        assert!(err.to_string().contains("max_storage_buffer_binding_size"), "{err}");
+        let err = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 10).err().expect("refused");
+        assert_eq!(err, GpuSimError::OverCapacity { particles: particles.len(), capacity: 10 });
+    }
+}

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use bevy::prelude::*;
 use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
-use bevy::render::renderer::{RenderDevice, RenderGraph, RenderGraphSystems};
+use bevy::render::renderer::{RenderAdapter, RenderDevice, RenderGraph, RenderGraphSystems};
 use bevy::render::{Render, RenderApp, RenderSystems};
 
 use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
@@ -138,7 +138,12 @@ impl Plugin for AdaptiveSphPlugin {
             app.insert_resource(SimulationStatus::Unsupported("no render device".into()));
             return;
         };
-        if let Err(reason) = check_capabilities(device) {
+        let compute = render_app
+            .world()
+            .get_resource::<RenderAdapter>()
+            .is_none_or(|a| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS));
+        let checked = if compute { check_capabilities(device) } else { Err("the GPU does not support compute shaders".to_string()) };
+        if let Err(reason) = checked {
             error!("AdaptiveSphPlugin: {reason}; the fluid is not simulated");
             app.insert_resource(SimulationStatus::Unsupported(reason));
             return;

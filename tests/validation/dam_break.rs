@@ -24,41 +24,59 @@ fn interpolate(curve: &[(f32, f32)], t: f32) -> Option<f32> {
     })
 }
 
-#[test]
-fn surge_front_follows_martin_and_moyce() {
+/// The dam-break scene of the test (fixed sampling, 8,000 particles).
+pub fn column() -> SceneDescription {
     let mut scene = SceneDescription::dam_break(Some(8000));
     scene.adaptive.enabled = false;
-    let a = SceneDescription::DAM_BREAK_A;
-    let dx = scene.min_spacing();
-    let g = scene.sph.gravity.length();
-    let t_scale = (2.0 * g / a).sqrt();
-    let mut solver = ReferenceSolver::new(&scene).unwrap();
-    let mut front: Vec<(f32, f32)> = vec![(0.0, 1.0)];
-    run_until(&mut solver, (3.2 / t_scale) as f64, |s, stats| {
-        // The front is the leading particle's edge, half a spacing beyond its centre.
-        let x = s.particles().iter().map(|p| p.position.x).fold(f32::MIN, f32::max);
-        front.push((stats.time as f32 * t_scale, (x + 0.5 * dx) / a));
-    });
+    scene
+}
+
+/// `sqrt(2 g / a)`: T = t * this.
+pub fn time_scale(scene: &SceneDescription) -> f32 {
+    (2.0 * scene.sph.gravity.length() / SceneDescription::DAM_BREAK_A).sqrt()
+}
+
+/// The front `Z = (max x + dx / 2) / a` of a particle set.
+pub fn front_of(particles: &[Particle], dx: f32) -> f32 {
+    let x = particles.iter().map(|p| p.position.x).fold(f32::MIN, f32::max);
+    (x + 0.5 * dx) / SceneDescription::DAM_BREAK_A
+}
+
+/// Compares a front history (T, Z) with Martin & Moyce and asserts the tolerances; returns a
+/// one-line report.
+pub fn check_front(front: &[(f32, f32)]) -> String {
     let in_range: Vec<(f32, f32)> = MARTIN_MOYCE.iter().copied().filter(|(t, _)| (1.0..=3.0).contains(t)).collect();
     let worst = |shift: f32| {
         in_range
             .iter()
-            .map(|&(t, z)| (interpolate(&front, t - shift).expect("front recorded") - z).abs() / z)
+            .map(|&(t, z)| (interpolate(front, t - shift).expect("front recorded") - z).abs() / z)
             .fold(0.0f32, f32::max)
     };
     let raw = worst(0.0);
     let (best_shift, shifted) =
         (0..=40).map(|k| k as f32 * 0.01).map(|s| (s, worst(s))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
-    for &(t, z) in &in_range {
-        println!("  T {t:.2}: Martin & Moyce Z {z:.2}, simulated {:.3}", interpolate(&front, t).unwrap());
-    }
-    println!(
-        "dam break ({} particles, dx = {dx} m): largest relative error of Z for T in [1, 3] is {:.1}% raw, \
-         {:.1}% after the best time shift of {best_shift:.2} in T",
-        solver.particles().len(),
+    let table: Vec<String> =
+        in_range.iter().map(|&(t, z)| format!("T {t:.2}: {z:.2} vs {:.3}", interpolate(front, t).unwrap())).collect();
+    let report = format!(
+        "largest relative error of Z for T in [1, 3] is {:.1}% raw, {:.1}% after the best time shift of {best_shift:.2} in T \
+         (Martin & Moyce vs simulated: {})",
         100.0 * raw,
-        100.0 * shifted
+        100.0 * shifted,
+        table.join(", ")
     );
-    assert!(raw < 0.25, "front error {raw} too large");
-    assert!(shifted < 0.05, "front shape error {shifted} after shift {best_shift}");
+    assert!(raw < 0.25, "front error {raw} too large; {report}");
+    assert!(shifted < 0.05, "front shape error {shifted} after shift {best_shift}; {report}");
+    report
+}
+
+#[test]
+fn surge_front_follows_martin_and_moyce() {
+    let scene = column();
+    let (dx, t_scale) = (scene.min_spacing(), time_scale(&scene));
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    let mut front: Vec<(f32, f32)> = vec![(0.0, 1.0)];
+    run_until(&mut solver, (3.2 / t_scale) as f64, |s, stats| {
+        front.push((stats.time as f32 * t_scale, front_of(s.particles(), dx)));
+    });
+    println!("dam break (CPU reference, {} particles, dx = {dx} m): {}", solver.particles().len(), check_front(&front));
 }

@@ -5,24 +5,26 @@ use bevy_adaptive_sph::prelude::*;
 
 use super::common::run_until;
 
-#[test]
-fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
+/// The still-tank scene of the test (fixed sampling, 2,000 particles) and its water height.
+pub fn tank() -> (SceneDescription, f32) {
     let mut scene = SceneDescription::hydrostatic(Some(2000));
     scene.adaptive.enabled = false;
     let height = scene.blocks[0].max.y - scene.blocks[0].min.y;
-    let mut solver = ReferenceSolver::new(&scene).unwrap();
-    run_until(&mut solver, 1.2, |_, _| {});
-    let sph = solver.sph().clone();
+    (scene, height)
+}
+
+/// Simulated time the tank settles for (s).
+pub const SETTLE_TIME: f64 = 1.2;
+
+/// Checks a settled tank; returns a one-line report.
+pub fn check_settled(particles: &[Particle], stats: &FluidStats, sph: &SphParams, height: f32) -> String {
     let (rho0, g) = (sph.rest_density, sph.gravity.length());
     let b = sph.tait_b();
-    let stats = solver.stats();
-
     let v_limit = 0.05 * (g * height).sqrt();
     let density_error = (stats.rho_avg - rho0).abs() / rho0;
     // Pressure against depth, normalised by the bottom pressure rho0 g H.
     let scale = rho0 * g * height;
-    let errors: Vec<(f32, f32)> = solver
-        .particles()
+    let errors: Vec<(f32, f32)> = particles
         .iter()
         .map(|p| {
             let pressure = kernel::tait_pressure(p.density, rho0, b, sph.gamma);
@@ -38,8 +40,8 @@ fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
         let mean = sel.iter().sum::<f32>() / sel.len().max(1) as f32;
         worst_layer = worst_layer.max(mean.abs());
     }
-    println!(
-        "hydrostatic after {:.2} s ({} steps, {} particles): mean density error {:.3}%, v_max {:.4} m/s (limit {:.4}), \
+    let report = format!(
+        "after {:.2} s ({} steps, {} particles): mean density error {:.3}%, v_max {:.4} m/s (limit {:.4}), \
          pressure error vs rho0 g (H - y): RMS {:.2}% and worst layer mean {:.2}% of rho0 g H",
         stats.time,
         stats.step,
@@ -50,8 +52,18 @@ fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
         100.0 * rms,
         100.0 * worst_layer
     );
-    assert!(density_error < 0.01, "mean density {} is not within 1% of rho0", stats.rho_avg);
-    assert!(stats.v_max < v_limit, "still moving: v_max = {} m/s", stats.v_max);
-    assert!(rms < 0.05, "pressure profile RMS error {rms}");
-    assert!(worst_layer < 0.03, "pressure profile layer error {worst_layer}");
+    assert!(density_error < 0.01, "mean density {} is not within 1% of rho0; {report}", stats.rho_avg);
+    assert!(stats.v_max < v_limit, "still moving: v_max = {} m/s; {report}", stats.v_max);
+    assert!(rms < 0.05, "pressure profile RMS error {rms}; {report}");
+    assert!(worst_layer < 0.03, "pressure profile layer error {worst_layer}; {report}");
+    report
+}
+
+#[test]
+fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
+    let (scene, height) = tank();
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    run_until(&mut solver, SETTLE_TIME, |_, _| {});
+    let report = check_settled(solver.particles(), &solver.stats(), solver.sph(), height);
+    println!("hydrostatic (CPU reference) {report}");
 }

@@ -8,8 +8,9 @@
 //! Each configuration is the `paper` scene (a column of water at 1 cm spacing) with the given
 //! initial particle count, adaptive (Table 1) or fixed (Table 2). Steps are submitted in batches
 //! and timed to the device's completion; the average particle count is sampled after each batch.
-//! Phase times are wall-clock times of each phase submitted alone and waited for (this build does
-//! not use timestamp queries), so they include submission overhead.
+//! Phase times come from GPU timestamp queries around each phase where the device supports them
+//! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
+//! alone (which includes submission overhead); the output says which.
 
 use std::fs;
 use std::process::ExitCode;
@@ -55,7 +56,7 @@ fn scene(config: &Config) -> SceneDescription {
     scene
 }
 
-fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64, f64, [f64; 4], u32), String> {
+fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64, f64, [f64; 4], u32, bool), String> {
     let scene = scene(config);
     let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
     let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
@@ -77,9 +78,41 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64,
     // Neighbour search efficiency from one interaction pass.
     let inter = sim.read_interactions(ctx);
     let (cand, neigh) = inter.iter().fold((0u64, 0u64), |(c, n), i| (c + i.candidates as u64, n + i.neighbours as u64));
-    // Phase times: each phase submitted alone.
+    // Phase times: GPU timestamps around each phase where the device has them, else each phase
+    // submitted alone and waited for.
     let mut phases = [0.0f64; 4];
     let reps = 5;
+    let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+    if ctx.device.features().contains(timestamps) {
+        let queries = ctx.device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:phases"), ty: wgpu::QueryType::Timestamp, count: 5 });
+        let resolve = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("sph:buffer:timestamps"),
+            size: 40,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let period = ctx.queue.get_timestamp_period() as f64 * 1e-6; // ms per tick
+        for _ in 0..reps {
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            encoder.write_timestamp(&queries, 0);
+            sim.encode_merge_phase(&mut encoder);
+            encoder.write_timestamp(&queries, 1);
+            sim.encode_interact_phase(&mut encoder);
+            encoder.write_timestamp(&queries, 2);
+            sim.encode_update_phase(&mut encoder);
+            encoder.write_timestamp(&queries, 3);
+            sim.encode_split_phase(&mut encoder);
+            encoder.write_timestamp(&queries, 4);
+            encoder.resolve_query_set(&queries, 0..5, &resolve, 0);
+            ctx.queue.submit([encoder.finish()]);
+            let ticks: Vec<u64> = ctx.read_back(&resolve, 5);
+            for (k, phase) in phases.iter_mut().enumerate() {
+                *phase += ticks[k + 1].wrapping_sub(ticks[k]) as f64 * period / reps as f64;
+            }
+        }
+        let suppressed = sim.read_state(ctx).suppressed;
+        return Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed, true));
+    }
     for _ in 0..reps {
         for (k, phase) in phases.iter_mut().enumerate() {
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
@@ -96,7 +129,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64,
         }
     }
     let suppressed = sim.read_state(ctx).suppressed;
-    Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed))
+    Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed, false))
 }
 
 fn bench_cpu(config: &Config, steps: u32) -> Result<f64, String> {
@@ -149,9 +182,10 @@ fn main() -> ExitCode {
         configs.push(Config { name: "fixed-1M", adaptive: false, particles: 1_000_000, paper: None });
     }
     let mut rows = Vec::new();
+    let mut timestamped = false;
     for config in &configs {
         eprintln!("  {} ...", config.name);
-        let (steps_per_s, avg, cpn, phases, suppressed) = match bench_gpu(&ctx, config, gpu_steps) {
+        let (steps_per_s, avg, cpn, phases, suppressed, timed) = match bench_gpu(&ctx, config, gpu_steps) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("error: {}: {e}", config.name);
@@ -172,6 +206,7 @@ fn main() -> ExitCode {
                 }
             }
         };
+        timestamped = timed;
         rows.push(Row {
             name: config.name.to_string(),
             adaptive: config.adaptive,
@@ -185,6 +220,10 @@ fn main() -> ExitCode {
         });
     }
     println!();
+    println!(
+        "phase times: {}",
+        if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
+    );
     println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | candidates/neighbour | merge / interact / update / split ms |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {

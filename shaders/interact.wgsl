@@ -53,9 +53,13 @@ fn pair_correction(ha: f32, hb: f32, r: f32) -> f32 {
     return 1.0;
 }
 
+// Specialised per pipeline: false = the density gather, true = the force gather. Both gathers
+// share the neighbour loop below; the other branch is compiled away.
+override FORCES: bool = false;
+
 @compute @workgroup_size(256)
-fn density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
+fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
     let i = linear_workgroup(wg, nwg) * 256u + lid;
     if i >= state[STATE_LIVE] {
         return;
@@ -64,6 +68,11 @@ fn density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     let cell = bitcast<f32>(state[STATE_CELL]);
     let dims = vec3<i32>(i32(state[STATE_DIMS]), i32(state[STATE_DIMS + 1u]), i32(state[STATE_DIMS + 2u]));
     let support_a2 = (SUPPORT * a.h) * (SUPPORT * a.h);
+    var pa = 0.0;
+    if FORCES {
+        pa = pressure_terms[i];
+    }
+    var acc = vec3<f32>(0.0);
     var drho = 0.0;
     var chi = vec3<f32>(0.0);
     var msum = 0.0;
@@ -101,19 +110,35 @@ fn density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
                     if r2 >= support * support || r2 == 0.0 {
                         continue;
                     }
-                    neighbours++;
                     let r = sqrt(r2);
                     let mb = b.mass * pair_correction(a.h, b.h, r);
-                    let grad = kernel_dw_sym(r, a.h, b.h) / r;
-                    let vb = sign * b.velocity;
-                    drho += mb * grad * dot(a.velocity - vb, r_vec);
-                    if r2 < support_a2 {
-                        chi += mb * (xb - a.position);
-                        msum += mb;
+                    let grad = kernel_dw_sym(r, a.h, b.h) / r; // grad W = grad * r_vec
+                    let vr = dot(a.velocity - sign * b.velocity, r_vec);
+                    if FORCES {
+                        // Eq 2 with Eq 5 and Monaghan's Pi_ab.
+                        var pi = 0.0;
+                        if vr < 0.0 {
+                            let h_ab = 0.5 * (a.h + b.h);
+                            let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+                            pi = -params.viscosity * params.speed_of_sound * mu / (0.5 * (a.density + b.density));
+                        }
+                        acc -= mb * (pa + pressure_terms[j] + pi) * grad * r_vec;
+                    } else {
+                        // Eq 4, and Eq 8 with the delta sum over p's own neighbourhood.
+                        neighbours++;
+                        drho += mb * grad * vr;
+                        if r2 < support_a2 {
+                            chi += mb * (xb - a.position);
+                            msum += mb;
+                        }
                     }
                 }
             }
         }
+    }
+    if FORCES {
+        interactions[i].acceleration = acc;
+        return;
     }
     var out: Interaction;
     out.acceleration = vec3<f32>(0.0);
@@ -126,64 +151,4 @@ fn density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     out.neighbours = neighbours;
     out.candidates = candidates;
     interactions[i] = out;
-}
-
-@compute @workgroup_size(256)
-fn forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-          @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
-    if i >= state[STATE_LIVE] {
-        return;
-    }
-    let a = particles[i];
-    let pa = pressure_terms[i];
-    let cell = bitcast<f32>(state[STATE_CELL]);
-    let dims = vec3<i32>(i32(state[STATE_DIMS]), i32(state[STATE_DIMS + 1u]), i32(state[STATE_DIMS + 2u]));
-    var acc = vec3<f32>(0.0);
-    for (var mi = 0u; mi < 27u; mi++) {
-        var sign: vec3<f32>;
-        var off: vec3<f32>;
-        if !mirror(mi, a.position, cell, &sign, &off) {
-            continue;
-        }
-        let q = sign * a.position + off;
-        let c = vec3<i32>(floor((q - params.domain_min) / cell));
-        if any(c + vec3<i32>(1) < vec3<i32>(0)) || any(c - vec3<i32>(1) > dims - vec3<i32>(1)) {
-            continue;
-        }
-        let lo = clamp(c - vec3<i32>(1), vec3<i32>(0), dims - vec3<i32>(1));
-        let hi = clamp(c + vec3<i32>(1), vec3<i32>(0), dims - vec3<i32>(1));
-        for (var z = lo.z; z <= hi.z; z++) {
-            for (var y = lo.y; y <= hi.y; y++) {
-                let row = u32(dims.x * (y + dims.y * z));
-                let start = cell_start(row + u32(lo.x));
-                let end = cell_start(row + u32(hi.x) + 1u);
-                for (var s = start; s < end; s++) {
-                    let j = cell_sorted[s];
-                    if mi == 0u && j == i {
-                        continue;
-                    }
-                    let b = particles[j];
-                    let r_vec = a.position - (sign * b.position + off);
-                    let r2 = dot(r_vec, r_vec);
-                    let support = SUPPORT * max(a.h, b.h);
-                    if r2 >= support * support || r2 == 0.0 {
-                        continue;
-                    }
-                    let r = sqrt(r2);
-                    let mb = b.mass * pair_correction(a.h, b.h, r);
-                    let grad = kernel_dw_sym(r, a.h, b.h) / r;
-                    let vr = dot(a.velocity - sign * b.velocity, r_vec);
-                    var pi = 0.0;
-                    if vr < 0.0 {
-                        let h_ab = 0.5 * (a.h + b.h);
-                        let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-                        pi = -params.viscosity * params.speed_of_sound * mu / (0.5 * (a.density + b.density));
-                    }
-                    acc -= mb * (pa + pressure_terms[j] + pi) * grad * r_vec;
-                }
-            }
-        }
-    }
-    interactions[i].acceleration = acc;
 }

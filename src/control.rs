@@ -26,6 +26,10 @@ pub struct SimulationControl {
     /// Largest particle capacity the GPU buffers may grow to when splits are suppressed; the
     /// effective limit is also bounded by `AdaptiveParams::particle_capacity`. Default: 4,194,304.
     pub max_capacity: u32,
+    /// Particle capacity of the GPU buffers at the start; 0 chooses `max(4 n, 65,536)` for `n`
+    /// initial particles. The buffers double (up to `max_capacity`) whenever splits were
+    /// suppressed. Default: 0.
+    pub initial_capacity: u32,
 }
 
 impl Default for SimulationControl {
@@ -40,6 +44,7 @@ impl Default for SimulationControl {
             stats: true,
             stats_interval: 4,
             max_capacity: 1 << 22,
+            initial_capacity: 0,
         }
     }
 }

@@ -16,11 +16,11 @@ use crate::kernel;
 #[reflect(Resource, Default, Debug)]
 #[serde(default)]
 pub struct SphParams {
-    /// Rest density `rho0` of Eq 5, in kg/m^3. Default: 1000 (water).
+    /// Rest density `rho0` of Eq 5, in kg/m^3, in (0, 1e5]. Default: 1000 (water).
     pub rest_density: f32,
     /// Numerical speed of sound `c_s`, in m/s; sets the Tait constant `B = rho0 c_s^2 / gamma` (Eq 5).
     /// About ten times the fastest flow speed keeps density variations near 1%. Larger is stiffer
-    /// but needs smaller time steps (CFL). Default: 20.
+    /// but needs smaller time steps (CFL). In (0, 1e4]. Default: 20.
     pub speed_of_sound: f32,
     /// Tait exponent `gamma` of Eq 5 (dimensionless). Default: 7 (the paper's value).
     pub gamma: f32,
@@ -32,8 +32,8 @@ pub struct SphParams {
     pub viscosity: f32,
     /// Gravitational acceleration `g`, in m/s^2. Default: (0, -9.81, 0).
     pub gravity: Vec3,
-    /// Largest time step, in s. Each step uses `min(time_step, CFL bound)` (see `courant`).
-    /// Default: 0.001.
+    /// Largest time step, in s, in (0, 1]. Each step uses `min(time_step, CFL bound)` (see
+    /// `courant`). Default: 0.001.
     pub time_step: f32,
     /// Courant number `C` of the CFL bound `dt <= C h_min / (c_s + v_max)` (dimensionless, in
     /// (0, 1]). Default: 0.4.
@@ -369,13 +369,14 @@ impl SphParams {
     /// Checks every field; the first problem is returned.
     pub fn validate(&self) -> Result<(), ParamError> {
         let c = Check { resource: "SphParams" };
-        c.range("rest_density", self.rest_density, Allowed::POSITIVE)?;
-        c.range("speed_of_sound", self.speed_of_sound, Allowed::POSITIVE)?;
+        let open_closed = |max: f64| Allowed { min: 0.0, min_inclusive: false, max, max_inclusive: true };
+        c.range("rest_density", self.rest_density, open_closed(1.0e5))?;
+        c.range("speed_of_sound", self.speed_of_sound, open_closed(1.0e4))?;
         c.range("gamma", self.gamma, Allowed::closed(1.0, 15.0))?;
         c.range("sigma", self.sigma, Allowed::closed(0.5, 3.0))?;
         c.range("viscosity", self.viscosity, Allowed::closed(0.0, 10.0))?;
         c.finite_vec("gravity", self.gravity)?;
-        c.range("time_step", self.time_step, Allowed::POSITIVE)?;
+        c.range("time_step", self.time_step, open_closed(1.0))?;
         c.range("courant", self.courant, Allowed::UNIT_OPEN_LOW)?;
         c.range("wall_restitution", self.wall_restitution, Allowed::UNIT)?;
         c.range("wall_friction", self.wall_friction, Allowed::UNIT)?;
@@ -504,6 +505,8 @@ mod tests {
             ("rest_density", Box::new(|p| p.rest_density = 0.0)),
             ("speed_of_sound", Box::new(|p| p.speed_of_sound = -3.0)),
             ("speed_of_sound", Box::new(|p| p.speed_of_sound = f32::INFINITY)),
+            ("speed_of_sound", Box::new(|p| p.speed_of_sound = 1e20)),
+            ("time_step", Box::new(|p| p.time_step = 5.0)),
             ("gamma", Box::new(|p| p.gamma = 0.5)),
             ("sigma", Box::new(|p| p.sigma = 0.0)),
             ("viscosity", Box::new(|p| p.viscosity = -0.1)),
@@ -526,7 +529,7 @@ mod tests {
     fn error_message_names_field_value_and_range() {
         let p = SphParams { speed_of_sound: -3.0, ..default() };
         let msg = p.validate().unwrap_err().to_string();
-        assert_eq!(msg, "SphParams.speed_of_sound = -3: must lie in (0, inf)");
+        assert_eq!(msg, "SphParams.speed_of_sound = -3: must lie in (0, 10000]");
         let p = SphParams { gamma: f32::NAN, ..default() };
         assert!(p.validate().unwrap_err().to_string().contains("finite"));
     }

@@ -55,7 +55,8 @@ pub enum SolverError {
         /// The capacity.
         capacity: u32,
     },
-    /// A particle is NaN/infinite or outside the domain.
+    /// A particle is NaN/infinite, outside the domain, massless, or its density is outside
+    /// `[rho0 / 2, 2 rho0]`.
     InvalidParticle {
         /// Its index.
         index: usize,
@@ -76,7 +77,7 @@ impl fmt::Display for SolverError {
                 write!(f, "{particles} particles exceed the capacity of {capacity}")
             }
             SolverError::InvalidParticle { index } => {
-                write!(f, "particle {index} is not finite or lies outside the domain")
+                write!(f, "particle {index} is not finite, lies outside the domain, has no mass, or has a density outside [rho0/2, 2 rho0]")
             }
             SolverError::Diverged { step } => write!(
                 f,
@@ -112,6 +113,8 @@ pub struct ReferenceSolver {
     step: u64,
     pending: StepCounts,
     last_a_max: f32,
+    /// The state before the current step, restored if the step diverges (reused, no allocation).
+    backup: Vec<Particle>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -140,10 +143,15 @@ impl ReferenceSolver {
         if particles.len() > adaptive.particle_capacity as usize {
             return Err(SolverError::OverCapacity { particles: particles.len(), capacity: adaptive.particle_capacity });
         }
-        if let Some(index) = particles.iter().position(|p| !p.is_finite() || !domain.contains(p.position) || !(p.mass > 0.0) || !(p.density > 0.0)) {
+        // Densities outside the solver's own clamp range [rho0 / 2, 2 rho0] are not a fluid state.
+        let (rho_lo, rho_hi) = (0.5 * sph.rest_density, 2.0 * sph.rest_density);
+        if let Some(index) = particles
+            .iter()
+            .position(|p| !p.is_finite() || !domain.contains(p.position) || !(p.mass > 0.0) || !(rho_lo..=rho_hi).contains(&p.density) || !(p.h > 0.0))
+        {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), last_a_max: 0.0 })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), last_a_max: 0.0, backup: Vec::new() })
     }
 
     /// The particles.
@@ -309,13 +317,14 @@ impl ReferenceSolver {
     /// step is restored and [`SolverError::Diverged`] returned.
     pub fn step(&mut self) -> Result<FluidStats, SolverError> {
         let start = Instant::now();
-        let backup = self.particles.clone();
+        self.backup.clear();
+        self.backup.extend_from_slice(&self.particles);
         self.merge_phase();
         self.interact_phase();
         self.update_phase();
         self.split_phase();
         if self.particles.iter().any(|p| !p.is_finite()) {
-            self.particles = backup;
+            std::mem::swap(&mut self.particles, &mut self.backup);
             return Err(SolverError::Diverged { step: self.step + 1 });
         }
         self.step += 1;

@@ -54,9 +54,12 @@ impl GpuContext {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = bevy::tasks::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
             .map_err(|e| GpuError::NoAdapter(NoAdapter { reason: e.to_string() }))?;
+        // Timestamp queries where the adapter has them (the bench times each pass with them).
+        let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let desc = wgpu::DeviceDescriptor {
             label: Some("sph:device"),
             required_limits: adapter.limits(),
+            required_features: adapter.features() & timestamps,
             ..Default::default()
         };
         let (device, queue) = bevy::tasks::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device(e.to_string()))?;
@@ -172,6 +175,18 @@ impl GpuContext {
         entry: &str,
         layout: Option<&wgpu::BindGroupLayout>,
     ) -> Result<wgpu::ComputePipeline, String> {
+        self.compute_pipeline_specialised(label, source, entry, layout, &[])
+    }
+
+    /// Creates a compute pipeline with values for the shader's `override` constants.
+    pub fn compute_pipeline_specialised(
+        &self,
+        label: &str,
+        source: &str,
+        entry: &str,
+        layout: Option<&wgpu::BindGroupLayout>,
+        constants: &[(&str, f64)],
+    ) -> Result<wgpu::ComputePipeline, String> {
         let pipeline_layout = layout.map(|l| {
             self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(label),
@@ -189,7 +204,7 @@ impl GpuContext {
             layout: pipeline_layout.as_ref(),
             module: &module,
             entry_point: Some(entry),
-            compilation_options: Default::default(),
+            compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
             cache: None,
         });
         match bevy::tasks::block_on(scope.pop()) {

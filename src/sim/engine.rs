@@ -6,6 +6,7 @@
 //! reduce h, v -> time step -> neighbour grid -> density gather
 //! advance density (Eq 4), h (Eq 3) -> reduce h -> neighbour grid -> force gather
 //! integrate, walls, classify B -> split B into A (nothing splits in fixed mode)
+//! surface list of A (the render buffer)
 //! ```
 //!
 //! The live count stays in the GPU step state; every dispatch size comes from indirect arguments
@@ -24,6 +25,7 @@ use super::params::{GpuAdaptiveParams, GpuSphParams};
 use super::shader::with_common;
 use super::split::GpuSplit;
 use super::stats::{GpuFluidStats, GpuStats};
+use super::surface::GpuSurface;
 use super::update::GpuUpdate;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
@@ -68,8 +70,10 @@ pub struct GpuStepState {
     pub time: u32,
     /// ... and its compensation (bits of f32).
     pub time_compensation: u32,
+    /// Entries of the surface list.
+    pub surface: u32,
     /// Unused.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
 }
 
 impl GpuStepState {
@@ -147,6 +151,7 @@ pub struct GpuSimulation {
     update: GpuUpdate,
     split: GpuSplit,
     stats: GpuStats,
+    surface: GpuSurface,
 }
 
 impl GpuSimulation {
@@ -227,6 +232,7 @@ impl GpuSimulation {
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
         let stats = GpuStats::new(ctx, &state, &a, capacity).map_err(p)?;
+        let surface = GpuSurface::new(ctx, &state, &a, capacity).map_err(p)?;
         Ok(Self {
             capacity,
             m_min,
@@ -246,6 +252,7 @@ impl GpuSimulation {
             update,
             split,
             stats,
+            surface,
         })
     }
 
@@ -263,6 +270,7 @@ impl GpuSimulation {
         self.encode_interact_phase(encoder);
         self.encode_update_phase(encoder);
         self.encode_split_phase(encoder);
+        self.encode_surface_phase(encoder);
         self.grid.encode_finish_step(encoder);
     }
 
@@ -300,6 +308,24 @@ impl GpuSimulation {
     /// Phase 4b: split `particles[1]` into `particles[0]`.
     pub fn encode_split_phase(&self, encoder: &mut wgpu::CommandEncoder) {
         self.split.encode(encoder, &self.dispatch);
+    }
+
+    /// Phase 5: the surface list of `particles[0]` (the count changed with the splits).
+    pub fn encode_surface_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.dispatch.encode(encoder);
+        self.surface.encode(encoder, &self.dispatch);
+    }
+
+    /// The render buffer of the surface particles, `vec4(position, h)` each; its length is
+    /// [`GpuStepState::surface`].
+    pub fn surface_list(&self) -> &wgpu::Buffer {
+        &self.surface.list
+    }
+
+    /// Reads the surface list back (tests and tools only).
+    pub fn read_surface_list(&self, ctx: &GpuContext) -> Vec<[f32; 4]> {
+        let n = self.read_state(ctx).surface as usize;
+        ctx.read_back(&self.surface.list, n)
     }
 
     /// Runs `steps` steps (one submission).

@@ -27,13 +27,12 @@ impl GpuInteract {
         pressure_terms: &wgpu::Buffer,
     ) -> Result<Self, String> {
         let source = with_common(include_str!("../../shaders/interact.wgsl"));
-        let density = ctx.compute_pipeline("sph:pipeline:interact-density", &source, "density")?;
-        let forces = ctx.compute_pipeline("sph:pipeline:interact-forces", &source, "forces")?;
-        let common = [(0, params), (1, state), (2, particles), (3, &grid.cell_offsets), (4, &grid.cell_sorted), (5, interactions)];
-        let density_group = ctx.bind_group("sph:bind-group:interact-density", &density.get_bind_group_layout(0), &common);
-        let mut with_pressure = common.to_vec();
-        with_pressure.push((6, pressure_terms));
-        let forces_group = ctx.bind_group("sph:bind-group:interact-forces", &forces.get_bind_group_layout(0), &with_pressure);
+        // One shader, specialised into the two gathers by the `FORCES` override.
+        let density = ctx.compute_pipeline_specialised("sph:pipeline:interact-density", &source, "gather", None, &[("FORCES", 0.0)])?;
+        let forces = ctx.compute_pipeline_specialised("sph:pipeline:interact-forces", &source, "gather", None, &[("FORCES", 1.0)])?;
+        let entries = [(0, params), (1, state), (2, particles), (3, &grid.cell_offsets), (4, &grid.cell_sorted), (5, interactions), (6, pressure_terms)];
+        let density_group = ctx.bind_group("sph:bind-group:interact-density", &density.get_bind_group_layout(0), &entries);
+        let forces_group = ctx.bind_group("sph:bind-group:interact-forces", &forces.get_bind_group_layout(0), &entries);
         Ok(Self { density, forces, density_group, forces_group })
     }
 

@@ -1,4 +1,4 @@
-//! Pass 2, **merge** on the GPU (`shaders/merge.wgsl`, `shaders/merge_runs.wgsl`): the twin of
+//! Pass 2, **merge** on the GPU (`shaders/merge.wgsl`): the twin of
 //! [`crate::reference::merge`]. Head flags of the voxel runs, an exclusive scan of the flags into
 //! output slots, one thread per run merging its members in ascending index order, and a GPU-side
 //! copy of the new count into `live[0]`. Sums are in `f32` (the CPU twin uses `f64`).
@@ -50,7 +50,7 @@ impl GpuMerge {
         capacity: u32,
     ) -> Result<Self, String> {
         let mark = ctx.compute_pipeline("sph:pipeline:merge-heads", &with_common(include_str!("../../shaders/merge.wgsl")), "mark_heads")?;
-        let runs = ctx.compute_pipeline("sph:pipeline:merge-runs", &with_common(include_str!("../../shaders/merge_runs.wgsl")), "merge_runs")?;
+        let runs = ctx.compute_pipeline("sph:pipeline:merge-runs", &with_common(include_str!("../../shaders/merge.wgsl")), "merge_runs")?;
         let params = ctx.uniform("sph:buffer:merge-params", &GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] });
         let head_slot = ctx.storage("sph:buffer:merge-head-slot", capacity as u64 * 4, wgpu::BufferUsages::empty());
         let mark_group = ctx.bind_group("sph:bind-group:merge-heads", &mark.get_bind_group_layout(0), &[(1, live), (2, &bin.sorted), (3, &bin.particle_voxel), (4, &head_slot)]);

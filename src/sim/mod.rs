@@ -7,12 +7,13 @@
 //! | exclusive prefix sum | `scan.wgsl` | [`scan`] | [`crate::reference::scan`] |
 //! | dispatch arguments from the live count | `dispatch.wgsl` | [`dispatch`] | |
 //! | bin (counting sort by voxel) | `bin.wgsl`, `bin_scatter.wgsl` | [`bin`] | [`crate::reference::bin`] |
-//! | merge (runs of a voxel become one, compaction) | `merge.wgsl`, `merge_runs.wgsl` | [`merge`] | [`crate::reference::merge`] |
+//! | merge (runs of a voxel become one, compaction) | `merge.wgsl` | [`merge`] | [`crate::reference::merge`] |
 //! | reductions, time step, neighbour grid | `grid.wgsl`, `bin_scatter.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
 //!
+//! | surface list (render buffer of the surface particles) | `surface.wgsl` | [`surface`] | [`crate::reference::ReferenceSolver::surface_indices`] |
 //! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | [`stats`] | [`crate::stats::FluidStats::measure`] |
 //!
 //! [`engine::GpuSimulation`] strings them into the step.
@@ -34,4 +35,5 @@ pub mod scan;
 pub mod shader;
 pub mod split;
 pub mod stats;
+pub mod surface;
 pub mod update;

@@ -4,6 +4,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use bevy::diagnostic::{Diagnostic, Diagnostics, RegisterDiagnostic};
 use bevy::prelude::*;
 use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
 use bevy::render::renderer::{RenderAdapter, RenderDevice, RenderGraph, RenderGraphSystems};
@@ -31,6 +32,31 @@ pub enum SphSystems {
     /// Decides this frame's steps and statistics readback; takes in finished readbacks.
     Control,
 }
+
+/// Diagnostics the plugin records from each statistics readback (see `bevy::diagnostic`).
+pub mod diagnostics {
+    use bevy::diagnostic::DiagnosticPath;
+
+    /// Live particles.
+    pub const PARTICLES: DiagnosticPath = DiagnosticPath::const_new("sph/particles");
+    /// Surface particles.
+    pub const SURFACE: DiagnosticPath = DiagnosticPath::const_new("sph/surface_particles");
+    /// Simulation steps per second of wall-clock time.
+    pub const STEPS_PER_SECOND: DiagnosticPath = DiagnosticPath::const_new("sph/steps_per_second");
+    /// Splits in the last step.
+    pub const SPLITS: DiagnosticPath = DiagnosticPath::const_new("sph/splits");
+    /// Particles removed by merging in the last step.
+    pub const MERGES: DiagnosticPath = DiagnosticPath::const_new("sph/merges");
+    /// Time step (ms).
+    pub const TIME_STEP_MS: DiagnosticPath = DiagnosticPath::const_new("sph/time_step_ms");
+
+    /// All of them.
+    pub const ALL: [DiagnosticPath; 6] = [PARTICLES, SURFACE, STEPS_PER_SECOND, SPLITS, MERGES, TIME_STEP_MS];
+}
+
+/// Smallest storage-buffer binding the passes need: the particle buffer of the smallest
+/// automatic capacity (65,536 particles of 48 bytes).
+pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 
 /// Storage buffers per compute stage the widest passes bind (merge runs, force gather, split write).
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 6;
@@ -66,6 +92,8 @@ pub struct SphFrame {
     pub read_stats: bool,
     /// Buffer capacity limit.
     pub max_capacity: u32,
+    /// Initial buffer capacity (0: automatic).
+    pub initial_capacity: u32,
     /// Frames since the start.
     pub frame: u64,
 }
@@ -85,6 +113,9 @@ pub struct SphFeedback(pub Arc<Mutex<Feedback>>);
 
 impl Plugin for AdaptiveSphPlugin {
     fn build(&self, app: &mut App) {
+        for path in diagnostics::ALL {
+            app.register_diagnostic(Diagnostic::new(path));
+        }
         app.register_type::<SphParams>()
             .register_type::<AdaptiveParams>()
             .register_type::<MetaballParams>()
@@ -167,6 +198,12 @@ pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
         return Err(format!(
             "the GPU allows {} storage buffers per shader stage, the simulation needs {REQUIRED_STORAGE_BUFFERS}",
             limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    if (limits.max_storage_buffer_binding_size as u64) < REQUIRED_STORAGE_BINDING_BYTES {
+        return Err(format!(
+            "the GPU allows storage buffers of {} bytes, the simulation needs {REQUIRED_STORAGE_BINDING_BYTES}",
+            limits.max_storage_buffer_binding_size
         ));
     }
     if limits.max_compute_workgroup_size_x < 256 || limits.max_compute_invocations_per_workgroup < 256 {
@@ -269,7 +306,14 @@ fn sync_scene(
 }
 
 /// Takes in the statistics and errors the render world produced.
-fn receive_feedback(feedback: Res<SphFeedback>, mut stats: ResMut<FluidStats>, mut status: ResMut<SimulationStatus>, time: Res<Time<Real>>, mut last: Local<Option<(u64, f64)>>) {
+fn receive_feedback(
+    feedback: Res<SphFeedback>,
+    mut stats: ResMut<FluidStats>,
+    mut status: ResMut<SimulationStatus>,
+    time: Res<Time<Real>>,
+    mut diagnostics: Diagnostics,
+    mut last: Local<Option<(u64, f64)>>,
+) {
     let mut fb = feedback.0.lock().expect("feedback lock");
     if let Some(error) = fb.error.take() {
         error!("AdaptiveSphPlugin: {error}");
@@ -284,6 +328,12 @@ fn receive_feedback(feedback: Res<SphFeedback>, mut stats: ResMut<FluidStats>, m
             new.steps_per_second = (new.step - step) as f64 / (now - at);
         }
         *last = Some((new.step, now));
+        diagnostics.add_measurement(&diagnostics::PARTICLES, || new.particles as f64);
+        diagnostics.add_measurement(&diagnostics::SURFACE, || new.surface as f64);
+        diagnostics.add_measurement(&diagnostics::STEPS_PER_SECOND, || new.steps_per_second);
+        diagnostics.add_measurement(&diagnostics::SPLITS, || new.splits as f64);
+        diagnostics.add_measurement(&diagnostics::MERGES, || new.merges as f64);
+        diagnostics.add_measurement(&diagnostics::TIME_STEP_MS, || new.dt as f64 * 1e3);
         *stats = new;
     }
 }
@@ -308,4 +358,5 @@ fn plan_frame(mut control: ResMut<SimulationControl>, stats: Res<FluidStats>, st
     frame.steps = steps;
     frame.read_stats = control.stats && frame.frame % control.stats_interval.max(1) as u64 == 0;
     frame.max_capacity = control.max_capacity;
+    frame.initial_capacity = control.initial_capacity;
 }

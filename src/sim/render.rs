@@ -116,7 +116,9 @@ pub fn prepare_simulation(
         sph.upload_generation = upload.generation;
         let n = upload.particles.len() as u32;
         let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
-        let capacity = (4 * n).max(65_536).min(limit).max(n);
+        let requested = frame.as_ref().map_or(0, |f| f.initial_capacity);
+        let automatic = if requested == 0 { (4 * n).max(65_536) } else { requested };
+        let capacity = automatic.min(limit).max(n);
         match GpuSimulation::new(ctx, &domain, &sph.active.sph, &sph.active.adaptive, &upload.particles, capacity) {
             Ok(sim) => {
                 sph.sim = Some(sim);

@@ -167,6 +167,18 @@ mod tests {
     }
 
     #[test]
+    fn gpu_scan_beyond_65535_workgroups() {
+        // 17M elements need 66,407 workgroups in the first level: the 2-D dispatch path.
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let n = 65_535usize * 256 + 15_071;
+        let input: Vec<u32> = (0..n as u32).map(|i| i & 1).collect();
+        let (expect, expect_total) = exclusive_scan(&input);
+        let (out, total) = run(&ctx, &input, ScanLength::Static(n as u32), n as u32);
+        assert_eq!(total, expect_total);
+        assert!(out == expect, "first mismatch at {:?}", out.iter().zip(&expect).position(|(a, b)| a != b));
+    }
+
+    #[test]
     fn gpu_scan_takes_its_length_from_the_gpu() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         // Capacity for 100,000 but the GPU-resident length says 15,071: the tail is untouched.

@@ -51,6 +51,9 @@ fn plugin_simulates_in_a_headless_app() {
     let mass = scene.particle_count() as f64 * scene.blocks[0].spacing().powi(3) as f64 * scene.sph.rest_density as f64;
     assert!((stats.mass - mass).abs() < 1e-4 * mass, "mass {} vs {mass}", stats.mass);
     assert!(stats.time > 0.0 && stats.dt > 0.0);
+    let diagnostics = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
+    let particles = diagnostics.get(&bevy_adaptive_sph::sim::plugin::diagnostics::PARTICLES).and_then(|d| d.value());
+    assert_eq!(particles, Some(stats.particles as f64), "the particle-count diagnostic");
 
     // Pause: the step count stops. Single step: exactly one more.
     app.world_mut().resource_mut::<SimulationControl>().paused = true;
@@ -104,4 +107,29 @@ fn an_invalid_scene_is_refused_with_a_status() {
         other => panic!("expected InvalidScene, got {other:?}"),
     }
     assert_eq!(app.world().resource::<FluidStats>().step, 0);
+}
+
+#[test]
+fn the_plugin_grows_the_buffers_when_splits_are_suppressed() {
+    let mut app = headless_app();
+    // Start with room for only 100 more particles: the first splits are suppressed, then the
+    // buffers double until they hold every split.
+    let scene = SceneDescription::dam_break(Some(1500));
+    app.insert_resource(SimulationControl { steps_per_frame: 2, stats_interval: 1, initial_capacity: 1600, max_capacity: 100_000, ..default() });
+    app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
+    app.world_mut().spawn(scene.domain);
+    app.world_mut().spawn(scene.blocks[0]);
+    app.finish();
+    app.cleanup();
+    let mut suppressed_seen = false;
+    for _ in 0..16 {
+        app.update();
+        suppressed_seen |= app.world().resource::<FluidStats>().suppressed_splits > 0;
+    }
+    let stats = *app.world().resource::<FluidStats>();
+    println!("growing buffers: suppressed splits seen {suppressed_seen}; now {stats:?}");
+    assert!(suppressed_seen, "the initial capacity never bound");
+    assert!(stats.particles > 1600, "the buffers did not grow: {} particles", stats.particles);
+    let mass = scene.particle_count() as f64 * scene.blocks[0].spacing().powi(3) as f64 * scene.sph.rest_density as f64;
+    assert!((stats.mass - mass).abs() < 1e-4 * mass, "mass {} vs {mass}: particles were lost or duplicated", stats.mass);
 }

@@ -109,6 +109,18 @@ fn gpu_steps_track_the_reference() {
         }
     }
     let g = gpu.read_particles(&ctx, 0);
+    // The surface list is the reference's, in index order.
+    let list = gpu.read_surface_list(&ctx);
+    let expect: Vec<[f32; 4]> = cpu
+        .surface_indices()
+        .iter()
+        .map(|&i| {
+            let p = g[i as usize];
+            [p.position.x, p.position.y, p.position.z, p.h]
+        })
+        .collect();
+    assert_eq!(list.len(), cpu.surface_indices().len(), "surface list length");
+    assert_eq!(list, expect, "surface list entries");
     // The GPU statistics reduction agrees with FluidStats::measure.
     let gs = gpu.read_stats(&ctx).to_fluid_stats();
     let cs = FluidStats::measure(&g);

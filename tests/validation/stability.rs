@@ -57,4 +57,12 @@ fn invalid_parameters_are_refused_and_the_old_ones_kept() {
     ps[7].position.x = -1.0;
     let e = ReferenceSolver::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), ps).unwrap_err();
     assert_eq!(e, SolverError::InvalidParticle { index: 7 });
+    let mut ps = scene.spawn_particles().unwrap();
+    ps[3].density = 1e30;
+    let e = ReferenceSolver::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), ps).unwrap_err();
+    assert_eq!(e, SolverError::InvalidParticle { index: 3 });
+    let mut ps = scene.spawn_particles().unwrap();
+    ps[5].velocity.y = f32::NAN;
+    let e = ReferenceSolver::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), ps).unwrap_err();
+    assert_eq!(e, SolverError::InvalidParticle { index: 5 });
 }

@@ -45,7 +45,8 @@ fn setup_grid() {
     // Never more cells than the buffers hold (only a guard: the bounds come from the smallest h).
     let needed = extent / vec3<f32>(bounds.max_dims);
     cell = max(cell, max(needed.x, max(needed.y, needed.z)));
-    let dims = max(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u));
+    // (The min only guards against rounding: with the cell widened above, ceil <= max_dims.)
+    let dims = clamp(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u), bounds.max_dims);
     atomicStore(&state[STATE_CELL], bitcast<u32>(cell));
     atomicStore(&state[STATE_DIMS], dims.x);
     atomicStore(&state[STATE_DIMS + 1u], dims.y);

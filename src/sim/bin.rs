@@ -41,6 +41,8 @@ pub struct GpuBin {
     scatter_group: wgpu::BindGroup,
     scan: GpuScan,
     scan_bindings: ScanBindings,
+    grid: GpuBucketGrid,
+    grid_buffer: wgpu::Buffer,
     /// Dense voxel counts, scanned in place into offsets.
     pub voxel_offsets: wgpu::Buffer,
     /// Voxel of each particle.
@@ -83,7 +85,13 @@ impl GpuBin {
         let scatter_group = ctx.bind_group("sph:bind-group:bin-scatter", &scatter.get_bind_group_layout(0), &[(0, live), (1, &voxel_offsets), (2, &particle_voxel), (3, &particle_rank), (4, &sorted)]);
         let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Static(voxels))?;
         let scan_bindings = scan.bind(ctx, &voxel_offsets, None);
-        Ok(Self { count, scatter, count_group, scatter_group, scan, scan_bindings, voxel_offsets, particle_voxel, particle_rank, sorted, voxel_bytes })
+        Ok(Self { count, scatter, count_group, scatter_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_rank, sorted, voxel_bytes })
+    }
+
+    /// Changes the merge cap (kg) for the following steps (a live `AdaptiveParams` change).
+    pub fn set_merge_cap(&mut self, ctx: &GpuContext, merge_cap: f32) {
+        self.grid.merge_cap = merge_cap;
+        ctx.queue.write_buffer(&self.grid_buffer, 0, bytemuck::bytes_of(&self.grid));
     }
 
     /// Records the pass; `dispatch` must have been encoded for the current live count.

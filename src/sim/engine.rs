@@ -261,6 +261,8 @@ impl GpuSimulation {
         ctx.queue.write_buffer(&self.params_buffer, 0, bytemuck::bytes_of(&GpuSphParams::new(sph, adaptive, domain)));
         let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, self.capacity);
         ctx.queue.write_buffer(&self.adaptive_buffer, 0, bytemuck::bytes_of(&gpu_adaptive));
+        self.bin.set_merge_cap(ctx, gpu_adaptive.merge_cap);
+        self.merge.set_sigma(ctx, sph.sigma);
         self.adaptive_enabled = adaptive.enabled;
     }
 

@@ -34,6 +34,7 @@ pub struct GpuMerge {
     runs_group: wgpu::BindGroup,
     scan: GpuScan,
     scan_bindings: ScanBindings,
+    params: wgpu::Buffer,
     /// Head flags, scanned in place into output slots.
     pub head_slot: wgpu::Buffer,
 }
@@ -65,7 +66,13 @@ impl GpuMerge {
             ]);
         let scan = GpuScan::new(ctx, "merge", capacity, ScanLength::Dynamic(0))?;
         let scan_bindings = scan.bind(ctx, &head_slot, Some(live));
-        Ok(Self { mark, runs, mark_group, runs_group, scan, scan_bindings, head_slot })
+        Ok(Self { mark, runs, mark_group, runs_group, scan, scan_bindings, params, head_slot })
+    }
+
+    /// Changes `sigma` of Eq 3 for the following steps (a live `SphParams` change).
+    pub fn set_sigma(&self, ctx: &GpuContext, sigma: f32) {
+        let params = GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] };
+        ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
     }
 
     /// Records the pass after the bin pass; `live` is the buffer given to [`GpuMerge::new`].

@@ -93,10 +93,17 @@ fn gpu_phases_match_the_reference() {
 fn gpu_steps_track_the_reference() {
     let ctx = context();
     let mut cpu = evolved_solver(2500, 0);
-    let gpu = gpu_for(&ctx, &cpu, 20_000);
+    let mut gpu = gpu_for(&ctx, &cpu, 20_000);
     let (m0, _) = mass_and_momentum(cpu.particles());
     let mut worst_position = 0.0f32;
     for step in 1..=20 {
+        if step == 11 {
+            // A live parameter change reaches every GPU pass (merge cap, sigma, viscosity).
+            let sph = SphParams { viscosity: 0.08, sigma: 1.25, ..cpu.sph().clone() };
+            let adaptive = AdaptiveParams { max_mass: Some(1.2 * cpu.split_mass()), ..cpu.adaptive().clone() };
+            cpu.set_params(sph.clone(), adaptive.clone()).unwrap();
+            gpu.set_params(&ctx, cpu.domain(), &sph, &adaptive);
+        }
         let stats = cpu.step().unwrap();
         gpu.step(&ctx, 1);
         let state = gpu.read_state(&ctx);

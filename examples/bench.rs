@@ -56,7 +56,10 @@ fn scene(config: &Config) -> SceneDescription {
     scene
 }
 
-fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<(f64, f64, f64, [f64; 4], u32, bool), String> {
+/// steps/s, average particles, candidates per neighbour, phase ms, suppressed splits, timestamped.
+type GpuFigures = (f64, f64, f64, [f64; 4], u32, bool);
+
+fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures, String> {
     let scene = scene(config);
     let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
     let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
@@ -151,7 +154,7 @@ fn main() -> ExitCode {
     let million = args.iter().any(|a| a == "--million");
     let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
-        !["--quick", "--no-cpu", "--million", "--json"].contains(&a.as_str()) && !(*i > 0 && args[i - 1] == "--json")
+        !["--quick", "--no-cpu", "--million", "--json"].contains(&a.as_str()) && (*i == 0 || args[i - 1] != "--json")
     }) {
         eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million)", unknown.1);
         return ExitCode::from(2);

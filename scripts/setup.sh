@@ -25,8 +25,3 @@ if ! command -v cargo >/dev/null 2>&1; then
   curl --proto '=https' --tlsv1.2 -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal --default-toolchain 1.95.0
   . "$HOME/.cargo/env"
 fi
-
-# Prefer the software Vulkan driver when no GPU driver is installed, so GPU tests find lavapipe.
-if [ -z "${WGPU_ADAPTER_NAME:-}" ] && ! ls /usr/share/vulkan/icd.d/ 2>/dev/null | grep -qv lvp; then
-  export WGPU_ADAPTER_NAME=llvmpipe
-fi

@@ -3,4 +3,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
+# The GPU tiers run on lavapipe (software Vulkan) unless WGPU_ADAPTER_NAME names another adapter.
+export WGPU_ADAPTER_NAME="${WGPU_ADAPTER_NAME:-llvmpipe}"
 exec cargo test --release "$@"

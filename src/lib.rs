@@ -8,7 +8,7 @@
 //! - [`params`], [`scene`], [`control`]: the parameters and the scene as documented Bevy
 //!   resources and components, validated with typed errors;
 //! - [`kernel`]: every formula of the method in one place;
-//! - [`reference`]: the CPU reference solver, the whole adaptive step in plain Rust, the oracle the
+//! - [`reference`](mod@reference): the CPU reference solver, the whole adaptive step in plain Rust, the oracle the
 //!   GPU passes are tested against;
 //! - [`sim`]: the GPU engine (one WGSL compute shader per pass, each paired with its Rust driver)
 //!   and [`AdaptiveSphPlugin`](sim::plugin::AdaptiveSphPlugin), which runs it in Bevy's render world.

@@ -93,7 +93,7 @@ mod tests {
 
     #[test]
     fn ply_round_trip_is_exact() {
-        let mut p = Particle::new(Vec3::new(0.1, 0.2, 0.30000001), Vec3::new(-1.5, 0.0, 2.25e-7), 1.25e-4, 1003.7, 0.0065);
+        let mut p = Particle::new(Vec3::new(0.1, 0.2, 0.3), Vec3::new(-1.5, 0.0, 2.25e-7), 1.25e-4, 1003.7, 0.0065);
         p.flags = 5;
         let ps = vec![p, Particle::new(Vec3::ONE, Vec3::ZERO, 1.0, 1000.0, 0.01)];
         let mut buf = Vec::new();

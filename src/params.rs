@@ -420,7 +420,7 @@ impl AdaptiveParams {
         }
         c.range("delta", self.delta, Allowed::closed(0.0, 1000.0))?;
         c.range("split_distance", self.split_distance, Allowed { min: 0.0, min_inclusive: false, max: 2.0, max_inclusive: true })?;
-        if !(self.particle_capacity > 0) {
+        if self.particle_capacity == 0 {
             return Err(ParamError {
                 resource: c.resource,
                 field: "particle_capacity",
@@ -498,9 +498,12 @@ mod tests {
         MetaballParams::default().validate().unwrap();
     }
 
+    /// A field name and a change that makes it invalid.
+    type Case = (&'static str, Box<dyn Fn(&mut SphParams)>);
+
     #[test]
     fn sph_rejects_nan_infinite_and_non_positive() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut SphParams)>)> = vec![
+        let cases: Vec<Case> = vec![
             ("rest_density", Box::new(|p| p.rest_density = f32::NAN)),
             ("rest_density", Box::new(|p| p.rest_density = 0.0)),
             ("speed_of_sound", Box::new(|p| p.speed_of_sound = -3.0)),

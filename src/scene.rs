@@ -298,9 +298,8 @@ impl SceneDescription {
             velocity: Vec3::ZERO,
             hydrostatic: true,
         };
-        let mut sph = SphParams::default();
         // c_s = 10 v_max with v_max = sqrt(2 g H) over the fluid height (at least 20 m/s).
-        sph.speed_of_sound = (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0);
+        let sph = SphParams { speed_of_sound: (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0), ..SphParams::default() };
         Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default() }
     }
 
@@ -361,7 +360,7 @@ impl SceneDescription {
         if !d.cell_size.is_finite() {
             return Err(SceneError::NotFinite("domain cell_size"));
         }
-        if !(d.cell_size > 0.0) || d.extent().cmple(Vec3::splat(4.0 * d.cell_size)).any() {
+        if d.cell_size <= 0.0 || d.extent().cmple(Vec3::splat(4.0 * d.cell_size)).any() {
             return Err(SceneError::DomainTooSmall { extent: d.extent(), cell_size: d.cell_size });
         }
         let dims = d.bucket_dims();

@@ -147,7 +147,7 @@ impl ReferenceSolver {
         let (rho_lo, rho_hi) = (0.5 * sph.rest_density, 2.0 * sph.rest_density);
         if let Some(index) = particles
             .iter()
-            .position(|p| !p.is_finite() || !domain.contains(p.position) || !(p.mass > 0.0) || !(rho_lo..=rho_hi).contains(&p.density) || !(p.h > 0.0))
+            .position(|p| !p.is_finite() || !domain.contains(p.position) || p.mass <= 0.0 || !(rho_lo..=rho_hi).contains(&p.density) || p.h <= 0.0)
         {
             return Err(SolverError::InvalidParticle { index });
         }

@@ -74,7 +74,7 @@ pub fn integrate(
                 false
             };
             if outward {
-                v[axis] = -sph.wall_restitution * v[axis];
+                v[axis] *= -sph.wall_restitution;
                 for t in [(axis + 1) % 3, (axis + 2) % 3] {
                     v[t] *= 1.0 - sph.wall_friction;
                 }

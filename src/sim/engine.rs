@@ -198,7 +198,7 @@ impl GpuSimulation {
         if particles.len() > capacity as usize {
             return Err(GpuSimError::OverCapacity { particles: particles.len(), capacity });
         }
-        let limit = ctx.device.limits().max_storage_buffer_binding_size as u64;
+        let limit = ctx.device.limits().max_storage_buffer_binding_size;
         let check = |what: &'static str, bytes: u64| {
             if bytes > limit { Err(GpuSimError::BufferTooLarge { what, bytes, limit }) } else { Ok(()) }
         };
@@ -406,7 +406,7 @@ mod tests {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let scene = SceneDescription::dam_break(Some(1000));
         let particles = scene.spawn_particles().unwrap();
-        let limit = ctx.device.limits().max_storage_buffer_binding_size as u64;
+        let limit = ctx.device.limits().max_storage_buffer_binding_size;
         let capacity = (limit / std::mem::size_of::<Particle>() as u64 + 1) as u32;
         let err = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).err().expect("refused");
         assert!(matches!(err, GpuSimError::BufferTooLarge { what: "particle", .. }), "{err}");

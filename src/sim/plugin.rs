@@ -200,7 +200,7 @@ pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
             limits.max_storage_buffers_per_shader_stage
         ));
     }
-    if (limits.max_storage_buffer_binding_size as u64) < REQUIRED_STORAGE_BINDING_BYTES {
+    if limits.max_storage_buffer_binding_size < REQUIRED_STORAGE_BINDING_BYTES {
         return Err(format!(
             "the GPU allows storage buffers of {} bytes, the simulation needs {REQUIRED_STORAGE_BINDING_BYTES}",
             limits.max_storage_buffer_binding_size
@@ -356,7 +356,7 @@ fn plan_frame(mut control: ResMut<SimulationControl>, stats: Res<FluidStats>, st
         control.single_step = false;
     }
     frame.steps = steps;
-    frame.read_stats = control.stats && frame.frame % control.stats_interval.max(1) as u64 == 0;
+    frame.read_stats = control.stats && frame.frame.is_multiple_of(control.stats_interval.max(1) as u64);
     frame.max_capacity = control.max_capacity;
     frame.initial_capacity = control.initial_capacity;
 }

@@ -99,6 +99,19 @@ struct SphParams {
     mass_correction: u32,
 }
 
+// FluidDomain::interior: the domain shrunk by WALL_MARGIN of its largest side.
+const WALL_MARGIN: f32 = 1e-5;
+
+fn domain_interior_lo(params: SphParams) -> vec3<f32> {
+    let e = params.domain_max - params.domain_min;
+    return params.domain_min + vec3<f32>(WALL_MARGIN * max(max(e.x, e.y), e.z));
+}
+
+fn domain_interior_hi(params: SphParams) -> vec3<f32> {
+    let e = params.domain_max - params.domain_min;
+    return params.domain_max - vec3<f32>(WALL_MARGIN * max(max(e.x, e.y), e.z));
+}
+
 // Mirror of `Interaction` (src/reference/interact.rs): 48 bytes.
 struct Interaction {
     acceleration: vec3<f32>,

@@ -79,8 +79,6 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     }
     let y = cross(x, z);
     let d = adaptive.split_distance * p.h;
-    let margin = 1e-5 * max(max(params.domain_max.x - params.domain_min.x, params.domain_max.y - params.domain_min.y),
-                            params.domain_max.z - params.domain_min.z);
     var child = p;
     child.mass = 0.25 * p.mass;
     child.h = params.sigma * pow(child.mass / p.density, 1.0 / 3.0);
@@ -88,7 +86,7 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     for (var c = 0u; c < 4u; c++) {
         let t = TETRA[c];
         child.position = clamp(p.position + d * (t.x * x + t.y * y + t.z * z),
-                               params.domain_min + vec3<f32>(margin), params.domain_max - vec3<f32>(margin));
+                               domain_interior_lo(params), domain_interior_hi(params));
         particles_out[slot + c] = child;
     }
 }

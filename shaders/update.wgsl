@@ -54,10 +54,8 @@ fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(a)));
     var v = p.velocity + dt * a;
     var x = p.position + dt * v;
-    let margin = 1e-5 * max(max(params.domain_max.x - params.domain_min.x, params.domain_max.y - params.domain_min.y),
-                            params.domain_max.z - params.domain_min.z);
-    let lo = params.domain_min + vec3<f32>(margin);
-    let hi = params.domain_max - vec3<f32>(margin);
+    let lo = domain_interior_lo(params);
+    let hi = domain_interior_hi(params);
     for (var axis = 0u; axis < 3u; axis++) {
         var outward = false;
         if x[axis] < lo[axis] {

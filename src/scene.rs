@@ -15,6 +15,9 @@ use crate::particle::Particle;
 /// Most voxels the dense bucket grid may have (2^25; 128 MiB of `u32` counters on the GPU).
 pub const MAX_BUCKET_VOXELS: u64 = 1 << 25;
 
+/// Fraction of the domain's largest side that particles keep from the walls.
+pub const WALL_MARGIN: f32 = 1e-5;
+
 /// The axis-aligned simulation box, with solid walls on all six sides, and the bucket grid over it.
 #[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[reflect(Component, Debug)]
@@ -50,6 +53,15 @@ impl FluidDomain {
     pub fn bucket_dims(&self) -> UVec3 {
         let n = (self.extent() / self.cell_size).floor() + Vec3::ONE;
         n.as_uvec3()
+    }
+
+    /// The box particles are kept in: the domain shrunk by [`WALL_MARGIN`] of its largest side on
+    /// every wall (a particle exactly on a wall would coincide with its own mirror image). Used by
+    /// the wall response and the split pass, on the CPU and (as `domain_interior` in
+    /// `shaders/common.wgsl`) on the GPU.
+    pub fn interior(&self) -> (Vec3, Vec3) {
+        let margin = WALL_MARGIN * self.extent().max_element();
+        (self.min + Vec3::splat(margin), self.max - Vec3::splat(margin))
     }
 
     /// Whether `p` lies inside the box (walls included).

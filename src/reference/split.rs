@@ -94,8 +94,7 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, domai
     let allowed = (k.capacity.saturating_sub(n) / 3).min(total);
     let out_len = n + 3 * allowed;
     let mut out = vec![Particle::default(); out_len as usize];
-    let margin = 1e-5 * domain.extent().max_element();
-    let (lo, hi) = (domain.min + Vec3::splat(margin), domain.max - Vec3::splat(margin));
+    let (lo, hi) = domain.interior();
     for (i, p) in particles.iter().enumerate() {
         let offset = i as u32 + 3 * rank[i].min(allowed);
         if requests[i] == 1 && rank[i] < allowed {

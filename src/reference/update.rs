@@ -13,7 +13,6 @@
 //! velocity loses the friction fraction. The density is kept within `[rho0 / 2, 2 rho0]`, a guard
 //! that never acts in a healthy simulation.
 
-use bevy::math::Vec3;
 use rayon::prelude::*;
 
 use super::interact::Interaction;
@@ -56,9 +55,7 @@ pub fn integrate(
     adaptive: &AdaptiveParams,
     domain: &FluidDomain,
 ) {
-    let margin = 1e-5 * domain.extent().max_element();
-    let lo = domain.min + Vec3::splat(margin);
-    let hi = domain.max - Vec3::splat(margin);
+    let (lo, hi) = domain.interior();
     particles.par_iter_mut().zip(interactions.par_iter()).with_min_len(512).for_each(|(p, inter)| {
         let class = classify(p, inter, adaptive);
         let mut v = p.velocity + dt * (inter.acceleration + sph.gravity);
@@ -89,6 +86,7 @@ pub fn integrate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bevy::math::Vec3;
 
     #[test]
     fn classification_rules() {

@@ -73,6 +73,7 @@ pub mod overrides;
 pub mod params;
 pub mod particle;
 pub mod reference;
+pub mod render;
 pub mod scene;
 pub mod sim;
 pub mod stats;
@@ -84,6 +85,7 @@ pub mod prelude {
     pub use crate::reference::{ReferenceSolver, SolverError};
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, SceneDescription, SceneError};
     pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+    pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};
     pub use crate::stats::FluidStats;
 }

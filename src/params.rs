@@ -161,6 +161,18 @@ pub struct MetaballParams {
     pub fresnel_f0: f32,
     /// Blinn-Phong exponent of the specular highlight from the scene light. Default: 64.
     pub shininess: f32,
+    /// Also draw the particles touching a wall of the domain (within `h` of it). The simulation
+    /// mirrors particles across the walls, so water against a wall is never classified surface;
+    /// without these the water's face against a transparent tank wall would be missing. Turn off
+    /// when the domain walls are drawn opaque anyway. Default: true.
+    pub draw_wall_contact: bool,
+    /// Debug view (paper Fig. 9): draw every particle as a small sphere instead of the surface,
+    /// surface particles red, inner green, the rest grey; particles made by a split are lighter,
+    /// merged ones darker. Default: false.
+    pub debug_view: bool,
+    /// Radius of the debug-view spheres over the particle's `h` (dimensionless). Default: 0.25 (gaps
+    /// between the spheres let the inner particles show).
+    pub debug_radius: f32,
 }
 
 impl Default for MetaballParams {
@@ -178,6 +190,9 @@ impl Default for MetaballParams {
             sky_color: Vec3::new(0.55, 0.7, 0.9),
             fresnel_f0: 0.02,
             shininess: 64.0,
+            draw_wall_contact: true,
+            debug_view: false,
+            debug_radius: 0.25,
         }
     }
 }
@@ -478,6 +493,7 @@ impl MetaballParams {
         c.vec_range("sky_color", self.sky_color, Allowed::closed(0.0, 100.0))?;
         c.range("fresnel_f0", self.fresnel_f0, Allowed::UNIT)?;
         c.range("shininess", self.shininess, Allowed::closed(1.0, 10_000.0))?;
+        c.range("debug_radius", self.debug_radius, Allowed::closed(0.05, 2.0))?;
         Ok(())
     }
 }

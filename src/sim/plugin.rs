@@ -31,6 +31,9 @@ pub enum SphSystems {
     Scene,
     /// Decides this frame's steps and statistics readback; takes in finished readbacks.
     Control,
+    /// Validates [`MetaballParams`] and keeps the fluid's proxy entity and material in step with
+    /// the scene (added by [`FluidRenderPlugin`](crate::render::FluidRenderPlugin)).
+    Render,
 }
 
 /// Diagnostics the plugin records from each statistics readback (see `bevy::diagnostic`).
@@ -105,6 +108,8 @@ pub struct Feedback {
     pub stats: Option<FluidStats>,
     /// A GPU error, if one happened.
     pub error: Option<String>,
+    /// The render world's `FluidRenderBuffers` generation (the material rebinds when it changes).
+    pub render_generation: u64,
 }
 
 /// Shared between the worlds (the render world writes, the main world takes).
@@ -156,6 +161,12 @@ impl Plugin for AdaptiveSphPlugin {
                 ExtractResourcePlugin::<ActiveParams>::default(),
                 ExtractResourcePlugin::<SphFrame>::default(),
             ));
+        // The fluid is drawn wherever the app renders 3-D meshes.
+        if app.is_plugin_added::<bevy::pbr::PbrPlugin>() {
+            app.add_plugins(crate::render::FluidRenderPlugin);
+        } else {
+            info!("AdaptiveSphPlugin: no PbrPlugin, the fluid is simulated but not drawn (add FluidRenderPlugin after PbrPlugin to draw it)");
+        }
     }
 
     fn finish(&self, app: &mut App) {

@@ -41,6 +41,9 @@ pub struct RenderSph {
     feedback: SphFeedback,
     /// Splits were suppressed at the current capacity (seen in the last readback).
     wants_growth: bool,
+    /// Incremented whenever `sim` is replaced (new scene, growth, error), so users of its buffers
+    /// (the render grid) rebind.
+    generation: u64,
 }
 
 impl RenderSph {
@@ -55,7 +58,28 @@ impl RenderSph {
             staging: Vec::new(),
             feedback,
             wants_growth: false,
+            generation: 0,
         }
+    }
+
+    /// The device context (once the first frame was prepared).
+    pub fn context(&self) -> Option<&GpuContext> {
+        self.ctx.as_ref()
+    }
+
+    /// The simulation, when a scene is running.
+    pub fn simulation(&self) -> Option<&GpuSimulation> {
+        self.sim.as_ref()
+    }
+
+    /// The channel back to the main world.
+    pub fn feedback(&self) -> &SphFeedback {
+        &self.feedback
+    }
+
+    /// Changes whenever [`RenderSph::simulation`] is replaced.
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     fn report_error(&self, error: String) {
@@ -119,6 +143,7 @@ pub fn prepare_simulation(
         let requested = frame.as_ref().map_or(0, |f| f.initial_capacity);
         let automatic = if requested == 0 { (4 * n).max(65_536) } else { requested };
         let capacity = automatic.min(limit).max(n);
+        sph.generation += 1;
         match GpuSimulation::new(ctx, &domain, &sph.active.sph, &sph.active.adaptive, &upload.particles, capacity) {
             Ok(sim) => {
                 sph.sim = Some(sim);
@@ -142,6 +167,7 @@ pub fn prepare_simulation(
                 Ok(grown) => {
                     info!("AdaptiveSphPlugin: particle buffers grown from {} to {target}", sim.capacity);
                     sph.sim = Some(grown);
+                    sph.generation += 1;
                 }
                 Err(e) => warn!("AdaptiveSphPlugin: cannot grow the particle buffers to {target}: {e}"),
             }
@@ -208,6 +234,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
             sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
             sph.sim = None;
+            sph.generation += 1;
         }
         if stats.suppressed > 0 {
             sph.wants_growth = true;

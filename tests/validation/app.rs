@@ -8,7 +8,7 @@ use bevy::render::RenderPlugin;
 use bevy::window::ExitCondition;
 use bevy_adaptive_sph::prelude::*;
 
-fn headless_app() -> App {
+pub fn headless_app() -> App {
     // Fail with the fix, not deep inside bevy's renderer, when there is no adapter.
     if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
         panic!("{e}");

@@ -1,0 +1,206 @@
+//! The metaball material in a headless app, rendered to an image on lavapipe (DESIGN tier 4,
+//! issue 4): fluid pixels where the particles are, depth against the scene's objects, the debug
+//! view's colours. Every test prints its measured fractions next to its thresholds.
+
+use bevy::prelude::*;
+use bevy::render::RenderApp;
+use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::render::offscreen::{capture_frame, framing_camera, rgba8, spawn_offscreen_camera};
+use bevy_adaptive_sph::render::plugin::RenderFluid;
+use bevy_adaptive_sph::sim::render::RenderSph;
+
+use super::app::headless_app;
+
+const W: u32 = 320;
+const H: u32 = 180;
+
+/// A captured frame.
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<u8>,
+}
+
+impl Frame {
+    fn pixel(&self, x: u32, y: u32) -> [u8; 4] {
+        let i = ((y * self.width + x) * 4) as usize;
+        [self.rgba[i], self.rgba[i + 1], self.rgba[i + 2], self.rgba[i + 3]]
+    }
+
+    /// Fraction of the pixels of `rect` (x0, y0, x1, y1; clamped) that satisfy `test`.
+    fn fraction(&self, rect: [f32; 4], test: impl Fn([u8; 4]) -> bool) -> (f64, u32) {
+        let x0 = rect[0].max(0.0) as u32;
+        let y0 = rect[1].max(0.0) as u32;
+        let x1 = (rect[2].min(self.width as f32 - 1.0)).max(0.0) as u32;
+        let y1 = (rect[3].min(self.height as f32 - 1.0)).max(0.0) as u32;
+        let (mut hit, mut all) = (0u32, 0u32);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                all += 1;
+                hit += test(self.pixel(x, y)) as u32;
+            }
+        }
+        (hit as f64 / all.max(1) as f64, all)
+    }
+
+    fn count(&self, test: impl Fn(u32, u32, [u8; 4]) -> bool) -> u32 {
+        let mut n = 0;
+        for y in 0..self.height {
+            for x in 0..self.width {
+                n += test(x, y, self.pixel(x, y)) as u32;
+            }
+        }
+        n
+    }
+
+    /// Writes the frame as a PNG under the target directory, for a person to look at.
+    fn save(&self, name: &str) {
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
+        let path = dir.join(format!("{name}.png"));
+        let file = std::fs::File::create(&path).expect("create png");
+        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), self.width, self.height);
+        encoder.set_color(png::ColorType::Rgba);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.write_header().and_then(|mut w| w.write_image_data(&self.rgba)).expect("write png");
+        println!("  frame written to {}", path.display());
+    }
+}
+
+/// The background is black; test cubes are pure unlit green; everything else drawn is fluid.
+fn is_background(p: [u8; 4]) -> bool {
+    p[0] < 4 && p[1] < 4 && p[2] < 4
+}
+
+fn is_cube(p: [u8; 4]) -> bool {
+    p[0] < 8 && p[1] > 200 && p[2] < 8
+}
+
+fn is_fluid(p: [u8; 4]) -> bool {
+    !is_background(p) && !is_cube(p)
+}
+
+/// A dam break of `particles` in a headless app with an offscreen camera framing the domain.
+pub struct Scene {
+    pub app: App,
+    pub camera: Entity,
+    pub image: Handle<Image>,
+    pub scene: SceneDescription,
+}
+
+pub fn dam_break_scene(particles: u32, metaball: MetaballParams) -> Scene {
+    let mut app = headless_app();
+    let scene = SceneDescription::dam_break(Some(particles));
+    app.insert_resource(scene.sph.clone())
+        .insert_resource(scene.adaptive.clone())
+        .insert_resource(metaball)
+        .insert_resource(SimulationControl { steps_per_frame: 5, stats_interval: 1, ..default() });
+    app.world_mut().spawn(scene.domain);
+    app.world_mut().spawn(scene.blocks[0]);
+    app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
+    let transform = framing_camera(&scene.domain, W as f32 / H as f32);
+    let (camera, image) = spawn_offscreen_camera(app.world_mut(), UVec2::new(W, H), transform, Color::BLACK);
+    app.finish();
+    app.cleanup();
+    Scene { app, camera, image, scene }
+}
+
+impl Scene {
+    /// Runs `frames` frames of simulation, then pauses (so the particles stay where the frame
+    /// shows them).
+    pub fn run(&mut self, frames: u32) {
+        for _ in 0..frames {
+            self.app.update();
+        }
+        self.app.world_mut().resource_mut::<SimulationControl>().paused = true;
+        for _ in 0..3 {
+            self.app.update();
+        }
+        let status = self.app.world().resource::<SimulationStatus>().clone();
+        assert_eq!(status, SimulationStatus::Running, "{status:?}");
+    }
+
+    pub fn capture(&mut self) -> Frame {
+        let image = capture_frame(&mut self.app, self.image.clone(), 20).expect("no frame was captured in 20 frames");
+        let (width, height, rgba) = rgba8(&image).expect("an RGBA8 frame");
+        Frame { width, height, rgba }
+    }
+
+    /// The live particles, read from the render world's simulation.
+    pub fn particles(&self) -> Vec<Particle> {
+        let render = self.app.sub_app(RenderApp).world();
+        let sph = render.resource::<RenderSph>();
+        let (Some(ctx), Some(sim)) = (sph.context(), sph.simulation()) else { panic!("no simulation in the render world") };
+        sim.read_particles(ctx, 0)
+    }
+
+    /// Items in the render grid and dropped entries of the last build.
+    pub fn grid_counts(&self) -> (u32, u32, u32) {
+        let render = self.app.sub_app(RenderApp).world();
+        let sph = render.resource::<RenderSph>();
+        let grid = render.resource::<RenderFluid>().grid().expect("a render grid");
+        grid.read_counts(sph.context().expect("context"))
+    }
+
+    /// Viewport position of a world point (pixels, y down).
+    pub fn project(&mut self, x: Vec3) -> Option<Vec2> {
+        let world = self.app.world_mut();
+        let mut q = world.query::<(&Camera, &GlobalTransform)>();
+        let (camera, transform) = q.get(world, self.camera).expect("camera");
+        camera.world_to_viewport(transform, x).ok()
+    }
+
+    /// Screen-space bounds of points (x0, y0, x1, y1).
+    pub fn bounds(&mut self, points: impl Iterator<Item = Vec3>) -> [f32; 4] {
+        let mut b = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
+        for p in points {
+            if let Some(v) = self.project(p) {
+                b = [b[0].min(v.x), b[1].min(v.y), b[2].max(v.x), b[3].max(v.y)];
+            }
+        }
+        b
+    }
+
+    /// Spawns an unlit pure-green cube.
+    pub fn spawn_cube(&mut self, centre: Vec3, size: f32) -> Entity {
+        let world = self.app.world_mut();
+        let mesh = world.resource_mut::<Assets<Mesh>>().add(Cuboid::from_length(size));
+        let material = world.resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial { base_color: Color::srgb(0.0, 1.0, 0.0), unlit: true, ..default() });
+        world.spawn((Mesh3d(mesh), MeshMaterial3d(material), Transform::from_translation(centre))).id()
+    }
+}
+
+fn expand(b: [f32; 4], m: f32) -> [f32; 4] {
+    [b[0] - m, b[1] - m, b[2] + m, b[3] + m]
+}
+
+#[test]
+fn the_fluid_is_drawn_where_its_particles_are() {
+    let mut s = dam_break_scene(3000, MetaballParams::default());
+    s.run(30);
+    let frame = s.capture();
+    frame.save("render-dam-break");
+    let particles = s.particles();
+    let stats = *s.app.world().resource::<FluidStats>();
+    let (items, dropped, wall) = s.grid_counts();
+    println!("dam break after {} steps: {} particles, {} surface, render grid {items} items ({wall} at walls), {dropped} dropped entries", stats.step, particles.len(), stats.surface);
+    assert!(stats.step >= 100, "the simulation did not run: {stats:?}");
+    assert_eq!(items, stats.surface + wall, "the render grid holds the surface and wall-contact particles");
+    assert_eq!(dropped, 0);
+    let bounds = s.bounds(particles.iter().map(|p| p.position));
+    // A metaball reaches c1 h beyond its centre: a few pixels at this distance.
+    let margin = 0.03 * W as f32;
+    let (inside, area) = frame.fraction(bounds, is_fluid);
+    let fluid_total = frame.count(|_, _, p| is_fluid(p));
+    let wide = expand(bounds, margin);
+    let outside = frame.count(|x, y, p| {
+        is_fluid(p) && ((x as f32) < wide[0] || (x as f32) > wide[2] || (y as f32) < wide[1] || (y as f32) > wide[3])
+    });
+    let outside_fraction = outside as f64 / fluid_total.max(1) as f64;
+    println!(
+        "particle bounds {bounds:?}: {:.1}% of its {area} pixels are fluid (threshold 50%); {fluid_total} fluid pixels, {outside} ({:.2}%) more than {margin} px outside the bounds (threshold 0.5%)",
+        100.0 * inside,
+        100.0 * outside_fraction
+    );
+    assert!(inside > 0.5, "too few fluid pixels inside the particles' bounds: {inside}");
+    assert!(outside_fraction < 0.005, "fluid drawn far from every particle: {outside_fraction}");
+}

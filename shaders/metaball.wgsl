@@ -288,12 +288,7 @@ fn debug_color(flags: u32) -> vec3<f32> {
 }
 
 @fragment
-fn fragment(in: VertexOutput, @builtin(front_facing) front: bool) -> FragmentOutput {
-    let camera = view.world_position;
-    let outside = any(camera < grid.origin) || any(camera > grid_max());
-    if outside && !front {
-        discard; // the front face of this pixel casts the ray
-    }
+fn fragment(in: VertexOutput) -> FragmentOutput {
     // The pixel's ray, from the near plane (perspective and orthographic alike).
     let ndc = frag_coord_to_ndc(in.position);
     let o = position_ndc_to_world(vec3<f32>(ndc.xy, 1.0));
@@ -302,6 +297,13 @@ fn fragment(in: VertexOutput, @builtin(front_facing) front: bool) -> FragmentOut
     let t_start = max(span.x, 0.0);
     let t_end = span.y;
     if t_start >= t_end {
+        discard;
+    }
+    // Both faces of the box are drawn (a camera inside sees only back faces). When the ray enters
+    // the box from outside, only the fragment on the entry face casts it: the one on the exit face
+    // is dropped, so each pixel is cast once.
+    let p = in.world_position.xyz;
+    if span.x > 0.0 && distance(p, o + d * span.x) > distance(p, o + d * span.y) {
         discard;
     }
 

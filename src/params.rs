@@ -134,7 +134,10 @@ impl AdaptiveParams {
 #[reflect(Resource, Default, Debug)]
 #[serde(default)]
 pub struct MetaballParams {
-    /// `c1`: metaball support radius `r_s = c1 h` (section 6.1; dimensionless). Default: 1.0.
+    /// `c1`: metaball support radius `r_s = c1 h` (section 6.1; dimensionless). Larger values blend
+    /// neighbouring metaballs into a smoother surface (at 1.0 a regular lattice shows as bumps)
+    /// and make the water a little fuller: a lone metaball's surface lies at `c2 c1 h`. Larger
+    /// cells and more metaballs per pixel make it slower. Default: 1.6.
     pub c1: f32,
     /// `c2`: the iso-value is `C = f(c2)`, so the surface of a lone metaball lies at `c2 r_s`
     /// (Eq 11; in (0, 1)). Default: 0.85 (the paper's value).
@@ -153,7 +156,8 @@ pub struct MetaballParams {
     /// Colour of the water body (linear RGB). Default: (0.02, 0.25, 0.45).
     pub water_color: Vec3,
     /// Absorption coefficients per colour channel, in 1/m (Beer-Lambert through the thickness).
-    /// Default: (12, 3, 1.5).
+    /// Default: (40, 14, 7): a few centimetres tint the water, tens of centimetres make it deep
+    /// blue.
     pub absorption: Vec3,
     /// Sky colour reflected by the Fresnel term (linear RGB). Default: (0.55, 0.7, 0.9).
     pub sky_color: Vec3,
@@ -178,7 +182,7 @@ pub struct MetaballParams {
 impl Default for MetaballParams {
     fn default() -> Self {
         Self {
-            c1: 1.0,
+            c1: 1.6,
             c2: 0.85,
             c3: 10.0,
             c4: 1.0,
@@ -186,7 +190,7 @@ impl Default for MetaballParams {
             march_steps: 4,
             march_step: 0.25,
             water_color: Vec3::new(0.02, 0.25, 0.45),
-            absorption: Vec3::new(12.0, 3.0, 1.5),
+            absorption: Vec3::new(40.0, 14.0, 7.0),
             sky_color: Vec3::new(0.55, 0.7, 0.9),
             fresnel_f0: 0.02,
             shininess: 64.0,

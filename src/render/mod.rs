@@ -39,6 +39,7 @@ pub mod grid;
 pub mod material;
 pub mod offscreen;
 pub mod plugin;
+pub mod reference;
 
 pub use material::FluidMaterial;
 pub use plugin::{FluidRenderPlugin, FluidSurface};

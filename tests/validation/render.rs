@@ -204,3 +204,149 @@ fn the_fluid_is_drawn_where_its_particles_are() {
     assert!(inside > 0.5, "too few fluid pixels inside the particles' bounds: {inside}");
     assert!(outside_fraction < 0.005, "fluid drawn far from every particle: {outside_fraction}");
 }
+
+/// Screen bounds of a cube's corners.
+fn cube_bounds(s: &mut Scene, centre: Vec3, size: f32) -> [f32; 4] {
+    let h = 0.5 * size;
+    let corners = (0..8).map(move |k| centre + Vec3::new(if k & 1 == 0 { -h } else { h }, if k & 2 == 0 { -h } else { h }, if k & 4 == 0 { -h } else { h }));
+    s.bounds(corners)
+}
+
+#[test]
+fn scene_objects_and_the_fluid_hide_each_other() {
+    let mut s = dam_break_scene(3000, MetaballParams::default());
+    let a = SceneDescription::DAM_BREAK_A;
+    // Inside the water column (its lower middle), and between the camera and the column's top.
+    let inner = (Vec3::new(0.5 * a, 0.4 * a, 0.25 * a), 0.16 * a);
+    let camera = s.app.world().get::<Transform>(s.camera).expect("camera").translation;
+    let top = Vec3::new(0.5 * a, 1.5 * a, 0.25 * a);
+    let front = (top + 0.45 * (camera - top), 0.1 * a);
+    s.spawn_cube(inner.0, inner.1);
+    s.spawn_cube(front.0, front.1);
+    s.run(20);
+    let frame = s.capture();
+    frame.save("render-occlusion");
+    let front_box = expand(cube_bounds(&mut s, front.0, front.1), -2.0);
+    let inner_box = expand(cube_bounds(&mut s, inner.0, inner.1), -1.0);
+    let (front_cube, front_area) = frame.fraction(front_box, is_cube);
+    let (inner_cube, inner_area) = frame.fraction(inner_box, is_cube);
+    let (inner_fluid, _) = frame.fraction(inner_box, is_fluid);
+
+    // Control: without the fluid the inner cube shows.
+    let surface = s.app.world_mut().query_filtered::<Entity, With<FluidSurface>>().single(s.app.world()).expect("one fluid surface");
+    s.app.world_mut().entity_mut(surface).insert(Visibility::Hidden);
+    let bare = s.capture();
+    bare.save("render-occlusion-no-fluid");
+    let (bare_inner_cube, _) = bare.fraction(inner_box, is_cube);
+    println!(
+        "front cube: {:.1}% of its {front_area} pixels show the cube (threshold 95%); cube inside the water: {:.1}% of its {inner_area} pixels show it (threshold 2%), {:.1}% show water (threshold 90%); with the fluid hidden {:.1}% show it (threshold 90%)",
+        100.0 * front_cube,
+        100.0 * inner_cube,
+        100.0 * inner_fluid,
+        100.0 * bare_inner_cube
+    );
+    assert!(front_area >= 9 && inner_area >= 9, "the cubes are too small on screen");
+    assert!(front_cube > 0.95, "the fluid covers a cube in front of it");
+    assert!(inner_cube < 0.02, "a cube inside the fluid shows through");
+    assert!(inner_fluid > 0.9, "the water in front of the inner cube is missing");
+    assert!(bare_inner_cube > 0.9, "control: the inner cube is not where the test expects it");
+}
+
+#[test]
+fn the_debug_view_shows_surface_and_inner_particles() {
+    let mut s = dam_break_scene(3000, MetaballParams { debug_view: true, ..default() });
+    s.run(30);
+    let frame = s.capture();
+    frame.save("render-debug-view");
+    let drawn = frame.count(|_, _, p| !is_background(p)) as f64;
+    // Fig. 9 colours (metaball.wgsl debug_color), lit by 0.35..1: red-dominant or green-dominant.
+    let red = frame.count(|_, _, p| p[0] as u32 > 2 * p[1] as u32 + 20 && p[0] > 40) as f64 / drawn.max(1.0);
+    let green = frame.count(|_, _, p| p[1] as u32 > 2 * p[0] as u32 + 20 && p[1] > 40) as f64 / drawn.max(1.0);
+    println!("debug view: {drawn} particle pixels, {:.1}% red (surface), {:.1}% green (inner); thresholds 5% each", 100.0 * red, 100.0 * green);
+    assert!(red > 0.05 && green > 0.05, "the debug view lacks a colour: red {red}, green {green}");
+}
+
+#[test]
+fn a_camera_inside_the_domain_sees_the_surface() {
+    let mut s = dam_break_scene(3000, MetaballParams::default());
+    let a = SceneDescription::DAM_BREAK_A;
+    // Inside the tank, above and in front of the column, looking at it.
+    let eye = Vec3::new(2.0 * a, 2.4 * a, 0.45 * a);
+    assert!(s.scene.domain.contains(eye), "the camera must be inside the domain");
+    *s.app.world_mut().get_mut::<Transform>(s.camera).expect("camera") = Transform::from_translation(eye).looking_at(Vec3::new(0.5 * a, a, 0.25 * a), Vec3::Y);
+    s.run(20);
+    let frame = s.capture();
+    frame.save("render-camera-inside");
+    let fluid = frame.count(|_, _, p| is_fluid(p)) as f64 / (W * H) as f64;
+    println!("camera inside the domain: {:.1}% of the frame is water (threshold 10%)", 100.0 * fluid);
+    assert!(fluid > 0.1, "a camera inside the domain sees no water");
+}
+
+/// The GPU render grid against its CPU twin (same cell lists), and every pixel of the frame
+/// against the CPU ray cast on that grid.
+fn check_against_cpu_twin(c1: f32) {
+    use bevy_adaptive_sph::render::material::GpuMetaballParams;
+    use bevy_adaptive_sph::render::reference::CpuRenderGrid;
+    let metaball = MetaballParams { c1, ..default() };
+    let mut s = dam_break_scene(3000, metaball.clone());
+    let a = SceneDescription::DAM_BREAK_A;
+    *s.app.world_mut().get_mut::<Transform>(s.camera).expect("camera") =
+        Transform::from_xyz(0.16, 0.13, 0.2).looking_at(Vec3::new(0.05, 0.05, 0.014), Vec3::Y);
+    s.run(10);
+    let frame = s.capture();
+    frame.save(&format!("render-twin-c1-{c1}"));
+    let (cpu, gpu_lists) = {
+        let render = s.app.sub_app(RenderApp).world();
+        let ctx = render.resource::<RenderSph>().context().expect("context");
+        let grid = render.resource::<RenderFluid>().grid().expect("grid");
+        let cpu = CpuRenderGrid::build(grid.uniform, grid.read_items(ctx));
+        (cpu, grid.read_cells(ctx))
+    };
+    let (starts, entries) = gpu_lists;
+    assert_eq!(starts, cpu.starts, "cell starts differ from the CPU twin");
+    for k in 0..cpu.grid.cells as usize {
+        let mut g = entries[starts[k] as usize..starts[k + 1] as usize].to_vec();
+        g.sort_unstable();
+        let mut c = cpu.entries[cpu.starts[k] as usize..cpu.starts[k + 1] as usize].to_vec();
+        c.sort_unstable();
+        assert_eq!(g, c, "cell {k} lists other items than the CPU twin");
+    }
+    let m = GpuMetaballParams::from(&metaball);
+    let (camera, transform) = {
+        let world = s.app.world_mut();
+        let mut q = world.query::<(&Camera, &GlobalTransform)>();
+        let (c, t) = q.get(world, s.camera).expect("camera");
+        (c.clone(), *t)
+    };
+    let (mut agree, mut cpu_hits, mut gpu_hits) = (0u32, 0u32, 0u32);
+    let mut first_disagreement = None;
+    for y in 0..frame.height {
+        for x in 0..frame.width {
+            let ray = camera.viewport_to_world(&transform, Vec2::new(x as f32 + 0.5, y as f32 + 0.5)).expect("ray");
+            let cpu_hit = cpu.cast_through_box(&m, ray.origin, *ray.direction).is_some();
+            let gpu_hit = is_fluid(frame.pixel(x, y));
+            cpu_hits += cpu_hit as u32;
+            gpu_hits += gpu_hit as u32;
+            if cpu_hit == gpu_hit {
+                agree += 1;
+            } else if first_disagreement.is_none() {
+                first_disagreement = Some((x, y, cpu_hit));
+            }
+        }
+    }
+    let fraction = agree as f64 / (frame.width * frame.height) as f64;
+    println!(
+        "c1 = {c1}: render grid {} cells, {} entries equal to the CPU twin; pixels: CPU {cpu_hits} hits, GPU {gpu_hits}, agreement {:.2}% (threshold 99%), first disagreement {first_disagreement:?}",
+        cpu.grid.cells,
+        cpu.entries.len(),
+        100.0 * fraction
+    );
+    assert!(cpu_hits > 500, "the twin sees too little fluid to compare");
+    assert!(fraction > 0.99, "the GPU frame and the CPU ray cast disagree");
+}
+
+#[test]
+fn the_render_grid_and_the_ray_cast_match_their_cpu_twin() {
+    check_against_cpu_twin(MetaballParams::default().c1);
+    check_against_cpu_twin(2.0);
+}

@@ -4,14 +4,21 @@
 //! cargo run --release --example headless -- --scene <name|file.ron> --backend <gpu|cpu>
 //!     --particles N --adaptive <on|off> (--time SECONDS | --steps N) --out DIR
 //!     [--snapshot-every K] [--stats-every K] [--set key=value ...]
+//!     [--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]
 //! ```
 //!
 //! Outputs in `DIR`: `stats.csv` (one row per `--stats-every` steps, step 0 included),
 //! `particles_<step>.ply` (every `--snapshot-every` steps, and always the first and last state),
-//! and `scene.ron` (the scene with every parameter as run). Bad arguments end the program with exit
-//! code 2 and a one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs
-//! the GPU engine (`bevy_adaptive_sph::sim`) directly on a wgpu device; `--backend cpu` the
-//! reference solver.
+//! `frame_<step>.png` (every `--render-every` steps: the metaball material seen from a fixed
+//! camera that frames the domain, or from `--camera` eye and target; `--debug-view` draws the
+//! particles coloured like the paper's Fig. 9 instead; default size 640x360), and `scene.ron` (the
+//! scene with every parameter as run). Bad arguments end the program with exit code 2 and a
+//! one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs the GPU
+//! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
+//! headless Bevy app with `AdaptiveSphPlugin` (one frame per step); `--backend cpu` the reference
+//! solver.
+
+mod app;
 
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
@@ -27,7 +34,8 @@ use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
 const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--particles N] [--adaptive on|off] \
-(--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...]";
+(--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...] \
+[--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]";
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Backend {
@@ -52,6 +60,17 @@ struct Args {
     snapshot_every: u64,
     stats_every: u64,
     sets: Vec<(String, String)>,
+    render: Option<Render>,
+}
+
+/// `--render-every` and its options.
+#[derive(Debug, Clone, Copy)]
+struct Render {
+    every: u64,
+    size: (u32, u32),
+    /// Eye and target.
+    camera: Option<([f32; 3], [f32; 3])>,
+    debug_view: bool,
 }
 
 fn parse_args(raw: Vec<String>) -> Result<Args, String> {
@@ -65,7 +84,9 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
         snapshot_every: 0,
         stats_every: 1,
         sets: Vec::new(),
+        render: None,
     };
+    let (mut render_every, mut size, mut camera, mut debug_view) = (None, None, None, false);
     let (mut time, mut steps) = (None, None);
     let mut it = raw.into_iter();
     while let Some(flag) = it.next() {
@@ -126,6 +147,31 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
                 }
                 args.stats_every = k;
             }
+            "--render-every" => {
+                let v = value()?;
+                let k: u64 = v.parse().map_err(|_| format!("--render-every must be a positive integer, got '{v}'"))?;
+                if k == 0 {
+                    return Err("--render-every must be a positive integer, got '0'".into());
+                }
+                render_every = Some(k);
+            }
+            "--size" => {
+                let v = value()?;
+                let parsed = v.split_once('x').and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)));
+                match parsed {
+                    Some((w, h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => size = Some((w, h)),
+                    _ => return Err(format!("--size must be WxH with each side in 16..=8192, got '{v}'")),
+                }
+            }
+            "--camera" => {
+                let v = value()?;
+                let n: Vec<f32> = v.split(',').filter_map(|x| x.trim().parse().ok()).filter(|x: &f32| x.is_finite()).collect();
+                if n.len() != 6 || n[..3] == n[3..] {
+                    return Err(format!("--camera must be six numbers EX,EY,EZ,TX,TY,TZ (eye and a different target), got '{v}'"));
+                }
+                camera = Some(([n[0], n[1], n[2]], [n[3], n[4], n[5]]));
+            }
+            "--debug-view" => debug_view = true,
             "--set" => {
                 let v = value()?;
                 let (k, val) = v.split_once('=').ok_or_else(|| format!("--set expects key=value, got '{v}'"))?;
@@ -140,11 +186,23 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
         (None, Some(n)) => Duration::Steps(n),
         (None, None) => Duration::Steps(100),
     };
+    match render_every {
+        Some(every) => {
+            if args.backend == Backend::Cpu {
+                return Err("--render-every draws with the GPU material: use --backend gpu".into());
+            }
+            args.render = Some(Render { every, size: size.unwrap_or((640, 360)), camera, debug_view });
+        }
+        None if size.is_some() || camera.is_some() || debug_view => {
+            return Err("--size, --camera and --debug-view need --render-every K".into());
+        }
+        None => {}
+    }
     Ok(args)
 }
 
-/// The scene with the command line applied, validated.
-fn build_scene(args: &Args) -> Result<SceneDescription, String> {
+/// The scene and the metaball parameters with the command line applied, validated.
+fn build_scene(args: &Args) -> Result<(SceneDescription, MetaballParams), String> {
     let mut scene = SceneDescription::resolve(&args.scene, args.particles).map_err(|e| e.to_string())?;
     if let Some(on) = args.adaptive {
         scene.adaptive.enabled = on;
@@ -154,9 +212,12 @@ fn build_scene(args: &Args) -> Result<SceneDescription, String> {
     for (k, v) in &args.sets {
         set.set(k, v)?;
     }
+    if let Some(render) = &args.render {
+        metaball.debug_view |= render.debug_view;
+    }
     metaball.validate().map_err(|e| e.to_string())?;
     scene.validate().map_err(|e| e.to_string())?;
-    Ok(scene)
+    Ok((scene, metaball))
 }
 
 fn main() -> ExitCode {
@@ -167,14 +228,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let scene = match build_scene(&args) {
+    let (scene, metaball) = match build_scene(&args) {
         Ok(s) => s,
         Err(msg) => {
             eprintln!("error: {msg}");
             return ExitCode::from(2);
         }
     };
-    match run(&args, &scene) {
+    match run(&args, &scene, &metaball) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("error: {msg}");
@@ -189,10 +250,12 @@ fn snapshot(dir: &std::path::Path, step: u64, particles: &[Particle]) -> Result<
     write_ply(&mut w, particles).and_then(|_| w.flush()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-/// The simulation behind the runner: the CPU reference or the GPU engine.
+/// The simulation behind the runner: the CPU reference, the GPU engine, or the GPU engine inside
+/// a Bevy app that also renders.
 enum Simulation {
     Cpu(Box<ReferenceSolver>),
     Gpu { ctx: GpuContext, sim: Box<GpuSimulation>, time: f64, step: u64, adapter: String },
+    App { app: Box<app::AppBackend>, time: f64, step: u64 },
 }
 
 /// What one step reports (the GPU reads back only its 64-byte step state here).
@@ -207,8 +270,13 @@ struct StepReport {
 }
 
 impl Simulation {
-    fn new(backend: Backend, scene: &SceneDescription) -> Result<Self, String> {
-        match backend {
+    fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
+        if let Some(render) = &args.render {
+            let options = app::RenderOptions { every: render.every, size: render.size, camera: render.camera };
+            let app = app::AppBackend::new(scene, metaball, &options, dir)?;
+            return Ok(Simulation::App { app: Box::new(app), time: 0.0, step: 0 });
+        }
+        match args.backend {
             Backend::Cpu => Ok(Simulation::Cpu(Box::new(ReferenceSolver::new(scene).map_err(|e| e.to_string())?))),
             Backend::Gpu => {
                 let ctx = GpuContext::new().map_err(|e| e.to_string())?;
@@ -227,20 +295,21 @@ impl Simulation {
         match self {
             Simulation::Cpu(_) => "the CPU reference".to_string(),
             Simulation::Gpu { adapter, .. } => format!("the GPU ({adapter})"),
+            Simulation::App { app, .. } => format!("the GPU in a Bevy app, rendering ({})", app.adapter),
         }
     }
 
     fn time(&self) -> f64 {
         match self {
             Simulation::Cpu(s) => s.time(),
-            Simulation::Gpu { time, .. } => *time,
+            Simulation::Gpu { time, .. } | Simulation::App { time, .. } => *time,
         }
     }
 
     fn step_count(&self) -> u64 {
         match self {
             Simulation::Cpu(s) => s.step_count(),
-            Simulation::Gpu { step, .. } => *step,
+            Simulation::Gpu { step, .. } | Simulation::App { step, .. } => *step,
         }
     }
 
@@ -266,6 +335,20 @@ impl Simulation {
                     wall_ms: start.elapsed().as_secs_f64() * 1e3,
                 })
             }
+            Simulation::App { app, time, step } => {
+                let state = app.step(*step + 1)?;
+                *time += state.dt() as f64;
+                *step += 1;
+                Ok(StepReport {
+                    step: *step,
+                    time: *time,
+                    particles: state.live,
+                    splits: state.splits,
+                    merges: state.merged,
+                    suppressed: state.suppressed,
+                    wall_ms: start.elapsed().as_secs_f64() * 1e3,
+                })
+            }
         }
     }
 
@@ -273,14 +356,12 @@ impl Simulation {
     fn stats(&self, report: Option<&StepReport>) -> Result<FluidStats, String> {
         let mut stats = match self {
             Simulation::Cpu(s) => s.stats(),
-            Simulation::Gpu { ctx, sim, .. } => {
-                let st = sim.read_stats(ctx).to_fluid_stats();
-                if !(st.rho_min.is_finite() && st.rho_max.is_finite() && st.v_max.is_finite()) {
-                    return Err(format!("step {} produced a non-finite value on the GPU", self.step_count()));
-                }
-                st
-            }
+            Simulation::Gpu { ctx, sim, .. } => sim.read_stats(ctx).to_fluid_stats(),
+            Simulation::App { app, .. } => app.with_sim(|ctx, sim| sim.read_stats(ctx).to_fluid_stats())?,
         };
+        if !(stats.rho_min.is_finite() && stats.rho_max.is_finite() && stats.v_max.is_finite()) {
+            return Err(format!("step {} produced a non-finite value", self.step_count()));
+        }
         stats.step = self.step_count();
         stats.time = self.time();
         if let Some(r) = report {
@@ -293,15 +374,27 @@ impl Simulation {
         match self {
             Simulation::Cpu(s) => s.particles().to_vec(),
             Simulation::Gpu { ctx, sim, .. } => sim.read_particles(ctx, 0),
+            Simulation::App { app, .. } => app.with_sim(|ctx, sim| sim.read_particles(ctx, 0)).unwrap_or_default(),
+        }
+    }
+
+    /// Writes what is still pending (rendered frames); returns the number of frames written.
+    fn finish(&mut self) -> Result<u64, String> {
+        match self {
+            Simulation::App { app, .. } => {
+                app.finish()?;
+                Ok(app.frames_written)
+            }
+            _ => Ok(0),
         }
     }
 }
 
-fn run(args: &Args, scene: &SceneDescription) -> Result<(), String> {
+fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Result<(), String> {
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
     fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     fs::write(dir.join("scene.ron"), scene.to_ron()).map_err(|e| format!("cannot write scene.ron: {e}"))?;
-    let mut sim = Simulation::new(args.backend, scene)?;
+    let mut sim = Simulation::new(args, scene, metaball, &dir)?;
     if let Simulation::Cpu(solver) = &sim {
         for w in solver.warnings() {
             eprintln!("warning: {w}");
@@ -376,11 +469,13 @@ fn run(args: &Args, scene: &SceneDescription) -> Result<(), String> {
     if args.snapshot_every == 0 || final_stats.step % args.snapshot_every != 0 {
         snapshot(&dir, final_stats.step, &sim.particles())?;
     }
+    let frames = sim.finish()?;
     let wall = start.elapsed().as_secs_f64();
     let drift = (final_stats.mass - initial.mass) / initial.mass;
+    let frames = if args.render.is_some() { format!("; {frames} frames") } else { String::new() };
     println!(
         "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s); particles {} -> {} (min {}, max {}); \
-         splits {}, merges {}, suppressed {}; mass drift {:.2e}; output in {}",
+         splits {}, merges {}, suppressed {}; mass drift {:.2e}{frames}; output in {}",
         final_stats.step,
         final_stats.time,
         wall,

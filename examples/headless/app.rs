@@ -1,0 +1,185 @@
+//! The runner's rendering backend: the scene in a headless Bevy app with `AdaptiveSphPlugin`
+//! (one step per frame), an offscreen camera that is switched on only for the frames written to
+//! `frame_<step>.png`, and the statistics read from the render world's simulation.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use bevy::prelude::*;
+use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
+use bevy::render::settings::{Backends, RenderCreation, WgpuSettings};
+use bevy::render::{RenderApp, RenderPlugin};
+use bevy::window::ExitCondition;
+use bevy_adaptive_sph::params::MetaballParams;
+use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::render::offscreen::{framing_camera, request_frame, rgba8, spawn_offscreen_camera, FrameSlot};
+use bevy_adaptive_sph::sim::context::GpuContext;
+use bevy_adaptive_sph::sim::engine::{GpuSimulation, GpuStepState};
+use bevy_adaptive_sph::sim::render::RenderSph;
+
+/// What to draw.
+pub struct RenderOptions {
+    pub every: u64,
+    pub size: (u32, u32),
+    pub camera: Option<([f32; 3], [f32; 3])>,
+}
+
+pub struct AppBackend {
+    app: App,
+    camera: Entity,
+    image: Handle<Image>,
+    every: u64,
+    dir: PathBuf,
+    pending: Vec<(u64, FrameSlot)>,
+    pub frames_written: u64,
+    pub adapter: String,
+}
+
+impl AppBackend {
+    pub fn new(scene: &SceneDescription, metaball: &MetaballParams, options: &RenderOptions, dir: &Path) -> Result<Self, String> {
+        let adapter = bevy_adaptive_sph::gpu::probe_adapter().map_err(|e| e.to_string())?;
+        let mut app = App::new();
+        app.add_plugins(
+            DefaultPlugins
+                .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
+                .set(RenderPlugin {
+                    render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
+                    synchronous_pipeline_compilation: true,
+                    ..default()
+                })
+                .set(bevy::log::LogPlugin { level: bevy::log::Level::WARN, ..default() })
+                // The runner reads the render world between frames.
+                .disable::<PipelinedRenderingPlugin>(),
+        )
+        .add_plugins(AdaptiveSphPlugin)
+        .insert_resource(scene.sph.clone())
+        .insert_resource(scene.adaptive.clone())
+        .insert_resource(metaball.clone())
+        // Paused until the first statistics row (step 0) is written.
+        .insert_resource(SimulationControl { paused: true, steps_per_frame: 1, stats: false, ..default() });
+        app.world_mut().spawn(scene.domain);
+        for block in &scene.blocks {
+            app.world_mut().spawn(*block);
+        }
+        app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
+        spawn_floor(app.world_mut(), &scene.domain);
+        let (w, h) = options.size;
+        let transform = match options.camera {
+            Some((eye, target)) => Transform::from_translation(Vec3::from(eye)).looking_at(Vec3::from(target), Vec3::Y),
+            None => framing_camera(&scene.domain, w as f32 / h as f32),
+        };
+        let (camera, image) = spawn_offscreen_camera(app.world_mut(), UVec2::new(w, h), transform, Color::srgb(0.06, 0.07, 0.09));
+        app.world_mut().get_mut::<Camera>(camera).expect("camera").is_active = false;
+        app.finish();
+        app.cleanup();
+        let mut backend = Self { app, camera, image, every: options.every, dir: dir.to_path_buf(), pending: Vec::new(), frames_written: 0, adapter: adapter.to_string() };
+        // The first frames upload the scene and create the simulation.
+        for _ in 0..3 {
+            backend.app.update();
+        }
+        backend.check_status()?;
+        backend.with_sim(|_, _| ())?;
+        backend.app.world_mut().resource_mut::<SimulationControl>().paused = false;
+        Ok(backend)
+    }
+
+    fn check_status(&self) -> Result<(), String> {
+        match self.app.world().resource::<SimulationStatus>() {
+            SimulationStatus::Running => Ok(()),
+            other => Err(format!("the simulation is not running: {other:?}")),
+        }
+    }
+
+    /// Calls `f` with the render world's simulation.
+    pub fn with_sim<T>(&self, f: impl FnOnce(&GpuContext, &GpuSimulation) -> T) -> Result<T, String> {
+        let sph = self.app.sub_app(RenderApp).world().resource::<RenderSph>();
+        match (sph.context(), sph.simulation()) {
+            (Some(ctx), Some(sim)) => Ok(f(ctx, sim)),
+            _ => Err("no simulation in the render world".into()),
+        }
+    }
+
+    pub fn state(&self) -> Result<GpuStepState, String> {
+        self.with_sim(|ctx, sim| sim.read_state(ctx))
+    }
+
+    /// One frame: one step, and the frame written when the step is a multiple of `every`.
+    pub fn step(&mut self, step: u64) -> Result<GpuStepState, String> {
+        let capture = step.is_multiple_of(self.every);
+        if capture {
+            self.set_camera(true);
+            let slot = request_frame(self.app.world_mut(), self.image.clone());
+            self.pending.push((step, slot));
+        }
+        self.app.update();
+        if capture {
+            self.set_camera(false);
+        }
+        self.check_status()?;
+        let state = self.state()?;
+        if state.step as u64 != step {
+            return Err(format!("the app was expected at step {step}, it is at step {}", state.step));
+        }
+        self.write_frames()?;
+        Ok(state)
+    }
+
+    /// Pauses and runs frames until every requested frame is written.
+    pub fn finish(&mut self) -> Result<(), String> {
+        self.app.world_mut().resource_mut::<SimulationControl>().paused = true;
+        for _ in 0..20 {
+            if self.pending.is_empty() {
+                return Ok(());
+            }
+            self.app.update();
+            self.write_frames()?;
+        }
+        Err(format!("{} frames were requested but never captured", self.pending.len()))
+    }
+
+    fn set_camera(&mut self, active: bool) {
+        self.app.world_mut().get_mut::<Camera>(self.camera).expect("camera").is_active = active;
+    }
+
+    fn write_frames(&mut self) -> Result<(), String> {
+        let mut still = Vec::new();
+        for (step, slot) in self.pending.drain(..) {
+            match slot.take() {
+                Some(image) => {
+                    let (w, h, rgba) = rgba8(&image).ok_or("a captured frame is not RGBA8")?;
+                    let path = self.dir.join(format!("frame_{step:06}.png"));
+                    write_png(&path, w, h, &rgba)?;
+                    self.frames_written += 1;
+                }
+                None => still.push((step, slot)),
+            }
+        }
+        self.pending = still;
+        Ok(())
+    }
+}
+
+/// A grey floor under the domain, a little larger than it, so the frames show where the tank is.
+fn spawn_floor(world: &mut World, domain: &FluidDomain) {
+    let size = domain.max - domain.min;
+    let mesh = world.resource_mut::<Assets<Mesh>>().add(Plane3d::default().mesh().size(1.2 * size.x, 1.2 * size.z));
+    let material = world.resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial {
+        base_color: Color::srgb(0.35, 0.36, 0.38),
+        perceptual_roughness: 0.9,
+        ..default()
+    });
+    let centre = 0.5 * (domain.min + domain.max);
+    world.spawn((Mesh3d(mesh), MeshMaterial3d(material), Transform::from_xyz(centre.x, domain.min.y, centre.z)));
+}
+
+fn write_png(path: &Path, w: u32, h: u32, rgba: &[u8]) -> Result<(), String> {
+    let file = File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+    let mut encoder = png::Encoder::new(BufWriter::new(file), w, h);
+    encoder.set_color(png::ColorType::Rgba);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder
+        .write_header()
+        .and_then(|mut writer| writer.write_image_data(rgba))
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+}

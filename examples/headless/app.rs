@@ -7,13 +7,10 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use bevy::prelude::*;
-use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
-use bevy::render::settings::{Backends, RenderCreation, WgpuSettings};
-use bevy::render::{RenderApp, RenderPlugin};
-use bevy::window::ExitCondition;
+use bevy::render::RenderApp;
 use bevy_adaptive_sph::params::MetaballParams;
 use bevy_adaptive_sph::prelude::*;
-use bevy_adaptive_sph::render::offscreen::{framing_camera, request_frame, rgba8, spawn_offscreen_camera, FrameSlot};
+use bevy_adaptive_sph::render::offscreen::{framing_camera, headless_app, request_frame, rgba8, spawn_offscreen_camera, FrameSlot};
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::{GpuSimulation, GpuStepState};
 use bevy_adaptive_sph::sim::render::RenderSph;
@@ -38,22 +35,8 @@ pub struct AppBackend {
 
 impl AppBackend {
     pub fn new(scene: &SceneDescription, metaball: &MetaballParams, options: &RenderOptions, dir: &Path) -> Result<Self, String> {
-        let adapter = bevy_adaptive_sph::gpu::probe_adapter().map_err(|e| e.to_string())?;
-        let mut app = App::new();
-        app.add_plugins(
-            DefaultPlugins
-                .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
-                .set(RenderPlugin {
-                    render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
-                    synchronous_pipeline_compilation: true,
-                    ..default()
-                })
-                .set(bevy::log::LogPlugin { level: bevy::log::Level::WARN, ..default() })
-                // The runner reads the render world between frames.
-                .disable::<PipelinedRenderingPlugin>(),
-        )
-        .add_plugins(AdaptiveSphPlugin)
-        .insert_resource(scene.sph.clone())
+        let (mut app, adapter) = headless_app(bevy::log::Level::WARN).map_err(|e| e.to_string())?;
+        app.insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
         .insert_resource(metaball.clone())
         // Paused until the first statistics row (step 0) is written.

@@ -7,10 +7,39 @@ use std::sync::{Arc, Mutex};
 use bevy::camera::RenderTarget;
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
+use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
 use bevy::render::render_resource::TextureFormat;
+use bevy::render::settings::{Backends, RenderCreation, WgpuSettings};
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
+use bevy::render::RenderPlugin;
+use bevy::window::ExitCondition;
 
+use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
 use crate::scene::FluidDomain;
+use crate::sim::plugin::AdaptiveSphPlugin;
+
+/// A window-less app with `DefaultPlugins` and [`AdaptiveSphPlugin`] on the Vulkan adapter
+/// (lavapipe on a machine without a GPU): no window and no exit when there is none, pipelines
+/// compiled synchronously (a frame is complete when `update` returns), pipelined rendering off
+/// (the render world can be read between frames). `log` sets the log level. Fails with the fix
+/// when no adapter exists, instead of a panic deep inside the renderer.
+pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAdapter> {
+    let adapter = probe_adapter()?;
+    let mut app = App::new();
+    app.add_plugins(
+        DefaultPlugins
+            .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
+            .set(RenderPlugin {
+                render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
+                synchronous_pipeline_compilation: true,
+                ..default()
+            })
+            .set(bevy::log::LogPlugin { level: log, ..default() })
+            .disable::<PipelinedRenderingPlugin>(),
+    )
+    .add_plugins(AdaptiveSphPlugin);
+    Ok((app, adapter))
+}
 
 /// Vertical field of view of [`framing_camera`] (rad).
 pub const FRAMING_FOV: f32 = std::f32::consts::FRAC_PI_4;

@@ -2,30 +2,14 @@
 //! steps on the GPU, and `FluidStats` arrives in the main world.
 
 use bevy::prelude::*;
-use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
-use bevy::render::settings::{Backends, RenderCreation, WgpuSettings};
-use bevy::render::RenderPlugin;
-use bevy::window::ExitCondition;
 use bevy_adaptive_sph::prelude::*;
 
 pub fn headless_app() -> App {
-    // Fail with the fix, not deep inside bevy's renderer, when there is no adapter.
-    if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
-        panic!("{e}");
+    // Fails with the fix, not deep inside bevy's renderer, when there is no adapter.
+    match bevy_adaptive_sph::render::offscreen::headless_app(bevy::log::Level::INFO) {
+        Ok((app, _)) => app,
+        Err(e) => panic!("{e}"),
     }
-    let mut app = App::new();
-    app.add_plugins(
-        DefaultPlugins
-            .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
-            .set(RenderPlugin {
-                render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
-                synchronous_pipeline_compilation: true,
-                ..default()
-            })
-            .disable::<PipelinedRenderingPlugin>(),
-    )
-    .add_plugins(AdaptiveSphPlugin);
-    app
 }
 
 #[test]

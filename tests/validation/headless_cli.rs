@@ -48,7 +48,12 @@ fn short_cpu_run_writes_stats_and_snapshots() {
 
 #[test]
 fn bad_arguments_exit_non_zero_with_one_line() {
-    let cases: [&[&str]; 8] = [
+    let cases: [&[&str]; 13] = [
+        &["--debug-view"],
+        &["--render-every", "0"],
+        &["--render-every", "5", "--size", "10x10"],
+        &["--render-every", "5", "--backend", "cpu"],
+        &["--render-every", "5", "--camera", "1,2,3"],
         &["--particles", "abc"],
         &["--backend", "quantum"],
         &["--adaptive", "maybe"],
@@ -88,4 +93,47 @@ fn gpu_backend_writes_the_same_outputs_as_the_cpu_backend() {
         let _ = std::fs::remove_dir_all(&out);
     }
     assert_eq!(counts[0], counts[1], "GPU and CPU backends disagree on particle, split or merge counts");
+}
+
+/// Decodes a PNG written by the runner: (width, height, RGBA bytes).
+fn read_png(path: &std::path::Path) -> (u32, u32, Vec<u8>) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    buf.truncate(info.buffer_size());
+    (info.width, info.height, buf)
+}
+
+#[test]
+fn rendering_runs_write_frames_and_the_same_statistics() {
+    let mut counts = Vec::new();
+    for render in [false, true] {
+        let out = temp_dir(&format!("render-{render}"));
+        let mut cmd = headless();
+        cmd.args(["--scene", "dam_break", "--particles", "1500", "--steps", "10", "--out"]).arg(&out);
+        if render {
+            cmd.args(["--render-every", "5", "--size", "96x64"]);
+        }
+        let run = cmd.output().unwrap();
+        assert!(run.status.success(), "render {render}: {}", String::from_utf8_lossy(&run.stderr));
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        // step, particles, splits, merges per row.
+        counts.push(rows.iter().map(|r| (r[0].to_string(), r[2].to_string(), r[5].to_string(), r[6].to_string())).collect::<Vec<_>>());
+        if render {
+            for step in [5, 10] {
+                let (w, h, rgba) = read_png(&out.join(format!("frame_{step:06}.png")));
+                assert_eq!((w, h), (96, 64));
+                // The background is one colour; the floor and the water are not.
+                let first = &rgba[..4];
+                let other = rgba.chunks(4).filter(|p| *p != first).count();
+                println!("frame {step}: {other} of {} pixels differ from the background", w * h);
+                assert!(other > 100, "frame {step} is empty");
+            }
+            assert!(String::from_utf8_lossy(&run.stdout).contains("2 frames"));
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert_eq!(counts[0], counts[1], "the rendering run simulates differently");
 }

@@ -289,7 +289,8 @@ fn check_against_cpu_twin(c1: f32) {
     use bevy_adaptive_sph::render::reference::CpuRenderGrid;
     let metaball = MetaballParams { c1, ..default() };
     let mut s = dam_break_scene(3000, metaball.clone());
-    let a = SceneDescription::DAM_BREAK_A;
+    // The runner's close-up view (a camera whose proxy box shows one face: it exposed a lost
+    // triangle when front_facing decided which fragment casts).
     *s.app.world_mut().get_mut::<Transform>(s.camera).expect("camera") =
         Transform::from_xyz(0.16, 0.13, 0.2).looking_at(Vec3::new(0.05, 0.05, 0.014), Vec3::Y);
     s.run(10);

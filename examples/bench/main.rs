@@ -3,7 +3,12 @@
 //!
 //! ```text
 //! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million]
+//! cargo run --release --example bench -- --render [--quick]
 //! ```
+//!
+//! `--render` measures the metaball material instead (see `render.rs`): frame times with and
+//! without the fluid for the dam break at 8,000 and 20,000 particles at 640x360 and 1280x720, and
+//! a shallow and a deep tank with the same free surface.
 //!
 //! Each configuration is the `paper` scene (a column of water at 1 cm spacing) with the given
 //! initial particle count, adaptive (Table 1) or fixed (Table 2). Steps are submitted in batches
@@ -11,6 +16,8 @@
 //! Phase times come from GPU timestamp queries around each phase where the device supports them
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
 //! alone (which includes submission overhead); the output says which.
+
+mod render;
 
 use std::fs;
 use std::process::ExitCode;
@@ -152,6 +159,19 @@ fn main() -> ExitCode {
     let quick = args.iter().any(|a| a == "--quick");
     let no_cpu = args.iter().any(|a| a == "--no-cpu");
     let million = args.iter().any(|a| a == "--million");
+    if args.iter().any(|a| a == "--render") {
+        if let Some(other) = args.iter().find(|a| *a != "--render" && *a != "--quick") {
+            eprintln!("error: --render takes only --quick, got '{other}'");
+            return ExitCode::from(2);
+        }
+        return match render::run(quick) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
         !["--quick", "--no-cpu", "--million", "--json"].contains(&a.as_str()) && (*i == 0 || args[i - 1] != "--json")

@@ -1,11 +1,20 @@
 #!/usr/bin/env bash
-# The main job: the Martin & Moyce dam break (4,000 particles, adaptive sampling on), run headless
-# for 0.2 s of simulated time (the surge reaches the far third of the tank), about a minute on two
-# cores. Writes out/dam_break/stats.csv and particle snapshots (PLY) every 200 steps. It uses the
-# CPU reference, which beats software Vulkan; on a machine with a GPU pass `--backend gpu`.
-# Extra arguments go to the headless runner (later flags win).
+# The demo: the Martin & Moyce dam break.
+# - With a display (DISPLAY or WAYLAND_DISPLAY set): opens the window with the egui panel
+#   (`cargo run --release --features egui --example dam_break`).
+# - Without one: runs the same scene headless on the GPU engine (lavapipe when there is no GPU)
+#   through the metaball material and writes frames (PNG), statistics (CSV) and particle snapshots
+#   (PLY) to out/dam_break/, saying so at the end (3,000 particles, 0.08 s: a few minutes on two
+#   cores with software Vulkan).
+# Extra arguments go to the example or the runner (later flags win).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
-exec cargo run --release --example headless -- --scene dam_break --backend cpu --particles 4000 \
-  --adaptive on --time 0.2 --snapshot-every 200 --out out/dam_break "$@"
+if [ -n "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] && [ -z "${SPH_HEADLESS:-}" ]; then
+  exec cargo run --release --features egui --example dam_break -- "$@"
+fi
+echo "demo: no display (DISPLAY is not set): running the dam break headless, output in out/dam_break/" >&2
+export WGPU_ADAPTER_NAME="${WGPU_ADAPTER_NAME:-llvmpipe}"
+cargo run --release --example headless -- --scene dam_break --particles 3000 --adaptive on --time 0.08 \
+  --render-every 75 --size 640x360 --snapshot-every 300 --stats-every 5 --out out/dam_break "$@"
+echo "demo: frames out/dam_break/frame_*.png, statistics out/dam_break/stats.csv, snapshots out/dam_break/particles_*.ply" >&2

@@ -1,17 +1,20 @@
 //! # bevy_adaptive_sph
 //!
 //! A real-time fluid for Bevy: weakly compressible Smoothed Particle Hydrodynamics with adaptive
-//! sampling (particles split into four near the surface and merge deep inside), after Zhang,
-//! Solenthaler & Pajarola, *Adaptive Sampling and Rendering of Fluids on the GPU* (2008).
+//! sampling (particles split into four near the surface and merge deep inside), drawn by ray
+//! casting a metaball isosurface, after Zhang, Solenthaler & Pajarola, *Adaptive Sampling and
+//! Rendering of Fluids on the GPU* (2008).
 //!
-//! The crate has four layers:
+//! The crate has five layers:
 //! - [`params`], [`scene`], [`control`]: the parameters and the scene as documented Bevy
 //!   resources and components, validated with typed errors;
 //! - [`kernel`]: every formula of the method in one place;
 //! - [`reference`](mod@reference): the CPU reference solver, the whole adaptive step in plain Rust, the oracle the
 //!   GPU passes are tested against;
 //! - [`sim`]: the GPU engine (one WGSL compute shader per pass, each paired with its Rust driver)
-//!   and [`AdaptiveSphPlugin`](sim::plugin::AdaptiveSphPlugin), which runs it in Bevy's render world.
+//!   and [`AdaptiveSphPlugin`](sim::plugin::AdaptiveSphPlugin), which runs it in Bevy's render world;
+//! - [`render`]: the metaball ray-cast material (section 6) and the GPU-built grid of surface
+//!   metaballs it walks, plus helpers to render without a window ([`render::offscreen`]).
 //!
 //! ## Getting started (Bevy)
 //! ```no_run
@@ -33,6 +36,12 @@
 //! statistics buffer. [`SimulationControl`](control::SimulationControl) pauses, steps, paces and
 //! resets; an invalid parameter change is refused (the previous value kept), logged, and reported
 //! in [`ParamRejection`](control::ParamRejection).
+//!
+//! The fluid is drawn automatically in any app that renders 3-D (see [`render`]): a box around
+//! the domain carries [`FluidMaterial`](render::FluidMaterial), whose fragment shader ray-casts the
+//! surface metaballs and writes depth, so the water and the scene's objects hide each other. Tune
+//! its look with [`MetaballParams`](params::MetaballParams); `debug_view` shows the particles
+//! coloured like the paper's Fig. 9.
 //!
 //! ## Getting started (CPU reference)
 //! ```no_run
@@ -59,10 +68,16 @@
 //!             surface: |x - chi| > t_s h or sum m_c / m < delta; inner: |x - chi| < t_i h
 //!    split    surface and m > epsilon_m -> 4 children, m/4, tetrahedron of radius alpha h
 //!             epsilon_m >= rho (sqrt(9/8) s / (alpha sigma))^3              (Eq 9)
+//! 5. surface  compact the surface particles into the render buffer
+//! then, per frame (render):
+//!    grid     sort the surface metaballs (radius r_s = c1 h) into a uniform grid
+//!    material per pixel: t_low = first S_p entry, t_high = first S'_p entry (radius c2 r_s),
+//!             bisect F = sum H exp(-(d/r_s)^2 / (2 sigma^2)) = C on [t_low, t_high] (Eq 10-14)
 //! ```
 //!
 //! ## Feature flags
-//! None yet: the metaball material and the egui panel arrive in later releases.
+//! None yet: the simulation and the material are always built (bevy features `bevy_render`,
+//! `bevy_core_pipeline`, `bevy_pbr`); the egui panel arrives as the `egui` feature.
 #![deny(missing_docs)]
 
 pub mod control;
@@ -70,6 +85,7 @@ pub mod gpu;
 pub mod kernel;
 pub mod output;
 pub mod overrides;
+pub mod panel;
 pub mod params;
 pub mod particle;
 pub mod reference;
@@ -77,6 +93,8 @@ pub mod render;
 pub mod scene;
 pub mod sim;
 pub mod stats;
+#[cfg(feature = "egui")]
+pub mod ui;
 
 /// The types most users need.
 pub mod prelude {

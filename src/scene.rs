@@ -210,6 +210,8 @@ pub enum SceneError {
     Param(ParamError),
     /// The RON text could not be read or parsed.
     Parse(String),
+    /// A scene file could not be written.
+    Write(String),
     /// A scene name that is neither built in nor a file.
     Unknown(String),
 }
@@ -239,6 +241,7 @@ impl fmt::Display for SceneError {
             ),
             SceneError::Param(e) => write!(f, "scene: {e}"),
             SceneError::Parse(msg) => write!(f, "scene: {msg}"),
+            SceneError::Write(msg) => write!(f, "scene: {msg}"),
             SceneError::Unknown(name) => write!(
                 f,
                 "scene: '{name}' is neither a built-in scene ({}) nor a readable .ron file",
@@ -351,6 +354,11 @@ impl SceneDescription {
     pub fn load(path: &Path) -> Result<Self, SceneError> {
         let text = std::fs::read_to_string(path).map_err(|e| SceneError::Parse(format!("cannot read {}: {e}", path.display())))?;
         Self::from_ron(&text)
+    }
+
+    /// Writes the scene as a RON file (a preset `load` and the runner's `--scene` read back).
+    pub fn save(&self, path: &Path) -> Result<(), SceneError> {
+        std::fs::write(path, self.to_ron()).map_err(|e| SceneError::Write(format!("cannot write {}: {e}", path.display())))
     }
 
     /// Total number of particles of all blocks.

@@ -10,6 +10,7 @@ mod validation {
     mod gpu;
     mod gpu_physics;
     mod headless_cli;
+    mod panel;
     mod render;
     pub mod hydrostatic;
     mod stability;

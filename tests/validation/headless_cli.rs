@@ -137,3 +137,24 @@ fn rendering_runs_write_frames_and_the_same_statistics() {
     }
     assert_eq!(counts[0], counts[1], "the rendering run simulates differently");
 }
+
+/// An example binary that `cargo test` builds next to this test binary.
+fn example(name: &str) -> Command {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap();
+    let bin = dir.join("examples").join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    assert!(bin.exists(), "{} not built (cargo test builds the examples)", bin.display());
+    Command::new(bin)
+}
+
+#[test]
+fn the_minimal_example_runs_headless() {
+    if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
+        panic!("{e}");
+    }
+    let run = example("minimal").args(["--frames", "40"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    println!("{}", stdout.trim());
+    assert!(run.status.success(), "minimal failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("Running") && stdout.contains("particles"), "{stdout}");
+}

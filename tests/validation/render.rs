@@ -254,16 +254,35 @@ fn scene_objects_and_the_fluid_hide_each_other() {
 
 #[test]
 fn the_debug_view_shows_surface_and_inner_particles() {
-    let mut s = dam_break_scene(3000, MetaballParams { debug_view: true, ..default() });
+    let mut s = dam_break_scene(3000, MetaballParams::default());
     s.run(30);
+    let before = s.capture();
+    // Switched on live, like the panel does.
+    s.app.world_mut().resource_mut::<MetaballParams>().debug_view = true;
     let frame = s.capture();
     frame.save("render-debug-view");
     let drawn = frame.count(|_, _, p| !is_background(p)) as f64;
     // Fig. 9 colours (metaball.wgsl debug_color), lit by 0.35..1: red-dominant or green-dominant.
-    let red = frame.count(|_, _, p| p[0] as u32 > 2 * p[1] as u32 + 20 && p[0] > 40) as f64 / drawn.max(1.0);
-    let green = frame.count(|_, _, p| p[1] as u32 > 2 * p[0] as u32 + 20 && p[1] > 40) as f64 / drawn.max(1.0);
-    println!("debug view: {drawn} particle pixels, {:.1}% red (surface), {:.1}% green (inner); thresholds 5% each", 100.0 * red, 100.0 * green);
+    let red_of = |f: &Frame| f.count(|_, _, p| p[0] as u32 > 2 * p[1] as u32 + 20 && p[0] > 40) as f64 / drawn.max(1.0);
+    let green_of = |f: &Frame| f.count(|_, _, p| p[1] as u32 > 2 * p[0] as u32 + 20 && p[1] > 40) as f64 / drawn.max(1.0);
+    let (red, green) = (red_of(&frame), green_of(&frame));
+    let (red_before, green_before) = (red_of(&before), green_of(&before));
+    println!(
+        "debug view: {drawn} particle pixels, {:.1}% red (surface), {:.1}% green (inner), thresholds 5% each; before the switch {:.1}% / {:.1}% (threshold 1%)",
+        100.0 * red,
+        100.0 * green,
+        100.0 * red_before,
+        100.0 * green_before
+    );
+    assert!(red_before < 0.01 && green_before < 0.01, "the water already looks like the debug view");
     assert!(red > 0.05 && green > 0.05, "the debug view lacks a colour: red {red}, green {green}");
+
+    // An invalid change is refused and reported; the view stays as it was.
+    s.app.world_mut().resource_mut::<MetaballParams>().c2 = 1.5;
+    s.app.update();
+    assert_eq!(s.app.world().resource::<MetaballParams>().c2, MetaballParams::default().c2);
+    let rejection = s.app.world().resource::<ParamRejection>().0.clone().unwrap_or_default();
+    assert!(rejection.contains("c2"), "{rejection}");
 }
 
 #[test]

@@ -1,0 +1,306 @@
+//! [`SphEguiPlugin`] (feature `egui`): a panel to tune the fluid while it runs. Every field of
+//! [`SphParams`], [`AdaptiveParams`] and [`MetaballParams`] with its unit, its documentation as a
+//! tooltip and a reset to default; pause / step / reset; scene presets; the debug view switch;
+//! live statistics and plots like the paper's Fig. 8. Edits go to a [`ParamDraft`] first and are
+//! applied only when the whole draft validates; otherwise the panel shows the validation message.
+
+use std::path::PathBuf;
+
+use bevy::prelude::*;
+use bevy::reflect::{PartialReflect, TypeInfo, Typed};
+use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
+
+use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
+use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
+use crate::stats::FluidStats;
+
+/// Adds the egui panel. Needs `bevy_egui::EguiPlugin` and [`AdaptiveSphPlugin`](crate::prelude::AdaptiveSphPlugin).
+pub struct SphEguiPlugin {
+    /// Folder of scene presets (`*.ron`) offered for loading, and where presets are saved.
+    pub presets: PathBuf,
+}
+
+impl Default for SphEguiPlugin {
+    fn default() -> Self {
+        Self { presets: PathBuf::from("assets") }
+    }
+}
+
+/// The panel's state.
+#[derive(Resource)]
+pub struct PanelState {
+    /// Preset folder.
+    pub presets: PathBuf,
+    /// The file name typed for "save".
+    pub save_name: String,
+    /// The last preset action's outcome.
+    pub message: Option<String>,
+}
+
+impl Plugin for SphEguiPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<FluidHistory>()
+            .insert_resource(PanelState { presets: self.presets.clone(), save_name: "my_scene.ron".into(), message: None })
+            // The history records what the plugin's statistics readback delivered this frame.
+            .add_systems(PostUpdate, record_history.after(crate::sim::plugin::SphSystems::Control))
+            .add_systems(EguiPrimaryContextPass, panel);
+    }
+}
+
+fn record_history(stats: Res<FluidStats>, mut history: ResMut<FluidHistory>) {
+    if stats.is_changed() {
+        history.record(&stats);
+    }
+}
+
+/// The doc comment of a field, from reflection.
+fn field_doc<T: Typed>(field: &str) -> String {
+    match T::type_info() {
+        TypeInfo::Struct(info) => info.field(field).and_then(|f| f.docs()).unwrap_or("").trim().to_string(),
+        _ => String::new(),
+    }
+}
+
+fn doc_for(spec: &FieldSpec) -> String {
+    match spec.group {
+        Group::Sph => field_doc::<SphParams>(spec.field),
+        Group::Adaptive => field_doc::<AdaptiveParams>(spec.field),
+        Group::Metaball => field_doc::<MetaballParams>(spec.field),
+    }
+}
+
+/// One field's widget; returns whether the value changed.
+fn field_widget(ui: &mut egui::Ui, spec: &FieldSpec, value: &mut dyn PartialReflect) -> bool {
+    match spec.widget {
+        Widget::Slider { min, max, log } => {
+            if let Some(v) = value.try_downcast_mut::<f32>() {
+                ui.add(egui::Slider::new(v, min as f32..=max as f32).logarithmic(log)).changed()
+            } else if let Some(v) = value.try_downcast_mut::<u32>() {
+                ui.add(egui::Slider::new(v, min as u32..=max as u32)).changed()
+            } else {
+                false
+            }
+        }
+        Widget::Drag(speed) => match value.try_downcast_mut::<u32>() {
+            Some(v) => ui.add(egui::DragValue::new(v).speed(speed)).changed(),
+            None => value.try_downcast_mut::<f32>().is_some_and(|v| ui.add(egui::DragValue::new(v).speed(speed)).changed()),
+        },
+        Widget::Toggle => value.try_downcast_mut::<bool>().is_some_and(|v| ui.checkbox(v, "").changed()),
+        Widget::Vector(speed) => match value.try_downcast_mut::<Vec3>() {
+            Some(v) => {
+                let mut changed = false;
+                for c in [&mut v.x, &mut v.y, &mut v.z] {
+                    changed |= ui.add(egui::DragValue::new(c).speed(speed)).changed();
+                }
+                changed
+            }
+            None => false,
+        },
+        Widget::Color => match value.try_downcast_mut::<Vec3>() {
+            Some(v) => {
+                let mut rgb = [v.x, v.y, v.z];
+                let changed = ui.color_edit_button_rgb(&mut rgb).changed();
+                *v = Vec3::from(rgb);
+                changed
+            }
+            None => false,
+        },
+        Widget::Optional(speed) => match value.try_downcast_mut::<Option<f32>>() {
+            Some(v) => {
+                let mut automatic = v.is_none();
+                let mut changed = ui.checkbox(&mut automatic, "auto").changed();
+                if changed {
+                    *v = if automatic { None } else { Some(0.0) };
+                }
+                if let Some(x) = v.as_mut() {
+                    changed |= ui.add(egui::DragValue::new(x).speed(speed)).changed();
+                }
+                changed
+            }
+            None => false,
+        },
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn panel(
+    mut contexts: EguiContexts,
+    mut sph: ResMut<SphParams>,
+    mut adaptive: ResMut<AdaptiveParams>,
+    mut metaball: ResMut<MetaballParams>,
+    mut control: ResMut<SimulationControl>,
+    mut draft: Local<Option<ParamDraft>>,
+    mut state: ResMut<PanelState>,
+    stats: Res<FluidStats>,
+    history: Res<FluidHistory>,
+    status: Res<SimulationStatus>,
+    rejection: Res<ParamRejection>,
+    mut domains: Query<&mut FluidDomain>,
+    mut blocks: Query<(Entity, &mut FluidBlock)>,
+    mut commands: Commands,
+) -> Result {
+    let ctx = contexts.ctx_mut()?;
+    // The draft follows the resources whenever they change elsewhere (code, presets, reverts).
+    let fresh = ParamDraft::new(&sph, &adaptive, &metaball);
+    let draft = draft.get_or_insert_with(|| fresh.clone());
+    if draft.error.is_none() && (draft.sph != fresh.sph || draft.adaptive != fresh.adaptive || draft.metaball != fresh.metaball) {
+        *draft = fresh;
+    }
+    let cell = domains.iter().next().map_or(0.01, |d| d.cell_size);
+    let rho0 = sph.rest_density as f64;
+    let mut edited = false;
+    egui::Window::new("Adaptive SPH").default_width(340.0).anchor(egui::Align2::RIGHT_TOP, [-8.0, 8.0]).show(ctx, |ui| {
+      egui::ScrollArea::vertical().max_height(660.0).show(ui, |ui| {
+        ui.horizontal(|ui| {
+            let label = if control.paused { "Run" } else { "Pause" };
+            if ui.button(label).clicked() {
+                control.paused = !control.paused;
+            }
+            if ui.button("Step").on_hover_text("one simulation step (while paused)").clicked() {
+                control.single_step = true;
+            }
+            if ui.button("Reset").on_hover_text("restart the scene from its blocks").clicked() {
+                control.reset = true;
+            }
+            ui.label(format!("{:?}", *status));
+        });
+        ui.horizontal(|ui| {
+            edited |= ui.checkbox(&mut draft.adaptive.enabled, "adaptive sampling").changed();
+            edited |= ui.checkbox(&mut draft.metaball.debug_view, "debug view (Fig. 9)").changed();
+        });
+        if let Some(error) = &draft.error {
+            ui.colored_label(egui::Color32::from_rgb(230, 80, 60), format!("not applied: {error}"));
+        } else if let Some(refused) = &rejection.0 {
+            ui.colored_label(egui::Color32::from_rgb(230, 160, 60), format!("refused: {refused}"));
+        }
+        egui::CollapsingHeader::new("Statistics").default_open(true).show(ui, |ui| statistics(ui, &stats, &history, rho0));
+        for group in [Group::Sph, Group::Adaptive, Group::Metaball] {
+            egui::CollapsingHeader::new(group.name()).default_open(group == Group::Sph).show(ui, |ui| {
+                egui::Grid::new(group.name()).num_columns(3).striped(true).show(ui, |ui| {
+                    for spec in FIELDS.iter().filter(|s| s.group == group) {
+                        let doc = doc_for(spec);
+                        ui.label(format!("{} [{}]", spec.field, spec.unit)).on_hover_text(&doc);
+                        if let Some(value) = draft.field_mut(spec) {
+                            edited |= field_widget(ui, spec, value);
+                        }
+                        if ui.small_button("reset").on_hover_text("back to the default").clicked() {
+                            draft.reset_field(spec);
+                            edited = true;
+                        }
+                        ui.end_row();
+                    }
+                });
+            });
+        }
+        egui::CollapsingHeader::new("Presets").show(ui, |ui| {
+            for path in list_presets(&state.presets) {
+                let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+                if ui.button(format!("load {name}")).clicked() {
+                    state.message = Some(match SceneDescription::load(&path).and_then(|s| s.validate().map(|_| s)) {
+                        Ok(scene) => {
+                            apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &mut commands);
+                            format!("loaded {name}")
+                        }
+                        Err(e) => format!("cannot load {name}: {e}"),
+                    });
+                }
+            }
+            ui.horizontal(|ui| {
+                ui.text_edit_singleline(&mut state.save_name);
+                if ui.button("save").clicked() {
+                    let scene = SceneDescription {
+                        name: state.save_name.trim_end_matches(".ron").to_string(),
+                        domain: domains.iter().next().map(|d| *d).unwrap_or(FluidDomain::new(Vec3::ZERO, Vec3::ONE)),
+                        blocks: blocks.iter().map(|(_, b)| *b).collect(),
+                        sph: sph.clone(),
+                        adaptive: adaptive.clone(),
+                    };
+                    let path = state.presets.join(&state.save_name);
+                    state.message = Some(match save_preset(&scene, draft, &path) {
+                        Ok(()) => format!("saved {}", path.display()),
+                        Err(e) => e.to_string(),
+                    });
+                }
+            });
+            if let Some(m) = &state.message {
+                ui.label(m);
+            }
+        });
+      });
+    });
+    if edited || draft.error.is_some() {
+        draft.commit(cell, &mut sph, &mut adaptive, &mut metaball);
+    }
+    Ok(())
+}
+
+/// Replaces the scene entities and parameters with a preset's.
+fn apply_scene(
+    scene: &SceneDescription,
+    sph: &mut SphParams,
+    adaptive: &mut AdaptiveParams,
+    domains: &mut Query<&mut FluidDomain>,
+    blocks: &mut Query<(Entity, &mut FluidBlock)>,
+    commands: &mut Commands,
+) {
+    *sph = scene.sph.clone();
+    *adaptive = scene.adaptive.clone();
+    for mut d in domains.iter_mut() {
+        *d = scene.domain;
+    }
+    for (entity, _) in blocks.iter() {
+        commands.entity(entity).despawn();
+    }
+    for block in &scene.blocks {
+        commands.spawn(*block);
+    }
+}
+
+fn statistics(ui: &mut egui::Ui, stats: &FluidStats, history: &FluidHistory, rho0: f64) {
+    egui::Grid::new("sph-stats").num_columns(4).show(ui, |ui| {
+        ui.label("particles");
+        ui.label(stats.particles.to_string());
+        ui.label("steps/s");
+        ui.label(format!("{:.1}", stats.steps_per_second));
+        ui.end_row();
+        ui.label("surface / inner");
+        ui.label(format!("{} / {}", stats.surface, stats.inner));
+        ui.label("time");
+        ui.label(format!("{:.3} s", stats.time));
+        ui.end_row();
+        ui.label("splits / merges");
+        ui.label(format!("{} / {}", stats.splits, stats.merges));
+        ui.label("dt");
+        ui.label(format!("{:.3} ms", stats.dt * 1e3));
+        ui.end_row();
+        ui.label("density");
+        ui.label(format!("{:.0} / {:.0} / {:.0}", stats.rho_min, stats.rho_avg, stats.rho_max));
+        ui.label("mass");
+        ui.label(format!("{:.4} kg", stats.mass));
+        ui.end_row();
+    });
+    use egui_plot::{Legend, Line, Plot, PlotPoints};
+    let line = |name: &str, value: &dyn Fn(&crate::panel::Sample) -> f64| Line::new(name.to_string(), PlotPoints::from(history.series(value)));
+    ui.label("particles (Fig. 8)");
+    Plot::new("sph-plot-particles").height(110.0).legend(Legend::default()).show(ui, |p| {
+        p.line(line("total", &|s| s.particles as f64));
+        p.line(line("surface", &|s| s.surface as f64));
+        p.line(line("inner", &|s| s.inner as f64));
+    });
+    ui.label("splits and merges per step");
+    Plot::new("sph-plot-adapt").height(90.0).legend(Legend::default()).show(ui, |p| {
+        p.line(line("splits", &|s| s.splits as f64));
+        p.line(line("merges", &|s| s.merges as f64));
+    });
+    ui.label("density (kg/m^3)");
+    Plot::new("sph-plot-density").height(90.0).legend(Legend::default()).show(ui, |p| {
+        p.line(line("min", &|s| s.rho[0] as f64));
+        p.line(line("avg", &|s| s.rho[1] as f64));
+        p.line(line("max", &|s| s.rho[2] as f64));
+        p.line(line("rho0", &|_| rho0));
+    });
+    ui.label("steps per second");
+    Plot::new("sph-plot-speed").height(70.0).show(ui, |p| p.line(line("steps/s", &|s| s.steps_per_second)));
+}

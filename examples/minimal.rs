@@ -1,8 +1,8 @@
 //! The shortest integration: the plugin, a domain, a block of water, a camera and a light.
 //!
 //! ```text
-//! cargo run --release --example minimal               # a window
-//! cargo run --release --example minimal -- --frames 30 # headless: 30 frames, then a summary
+//! cargo run --release --features window --example minimal               # a window
+//! cargo run --release --features window --example minimal -- --frames 30 # headless: 30 frames
 //! ```
 
 use bevy::core_pipeline::tonemapping::Tonemapping;
@@ -23,7 +23,7 @@ fn main() -> AppExit {
             .add_systems(Last, move |mut n: Local<u32>, stats: Res<FluidStats>, status: Res<SimulationStatus>, mut exit: MessageWriter<AppExit>| {
                 *n += 1;
                 if *n >= frames {
-                    println!("minimal: {frames} frames, {status:?}, step {}, {} particles", stats.step, stats.particles);
+                    println!("minimal: {frames} frames, {:?}, step {}, {} particles", *status, stats.step, stats.particles);
                     let ok = *status == SimulationStatus::Running && stats.step > 0;
                     exit.write(if ok { AppExit::Success } else { AppExit::error() });
                 }
@@ -37,8 +37,11 @@ fn main() -> AppExit {
 }
 
 fn setup(mut commands: Commands) {
-    commands.spawn(FluidDomain::new(Vec3::ZERO, Vec3::new(0.8, 0.5, 0.3)));
-    commands.spawn(FluidBlock::new(Vec3::ZERO, Vec3::new(0.25, 0.4, 0.3)).with_count(6_000));
+    // 2 cm between particles, bucket cells 2.5 times finer (the bucket size bounds epsilon_m by
+    // Eq 9: this lets surface particles split once).
+    let dx = 0.02;
+    commands.spawn(FluidDomain { cell_size: dx / 2.5, ..FluidDomain::new(Vec3::ZERO, Vec3::new(0.8, 0.5, 0.3)) });
+    commands.spawn(FluidBlock::new(Vec3::ZERO, Vec3::new(0.24, 0.4, 0.3)).with_spacing(dx));
     commands.spawn((
         Camera3d::default(),
         // The crate builds Bevy without the tone-mapping lookup tables.

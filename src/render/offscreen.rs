@@ -21,13 +21,18 @@ use crate::sim::plugin::AdaptiveSphPlugin;
 /// A window-less app with `DefaultPlugins` and [`AdaptiveSphPlugin`] on the Vulkan adapter
 /// (lavapipe on a machine without a GPU): no window and no exit when there is none, pipelines
 /// compiled synchronously (a frame is complete when `update` returns), pipelined rendering off
-/// (the render world can be read between frames). `log` sets the log level. Fails with the fix
-/// when no adapter exists, instead of a panic deep inside the renderer.
+/// (the render world can be read between frames), no winit when the crate's `window` feature
+/// compiled it in (enable that feature when your own bevy features include `bevy_winit`). `log`
+/// sets the log level. Fails with the fix when no adapter exists, instead of a panic deep inside
+/// the renderer.
 pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAdapter> {
     let adapter = probe_adapter()?;
     let mut app = App::new();
+    let plugins = DefaultPlugins.build();
+    #[cfg(feature = "window")]
+    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     app.add_plugins(
-        DefaultPlugins
+        plugins
             .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
             .set(RenderPlugin {
                 render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),

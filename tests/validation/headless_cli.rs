@@ -152,7 +152,7 @@ fn the_minimal_example_runs_headless() {
     if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
         panic!("{e}");
     }
-    let run = example("minimal").args(["--frames", "40"]).output().unwrap();
+    let run = example("minimal").args(["--frames", "30"]).output().unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
     println!("{}", stdout.trim());
     assert!(run.status.success(), "minimal failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));

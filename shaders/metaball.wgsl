@@ -28,8 +28,8 @@ struct MetaballParams {
     c2: f32,
     bisection_iterations: u32,
     march_steps: u32,
-    debug: u32,
-    pad: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 // Mirror of `GpuRenderGrid` (src/render/grid.rs), as in render_grid.wgsl.
@@ -309,7 +309,8 @@ fn fragment(in: VertexOutput) -> FragmentOutput {
 
     var out: FragmentOutput;
     let v = -d;
-    if metaball.debug != 0u {
+    // The grid's flag, not a material parameter: it changes in the same frame as the grid's items.
+    if grid.debug != 0u {
         // Paper Fig. 9: every particle as a small sphere, coloured by its flags.
         let b = bracket(o, d, t_start, t_end, true);
         if b.t_low > t_end {

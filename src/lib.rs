@@ -76,8 +76,13 @@
 //! ```
 //!
 //! ## Feature flags
-//! None yet: the simulation and the material are always built (bevy features `bevy_render`,
-//! `bevy_core_pipeline`, `bevy_pbr`); the egui panel arrives as the `egui` feature.
+//! The simulation and the material are always built (bevy features `bevy_render`,
+//! `bevy_core_pipeline`, `bevy_pbr`, `bevy_window`).
+//! - `window`: winit on X11 with mouse and keyboard, for windowed apps (the examples);
+//!   [`render::offscreen::headless_app`] then leaves winit out.
+//! - `egui`: `ui::SphEguiPlugin`, the parameter panel with statistics and plots (implies
+//!   `window`; doc comments become tooltips through bevy's `reflect_documentation`). Its logic is
+//!   in [`panel`], which needs no feature.
 #![deny(missing_docs)]
 
 pub mod control;
@@ -106,4 +111,6 @@ pub mod prelude {
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};
     pub use crate::stats::FluidStats;
+    #[cfg(feature = "egui")]
+    pub use crate::ui::SphEguiPlugin;
 }

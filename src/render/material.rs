@@ -52,10 +52,9 @@ pub struct GpuMetaballParams {
     pub bisection_iterations: u32,
     /// [`MetaballParams::march_steps`].
     pub march_steps: u32,
-    /// 1 in the debug view.
-    pub debug: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// Padding (the debug view is the render grid's flag, so it switches in the same frame as
+    /// the grid's items).
+    pub _pad: [u32; 2],
 }
 
 impl From<&MetaballParams> for GpuMetaballParams {
@@ -73,8 +72,7 @@ impl From<&MetaballParams> for GpuMetaballParams {
             c2: p.c2,
             bisection_iterations: p.bisection_iterations,
             march_steps: p.march_steps,
-            debug: p.debug_view as u32,
-            _pad: 0,
+            _pad: [0; 2],
         }
     }
 }
@@ -186,5 +184,32 @@ impl Material for FluidMaterial {
         descriptor.primitive.cull_mode = None;
         descriptor.label = Some("sph:pipeline:metaball".into());
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::grid::GpuRenderGrid;
+
+    /// Size of `struct name` in `source`, as naga lays it out (the struct is parsed alone: the
+    /// material shader imports bevy's libraries, which plain naga cannot resolve).
+    fn wgsl_struct_size(source: &str, name: &str) -> u32 {
+        let start = source.find(&format!("struct {name} {{")).unwrap_or_else(|| panic!("no struct {name}"));
+        let end = start + source[start..].find("\n}").expect("end of struct") + 2;
+        let module = wgpu::naga::front::wgsl::parse_str(&source[start..end]).expect("valid WGSL struct");
+        let mut layouter = wgpu::naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).expect("layout");
+        let (handle, _) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).expect("the struct type");
+        layouter[handle].size
+    }
+
+    #[test]
+    fn gpu_mirrors_have_the_wgsl_sizes() {
+        let metaball = include_str!("../../shaders/metaball.wgsl");
+        let grid = include_str!("../../shaders/render_grid.wgsl");
+        assert_eq!(wgsl_struct_size(metaball, "MetaballParams") as usize, std::mem::size_of::<GpuMetaballParams>());
+        assert_eq!(wgsl_struct_size(metaball, "RenderGrid") as usize, std::mem::size_of::<GpuRenderGrid>());
+        assert_eq!(wgsl_struct_size(grid, "RenderGrid") as usize, std::mem::size_of::<GpuRenderGrid>());
     }
 }

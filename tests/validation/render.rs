@@ -259,12 +259,15 @@ fn the_debug_view_shows_surface_and_inner_particles() {
     let before = s.capture();
     // Switched on live, like the panel does.
     s.app.world_mut().resource_mut::<MetaballParams>().debug_view = true;
+    s.app.update();
     let frame = s.capture();
     frame.save("render-debug-view");
     let drawn = frame.count(|_, _, p| !is_background(p)) as f64;
-    // Fig. 9 colours (metaball.wgsl debug_color), lit by 0.35..1: red-dominant or green-dominant.
-    let red_of = |f: &Frame| f.count(|_, _, p| p[0] as u32 > 2 * p[1] as u32 + 20 && p[0] > 40) as f64 / drawn.max(1.0);
-    let green_of = |f: &Frame| f.count(|_, _, p| p[1] as u32 > 2 * p[0] as u32 + 20 && p[1] > 40) as f64 / drawn.max(1.0);
+    // Fig. 9 colours (metaball.wgsl debug_color), lit by 0.35..1: red-dominant or green-dominant
+    // (the water is blue-dominant).
+    let dominant = |p: [u8; 4], c: usize| (0..3).all(|k| k == c || p[c] as i32 > p[k] as i32 + 30);
+    let red_of = |f: &Frame| f.count(|_, _, p| dominant(p, 0)) as f64 / drawn.max(1.0);
+    let green_of = |f: &Frame| f.count(|_, _, p| dominant(p, 1)) as f64 / drawn.max(1.0);
     let (red, green) = (red_of(&frame), green_of(&frame));
     let (red_before, green_before) = (red_of(&before), green_of(&before));
     println!(

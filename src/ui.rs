@@ -151,7 +151,7 @@ fn panel(
     let cell = domains.iter().next().map_or(0.01, |d| d.cell_size);
     let rho0 = sph.rest_density as f64;
     let mut edited = false;
-    egui::Window::new("Adaptive SPH").default_width(340.0).anchor(egui::Align2::RIGHT_TOP, [-8.0, 8.0]).show(ctx, |ui| {
+    egui::Window::new("Adaptive SPH").default_width(340.0).default_height(700.0).anchor(egui::Align2::RIGHT_TOP, [-8.0, 8.0]).show(ctx, |ui| {
       egui::ScrollArea::vertical().max_height(660.0).show(ui, |ui| {
         ui.horizontal(|ui| {
             let label = if control.paused { "Run" } else { "Pause" };
@@ -210,17 +210,22 @@ fn panel(
             ui.horizontal(|ui| {
                 ui.text_edit_singleline(&mut state.save_name);
                 if ui.button("save").clicked() {
-                    let scene = SceneDescription {
-                        name: state.save_name.trim_end_matches(".ron").to_string(),
-                        domain: domains.iter().next().map(|d| *d).unwrap_or(FluidDomain::new(Vec3::ZERO, Vec3::ONE)),
-                        blocks: blocks.iter().map(|(_, b)| *b).collect(),
-                        sph: sph.clone(),
-                        adaptive: adaptive.clone(),
-                    };
                     let path = state.presets.join(&state.save_name);
-                    state.message = Some(match save_preset(&scene, draft, &path) {
-                        Ok(()) => format!("saved {}", path.display()),
-                        Err(e) => e.to_string(),
+                    state.message = Some(match domains.iter().next().copied() {
+                        Some(domain) => {
+                            let scene = SceneDescription {
+                                name: state.save_name.trim_end_matches(".ron").to_string(),
+                                domain,
+                                blocks: blocks.iter().map(|(_, b)| *b).collect(),
+                                sph: sph.clone(),
+                                adaptive: adaptive.clone(),
+                            };
+                            match save_preset(&scene, draft, &path) {
+                                Ok(()) => format!("saved {}", path.display()),
+                                Err(e) => e.to_string(),
+                            }
+                        }
+                        None => "nothing to save: no FluidDomain".to_string(),
                     });
                 }
             });

@@ -115,7 +115,7 @@ impl Bench {
         let stats = *self.app.world().resource::<FluidStats>();
         let (grid_ms, items) = self.grid_ms();
         let mut rows = Vec::new();
-        for k in 0..self.cameras.len() {
+        for (k, &size) in SIZES.iter().enumerate() {
             let (camera, image) = self.cameras[k].clone();
             self.app.world_mut().get_mut::<Camera>(camera).expect("camera").is_active = true;
             self.set_fluid_visible(true);
@@ -127,7 +127,6 @@ impl Bench {
             self.set_fluid_visible(false);
             let hidden_ms = self.frame_ms();
             self.app.world_mut().get_mut::<Camera>(camera).expect("camera").is_active = false;
-            let size = SIZES[k];
             eprintln!("    {name} {}x{}: {visible_ms:.1} ms with the fluid, {hidden_ms:.1} ms without", size.0, size.1);
             rows.push(Measured {
                 scene: name.to_string(),

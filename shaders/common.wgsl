@@ -79,6 +79,7 @@ const STATE_STEP: u32 = 15u;       // steps taken
 const STATE_TIME: u32 = 16u;       // simulated time: Kahan sum (f32 bits) ...
 const STATE_TIME_C: u32 = 17u;     // ... and its compensation (f32 bits)
 const STATE_SURFACE: u32 = 18u;    // entries of the surface list
+const STATE_EMIT_SUPPRESSED: u32 = 19u; // emitted particles that did not fit this step (emit.wgsl)
 const STATE_WORDS: u32 = 20u;
 
 // Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.

@@ -106,7 +106,7 @@ pub mod prelude {
     pub use crate::params::{AdaptiveParams, MetaballParams, ParamError, ParamWarning, SphParams};
     pub use crate::particle::{Particle, ParticleFlags};
     pub use crate::reference::{ReferenceSolver, SolverError};
-    pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, SceneDescription, SceneError};
+    pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};
     pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};

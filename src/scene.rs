@@ -79,6 +79,73 @@ pub enum BlockSampling {
     Count(u32),
 }
 
+/// A nozzle that pours water into the domain while the simulation runs (GPU only: the plugin and
+/// the engine emit; the CPU reference does not). Every time the simulated time advances by
+/// `spacing / |velocity|` it adds one disc-shaped layer of particles, `radius` wide, across
+/// `velocity` at `position`, each with the block lattice's mass `rho0 spacing^3` and the
+/// emission velocity. Rate: about `pi radius^2 |velocity| / spacing^3` particles per second.
+/// When the buffers are full the layer is counted as suppressed and the plugin grows them.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[reflect(Component, Debug)]
+pub struct FluidEmitter {
+    /// Centre of the nozzle (m); inside the domain, at least `radius` from the walls.
+    pub position: Vec3,
+    /// Emission velocity (m/s); not zero.
+    pub velocity: Vec3,
+    /// Nozzle radius (m); at least `spacing / 2`.
+    pub radius: f32,
+    /// Particle spacing (m); not below the domain's bucket cell size.
+    pub spacing: f32,
+    /// Most particles to emit (0: until the capacity is reached).
+    pub limit: u32,
+}
+
+impl FluidEmitter {
+    /// A nozzle at `position` pouring at `velocity` with the given radius and spacing, no limit.
+    pub fn new(position: Vec3, velocity: Vec3, radius: f32, spacing: f32) -> Self {
+        Self { position, velocity, radius, spacing, limit: 0 }
+    }
+
+    /// Checks the emitter against the domain; the message names the problem.
+    pub fn validate(&self, domain: &FluidDomain) -> Result<(), String> {
+        let finite = self.position.is_finite() && self.velocity.is_finite() && self.radius.is_finite() && self.spacing.is_finite();
+        if !finite {
+            return Err("FluidEmitter: a coordinate, velocity, radius or spacing is NaN or infinite".into());
+        }
+        if self.velocity.length() <= 0.0 {
+            return Err("FluidEmitter: velocity must not be zero".into());
+        }
+        if self.spacing < domain.cell_size {
+            return Err(format!("FluidEmitter: spacing {} is below the bucket cell size {}", self.spacing, domain.cell_size));
+        }
+        if self.radius < 0.5 * self.spacing {
+            return Err(format!("FluidEmitter: radius {} is below half the spacing {}", self.radius, self.spacing));
+        }
+        let (lo, hi) = domain.interior();
+        let margin = Vec3::splat(self.radius);
+        if !(self.position.cmpge(lo + margin).all() && self.position.cmple(hi - margin).all()) {
+            return Err(format!("FluidEmitter: the nozzle at {} (radius {}) is not inside the domain", self.position, self.radius));
+        }
+        Ok(())
+    }
+
+    /// The offsets of one layer's particles in the nozzle plane: a square lattice of `spacing`
+    /// clipped to the disc.
+    pub fn layer_offsets(&self) -> Vec<[f32; 2]> {
+        let n = (self.radius / self.spacing).floor() as i32;
+        let mut offsets = Vec::new();
+        for j in -n..=n {
+            for i in -n..=n {
+                let o = [i as f32 * self.spacing, j as f32 * self.spacing];
+                if o[0] * o[0] + o[1] * o[1] <= self.radius * self.radius {
+                    offsets.push(o);
+                }
+            }
+        }
+        offsets
+    }
+}
+
 /// A box of water present at the start, sampled on a cubic lattice.
 #[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[reflect(Component, Debug)]

@@ -18,6 +18,7 @@ use bytemuck::{Pod, Zeroable};
 use super::bin::{GpuBin, GpuBucketGrid};
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
+use super::emit::GpuEmitterPass;
 use super::grid::GpuGrid;
 use super::interact::GpuInteract;
 use super::merge::GpuMerge;
@@ -32,7 +33,7 @@ use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
 use crate::reference::bin::BucketGrid;
 use crate::reference::interact::Interaction;
-use crate::scene::FluidDomain;
+use crate::scene::{FluidDomain, FluidEmitter};
 
 /// The GPU step state (WGSL `STATE_*` words), as read back by tools and tests.
 #[repr(C)]
@@ -72,8 +73,8 @@ pub struct GpuStepState {
     pub time_compensation: u32,
     /// Entries of the surface list.
     pub surface: u32,
-    /// Unused.
-    pub _pad: u32,
+    /// Particles an emitter could not add this step for lack of capacity (also in `suppressed`).
+    pub emit_suppressed: u32,
 }
 
 impl GpuStepState {
@@ -152,6 +153,9 @@ pub struct GpuSimulation {
     split: GpuSplit,
     stats: GpuStats,
     surface: GpuSurface,
+    emitters: Vec<GpuEmitterPass>,
+    emitter_specs: Vec<FluidEmitter>,
+    emitter_sph: SphParams,
 }
 
 impl GpuSimulation {
@@ -178,10 +182,14 @@ impl GpuSimulation {
         adaptive: &AdaptiveParams,
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
-        let grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
+        let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
+        grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph).map_err(GpuSimError::Pipeline)?;
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
+        for (old, new) in self.emitters.iter().zip(&grown.emitters) {
+            encoder.copy_buffer_to_buffer(&old.emit_state, 0, &new.emit_state, 0, 16);
+        }
         ctx.queue.submit([encoder.finish()]);
         Ok(grown)
     }
@@ -253,7 +261,30 @@ impl GpuSimulation {
             split,
             stats,
             surface,
+            emitters: Vec::new(),
+            emitter_specs: Vec::new(),
+            emitter_sph: sph.clone(),
         })
+    }
+
+    /// Replaces the emitters (each validated against the domain by the caller). Their particles
+    /// must not be lighter than the lightest initial particle (the neighbour grid is sized by it).
+    pub fn set_emitters(&mut self, ctx: &GpuContext, emitters: &[FluidEmitter], sph: &SphParams) -> Result<(), String> {
+        let mut passes = Vec::with_capacity(emitters.len());
+        for (i, e) in emitters.iter().enumerate() {
+            let pass = GpuEmitterPass::new(ctx, e, sph, i == 0, &self.state, &self.particles[0])?;
+            if pass.mass < self.m_min * (1.0 - 1e-6) {
+                return Err(format!(
+                    "FluidEmitter: particles of {} kg (spacing {}) are lighter than the scene's lightest ({} kg): use a spacing at least the blocks'",
+                    pass.mass, e.spacing, self.m_min
+                ));
+            }
+            passes.push(pass);
+        }
+        self.emitters = passes;
+        self.emitter_specs = emitters.to_vec();
+        self.emitter_sph = sph.clone();
+        Ok(())
     }
 
     /// Replaces the parameters (already validated by the caller) for the following steps.
@@ -268,6 +299,10 @@ impl GpuSimulation {
 
     /// Records one whole step.
     pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
+        // Emission first: the step then records its live count and dispatches over the new ones.
+        for emitter in &self.emitters {
+            emitter.encode(encoder);
+        }
         self.encode_merge_phase(encoder);
         self.encode_interact_phase(encoder);
         self.encode_update_phase(encoder);

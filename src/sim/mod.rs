@@ -13,6 +13,7 @@
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
 //!
+//! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | |
 //! | surface list (render buffer of the surface particles) | `surface.wgsl` | [`surface`] | [`crate::reference::ReferenceSolver::surface_indices`] |
 //! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | [`stats`] | [`crate::stats::FluidStats::measure`] |
 //!
@@ -24,6 +25,7 @@
 pub mod bin;
 pub mod context;
 pub mod dispatch;
+pub mod emit;
 pub mod engine;
 pub mod grid;
 pub mod interact;

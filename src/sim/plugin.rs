@@ -14,7 +14,7 @@ use super::render::{finish_readback, prepare_simulation, run_simulation, RenderS
 use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::particle::Particle;
-use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
+use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::FluidStats;
 
 /// Adds the adaptive SPH simulation. Spawn one [`FluidDomain`] and any number of [`FluidBlock`]s;
@@ -86,6 +86,15 @@ pub struct ActiveParams {
     pub adaptive: AdaptiveParams,
 }
 
+/// The valid [`FluidEmitter`]s, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphEmitters {
+    /// Incremented on every change.
+    pub generation: u64,
+    /// The emitters.
+    pub list: Vec<FluidEmitter>,
+}
+
 /// This frame's work for the render world.
 #[derive(Resource, Clone, Default, ExtractResource)]
 pub struct SphFrame {
@@ -138,6 +147,8 @@ impl Plugin for AdaptiveSphPlugin {
             .init_resource::<SphUpload>()
             .init_resource::<ActiveParams>()
             .init_resource::<SphFrame>()
+            .init_resource::<SphEmitters>()
+            .register_type::<FluidEmitter>()
             .init_resource::<SphFeedback>()
             .configure_sets(
                 PostUpdate,
@@ -153,6 +164,8 @@ impl Plugin for AdaptiveSphPlugin {
                 (
                     validate_params.in_set(SphSystems::Params),
                     sync_scene.in_set(SphSystems::Scene),
+                    // Emitters are checked against the domain the scene system settled.
+                    sync_emitters.in_set(SphSystems::Scene).after(sync_scene),
                     (receive_feedback, plan_frame).in_set(SphSystems::Control),
                 ),
             )
@@ -160,6 +173,7 @@ impl Plugin for AdaptiveSphPlugin {
                 ExtractResourcePlugin::<SphUpload>::default(),
                 ExtractResourcePlugin::<ActiveParams>::default(),
                 ExtractResourcePlugin::<SphFrame>::default(),
+                ExtractResourcePlugin::<SphEmitters>::default(),
             ));
         // The fluid is drawn wherever the app renders 3-D meshes.
         if app.is_plugin_added::<bevy::pbr::PbrPlugin>() {
@@ -314,6 +328,29 @@ fn sync_scene(
             *status = SimulationStatus::InvalidScene(e.to_string());
         }
     }
+}
+
+/// Validates the emitter entities against the domain when they or the domain change; invalid ones
+/// are left out with an error in the log.
+fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDomain>>, mut out: ResMut<SphEmitters>, mut last: Local<usize>) {
+    let changed = emitters.iter().any(|e| e.is_changed()) || domains.iter().any(|d| d.is_changed()) || emitters.iter().len() != *last;
+    if !changed {
+        return;
+    }
+    *last = emitters.iter().len();
+    let Some(domain) = domains.iter().next() else { return };
+    out.list = emitters
+        .iter()
+        .filter(|e| match e.validate(&domain) {
+            Ok(()) => true,
+            Err(msg) => {
+                error!("AdaptiveSphPlugin: emitter refused: {msg}");
+                false
+            }
+        })
+        .map(|e| *e)
+        .collect();
+    out.generation += 1;
 }
 
 /// Takes in the statistics and errors the render world produced.

@@ -10,7 +10,7 @@ use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, Ren
 
 use super::context::GpuContext;
 use super::engine::{GpuSimulation, GpuStepState};
-use super::plugin::{ActiveParams, SphFeedback, SphFrame, SphUpload};
+use super::plugin::{ActiveParams, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
 use crate::scene::FluidDomain;
@@ -44,6 +44,8 @@ pub struct RenderSph {
     /// Incremented whenever `sim` is replaced (new scene, growth, error), so users of its buffers
     /// (the render grid) rebind.
     generation: u64,
+    /// `(simulation generation, emitter generation)` last applied.
+    emitters_applied: (u64, u64),
 }
 
 impl RenderSph {
@@ -59,6 +61,7 @@ impl RenderSph {
             feedback,
             wants_growth: false,
             generation: 0,
+            emitters_applied: (0, 0),
         }
     }
 
@@ -96,6 +99,7 @@ pub fn prepare_simulation(
     upload: Option<Res<SphUpload>>,
     active: Option<Res<ActiveParams>>,
     frame: Option<Res<SphFrame>>,
+    emitters: Option<Res<SphEmitters>>,
 ) {
     let sph = &mut *sph;
     if sph.ctx.is_none() {
@@ -156,6 +160,15 @@ pub fn prepare_simulation(
             }
         }
     }
+    // Emitters go with each new simulation (growth carries them over) and with every change.
+    if let (Some(emitters), Some(sim)) = (&emitters, &mut sph.sim)
+        && sph.emitters_applied != (sph.generation, emitters.generation)
+    {
+        sph.emitters_applied = (sph.generation, emitters.generation);
+        if let Err(e) = sim.set_emitters(ctx, &emitters.list, &sph.active.sph) {
+            error!("AdaptiveSphPlugin: {e}");
+        }
+    }
     if sph.wants_growth {
         sph.wants_growth = false;
         let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
@@ -168,6 +181,8 @@ pub fn prepare_simulation(
                     info!("AdaptiveSphPlugin: particle buffers grown from {} to {target}", sim.capacity);
                     sph.sim = Some(grown);
                     sph.generation += 1;
+                    // The grown simulation carries the emitters and their state over.
+                    sph.emitters_applied.0 = sph.generation;
                 }
                 Err(e) => warn!("AdaptiveSphPlugin: cannot grow the particle buffers to {target}: {e}"),
             }

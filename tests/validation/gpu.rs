@@ -167,3 +167,52 @@ fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
     assert!((m1 - m0).abs() < 1e-6 * m0);
     let _ = p0;
 }
+
+#[test]
+fn emitters_pour_layers_on_the_gpu_within_the_capacity() {
+    use bevy::math::Vec3;
+    use bevy_adaptive_sph::sim::emit::GpuEmitterPass;
+    let ctx = context();
+    let mut scene = SceneDescription::dam_break(Some(1500));
+    scene.adaptive.enabled = false; // the count then changes by emission only
+    let particles = scene.spawn_particles().unwrap();
+    let n0 = particles.len() as u32;
+    let dx = scene.blocks[0].spacing();
+    let a = SceneDescription::DAM_BREAK_A;
+    let emitter = FluidEmitter { position: Vec3::new(4.0 * a, 2.0 * a, 0.25 * a), velocity: Vec3::new(0.0, -2.0, 0.0), radius: 1.6 * dx, spacing: dx, limit: 0 };
+    emitter.validate(&scene.domain).unwrap();
+    let layer = emitter.layer_offsets().len() as u32;
+    // Room for three layers and a half: the fourth must be suppressed, nothing overwritten.
+    let capacity = n0 + 3 * layer + layer / 2;
+    let mut sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).unwrap();
+    sim.set_emitters(&ctx, &[emitter], &scene.sph).unwrap();
+    let period = dx / 2.0;
+    let m_e = GpuEmitterPass::new(&ctx, &emitter, &scene.sph, true, &sim.state, &sim.particles[0]).unwrap().mass;
+    // The CPU's account of the rule: a layer at the start of each step whose start time has
+    // reached the next emission time.
+    let (mut next, mut time, mut layers, mut suppressed_seen) = (0.0f64, 0.0f64, 0u32, false);
+    for _ in 0..120 {
+        if time >= next {
+            next += period as f64;
+            if n0 + (layers + 1) * layer <= capacity {
+                layers += 1;
+            }
+        }
+        sim.step(&ctx, 1);
+        let state = sim.read_state(&ctx);
+        time += state.dt() as f64;
+        assert_eq!(state.live, n0 + layers * layer, "live count at t = {time}");
+        suppressed_seen |= state.emit_suppressed > 0 && state.suppressed >= state.emit_suppressed;
+    }
+    let stats = sim.read_stats(&ctx).to_fluid_stats();
+    let m0: f64 = particles.iter().map(|p| p.mass as f64).sum();
+    let expected = m0 + (layers * layer) as f64 * m_e as f64;
+    println!("emitter: {layer} particles per layer, {layers} layers in {time:.4} s (capacity for 3), mass {} vs {expected}", stats.mass);
+    assert_eq!(layers, 3, "the capacity bounds the emission");
+    assert!(suppressed_seen, "a layer without room is counted as suppressed");
+    assert!((stats.mass - expected).abs() < 1e-5 * expected, "mass {} vs {expected}", stats.mass);
+    let all = sim.read_particles(&ctx, 0);
+    assert!(all.iter().all(|p| p.position.is_finite() && scene.domain.contains(p.position)), "an emitted particle left the domain");
+    let falling = all.iter().filter(|p| p.position.x > 3.0 * a && p.velocity.y < -1.0).count() as u32;
+    assert!(falling >= layer, "the emitted water does not fall: {falling}");
+}

@@ -158,3 +158,14 @@ fn the_minimal_example_runs_headless() {
     assert!(run.status.success(), "minimal failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     assert!(stdout.contains("Running") && stdout.contains("particles"), "{stdout}");
 }
+
+#[test]
+fn the_pour_example_fills_the_basin_headless() {
+    if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
+        panic!("{e}");
+    }
+    let run = example("pour").args(["--frames", "40"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    println!("{}", stdout.trim());
+    assert!(run.status.success(), "pour failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+}

@@ -1,0 +1,75 @@
+//! A nozzle filling a basin: a `FluidEmitter` pours water (emitted on the GPU) onto a shallow
+//! puddle. The crate has no colliders yet, so the basin's walls are the domain's.
+//!
+//! ```text
+//! cargo run --release --features window --example pour               # a window
+//! cargo run --release --features window --example pour -- --frames 60 # headless: 60 frames
+//! ```
+
+use bevy::core_pipeline::tonemapping::Tonemapping;
+use bevy::prelude::*;
+use bevy_adaptive_sph::prelude::*;
+
+const DX: f32 = 0.012;
+
+fn main() -> AppExit {
+    let mut app = App::new();
+    match frames_arg() {
+        Some(frames) => {
+            app.add_plugins(
+                DefaultPlugins
+                    .set(WindowPlugin { primary_window: None, exit_condition: bevy::window::ExitCondition::DontExit, ..default() })
+                    .disable::<bevy::winit::WinitPlugin>(),
+            )
+            .add_plugins(bevy::app::ScheduleRunnerPlugin::run_loop(std::time::Duration::ZERO))
+            .add_systems(Last, move |mut n: Local<u32>, mut first: Local<Option<u32>>, stats: Res<FluidStats>, status: Res<SimulationStatus>, mut exit: MessageWriter<AppExit>| {
+                *n += 1;
+                if first.is_none() && stats.particles > 0 {
+                    *first = Some(stats.particles);
+                }
+                if *n >= frames {
+                    let start = first.unwrap_or(0);
+                    println!("pour: {frames} frames, {:?}, step {}, particles {start} -> {}", *status, stats.step, stats.particles);
+                    let ok = *status == SimulationStatus::Running && stats.particles > start;
+                    exit.write(if ok { AppExit::Success } else { AppExit::error() });
+                }
+            });
+        }
+        None => {
+            app.add_plugins(DefaultPlugins);
+        }
+    }
+    // Fixed sampling keeps the particle count equal to what was poured.
+    app.add_plugins(AdaptiveSphPlugin)
+        .insert_resource(AdaptiveParams { enabled: false, ..default() })
+        .insert_resource(SphParams { speed_of_sound: 25.0, ..default() })
+        .add_systems(Startup, setup)
+        .run()
+}
+
+fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
+    let basin = Vec3::new(0.5, 0.4, 0.3);
+    commands.spawn(FluidDomain { cell_size: DX / 2.5, ..FluidDomain::new(Vec3::ZERO, basin) });
+    // A puddle on the floor, and the nozzle above one corner pouring down and across.
+    commands.spawn(FluidBlock::new(Vec3::ZERO, Vec3::new(basin.x, 0.03, basin.z)).with_spacing(DX));
+    commands.spawn(FluidEmitter::new(Vec3::new(0.12, 0.3, 0.15), Vec3::new(0.6, -1.2, 0.0), 0.03, DX));
+    commands.spawn((
+        Mesh3d(meshes.add(Plane3d::default().mesh().size(basin.x * 1.4, basin.z * 1.4))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.35, 0.36, 0.38), ..default() })),
+        Transform::from_xyz(0.5 * basin.x, 0.0, 0.5 * basin.z),
+    ));
+    commands.spawn((
+        Camera3d::default(),
+        // The crate builds Bevy without the tone-mapping lookup tables.
+        Tonemapping::None,
+        Transform::from_xyz(0.75, 0.55, 0.85).looking_at(Vec3::new(0.25, 0.1, 0.15), Vec3::Y),
+    ));
+    commands.spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y)));
+}
+
+/// `--frames N` on the command line.
+fn frames_arg() -> Option<u32> {
+    let args: Vec<String> = std::env::args().collect();
+    let i = args.iter().position(|a| a == "--frames")?;
+    args.get(i + 1).and_then(|n| n.parse().ok())
+}

@@ -90,7 +90,8 @@ impl RenderSph {
     }
 }
 
-/// Applies new scenes, parameter changes and buffer growth.
+/// Applies new scenes, parameter changes, emitters and buffer growth.
+#[allow(clippy::too_many_arguments, reason = "a Bevy system: one parameter per resource it reads")]
 pub fn prepare_simulation(
     mut sph: ResMut<RenderSph>,
     device: Res<RenderDevice>,

@@ -450,8 +450,11 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
                 Duration::Time(t) => report.time / t,
                 Duration::Steps(n) => report.step as f64 / n as f64,
             };
+            let filled = (fraction.clamp(0.0, 1.0) * 30.0).round() as usize;
             eprintln!(
-                "  {:5.1}%  step {}  t = {:.4} s  {} particles  {:.1} steps/s",
+                "  [{}{}] {:5.1}%  step {}  t = {:.4} s  {} particles  {:.1} steps/s",
+                "#".repeat(filled),
+                ".".repeat(30 - filled),
                 100.0 * fraction.min(1.0),
                 report.step,
                 report.time,

@@ -6,7 +6,8 @@
 #   through the metaball material and writes frames (PNG), statistics (CSV) and particle snapshots
 #   (PLY) to out/dam_break/, saying so at the end (3,000 particles, 0.08 s: a few minutes on two
 #   cores with software Vulkan).
-# Extra arguments go to the example or the runner (later flags win).
+# Both branches build with `--features egui`, like scripts/test.sh, so the two commands share one
+# build. Extra arguments go to the example or the runner (later flags win).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
@@ -15,6 +16,6 @@ if [ -n "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] && [ -z "${SPH_HEADLESS:-}" ]; then
 fi
 echo "demo: no display (DISPLAY is not set): running the dam break headless, output in out/dam_break/" >&2
 export WGPU_ADAPTER_NAME="${WGPU_ADAPTER_NAME:-llvmpipe}"
-cargo run --release --example headless -- --scene dam_break --particles 3000 --adaptive on --time 0.08 \
+cargo run --release --features egui --example headless -- --scene dam_break --particles 3000 --adaptive on --time 0.08 \
   --render-every 75 --size 640x360 --snapshot-every 300 --stats-every 5 --out out/dam_break "$@"
 echo "demo: frames out/dam_break/frame_*.png, statistics out/dam_break/stats.csv, snapshots out/dam_break/particles_*.ply" >&2

@@ -169,6 +169,12 @@ impl Scene {
     }
 }
 
+/// The box without `f` of its width and height on each side.
+fn shrink(b: [f32; 4], f: f32) -> [f32; 4] {
+    let (w, h) = (b[2] - b[0], b[3] - b[1]);
+    [b[0] + f * w, b[1] + f * h, b[2] - f * w, b[3] - f * h]
+}
+
 fn expand(b: [f32; 4], m: f32) -> [f32; 4] {
     [b[0] - m, b[1] - m, b[2] + m, b[3] + m]
 }
@@ -218,16 +224,20 @@ fn scene_objects_and_the_fluid_hide_each_other() {
     let a = SceneDescription::DAM_BREAK_A;
     // Inside the water column (its lower middle), and between the camera and the column's top.
     let inner = (Vec3::new(0.5 * a, 0.4 * a, 0.25 * a), 0.16 * a);
+    // A close-up of the column, so the cubes cover hundreds of pixels.
+    *s.app.world_mut().get_mut::<Transform>(s.camera).expect("camera") =
+        Transform::from_xyz(0.16, 0.13, 0.2).looking_at(Vec3::new(0.03, 0.06, 0.014), Vec3::Y);
     let camera = s.app.world().get::<Transform>(s.camera).expect("camera").translation;
-    let top = Vec3::new(0.5 * a, 1.5 * a, 0.25 * a);
+    let top = Vec3::new(0.5 * a, 1.2 * a, 0.25 * a);
     let front = (top + 0.45 * (camera - top), 0.1 * a);
     s.spawn_cube(inner.0, inner.1);
     s.spawn_cube(front.0, front.1);
     s.run(20);
     let frame = s.capture();
     frame.save("render-occlusion");
-    let front_box = expand(cube_bounds(&mut s, front.0, front.1), -2.0);
-    let inner_box = expand(cube_bounds(&mut s, inner.0, inner.1), -1.0);
+    // The middle of each cube's screen box (the corners' box is larger than the cube's outline).
+    let front_box = shrink(cube_bounds(&mut s, front.0, front.1), 0.3);
+    let inner_box = shrink(cube_bounds(&mut s, inner.0, inner.1), 0.3);
     let (front_cube, front_area) = frame.fraction(front_box, is_cube);
     let (inner_cube, inner_area) = frame.fraction(inner_box, is_cube);
     let (inner_fluid, _) = frame.fraction(inner_box, is_fluid);
@@ -245,7 +255,7 @@ fn scene_objects_and_the_fluid_hide_each_other() {
         100.0 * inner_fluid,
         100.0 * bare_inner_cube
     );
-    assert!(front_area >= 9 && inner_area >= 9, "the cubes are too small on screen");
+    assert!(front_area >= 50 && inner_area >= 50, "the cubes are too small on screen");
     assert!(front_cube > 0.95, "the fluid covers a cube in front of it");
     assert!(inner_cube < 0.02, "a cube inside the fluid shows through");
     assert!(inner_fluid > 0.9, "the water in front of the inner cube is missing");

@@ -31,7 +31,7 @@ use bevy_adaptive_sph::overrides::ParamSet;
 use bevy_adaptive_sph::params::MetaballParams;
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
-use bevy_adaptive_sph::sim::engine::GpuSimulation;
+use bevy_adaptive_sph::sim::engine::{GpuSimulation, GpuStepState};
 
 const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--particles N] [--adaptive on|off] \
 (--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...] \
@@ -269,6 +269,23 @@ struct StepReport {
     wall_ms: f64,
 }
 
+impl StepReport {
+    /// The report of one GPU step from its step state; advances the runner's time and step count.
+    fn after_gpu_step(state: &GpuStepState, time: &mut f64, step: &mut u64, start: Instant) -> Self {
+        *time += state.dt() as f64;
+        *step += 1;
+        Self {
+            step: *step,
+            time: *time,
+            particles: state.live,
+            splits: state.splits,
+            merges: state.merged,
+            suppressed: state.suppressed,
+            wall_ms: start.elapsed().as_secs_f64() * 1e3,
+        }
+    }
+}
+
 impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
         if let Some(render) = &args.render {
@@ -323,31 +340,11 @@ impl Simulation {
             Simulation::Gpu { ctx, sim, time, step, .. } => {
                 sim.step(ctx, 1);
                 let state = sim.read_state(ctx);
-                *time += state.dt() as f64;
-                *step += 1;
-                Ok(StepReport {
-                    step: *step,
-                    time: *time,
-                    particles: state.live,
-                    splits: state.splits,
-                    merges: state.merged,
-                    suppressed: state.suppressed,
-                    wall_ms: start.elapsed().as_secs_f64() * 1e3,
-                })
+                Ok(StepReport::after_gpu_step(&state, time, step, start))
             }
             Simulation::App { app, time, step } => {
                 let state = app.step(*step + 1)?;
-                *time += state.dt() as f64;
-                *step += 1;
-                Ok(StepReport {
-                    step: *step,
-                    time: *time,
-                    particles: state.live,
-                    splits: state.splits,
-                    merges: state.merged,
-                    suppressed: state.suppressed,
-                    wall_ms: start.elapsed().as_secs_f64() * 1e3,
-                })
+                Ok(StepReport::after_gpu_step(&state, time, step, start))
             }
         }
     }

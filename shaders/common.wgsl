@@ -80,7 +80,9 @@ const STATE_TIME: u32 = 16u;       // simulated time: Kahan sum (f32 bits) ...
 const STATE_TIME_C: u32 = 17u;     // ... and its compensation (f32 bits)
 const STATE_SURFACE: u32 = 18u;    // entries of the surface list
 const STATE_EMIT_SUPPRESSED: u32 = 19u; // emitted particles that did not fit this step (emit.wgsl)
-const STATE_WORDS: u32 = 20u;
+const STATE_TOTAL_SPLITS: u32 = 20u; // splits since the start (wraps at 2^32)
+const STATE_TOTAL_MERGED: u32 = 21u; // particles removed by merging since the start (wraps)
+const STATE_WORDS: u32 = 22u;
 
 // Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.
 struct SphParams {
@@ -97,8 +99,14 @@ struct SphParams {
     wall_restitution: f32,
     wall_friction: f32,
     tait_b: f32,
+    // Bits MASS_CORRECTION_NEIGHBOURHOOD | MASS_CORRECTION_DYNAMICS.
     mass_correction: u32,
 }
+
+// SphParams.mass_correction bits: Eq 6-7 in the neighbourhood measures (Eq 8, delta;
+// AdaptiveParams::mass_correction) and in Eq 2 / Eq 4 (AdaptiveParams::mass_correction_in_dynamics).
+const MASS_CORRECTION_NEIGHBOURHOOD: u32 = 1u;
+const MASS_CORRECTION_DYNAMICS: u32 = 2u;
 
 // FluidDomain::interior: the domain shrunk by WALL_MARGIN of its largest side.
 const WALL_MARGIN: f32 = 1e-5;
@@ -206,6 +214,15 @@ fn mass_correction(ha: f32, hb: f32, d: f32) -> f32 {
     }
     let kappa = min(intersection_volume(SUPPORT * hs, SUPPORT * hl, d) / reference, 1.0);
     return 1.0 - (1.0 - kappa) * ((delta - MASS_CORRECTION_TOLERANCE) / delta);
+}
+
+// Weight of a neighbour with smoothing length hb in the neighbourhood measures of a particle with
+// ha (kernel::neighbourhood_mass_correction): only a larger neighbour is discounted.
+fn neighbourhood_mass_correction(ha: f32, hb: f32, d: f32) -> f32 {
+    if hb <= ha {
+        return 1.0;
+    }
+    return mass_correction(ha, hb, d);
 }
 
 // Mirror of `GpuAdaptiveParams` (src/sim/params.rs): AdaptiveParams with the effective epsilon_m

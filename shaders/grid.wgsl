@@ -106,7 +106,9 @@ fn mark_step_start() {
 // Particles removed by the merge pass.
 @compute @workgroup_size(1)
 fn count_merges() {
-    atomicStore(&state[STATE_MERGED], atomicLoad(&state[STATE_BEFORE_MERGE]) - atomicLoad(&state[STATE_LIVE]));
+    let merged = atomicLoad(&state[STATE_BEFORE_MERGE]) - atomicLoad(&state[STATE_LIVE]);
+    atomicStore(&state[STATE_MERGED], merged);
+    atomicAdd(&state[STATE_TOTAL_MERGED], merged);
 }
 
 // Sorts each cell's particle indices ascending (one thread per cell, insertion sort), so that the

@@ -46,9 +46,18 @@ fn cell_start(k: u32) -> u32 {
     return cell_offsets[k];
 }
 
-fn pair_correction(ha: f32, hb: f32, r: f32) -> f32 {
-    if params.mass_correction != 0u {
+// The pair factor of Eq 2 and Eq 4 (interact::dynamics_correction).
+fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_DYNAMICS) != 0u {
         return mass_correction(ha, hb, r);
+    }
+    return 1.0;
+}
+
+// The weight of a neighbour in Eq 8 and the delta sum (interact::neighbourhood_correction).
+fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_NEIGHBOURHOOD) != 0u {
+        return neighbourhood_mass_correction(ha, hb, r);
     }
     return 1.0;
 }
@@ -111,7 +120,7 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
                         continue;
                     }
                     let r = sqrt(r2);
-                    let mb = b.mass * pair_correction(a.h, b.h, r);
+                    let mb = b.mass * dynamics_correction(a.h, b.h, r);
                     let grad = kernel_dw_sym(r, a.h, b.h) / r; // grad W = grad * r_vec
                     let vr = dot(a.velocity - sign * b.velocity, r_vec);
                     if FORCES {
@@ -128,8 +137,9 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
                         neighbours++;
                         drho += mb * grad * vr;
                         if r2 < support_a2 {
-                            chi += mb * (xb - a.position);
-                            msum += mb;
+                            let mc = b.mass * neighbourhood_correction(a.h, b.h, r);
+                            chi += mc * (xb - a.position);
+                            msum += mc;
                         }
                     }
                 }

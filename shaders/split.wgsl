@@ -95,6 +95,7 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
 fn finish_split() {
     let allowed = allowed_splits();
     state[STATE_SPLITS] = allowed;
+    state[STATE_TOTAL_SPLITS] = state[STATE_TOTAL_SPLITS] + allowed;
     // Emission that found no room counts as suppressed too: both ask the plugin for capacity.
     state[STATE_SUPPRESSED] = split_total[0] - allowed + state[STATE_EMIT_SUPPRESSED];
     state[STATE_LIVE] = state[STATE_LIVE] + 3u * allowed;

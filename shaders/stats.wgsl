@@ -23,8 +23,9 @@ struct Stats {
     splits: u32,
     merges: u32,
     suppressed: u32,
-    pad0: u32,
-    pad1: u32,
+    // Cumulative counters (STATE_TOTAL_SPLITS, STATE_TOTAL_MERGED).
+    total_splits: u32,
+    total_merges: u32,
     rho_min: f32,
     rho_max: f32,
     rho_avg: f32,
@@ -127,6 +128,8 @@ fn final_stats(@builtin(local_invocation_index) lid: u32) {
         stats.splits = state[STATE_SPLITS];
         stats.merges = state[STATE_MERGED];
         stats.suppressed = state[STATE_SUPPRESSED];
+        stats.total_splits = state[STATE_TOTAL_SPLITS];
+        stats.total_merges = state[STATE_TOTAL_MERGED];
         stats.rho_min = select(t.rho_min, 0.0, n == 0u);
         stats.rho_max = t.rho_max;
         stats.rho_avg = t.rho_sum / f32(max(n, 1u));

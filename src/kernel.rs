@@ -171,6 +171,20 @@ pub fn mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
     1.0 - (1.0 - kappa) * ((delta - MASS_CORRECTION_TOLERANCE) / delta)
 }
 
+/// The weight of neighbour `b` in the neighbourhood measures of particle `a` (the mass centre of
+/// Eq 8 and the delta sum): [`mass_correction`] when `b` is the larger particle, 1 otherwise.
+///
+/// Eq 6 scales a neighbour's mass by the share of its sphere that lies in `a`'s sphere. For a
+/// neighbour smaller than `a` that share is (nearly) all of it: its whole mass belongs to `a`'s
+/// neighbourhood. Discounting it (as the symmetric pair factor does) makes a parent beside the
+/// children of a split see less mass on the children's side, take itself for a surface particle
+/// and split too: on the `hydrostatic` scene four layers split instead of one. Not symmetric in
+/// `a, b` on purpose; it weighs a measurement, not a force.
+#[inline]
+pub fn neighbourhood_mass_correction(h_a: f32, h_b: f32, d: f32) -> f32 {
+    if h_b <= h_a { 1.0 } else { mass_correction(h_a, h_b, d) }
+}
+
 /// Relative difference of smoothing lengths below which [`mass_correction`] is 1.
 pub const MASS_CORRECTION_TOLERANCE: f32 = 1e-4;
 
@@ -372,6 +386,11 @@ mod tests {
         assert!((1.0 - above) < 1e-5, "jump at the tolerance: {above}");
         // Symmetric and bounded.
         assert_eq!(mass_correction(0.02, 0.03, 0.05), mass_correction(0.03, 0.02, 0.05));
+        // The neighbourhood weight discounts only the larger neighbour.
+        assert_eq!(neighbourhood_mass_correction(0.03, 0.02, 0.05), 1.0);
+        assert_eq!(neighbourhood_mass_correction(0.02, 0.02, 0.05), 1.0);
+        assert_eq!(neighbourhood_mass_correction(0.02, 0.03, 0.05), mass_correction(0.02, 0.03, 0.05));
+        assert!(neighbourhood_mass_correction(0.02, 0.03, 0.05) < 1.0);
         for i in 1..50 {
             let d = i as f32 * 0.002;
             let k = mass_correction(0.01, 0.03, d);

@@ -59,16 +59,20 @@
 //! ```text
 //! 1. bin      voxel = round((x - min) / s); inner particles -> 2 round((x - min) / 2s)
 //! 2. merge    particles sharing a voxel -> one: m = sum m_i, x, v, rho mass-weighted
-//! 3. interact d rho/dt = sum m_c v_ab . grad W                              (Eq 4)
-//!             dv/dt = -sum m_c (P_a/rho_a^2 + P_b/rho_b^2 + Pi_ab) grad W  (Eq 2)
+//! 3. interact d rho/dt = sum m v_ab . grad W                                (Eq 4)
+//!             dv/dt = -sum m (P_a/rho_a^2 + P_b/rho_b^2 + Pi_ab) grad W    (Eq 2)
 //!             P = B ((rho/rho0)^7 - 1), B = rho0 c_s^2 / 7                 (Eq 5)
-//!             m_c = kappa(V of Eq 7) m                                     (Eq 6-7)
+//!             m_c = kappa(V of Eq 7) m for a larger neighbour, else m     (Eq 6-7)
 //!             chi = sum m_c x / sum m_c                                     (Eq 8)
 //! 4. update   symplectic Euler, walls, h = sigma (m/rho)^(1/3)              (Eq 3)
 //!             surface: |x - chi| > t_s h or sum m_c / m < delta; inner: |x - chi| < t_i h
 //!    split    surface and m > epsilon_m -> 4 children, m/4, tetrahedron of radius alpha h
 //!             epsilon_m >= rho (sqrt(9/8) s / (alpha sigma))^3              (Eq 9)
 //! 5. surface  compact the surface particles into the render buffer
+//!
+//! Still water: the mass correction weighs only the classification (Eq 8, delta), not Eq 2 and
+//! Eq 4, where a pair factor below 1 makes a uniform pressure push at every interface between
+//! particle sizes (see `reference::interact` and `AdaptiveParams::mass_correction_in_dynamics`).
 //! then, per frame (render):
 //!    grid     sort the surface metaballs (radius r_s = c1 h) into a uniform grid
 //!    material per pixel: t_low = first S_p entry, t_high = first S'_p entry (radius c2 r_s),
@@ -110,7 +114,7 @@ pub mod prelude {
     pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};
-    pub use crate::stats::FluidStats;
+    pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;
 }

@@ -106,6 +106,7 @@ pub const FIELDS: &[FieldSpec] = &[
     spec(Group::Adaptive, "epsilon_m", "kg", Widget::Optional(1e-7)),
     spec(Group::Adaptive, "max_mass", "kg", Widget::Optional(1e-6)),
     spec(Group::Adaptive, "mass_correction", "-", Widget::Toggle),
+    spec(Group::Adaptive, "mass_correction_in_dynamics", "-", Widget::Toggle),
     spec(Group::Adaptive, "particle_capacity", "particles", Widget::Drag(1000.0)),
     slider(Group::Metaball, "c1", "-", 0.5, 4.0),
     slider(Group::Metaball, "c2", "-", 0.05, 0.99),

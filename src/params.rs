@@ -89,8 +89,18 @@ pub struct AdaptiveParams {
     /// Particles at or above this mass no longer merge on the even voxels (kg). `None` uses
     /// `64 epsilon_m` (a particle four times as wide as the smallest split child). Default: None.
     pub max_mass: Option<f32>,
-    /// Apply the mass correction of Eq 6-7 to pairs of unequal particles. Default: true.
+    /// Weigh neighbours by the mass correction of Eq 6-7 in the neighbourhood measures that
+    /// classify particles (the mass centre of Eq 8 and the delta sum): a neighbour larger than the
+    /// particle counts with the share of it that falls into the particle's neighbourhood, an equal
+    /// or smaller one fully (the case of the paper's Fig. 1). Default: true.
     pub mass_correction: bool,
+    /// Also apply the Eq 6-7 pair factor in the continuity (Eq 4) and momentum (Eq 2) equations, as
+    /// a literal reading of the paper does. Off by default: any pair factor below 1 between
+    /// particles of different sizes breaks the discrete identity `sum_b V_b grad W_ab = 0`, so a
+    /// uniform pressure pushes at every interface between sizes and a resting tank churns with a
+    /// speed of order `sqrt(P / rho0)` (measured on the `hydrostatic` scene: RMS speed 0.028 m/s
+    /// against 0.005 m/s without it after 0.3 s, and 23x the merges). Default: false.
+    pub mass_correction_in_dynamics: bool,
     /// Most particles the simulation holds; splits that would exceed it are suppressed and counted.
     /// Default: 1,048,576.
     pub particle_capacity: u32,
@@ -107,6 +117,7 @@ impl Default for AdaptiveParams {
             epsilon_m: None,
             max_mass: None,
             mass_correction: true,
+            mass_correction_in_dynamics: false,
             particle_capacity: 1 << 20,
         }
     }
@@ -338,11 +349,34 @@ pub enum ParamWarning {
         /// The smallest smoothing length the bound was computed for, in m.
         h_min: f32,
     },
+    /// The adaptive scheme cycles: many splits and merges that cancel out (found at run time by
+    /// [`AdaptivityMonitor`](crate::stats::AdaptivityMonitor)).
+    AdaptiveOscillation {
+        /// Splits in the window.
+        splits: u64,
+        /// Particles removed by merging in the window.
+        merges: u64,
+        /// Steps in the window.
+        steps: u64,
+        /// Particles at the end of the window.
+        particles: u32,
+        /// `AdaptiveParams::surface_threshold` in effect.
+        surface_threshold: f32,
+        /// `AdaptiveParams::inner_threshold` in effect.
+        inner_threshold: f32,
+    },
 }
 
 impl fmt::Display for ParamWarning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
+            ParamWarning::AdaptiveOscillation { splits, merges, steps, particles, surface_threshold, inner_threshold } => write!(
+                f,
+                "adaptive sampling oscillates: {splits} splits and {merges} merges in the last {steps} steps with {particles} particles, \
+                 while the count hardly changes (the same regions split and merge again); widen the gap between \
+                 AdaptiveParams.surface_threshold = {surface_threshold} and AdaptiveParams.inner_threshold = {inner_threshold}, \
+                 or raise AdaptiveParams.max_mass above AdaptiveParams.epsilon_m"
+            ),
             ParamWarning::TimeStepAboveCfl { time_step, bound, h_min } => write!(
                 f,
                 "SphParams.time_step = {time_step} s is above the CFL bound {bound:.3e} s (h_min = {h_min:.3e} m); each step is limited to the bound"
@@ -621,7 +655,7 @@ mod tests {
     fn time_step_warning_names_the_bound() {
         let sph = SphParams { time_step: 1e-3, ..default() };
         let w = sph.time_step_warning(0.005).expect("1 ms is above the bound for h = 5 mm");
-        let ParamWarning::TimeStepAboveCfl { bound, .. } = w.clone();
+        let ParamWarning::TimeStepAboveCfl { bound, .. } = w.clone() else { panic!("{w:?}") };
         assert!((bound - 0.4 * 0.005 / 20.0).abs() < 1e-9);
         assert!(w.to_string().contains("CFL bound"));
         assert!(SphParams { time_step: 1e-5, ..default() }.time_step_warning(0.005).is_none());

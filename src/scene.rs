@@ -348,10 +348,18 @@ impl SceneDescription {
     pub fn hydrostatic(particles: Option<u32>) -> Self {
         let domain_max = Vec3::new(0.2, 0.3, 0.05);
         let block_max = Vec3::new(0.2, 0.2, 0.05);
-        let dx = lattice_spacing(block_max, particles.unwrap_or(4_000));
+        // The water must touch every wall: a lattice that stops short of a wall leaves a gap that
+        // is a free surface, and the "still" tank starts as a small dam break into it (at 6,000
+        // particles the plain spacing left 0.9 spacings at x = 0.2). The spacing therefore divides
+        // the depth (0.05 m) exactly, which also divides the 0.2 m sides.
+        let dx0 = lattice_spacing(block_max, particles.unwrap_or(4_000));
+        let dx = block_max.z / (block_max.z / dx0).round().max(1.0);
         let mut scene = Self::from_parts("hydrostatic", domain_max, block_max, dx);
-        // A still tank needs more damping to settle quickly.
-        scene.sph.viscosity = 0.1;
+        // A still tank needs more damping to settle: the cubic start lattice is not the
+        // arrangement particles take under pressure, and at 0.1 it reorganises after ~0.4 s even
+        // with fixed sampling (6,000 particles: RMS speed 0.012 m/s at 0.48 s); at 0.3 the same
+        // run stays below 0.004 m/s.
+        scene.sph.viscosity = 0.3;
         scene
     }
 
@@ -621,6 +629,24 @@ mod tests {
         let msg = SceneError::OverCapacity { particles: 9, capacity: 4 }.to_string();
         assert!(msg.contains("capacity"));
         assert!(SceneDescription::resolve("no_such_scene", None).unwrap_err().to_string().contains("dam_break"));
+    }
+
+    #[test]
+    fn the_still_tank_touches_every_wall_at_any_resolution() {
+        // A gap between the lattice and a wall is a free surface: the tank would not start at rest.
+        for n in [500, 2000, 4000, 6000, 9000, 20_000, 60_000] {
+            let scene = SceneDescription::hydrostatic(Some(n));
+            let dx = scene.blocks[0].spacing();
+            let ps = scene.spawn_particles().unwrap();
+            let (lo, hi) = ps.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(p.position), hi.max(p.position)));
+            let gap_lo = lo - scene.domain.min;
+            let gap_hi = Vec3::new(scene.domain.max.x, scene.blocks[0].max.y, scene.domain.max.z) - hi;
+            for gap in [gap_lo, gap_hi] {
+                assert!((gap - Vec3::splat(0.5 * dx)).abs().max_element() < 1e-3 * dx, "{n} particles: gaps {gap_lo} / {gap_hi}, dx {dx}");
+            }
+            let count = ps.len() as f32;
+            assert!(count > 0.6 * n as f32 && count < 1.6 * n as f32, "{n} particles asked, {count} made");
+        }
     }
 
     #[test]

@@ -3,6 +3,9 @@
 use bevy::math::DVec3;
 use bevy::prelude::*;
 
+use std::collections::VecDeque;
+
+use crate::params::{AdaptiveParams, ParamWarning};
 use crate::particle::Particle;
 
 /// A snapshot of the simulation's state after a step. Filled by the CPU reference after every
@@ -28,6 +31,12 @@ pub struct FluidStats {
     pub merges: u32,
     /// Splits suppressed by the capacity in the last step.
     pub suppressed_splits: u32,
+    /// Splits since the start of the simulation (the GPU counts in 32 bits, so this wraps after
+    /// 2^32 splits there).
+    pub total_splits: u64,
+    /// Particles removed by merging since the start of the simulation (wraps like
+    /// `total_splits` on the GPU).
+    pub total_merges: u64,
     /// Smallest density (kg/m^3).
     pub rho_min: f32,
     /// Mean density over particles (kg/m^3).
@@ -74,5 +83,131 @@ impl FluidStats {
         s.rho_max = rho_max;
         s.rho_avg = (rho_sum / particles.len() as f64) as f32;
         s
+    }
+}
+
+/// Watches the split and merge counters for the adaptive scheme cycling: particles that split and
+/// merge again and again while the particle count hardly moves (for example with an
+/// `inner_threshold` close to the `surface_threshold`, so that classification noise flips the same
+/// particles between surface and inner). Such a fluid churns and costs passes for nothing.
+///
+/// Over a window of at least [`Self::WINDOW_STEPS`] steps it compares the gross change of the count,
+/// `3 splits + merges`, with the particle count and with the net change `3 splits - merges`: it
+/// reports when the gross change exceeds [`Self::RATE`] of the particles per step and the net change
+/// is below [`Self::NET_FRACTION`] of it. Measured on the `dam_break` scene at 2,000 particles (CPU
+/// reference): the default parameters change 0.06% of the particles per step; thresholds 0.12 /
+/// 0.11 change 0.43% per step with a net change of 1% of that. One warning per episode: it is
+/// given again only after the condition has cleared.
+#[derive(Clone, Debug, Default)]
+pub struct AdaptivityMonitor {
+    /// `(step, total splits, total merges)` samples, oldest first.
+    samples: VecDeque<(u64, u64, u64)>,
+    warned: bool,
+}
+
+impl AdaptivityMonitor {
+    /// Shortest window judged, in steps.
+    pub const WINDOW_STEPS: u64 = 400;
+    /// Gross change of the count per particle and step above which the scheme may cycle.
+    pub const RATE: f64 = 0.0025;
+    /// Largest net change, as a fraction of the gross change, for a cycle.
+    pub const NET_FRACTION: f64 = 0.5;
+
+    /// Feeds the statistics after a step (the cumulative counters `total_splits` and
+    /// `total_merges`; samples may skip steps). Returns the warning when an episode starts.
+    pub fn observe(&mut self, stats: &FluidStats, adaptive: &AdaptiveParams) -> Option<ParamWarning> {
+        let sample = (stats.step, stats.total_splits, stats.total_merges);
+        // A reset (the step or a counter went back, or a 32-bit GPU counter wrapped): start afresh.
+        if self.samples.back().is_some_and(|&(step, s, m)| sample.0 < step || sample.1 < s || sample.2 < m) {
+            self.samples.clear();
+            self.warned = false;
+        }
+        self.samples.push_back(sample);
+        // Keep the newest sample that is at least a window old, and everything after it.
+        while self.samples.len() > 2 && sample.0 - self.samples[1].0 >= Self::WINDOW_STEPS {
+            self.samples.pop_front();
+        }
+        let &(step0, splits0, merges0) = self.samples.front()?;
+        let steps = sample.0 - step0;
+        if steps < Self::WINDOW_STEPS || !adaptive.enabled {
+            return None;
+        }
+        let (splits, merges) = (sample.1 - splits0, sample.2 - merges0);
+        let gross = (3 * splits + merges) as f64;
+        let net = (3 * splits) as f64 - merges as f64;
+        let cycling = gross > Self::RATE * stats.particles as f64 * steps as f64 && net.abs() < Self::NET_FRACTION * gross;
+        if !cycling {
+            self.warned = false;
+            return None;
+        }
+        if self.warned {
+            return None;
+        }
+        self.warned = true;
+        Some(ParamWarning::AdaptiveOscillation {
+            splits,
+            merges,
+            steps,
+            particles: stats.particles,
+            surface_threshold: adaptive.surface_threshold,
+            inner_threshold: adaptive.inner_threshold,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feed(monitor: &mut AdaptivityMonitor, steps: u64, splits_per_step: u64, merges_per_step: u64, particles: u32) -> Vec<ParamWarning> {
+        let adaptive = AdaptiveParams::default();
+        let mut stats = FluidStats { particles, ..default() };
+        let mut out = Vec::new();
+        for _ in 0..steps {
+            stats.step += 1;
+            stats.total_splits += splits_per_step;
+            stats.total_merges += merges_per_step;
+            out.extend(monitor.observe(&stats, &adaptive));
+        }
+        out
+    }
+
+    #[test]
+    fn cycling_is_reported_once_per_episode_and_growth_is_not() {
+        let mut m = AdaptivityMonitor::default();
+        // 10 splits and 30 merges per step in 4,000 particles: 1.5% per step, net zero.
+        let w = feed(&mut m, 1000, 10, 30, 4000);
+        assert_eq!(w.len(), 1, "{w:?}");
+        let text = w[0].to_string();
+        assert!(text.contains("surface_threshold") && text.contains("inner_threshold") && text.contains("4000 particles"), "{text}");
+        // Calm again, then a second episode.
+        assert!(feed(&mut m, 1000, 0, 0, 4000).is_empty());
+        assert_eq!(feed(&mut m, 1000, 10, 30, 4000).len(), 1);
+        // Many splits that grow the count (a surge) are not a cycle; nor is a calm, rare exchange.
+        let mut m = AdaptivityMonitor::default();
+        assert!(feed(&mut m, 1000, 20, 5, 4000).is_empty());
+        assert!(feed(&mut m, 1000, 0, 1, 4000).is_empty());
+        // Samples that skip steps (the plugin's throttled readback) are judged the same way.
+        let mut m = AdaptivityMonitor::default();
+        let adaptive = AdaptiveParams::default();
+        let mut stats = FluidStats { particles: 4000, ..default() };
+        let mut warned = 0;
+        for _ in 0..100 {
+            stats.step += 16;
+            stats.total_splits += 160;
+            stats.total_merges += 480;
+            warned += m.observe(&stats, &adaptive).is_some() as u32;
+        }
+        assert_eq!(warned, 1);
+        // Fixed sampling never warns.
+        let mut m = AdaptivityMonitor::default();
+        let fixed = AdaptiveParams { enabled: false, ..default() };
+        stats.step = 0;
+        assert!((0..1000).all(|_| {
+            stats.step += 1;
+            stats.total_splits += 10;
+            stats.total_merges += 30;
+            m.observe(&stats, &fixed).is_none()
+        }));
     }
 }

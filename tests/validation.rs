@@ -14,4 +14,5 @@ mod validation {
     mod render;
     pub mod hydrostatic;
     mod stability;
+    mod still_water;
 }

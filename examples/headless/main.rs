@@ -421,6 +421,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let (mut min_n, mut max_n) = (initial.particles, initial.particles);
     let (mut total_splits, mut total_merges, mut total_suppressed) = (0u64, 0u64, 0u64);
     let mut last: Option<StepReport> = None;
+    let mut monitor = AdaptivityMonitor::default();
     loop {
         let done = match args.duration {
             Duration::Time(t) => sim.time() >= t - 1e-12,
@@ -435,6 +436,10 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         total_splits += report.splits as u64;
         total_merges += report.merges as u64;
         total_suppressed += report.suppressed as u64;
+        let counters = FluidStats { step: report.step, particles: report.particles, total_splits, total_merges, ..Default::default() };
+        if let Some(warning) = monitor.observe(&counters, &scene.adaptive) {
+            eprintln!("warning: {warning}");
+        }
         if report.step % args.stats_every == 0 {
             write_stats_row(&mut csv, &sim.stats(Some(&report))?).map_err(io)?;
         }

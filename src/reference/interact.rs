@@ -2,16 +2,30 @@
 //! neighbours `b` with `|x_a - x_b| < 2 max(h_a, h_b)`:
 //!
 //! ```text
-//! kappa_ab   = mass correction of Eq 6-7 (1 for equal particles)       m_c,b = kappa_ab m_b
+//! kappa_ab   = mass correction of Eq 6-7 (1 for equal particles)
+//! m_c,b      = kappa_ab m_b if h_b > h_a, else m_b      (the neighbourhood weight, Eq 6)
 //! grad W_ab  = (dW/dr(r, h_a) + dW/dr(r, h_b)) / 2 * (x_a - x_b) / r
-//! d rho_a/dt = sum_b m_c,b (v_a - v_b) . grad W_ab                                  (Eq 4)
-//! dv_a/dt    = -sum_b m_c,b (P_a / rho_a^2 + P_b / rho_b^2 + Pi_ab) grad W_ab      (Eq 2, Eq 5)
+//! d rho_a/dt = sum_b m_b (v_a - v_b) . grad W_ab                                    (Eq 4)
+//! dv_a/dt    = -sum_b m_b (P_a / rho_a^2 + P_b / rho_b^2 + Pi_ab) grad W_ab        (Eq 2, Eq 5)
 //! Pi_ab      = -alpha c_s mu_ab / rho_ab  if v_ab . x_ab < 0, else 0                (Monaghan)
 //! mu_ab      = h_ab (v_ab . x_ab) / (r^2 + 0.01 h_ab^2)
 //! chi_a      = sum m_c,b x_b / sum m_c,b  over r < 2 h_a                             (Eq 8)
 //! ```
 //!
-//! The pair factor is bitwise symmetric in `a, b`, so pair forces are equal and opposite.
+//! **Where the mass correction goes.** The paper applies Eq 6-7 to every contribution. We apply it
+//! to the neighbourhood measures that classify particles (Eq 8 and the delta sum), where its
+//! purpose (a large neighbour must not dominate a small particle's mass centre, Fig. 1) holds, and
+//! not to Eq 2 and Eq 4 (unless `AdaptiveParams::mass_correction_in_dynamics`): any pair factor below
+//! 1 breaks the discrete identity `sum_b m_b / rho_b grad W_ab = 0` across an interface between
+//! particle sizes, so a uniform pressure pushes there (three times harder than without it, see the
+//! test `the_pair_factor_triples_the_push_of_a_uniform_pressure_at_a_size_interface`), and a resting
+//! adaptive tank churns with speeds of order `sqrt(P / rho0)`. The averaged kernel already handles
+//! unequal `h` consistently (the usual variable-h SPH, Monaghan 2005). Only larger neighbours are
+//! discounted in Eq 8: discounting the smaller children of a split made the parents beside them look
+//! like surface particles and split too, layer after layer.
+//!
+//! The pair terms of Eq 2 and Eq 4 are bitwise symmetric in `a, b`, so pair forces are equal and
+//! opposite.
 //!
 //! **Two gathers.** The paper evaluates Eq 4 and Eq 2 in one pass and then advances both `rho` and
 //! `v` from the same old state. For the acoustic mode of the fluid that is the explicit Euler
@@ -32,7 +46,7 @@ use rayon::prelude::*;
 
 use super::neighbors::CellGrid;
 use crate::kernel;
-use crate::params::SphParams;
+use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
 use crate::scene::FluidDomain;
 
@@ -69,20 +83,25 @@ pub struct InteractionConstants {
     pub speed_of_sound: f32,
     /// Artificial viscosity `alpha`.
     pub viscosity: f32,
-    /// Apply the Eq 6-7 mass correction.
+    /// Weigh neighbours by the Eq 6-7 mass correction in the neighbourhood measures (Eq 8 and the
+    /// delta sum): a larger neighbour counts with `kappa`, an equal or smaller one fully.
     pub mass_correction: bool,
+    /// Also apply the pair factor `kappa` in the continuity (Eq 4) and momentum (Eq 2) equations,
+    /// the paper's literal reading.
+    pub mass_correction_in_dynamics: bool,
 }
 
 impl InteractionConstants {
     /// From the SPH parameters.
-    pub fn new(sph: &SphParams, mass_correction: bool) -> Self {
+    pub fn new(sph: &SphParams, adaptive: &AdaptiveParams) -> Self {
         Self {
             rest_density: sph.rest_density,
             b: sph.tait_b(),
             gamma: sph.gamma,
             speed_of_sound: sph.speed_of_sound,
             viscosity: sph.viscosity,
-            mass_correction,
+            mass_correction: adaptive.mass_correction,
+            mass_correction_in_dynamics: adaptive.mass_correction_in_dynamics,
         }
     }
 }
@@ -174,12 +193,13 @@ pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidD
                 let b = &particles[j];
                 neighbours += 1;
                 let r = r2.sqrt();
-                let mb = b.mass * pair_correction(k, ha, b.h, r);
+                let mb = b.mass * dynamics_correction(k, ha, b.h, r);
                 let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r; // grad W = grad * r_vec
                 drho += mb * grad * (va - vb).dot(r_vec);
                 if r2 < support_a2 {
-                    chi += mb * (xb - xa); // sum m_c (x_b - x_a)
-                    msum += mb;
+                    let mc = b.mass * neighbourhood_correction(k, ha, b.h, r);
+                    chi += mc * (xb - xa); // sum m_c (x_b - x_a)
+                    msum += mc;
                 }
             });
             Interaction {
@@ -215,7 +235,7 @@ pub fn interact_forces(
         for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, _xb, vb, r_vec, r2| {
             let b = &particles[j];
             let r = r2.sqrt();
-            let mb = b.mass * pair_correction(k, ha, b.h, r);
+            let mb = b.mass * dynamics_correction(k, ha, b.h, r);
             let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r;
             let vr = (va - vb).dot(r_vec);
             let pi = if vr < 0.0 {
@@ -239,9 +259,16 @@ pub fn interact(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k
     out
 }
 
+/// The pair factor of Eq 2 and Eq 4: 1, or `kappa` when the correction is applied to the dynamics.
 #[inline]
-fn pair_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
-    if k.mass_correction { kernel::mass_correction(ha, hb, r) } else { 1.0 }
+fn dynamics_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
+    if k.mass_correction_in_dynamics { kernel::mass_correction(ha, hb, r) } else { 1.0 }
+}
+
+/// The weight of neighbour `b` in `a`'s neighbourhood measures (Eq 8, delta).
+#[inline]
+fn neighbourhood_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
+    if k.mass_correction { kernel::neighbourhood_mass_correction(ha, hb, r) } else { 1.0 }
 }
 
 #[cfg(test)]
@@ -273,7 +300,7 @@ mod tests {
         let ps = cloud(2000, 11);
         let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
         let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
-        let k = InteractionConstants::new(&SphParams::default(), true);
+        let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() });
         let out = interact(&ps, &grid, &domain, &k);
         let total: bevy::math::DVec3 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration).as_dvec3()).sum();
         let scale: f64 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration.length()) as f64).sum();
@@ -292,7 +319,7 @@ mod tests {
         let ps = cloud(400, 5);
         let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
         let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
-        let k = InteractionConstants::new(&SphParams::default(), false);
+        let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction: false, ..AdaptiveParams::default() });
         let out = interact(&ps, &grid, &domain, &k);
         for i in [0usize, 17, 123] {
             let a = &ps[i];
@@ -310,6 +337,65 @@ mod tests {
         }
     }
 
+    /// A coarse cubic lattice under a fine one (14 spacings where the coarse one has 8: near the
+    /// `4^(-1/3)` size ratio of a split), in a box of mirror walls at a uniform pressure: the only
+    /// inhomogeneity is the interface between sizes.
+    fn two_size_lattice(dx: f32, density: f32) -> (FluidDomain, Vec<Particle>) {
+        let n = 8;
+        let l = n as f32 * dx;
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::splat(l), cell_size: dx / 4.0 };
+        let fine = l / 14.0;
+        let mut ps = Vec::new();
+        for (spacing, y0, layers) in [(dx, 0.0, n / 2), (fine, 0.5 * l, ((0.5 * l) / fine).round() as u32)] {
+            let m = 1000.0 * spacing * spacing * spacing;
+            let across = (l / spacing).round() as u32;
+            for k in 0..across {
+                for j in 0..layers {
+                    for i in 0..across {
+                        let x = Vec3::new(i as f32 + 0.5, 0.0, k as f32 + 0.5) * spacing + Vec3::new(0.0, y0 + (j as f32 + 0.5) * spacing, 0.0);
+                        ps.push(Particle::new(x, Vec3::ZERO, m, density, kernel::smoothing_length(m, density, 1.3)));
+                    }
+                }
+            }
+        }
+        (domain, ps)
+    }
+
+    #[test]
+    fn the_pair_factor_triples_the_push_of_a_uniform_pressure_at_a_size_interface() {
+        // The main cause of the churning adaptive tank: with the Eq 6-7 pair factor in Eq 2, a
+        // uniform pressure pushes about three times harder across an interface between particle
+        // sizes (measured: 0.54 against 0.18 P/(rho h); what remains without it is the kernel
+        // average's error at an abrupt jump of h, which a split's gradual layer does not show).
+        let dx = 0.01;
+        let density = 1003.0;
+        let (domain, ps) = two_size_lattice(dx, density);
+        let sph = SphParams::default();
+        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
+        let grid = CellGrid::build(&ps, &domain, 2.04 * hmax);
+        let pressure = kernel::tait_pressure(density, sph.rest_density, sph.tait_b(), sph.gamma);
+        let scale = pressure / (density * 1.3 * dx); // P / (rho h): the acceleration of an O(1) imbalance
+        let interface = 0.5 * domain.max.y;
+        let mean_push = |in_dynamics: bool| {
+            let k = InteractionConstants::new(&sph, &AdaptiveParams { mass_correction_in_dynamics: in_dynamics, ..default() });
+            let out = interact(&ps, &grid, &domain, &k);
+            let near: Vec<f32> = ps
+                .iter()
+                .zip(&out)
+                .filter(|(p, _)| (p.position.y - interface).abs() < 2.0 * dx)
+                .map(|(_, o)| o.acceleration.length())
+                .collect();
+            near.iter().sum::<f32>() / near.len() as f32 / scale
+        };
+        let with_factor = mean_push(true);
+        let without = mean_push(false);
+        println!("mean |a| within 2 dx of the interface, in units of P/(rho h): {with_factor:.4} with the pair factor, {without:.4} without");
+        assert!(with_factor > 0.05, "the pair factor should push at the interface: {with_factor}");
+        assert!(without < 0.5 * with_factor, "without the pair factor the interface should push far less: {without} vs {with_factor}");
+    }
+
+    use bevy::prelude::default;
+
     #[test]
     fn walls_push_back_and_mirror_counts() {
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
@@ -322,7 +408,7 @@ mod tests {
         let mut p = Particle::new(Vec3::new(0.5, 0.004, 0.5), Vec3::ZERO, 1e-3, 1010.0, 0.013);
         p.velocity.y = -0.1;
         let grid = CellGrid::build(&[p], &domain, 0.026);
-        let out = interact(&[p], &grid, &domain, &InteractionConstants::new(&SphParams::default(), true));
+        let out = interact(&[p], &grid, &domain, &InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() }));
         assert!(out[0].acceleration.y > 0.0);
         assert!(out[0].density_rate > 0.0, "approaching the wall compresses");
         assert_eq!(out[0].neighbours, 1);

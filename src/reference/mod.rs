@@ -112,6 +112,8 @@ pub struct ReferenceSolver {
     time: f64,
     step: u64,
     pending: StepCounts,
+    /// Splits and merges since the start.
+    totals: (u64, u64),
     last_a_max: f32,
     /// The state before the current step, restored if the step diverges (reused, no allocation).
     backup: Vec<Particle>,
@@ -151,7 +153,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), last_a_max: 0.0, backup: Vec::new() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), last_a_max: 0.0, backup: Vec::new() })
     }
 
     /// The particles.
@@ -244,7 +246,7 @@ impl ReferenceSolver {
     /// [`interact`](mod@interact)): density pass (Eq 4, Eq 8), time step, `rho` and `h` advanced,
     /// force pass (Eq 2, Eq 5). Returns the time step chosen (s).
     pub fn interact_phase(&mut self) -> f32 {
-        let k = InteractionConstants::new(&self.sph, self.adaptive.mass_correction);
+        let k = InteractionConstants::new(&self.sph, &self.adaptive);
         let grid = self.neighbour_grid();
         self.interactions = interact::interact_density(&self.particles, &grid, &self.domain, &k);
         let dt = self.time_step();
@@ -329,6 +331,8 @@ impl ReferenceSolver {
         }
         self.step += 1;
         self.time += self.pending.dt as f64;
+        self.totals.0 += self.pending.split.splits as u64;
+        self.totals.1 += self.pending.merge.removed as u64;
         let mut stats = self.stats();
         stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(stats)
@@ -343,6 +347,7 @@ impl ReferenceSolver {
         s.splits = self.pending.split.splits;
         s.suppressed_splits = self.pending.split.suppressed;
         s.merges = self.pending.merge.removed;
+        (s.total_splits, s.total_merges) = self.totals;
         s
     }
 

@@ -75,6 +75,10 @@ pub struct GpuStepState {
     pub surface: u32,
     /// Particles an emitter could not add this step for lack of capacity (also in `suppressed`).
     pub emit_suppressed: u32,
+    /// Splits since the start (wraps at 2^32).
+    pub total_splits: u32,
+    /// Particles removed by merging since the start (wraps at 2^32).
+    pub total_merged: u32,
 }
 
 impl GpuStepState {

@@ -37,7 +37,9 @@ pub struct GpuSphParams {
     pub wall_friction: f32,
     /// Tait `B = rho0 c_s^2 / gamma`.
     pub tait_b: f32,
-    /// `AdaptiveParams::mass_correction` (0 or 1).
+    /// Where the Eq 6-7 correction applies: bit 0 (`MASS_CORRECTION_NEIGHBOURHOOD`) =
+    /// `AdaptiveParams::mass_correction`, bit 1 (`MASS_CORRECTION_DYNAMICS`) =
+    /// `AdaptiveParams::mass_correction_in_dynamics`.
     pub mass_correction: u32,
 }
 
@@ -58,7 +60,7 @@ impl GpuSphParams {
             wall_restitution: sph.wall_restitution,
             wall_friction: sph.wall_friction,
             tait_b: sph.tait_b(),
-            mass_correction: adaptive.mass_correction as u32,
+            mass_correction: adaptive.mass_correction as u32 | (adaptive.mass_correction_in_dynamics as u32) << 1,
         }
     }
 }

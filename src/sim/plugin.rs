@@ -15,7 +15,7 @@ use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::particle::Particle;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
-use crate::stats::FluidStats;
+use crate::stats::{AdaptivityMonitor, FluidStats};
 
 /// Adds the adaptive SPH simulation. Spawn one [`FluidDomain`] and any number of [`FluidBlock`]s;
 /// tune with [`SphParams`], [`AdaptiveParams`] and [`SimulationControl`]; read [`FluidStats`].
@@ -361,6 +361,8 @@ fn receive_feedback(
     time: Res<Time<Real>>,
     mut diagnostics: Diagnostics,
     mut last: Local<Option<(u64, f64)>>,
+    mut monitor: Local<AdaptivityMonitor>,
+    adaptive: Res<AdaptiveParams>,
 ) {
     let mut fb = feedback.0.lock().expect("feedback lock");
     if let Some(error) = fb.error.take() {
@@ -382,6 +384,9 @@ fn receive_feedback(
         diagnostics.add_measurement(&diagnostics::SPLITS, || new.splits as f64);
         diagnostics.add_measurement(&diagnostics::MERGES, || new.merges as f64);
         diagnostics.add_measurement(&diagnostics::TIME_STEP_MS, || new.dt as f64 * 1e3);
+        if let Some(warning) = monitor.observe(&new, &adaptive) {
+            warn!("AdaptiveSphPlugin: {warning}");
+        }
         *stats = new;
     }
 }

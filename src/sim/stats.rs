@@ -25,8 +25,10 @@ pub struct GpuFluidStats {
     pub merges: u32,
     /// Splits suppressed by the capacity in the last step.
     pub suppressed: u32,
-    /// Padding.
-    pub _pad0: [u32; 2],
+    /// Splits since the start (wraps at 2^32).
+    pub total_splits: u32,
+    /// Particles removed by merging since the start (wraps at 2^32).
+    pub total_merges: u32,
     /// Smallest density.
     pub rho_min: f32,
     /// Largest density.
@@ -58,6 +60,8 @@ impl GpuFluidStats {
             inner: self.inner,
             splits: self.splits,
             merges: self.merges,
+            total_splits: self.total_splits as u64,
+            total_merges: self.total_merges as u64,
             suppressed_splits: self.suppressed,
             rho_min: self.rho_min,
             rho_avg: self.rho_avg,

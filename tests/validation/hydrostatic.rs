@@ -6,8 +6,14 @@ use bevy_adaptive_sph::prelude::*;
 use super::common::run_until;
 
 /// The still-tank scene of the test (fixed sampling, 2,000 particles) and its water height.
+///
+/// The test keeps the artificial viscosity it was calibrated with (0.1); the scene's default is
+/// 0.3 (see `SceneDescription::hydrostatic`). The pressure profile of a settled tank oscillates
+/// slowly (about +-2% of rho0 g H in the bottom layer, over ~0.5 s), so a single snapshot's layer
+/// error depends on when it is taken; at 1.2 s and 0.1 it lies inside the tolerance.
 pub fn tank() -> (SceneDescription, f32) {
     let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.sph.viscosity = 0.1;
     scene.adaptive.enabled = false;
     let height = scene.blocks[0].max.y - scene.blocks[0].min.y;
     (scene, height)
@@ -66,4 +72,21 @@ fn hydrostatic_tank_settles_to_the_hydrostatic_profile() {
     run_until(&mut solver, SETTLE_TIME, |_, _| {});
     let report = check_settled(solver.particles(), &solver.stats(), solver.sph(), height);
     println!("hydrostatic (CPU reference) {report}");
+}
+
+#[test]
+fn hydrostatic_tank_settles_to_the_hydrostatic_profile_with_adaptivity_on() {
+    // The same tank, scene and tolerances with adaptive sampling on: the surface layer splits, the
+    // profile below it must not change.
+    let (mut scene, height) = tank();
+    scene.adaptive.enabled = true;
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    let (mut splits, mut merges) = (0u64, 0u64);
+    run_until(&mut solver, SETTLE_TIME, |_, stats| {
+        splits += stats.splits as u64;
+        merges += stats.merges as u64;
+    });
+    assert!(splits > 0, "adaptivity must act: {splits} splits");
+    let report = check_settled(solver.particles(), &solver.stats(), solver.sph(), height);
+    println!("hydrostatic, adaptive ({splits} splits, {merges} merges; CPU reference) {report}");
 }

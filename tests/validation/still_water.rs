@@ -120,6 +120,8 @@ fn adaptive_still_tank_stays_still_on_the_gpu() {
     }
     let mut check = StillTank::default();
     let mut last_live = sim.read_state(&ctx).live;
+    let totals = |s: &FluidStats| s.total_splits + s.total_merges;
+    let start_totals = totals(&sim.read_stats(&ctx).to_fluid_stats());
     while sim.read_state(&ctx).time() < 1.0 {
         // One step at a time: the state holds the last step's split and merge counters.
         for _ in 0..25 {
@@ -132,6 +134,11 @@ fn adaptive_still_tank_stays_still_on_the_gpu() {
         }
         check.sample(&sim.read_stats(&ctx).to_fluid_stats(), scene.sph.rest_density);
     }
+    // The cumulative counters of the statistics (read by the plugin's oscillation monitor) agree
+    // with the per-step ones.
+    let end = sim.read_stats(&ctx).to_fluid_stats();
+    assert_eq!(totals(&end) - start_totals, check.events, "cumulative counters disagree with the per-step ones");
+    assert!(end.total_splits > 0, "the first steps split the surface layer");
     let report = check.check(&scene.sph, height);
     println!("adaptive still tank (GPU, {}, 2000 particles): {report}", ctx.adapter.name);
 }

@@ -357,8 +357,9 @@ impl SceneDescription {
         let mut scene = Self::from_parts("hydrostatic", domain_max, block_max, dx);
         // A still tank needs more damping to settle: the cubic start lattice is not the
         // arrangement particles take under pressure, and at 0.1 it reorganises after ~0.4 s even
-        // with fixed sampling (6,000 particles: RMS speed 0.012 m/s at 0.48 s); at 0.3 the same
-        // run stays below 0.004 m/s.
+        // with fixed sampling (6,000 particles: RMS speed 0.012 m/s at 0.48 s). At 0.3 the
+        // reorganisation comes later and weaker (same run: below 0.004 m/s to 0.7 s; on the GPU
+        // path it peaks at RMS 0.005 m/s near 0.93 s), delayed, not removed.
         scene.sph.viscosity = 0.3;
         scene
     }

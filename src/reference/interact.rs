@@ -275,6 +275,7 @@ fn neighbourhood_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) 
 mod tests {
     use super::*;
     use crate::reference::merge::momentum_scale;
+    use bevy::prelude::default;
 
     fn cloud(n: usize, seed: u64) -> Vec<Particle> {
         let mut s = seed;
@@ -393,8 +394,6 @@ mod tests {
         assert!(with_factor > 0.05, "the pair factor should push at the interface: {with_factor}");
         assert!(without < 0.5 * with_factor, "without the pair factor the interface should push far less: {without} vs {with_factor}");
     }
-
-    use bevy::prelude::default;
 
     #[test]
     fn walls_push_back_and_mirror_counts() {

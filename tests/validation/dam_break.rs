@@ -17,7 +17,8 @@ const MARTIN_MOYCE: [(f32, f32); 15] = [
     (2.32, 2.78), (2.51, 3.00), (2.65, 3.22), (2.83, 3.44), (2.98, 3.67), (3.11, 3.89), (3.33, 4.11),
 ];
 
-fn interpolate(curve: &[(f32, f32)], t: f32) -> Option<f32> {
+/// Linear interpolation of a curve of (t, value) points sorted by t; `None` outside it.
+pub fn interpolate(curve: &[(f32, f32)], t: f32) -> Option<f32> {
     curve.windows(2).find(|w| w[0].0 <= t && t <= w[1].0).map(|w| {
         let f = (t - w[0].0) / (w[1].0 - w[0].0);
         w[0].1 + f * (w[1].1 - w[0].1)

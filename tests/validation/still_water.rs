@@ -14,7 +14,7 @@ use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
 use super::common::run_until;
-use super::dam_break::{check_front, front_of, time_scale};
+use super::dam_break::{check_front, front_of, interpolate, time_scale};
 use super::hydrostatic::check_settled;
 
 /// The settling time after which the tank is checked (s).
@@ -149,11 +149,11 @@ fn adaptive_dam_break_keeps_the_kinetic_energy_of_the_fixed_one() {
         let mut scene = SceneDescription::dam_break(Some(3000));
         scene.adaptive.enabled = adaptive;
         let mut solver = ReferenceSolver::new(&scene).unwrap();
-        let mut history = vec![(0.0f64, 0.0f64)];
+        let mut history = vec![(0.0f32, 0.0f32)];
         let mut monitor = AdaptivityMonitor::default();
         let start = std::time::Instant::now();
         run_until(&mut solver, 0.2, |_, stats| {
-            history.push((stats.time, stats.kinetic_energy));
+            history.push((stats.time as f32, stats.kinetic_energy as f32));
             // The default parameters do not cycle: the oscillation warning stays silent.
             if let Some(w) = monitor.observe(stats, &scene.adaptive) {
                 panic!("false oscillation warning on the default dam break at step {}: {w}", stats.step);
@@ -170,15 +170,11 @@ fn adaptive_dam_break_keeps_the_kinetic_energy_of_the_fixed_one() {
     };
     let fixed = energy_history(false);
     let adaptive = energy_history(true);
-    let at = |h: &[(f64, f64)], t: f64| {
-        let i = h.iter().position(|&(ti, _)| ti >= t).expect("history covers t");
-        let ((t0, e0), (t1, e1)) = (h[i - 1], h[i]);
-        e0 + (e1 - e0) * (t - t0) / (t1 - t0)
-    };
-    let mut worst = (0.0f64, 0.0f64);
+    let at = |h: &[(f32, f32)], t: f32| interpolate(h, t).expect("history covers t");
+    let mut worst = (0.0f32, 0.0f32);
     let mut table = Vec::new();
     for k in 1..=20 {
-        let t = 0.01 * k as f64;
+        let t = 0.01 * k as f32;
         let (ef, ea) = (at(&fixed, t), at(&adaptive, t));
         let rel = (ea - ef).abs() / ef;
         if rel > worst.1 {

@@ -27,6 +27,12 @@ struct BucketGrid {
     dims: vec3<u32>,
     // Particles at or above this mass keep their closest voxel (AdaptiveParams.max_mass).
     merge_cap: f32,
+    // The domain walls; particles closer than wall_clearance * h to one keep their closest voxel
+    // (AdaptiveParams.merge_wall_clearance; MergeRule in src/reference/bin.rs).
+    wall_min: vec3<f32>,
+    wall_clearance: f32,
+    wall_max: vec3<f32>,
+    _pad: u32,
 }
 
 // Closest voxel: floor((x - origin) / s + 0.5), clamped into the grid (BucketGrid::closest).
@@ -47,8 +53,21 @@ fn voxel_linear(grid: BucketGrid, v: vec3<u32>) -> u32 {
 }
 
 // The voxel a particle is binned to (reference::bin::voxel_of).
+// Distance from x to the nearest wall (MergeRule::wall_distance, same expression).
+fn wall_distance(grid: BucketGrid, x: vec3<f32>) -> f32 {
+    let lo = x - grid.wall_min;
+    let hi = grid.wall_max - x;
+    return min(min(min(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
+}
+
+// MergeRule::may_merge.
+fn may_merge(grid: BucketGrid, p: Particle) -> bool {
+    return (p.flags & FLAG_INNER) != 0u && p.mass < grid.merge_cap
+        && wall_distance(grid, p.position) >= grid.wall_clearance * p.h;
+}
+
 fn voxel_of(grid: BucketGrid, p: Particle) -> u32 {
-    if (p.flags & FLAG_INNER) != 0u && p.mass < grid.merge_cap {
+    if may_merge(grid, p) {
         return voxel_linear(grid, closest_even_voxel(grid, p.position));
     }
     return voxel_linear(grid, closest_voxel(grid, p.position));

@@ -91,6 +91,7 @@
 
 pub mod control;
 pub mod gpu;
+pub mod grid;
 pub mod kernel;
 pub mod output;
 pub mod overrides;

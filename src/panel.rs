@@ -107,6 +107,7 @@ pub const FIELDS: &[FieldSpec] = &[
     spec(Group::Adaptive, "max_mass", "kg", Widget::Optional(1e-6)),
     spec(Group::Adaptive, "mass_correction", "-", Widget::Toggle),
     spec(Group::Adaptive, "mass_correction_in_dynamics", "-", Widget::Toggle),
+    slider(Group::Adaptive, "merge_wall_clearance", "h", 0.0, 4.0),
     spec(Group::Adaptive, "particle_capacity", "particles", Widget::Drag(1000.0)),
     slider(Group::Metaball, "c1", "-", 0.5, 4.0),
     slider(Group::Metaball, "c2", "-", 0.05, 0.99),

@@ -101,10 +101,24 @@ pub struct AdaptiveParams {
     /// speed of order `sqrt(P / rho0)` (measured on the `hydrostatic` scene: RMS speed 0.028 m/s
     /// against 0.005 m/s without it after 0.3 s, and 23x the merges). Default: false.
     pub mass_correction_in_dynamics: bool,
+    /// Inner particles closer than `merge_wall_clearance * h` to a wall of the domain do not merge
+    /// (dimensionless, in units of `h`; 0 lets them merge up to the wall, as in the paper). A merge
+    /// next to a mirror wall takes a particle *and its mirror image* out of the wall layer at once,
+    /// so the merged particle is pushed into the hole towards the wall: measured on the resting
+    /// `hydrostatic` tank, 20-40 m/s^2 right after a merge within `0.4 h` of the floor or a side wall
+    /// against 0.3-3 m/s^2 for a merge in the bulk, and single particles then move at 0.04-0.07 m/s.
+    /// The default, `2^(1/3)` (1.26), is the smoothing length of the particle that two equal ones
+    /// merge into, so a merged particle never interacts with its own mirror image; the layer along
+    /// the walls keeps its resolution (as adaptive SPH codes usually refine near boundaries).
+    /// Default: 1.26.
+    pub merge_wall_clearance: f32,
     /// Most particles the simulation holds; splits that would exceed it are suppressed and counted.
     /// Default: 1,048,576.
     pub particle_capacity: u32,
 }
+
+/// Default of [`AdaptiveParams::merge_wall_clearance`]: `2^(1/3)`, the `h` ratio of a two-particle merge.
+pub const MERGE_WALL_CLEARANCE: f32 = 1.259_921;
 
 impl Default for AdaptiveParams {
     fn default() -> Self {
@@ -118,6 +132,7 @@ impl Default for AdaptiveParams {
             max_mass: None,
             mass_correction: true,
             mass_correction_in_dynamics: false,
+            merge_wall_clearance: MERGE_WALL_CLEARANCE,
             particle_capacity: 1 << 20,
         }
     }
@@ -473,6 +488,7 @@ impl AdaptiveParams {
         }
         c.range("delta", self.delta, Allowed::closed(0.0, 1000.0))?;
         c.range("split_distance", self.split_distance, Allowed { min: 0.0, min_inclusive: false, max: 2.0, max_inclusive: true })?;
+        c.range("merge_wall_clearance", self.merge_wall_clearance, Allowed::closed(0.0, 10.0))?;
         if self.particle_capacity == 0 {
             return Err(ParamError {
                 resource: c.resource,
@@ -629,6 +645,8 @@ mod tests {
             ("epsilon_m", AdaptiveParams { epsilon_m: Some(-1.0), ..default() }),
             ("max_mass", AdaptiveParams { max_mass: Some(f32::NAN), ..default() }),
             ("max_mass", AdaptiveParams { max_mass: Some(1e-12), ..default() }),
+            ("merge_wall_clearance", AdaptiveParams { merge_wall_clearance: -0.5, ..default() }),
+            ("merge_wall_clearance", AdaptiveParams { merge_wall_clearance: f32::NAN, ..default() }),
         ];
         for (field, a) in cases {
             assert_eq!(err_field(a.validate(&sph, 0.002)), field, "{a:?}");

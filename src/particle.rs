@@ -1,4 +1,5 @@
-//! The particle record shared by the CPU reference and the GPU buffers.
+//! The particle record and the per-particle interaction record, shared by the CPU reference and
+//! the GPU buffers.
 
 use bevy::math::Vec3;
 use bytemuck::{Pod, Zeroable};
@@ -79,4 +80,24 @@ mod tests {
         assert_eq!(std::mem::offset_of!(Particle, h), 32);
         assert_eq!(std::mem::offset_of!(Particle, flags), 36);
     }
+}
+
+/// What the interaction pass computes for one particle (laid out like the WGSL `Interaction`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Interaction {
+    /// Pressure + viscosity acceleration `dv/dt` without gravity (m/s^2).
+    pub acceleration: Vec3,
+    /// Density rate `d rho / dt` of Eq 4 (kg/m^3/s).
+    pub density_rate: f32,
+    /// `x_p - chi_p`, the offset from the neighbourhood's mass centre (Eq 8), in m.
+    pub centre_offset: Vec3,
+    /// `sum m_c,i / m_p` over the neighbourhood (the delta criterion).
+    pub neighbour_mass: f32,
+    /// Neighbours within the interaction radius (walls' mirror images included).
+    pub neighbours: u32,
+    /// Candidates examined in the grid cells (for the neighbour-search efficiency figure).
+    pub candidates: u32,
+    /// Padding to the WGSL struct's 16-byte alignment.
+    pub _pad: [u32; 2],
 }

@@ -1,65 +1,19 @@
 //! Pass 1, **bin** (paper section 5.3 step 1): each particle goes to its closest voxel of the bucket
 //! grid; an inner particle lighter than the merge cap goes to the closest voxel with even
 //! coordinates, so that nearby inner particles share a voxel and merge (section 5.2, Fig. 4).
+//! Not in the paper: a particle within `merge_wall_clearance * h` of a domain wall keeps its
+//! closest voxel (it does not merge), see [`MergeRule`].
 //! The output is the particle order sorted by (voxel, index): the order the GPU counting sort
 //! produces once each voxel's run is ordered by index.
 
-use bevy::math::{UVec3, Vec3};
-
 use crate::particle::Particle;
-use crate::scene::FluidDomain;
 
-/// The dense bucket grid over the domain: voxel centres at `min + i s`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BucketGrid {
-    /// Centre of voxel (0, 0, 0) (the domain's lower corner), in m.
-    pub origin: Vec3,
-    /// Voxel size `s`, in m.
-    pub cell_size: f32,
-    /// Voxels per axis.
-    pub dims: UVec3,
-}
+pub use crate::grid::{BucketGrid, MergeRule};
 
-impl BucketGrid {
-    /// The bucket grid of a domain.
-    pub fn new(domain: &FluidDomain) -> Self {
-        Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims() }
-    }
-
-    /// `1 / s`: both the CPU and the GPU multiply by it (no division), so they agree bitwise.
-    pub fn inv_cell(&self) -> f32 {
-        1.0 / self.cell_size
-    }
-
-    /// Closest voxel to `x`: `floor((x - origin) / s + 0.5)`, clamped into the grid.
-    pub fn closest(&self, x: Vec3) -> UVec3 {
-        let v = ((x - self.origin) * self.inv_cell() + Vec3::splat(0.5)).floor();
-        let max = (self.dims - UVec3::ONE).as_vec3();
-        v.clamp(Vec3::ZERO, max).as_uvec3()
-    }
-
-    /// Closest voxel with even coordinates to `x` (clamped to the largest even index in the grid).
-    pub fn closest_even(&self, x: Vec3) -> UVec3 {
-        let v = ((x - self.origin) * (0.5 * self.inv_cell()) + Vec3::splat(0.5)).floor() * 2.0;
-        let max_even = ((self.dims - UVec3::ONE) / 2 * 2).as_vec3();
-        v.clamp(Vec3::ZERO, max_even).as_uvec3()
-    }
-
-    /// Linear index of a voxel (x fastest).
-    pub fn linear(&self, v: UVec3) -> u32 {
-        v.x + self.dims.x * (v.y + self.dims.y * v.z)
-    }
-
-    /// Number of voxels.
-    pub fn voxel_count(&self) -> u64 {
-        self.dims.x as u64 * self.dims.y as u64 * self.dims.z as u64
-    }
-}
-
-/// The voxel a particle is binned to: even voxels for inner particles below `merge_cap` (kg),
-/// the closest voxel otherwise.
-pub fn voxel_of(p: &Particle, grid: &BucketGrid, merge_cap: f32) -> u32 {
-    let v = if p.is_inner() && p.mass < merge_cap { grid.closest_even(p.position) } else { grid.closest(p.position) };
+/// The voxel a particle is binned to: the closest even voxel for a particle that may merge (see
+/// [`MergeRule`]), the closest voxel otherwise.
+pub fn voxel_of(p: &Particle, grid: &BucketGrid, rule: &MergeRule) -> u32 {
+    let v = if rule.may_merge(p) { grid.closest_even(p.position) } else { grid.closest(p.position) };
     grid.linear(v)
 }
 
@@ -73,8 +27,8 @@ pub struct Binning {
 }
 
 /// Bins every particle (see the module docs).
-pub fn bin(particles: &[Particle], grid: &BucketGrid, merge_cap: f32) -> Binning {
-    let voxel: Vec<u32> = particles.iter().map(|p| voxel_of(p, grid, merge_cap)).collect();
+pub fn bin(particles: &[Particle], grid: &BucketGrid, rule: &MergeRule) -> Binning {
+    let voxel: Vec<u32> = particles.iter().map(|p| voxel_of(p, grid, rule)).collect();
     let mut keys: Vec<u64> = voxel.iter().enumerate().map(|(i, &v)| ((v as u64) << 32) | i as u64).collect();
     keys.sort_unstable();
     let order = keys.into_iter().map(|k| k as u32).collect();
@@ -85,6 +39,8 @@ pub fn bin(particles: &[Particle], grid: &BucketGrid, merge_cap: f32) -> Binning
 mod tests {
     use super::*;
     use crate::particle::ParticleFlags;
+    use crate::scene::FluidDomain;
+    use bevy::math::{UVec3, Vec3};
 
     fn grid() -> BucketGrid {
         BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.1 })
@@ -106,11 +62,37 @@ mod tests {
     fn inner_particles_go_to_even_voxels_unless_heavy() {
         let g = grid();
         let mut p = Particle::new(Vec3::new(0.31, 0.31, 0.31), Vec3::ZERO, 1.0, 1000.0, 0.1);
-        assert_eq!(voxel_of(&p, &g, 10.0), g.linear(UVec3::splat(3)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), g.linear(UVec3::splat(3)));
         p.flags = ParticleFlags::INNER;
-        assert_eq!(voxel_of(&p, &g, 10.0), g.linear(UVec3::splat(4)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), g.linear(UVec3::splat(4)));
         // At or above the merge cap the particle keeps its own closest voxel.
-        assert_eq!(voxel_of(&p, &g, 1.0), g.linear(UVec3::splat(3)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(1.0)), g.linear(UVec3::splat(3)));
+    }
+
+    #[test]
+    fn inner_particles_near_a_wall_keep_their_voxel() {
+        let g = grid();
+        let rule = MergeRule { cap: 10.0, wall_min: Vec3::ZERO, wall_max: Vec3::ONE, wall_clearance: 1.26 };
+        let mut p = Particle::new(Vec3::new(0.31, 0.31, 0.31), Vec3::ZERO, 1.0, 1000.0, 0.1);
+        p.flags = ParticleFlags::INNER;
+        // 0.31 m from the nearest wall, clearance 0.126 m: merges (even voxel 4).
+        assert!(rule.may_merge(&p));
+        assert_eq!(voxel_of(&p, &g, &rule), g.linear(UVec3::splat(4)));
+        // Any one coordinate within the clearance of its wall, low or high side: keeps voxel 3 / 9.
+        for (x, closest) in [
+            (Vec3::new(0.31, 0.12, 0.31), UVec3::new(3, 1, 3)),
+            (Vec3::new(0.31, 0.31, 0.88), UVec3::new(3, 3, 9)),
+        ] {
+            p.position = x;
+            assert!(!rule.may_merge(&p), "{x}");
+            assert_eq!(voxel_of(&p, &g, &rule), g.linear(closest), "{x}");
+        }
+        assert!((rule.wall_distance(Vec3::new(0.31, 0.31, 0.88)) - 0.12).abs() < 1e-6);
+        // Just outside the clearance it merges again; a clearance of 0 is the paper's rule.
+        p.position = Vec3::new(0.31, 0.127, 0.31);
+        assert!(rule.may_merge(&p));
+        p.position = Vec3::new(0.31, 0.001, 0.31);
+        assert!(MergeRule { wall_clearance: 0.0, ..rule }.may_merge(&p));
     }
 
     #[test]
@@ -122,7 +104,7 @@ mod tests {
                 Particle::new(Vec3::new((f * 0.37) % 1.0, (f * 0.61) % 1.0, (f * 0.13) % 1.0), Vec3::ZERO, 1.0, 1.0, 0.1)
             })
             .collect();
-        let b = bin(&ps, &g, 10.0);
+        let b = bin(&ps, &g, &MergeRule::anywhere(10.0));
         assert_eq!(b.order.len(), ps.len());
         for w in b.order.windows(2) {
             let (a, c) = (w[0] as usize, w[1] as usize);

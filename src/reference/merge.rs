@@ -86,7 +86,7 @@ pub fn momentum_scale(particles: &[Particle]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reference::bin::{bin, BucketGrid};
+    use crate::reference::bin::{bin, BucketGrid, MergeRule};
     use crate::scene::FluidDomain;
     use bevy::math::Vec3;
 
@@ -110,7 +110,7 @@ mod tests {
                 p
             })
             .collect();
-        let b = bin(&ps, &grid, 100.0);
+        let b = bin(&ps, &grid, &MergeRule::anywhere(100.0));
         let (out, counts) = merge(&ps, &b, 1.3);
         assert!(counts.removed > 100, "the test must merge: {counts:?}");
         assert_eq!(out.len() + counts.removed as usize, ps.len());
@@ -119,7 +119,7 @@ mod tests {
         assert!((m1 - m0).abs() <= 1e-6 * m0, "mass {m0} -> {m1}");
         assert!((p1 - p0).length() <= 1e-6 * momentum_scale(&ps), "momentum {p0} -> {p1}");
         // No two survivors share a voxel.
-        let b2 = bin(&out, &grid, 100.0);
+        let b2 = bin(&out, &grid, &MergeRule::anywhere(100.0));
         let mut voxels: Vec<u32> = out.iter().zip(&b2.voxel).map(|(_, &v)| v).collect();
         let before = voxels.len();
         voxels.sort_unstable();
@@ -136,7 +136,7 @@ mod tests {
         let b = Particle::new(Vec3::new(0.52, 0.5, 0.5), -Vec3::X, 3.0, 1004.0, 0.1);
         let far = Particle::new(Vec3::new(0.1, 0.1, 0.1), Vec3::ZERO, 1.0, 1000.0, 0.1);
         let ps = [far, b, a];
-        let (out, counts) = merge(&ps, &bin(&ps, &grid, 100.0), 1.3);
+        let (out, counts) = merge(&ps, &bin(&ps, &grid, &MergeRule::anywhere(100.0)), 1.3);
         assert_eq!(counts, MergeCounts { groups: 1, removed: 1 });
         assert_eq!(out.len(), 2);
         let m = out.iter().find(|p| p.mass == 4.0).unwrap();
@@ -146,7 +146,77 @@ mod tests {
         assert!((m.h - kernel::smoothing_length(4.0, 1003.0, 1.3)).abs() < 1e-6);
         assert!(m.flags & ParticleFlags::MERGED != 0);
         // Deterministic: the same input gives bitwise the same output.
-        let (again, _) = merge(&ps, &bin(&ps, &grid, 100.0), 1.3);
+        let (again, _) = merge(&ps, &bin(&ps, &grid, &MergeRule::anywhere(100.0)), 1.3);
         assert_eq!(out, again);
+    }
+
+    /// A cubic lattice at a uniform pressure in a box of mirror walls; `a` and `b` (lattice
+    /// coordinates) merged as the merge pass merges them. Returns the merged particle's pressure
+    /// acceleration in units of `P / (rho h)` (0 for an untouched lattice, by symmetry).
+    fn push_on_merged(a: [u32; 3], b: [u32; 3]) -> f32 {
+        use super::super::interact::{interact, InteractionConstants};
+        use super::super::neighbors::CellGrid;
+        use crate::params::{AdaptiveParams, SphParams};
+        let (n, dx, density) = (10u32, 0.01f32, 1003.0f32);
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::splat(n as f32 * dx), cell_size: dx / 2.5 };
+        let m = 1000.0 * dx * dx * dx;
+        let h = kernel::smoothing_length(m, density, 1.3);
+        let mut ps = Vec::new();
+        let (mut ia, mut ib) = (0, 0);
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    if [i, j, k] == a {
+                        ia = ps.len();
+                    }
+                    if [i, j, k] == b {
+                        ib = ps.len();
+                    }
+                    let x = (Vec3::new(i as f32, j as f32, k as f32) + Vec3::splat(0.5)) * dx;
+                    ps.push(Particle::new(x, Vec3::ZERO, m, density, h));
+                }
+            }
+        }
+        // Every particle its own voxel, except that `b` joins `a`'s.
+        let mut voxel: Vec<u32> = (0..ps.len() as u32).collect();
+        voxel[ib] = ia as u32;
+        let mut keys: Vec<(u32, u32)> = voxel.iter().enumerate().map(|(i, &v)| (v, i as u32)).collect();
+        keys.sort_unstable();
+        let binning = Binning { voxel, order: keys.into_iter().map(|(_, i)| i).collect() };
+        let (merged, counts) = merge(&ps, &binning, 1.3);
+        assert_eq!(counts.removed, 1);
+        let at = merged.iter().position(|p| p.mass > 1.5 * m).expect("the merged particle");
+        let sph = SphParams::default();
+        let hmax = merged.iter().map(|p| p.h).fold(0.0, f32::max);
+        let grid = CellGrid::build(&merged, &domain, 2.04 * hmax);
+        let out = interact(&merged, &grid, &domain, &InteractionConstants::new(&sph, &AdaptiveParams::default()));
+        let pressure = kernel::tait_pressure(density, sph.rest_density, sph.tait_b(), sph.gamma);
+        out[at].acceleration.length() / (pressure / (density * h))
+    }
+
+    #[test]
+    fn a_merge_beside_a_mirror_wall_pushes_far_harder_than_one_in_the_bulk() {
+        // Why inner particles near a wall do not merge (AdaptiveParams::merge_wall_clearance): a
+        // pair in the wall layer takes its mirror images with it, and the merged particle is pushed
+        // into that hole. Two neighbours along the wall, half a spacing from it, against the same
+        // pair in the middle of the box.
+        let wall = push_on_merged([0, 4, 4], [0, 5, 4]);
+        let bulk = push_on_merged([5, 4, 4], [5, 5, 4]);
+        println!("push on a merged pair, in units of P/(rho h): {wall:.4} beside the wall, {bulk:.4} in the bulk");
+        // Measured: 0.093 beside the wall, 0 in the bulk (a symmetric point of the lattice).
+        assert!(wall > 0.05, "the wall merge should push: {wall}");
+        assert!(bulk < 0.1 * wall, "the bulk merge should push far less: {bulk} vs {wall}");
+        // The default rule keeps both of the wall pair out of the even voxels, not the bulk pair.
+        let rule = MergeRule::new(
+            &crate::params::AdaptiveParams::default(),
+            &crate::params::SphParams::default(),
+            &FluidDomain { min: Vec3::ZERO, max: Vec3::splat(0.1), cell_size: 0.004 },
+        );
+        let m = 1e-3;
+        let mut p = Particle::new(Vec3::new(0.005, 0.045, 0.045), Vec3::ZERO, m, 1003.0, kernel::smoothing_length(m, 1003.0, 1.3));
+        p.flags = ParticleFlags::INNER;
+        assert!(!rule.may_merge(&p));
+        p.position = Vec3::new(0.055, 0.045, 0.045);
+        assert!(rule.may_merge(&p));
     }
 }

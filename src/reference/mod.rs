@@ -1,4 +1,4 @@
-//! The CPU reference solver: the step of `DESIGN.md` section 3 in plain Rust, deterministic for a
+//! The CPU reference solver: the step of `docs/architecture.md` ("One step") in plain Rust, deterministic for a
 //! given input, multi-threaded with rayon where it pays. It is the oracle the GPU passes are tested
 //! against and the `--backend cpu` of the headless runner.
 //!
@@ -235,7 +235,7 @@ impl ReferenceSolver {
             return self.pending.merge;
         }
         let grid = BucketGrid::new(&self.domain);
-        let binning = bin::bin(&self.particles, &grid, self.merge_mass_cap());
+        let binning = bin::bin(&self.particles, &grid, &bin::MergeRule::new(&self.adaptive, &self.sph, &self.domain));
         let (merged, counts) = merge::merge(&self.particles, &binning, self.sph.sigma);
         self.particles = merged;
         self.pending.merge = counts;

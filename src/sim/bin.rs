@@ -10,9 +10,9 @@ use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
 use super::shader::with_common;
-use crate::reference::bin::BucketGrid;
+use crate::grid::{BucketGrid, MergeRule};
 
-/// Mirror of the WGSL `BucketGrid` (32 bytes).
+/// Mirror of the WGSL `BucketGrid` (64 bytes): the bucket grid and the [`MergeRule`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuBucketGrid {
@@ -22,14 +22,31 @@ pub struct GpuBucketGrid {
     pub inv_cell: f32,
     /// Voxels per axis.
     pub dims: [u32; 3],
-    /// Merge cap (kg).
+    /// `MergeRule::cap` (kg).
     pub merge_cap: f32,
+    /// `MergeRule::wall_min` (m).
+    pub wall_min: [f32; 3],
+    /// `MergeRule::wall_clearance` (units of `h`).
+    pub wall_clearance: f32,
+    /// `MergeRule::wall_max` (m).
+    pub wall_max: [f32; 3],
+    /// Padding to 16 bytes.
+    pub _pad: u32,
 }
 
 impl GpuBucketGrid {
-    /// From the CPU grid and the merge cap.
-    pub fn new(grid: &BucketGrid, merge_cap: f32) -> Self {
-        Self { origin: grid.origin.to_array(), inv_cell: grid.inv_cell(), dims: grid.dims.to_array(), merge_cap }
+    /// From the CPU grid and the merge rule.
+    pub fn new(grid: &BucketGrid, rule: &MergeRule) -> Self {
+        Self {
+            origin: grid.origin.to_array(),
+            inv_cell: grid.inv_cell(),
+            dims: grid.dims.to_array(),
+            merge_cap: rule.cap,
+            wall_min: rule.wall_min.to_array(),
+            wall_clearance: rule.wall_clearance,
+            wall_max: rule.wall_max.to_array(),
+            _pad: 0,
+        }
     }
 }
 
@@ -88,9 +105,12 @@ impl GpuBin {
         Ok(Self { count, scatter, count_group, scatter_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_rank, sorted, voxel_bytes })
     }
 
-    /// Changes the merge cap (kg) for the following steps (a live `AdaptiveParams` change).
-    pub fn set_merge_cap(&mut self, ctx: &GpuContext, merge_cap: f32) {
-        self.grid.merge_cap = merge_cap;
+    /// Changes the merge rule for the following steps (a live `AdaptiveParams` change).
+    pub fn set_merge_rule(&mut self, ctx: &GpuContext, rule: &MergeRule) {
+        self.grid.merge_cap = rule.cap;
+        self.grid.wall_clearance = rule.wall_clearance;
+        self.grid.wall_min = rule.wall_min.to_array();
+        self.grid.wall_max = rule.wall_max.to_array();
         ctx.queue.write_buffer(&self.grid_buffer, 0, bytemuck::bytes_of(&self.grid));
     }
 
@@ -141,11 +161,16 @@ mod tests {
                 p
             })
             .collect();
-        let expect = bin(&particles, &grid, 5.0);
+        // Real walls: with h = 0.01 and a clearance of 1.26 h, the inner particles within 12.6 mm
+        // of a wall (about a quarter of them in this thin box) keep their closest voxel.
+        let rule = MergeRule { cap: 5.0, wall_min: domain.min, wall_max: domain.max, wall_clearance: 1.26 };
+        let near_wall = particles.iter().filter(|p| p.is_inner() && p.mass < rule.cap && !rule.may_merge(p)).count();
+        assert!(near_wall > 1000, "the test must exercise the wall clearance: {near_wall}");
+        let expect = bin(&particles, &grid, &rule);
         particles.resize(capacity as usize, Particle::default());
         let buffer = ctx.storage_init("sph:buffer:particles", &particles);
         let live = ctx.storage_init("sph:buffer:live", &[n as u32, 0, 0, 0]);
-        let gpu_grid = GpuBucketGrid::new(&grid, 5.0);
+        let gpu_grid = GpuBucketGrid::new(&grid, &rule);
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
         let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());

@@ -1,4 +1,4 @@
-//! The whole adaptive step on the GPU, in the order of DESIGN section 3 (and of
+//! The whole adaptive step on the GPU, in the order of docs/architecture.md ("One step") (and of
 //! [`ReferenceSolver::step`](crate::reference::ReferenceSolver::step)):
 //!
 //! ```text
@@ -30,9 +30,8 @@ use super::surface::GpuSurface;
 use super::update::GpuUpdate;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
-use crate::particle::Particle;
-use crate::reference::bin::BucketGrid;
-use crate::reference::interact::Interaction;
+use crate::particle::{Interaction, Particle};
+use crate::grid::{BucketGrid, MergeRule};
 use crate::scene::{FluidDomain, FluidEmitter};
 
 /// The GPU step state (WGSL `STATE_*` words), as read back by tools and tests.
@@ -235,7 +234,7 @@ impl GpuSimulation {
 
         let p = GpuSimError::Pipeline;
         let dispatch = ParticleDispatch::new(ctx, &state).map_err(p)?;
-        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, gpu_adaptive.merge_cap), &a, &state, capacity).map_err(p)?;
+        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity).map_err(p)?;
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
         let copy = ctx.compute_pipeline("sph:pipeline:copy", &with_common(include_str!("../../shaders/copy.wgsl")), "copy_particles").map_err(p)?;
         let copy_group = ctx.bind_group("sph:bind-group:copy", &copy.get_bind_group_layout(0), &[(0, &state), (1, &a), (2, &b)]);
@@ -296,7 +295,7 @@ impl GpuSimulation {
         ctx.queue.write_buffer(&self.params_buffer, 0, bytemuck::bytes_of(&GpuSphParams::new(sph, adaptive, domain)));
         let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, self.capacity);
         ctx.queue.write_buffer(&self.adaptive_buffer, 0, bytemuck::bytes_of(&gpu_adaptive));
-        self.bin.set_merge_cap(ctx, gpu_adaptive.merge_cap);
+        self.bin.set_merge_rule(ctx, &MergeRule::new(adaptive, sph, domain));
         self.merge.set_sigma(ctx, sph.sigma);
         self.adaptive_enabled = adaptive.enabled;
     }

@@ -99,7 +99,7 @@ impl GpuMerge {
 mod tests {
     use super::*;
     use crate::particle::{Particle, ParticleFlags};
-    use crate::reference::bin::{bin, BucketGrid};
+    use crate::reference::bin::{bin, BucketGrid, MergeRule};
     use crate::reference::merge::merge;
     use crate::scene::FluidDomain;
     use crate::sim::bin::GpuBucketGrid;
@@ -128,14 +128,14 @@ mod tests {
                 p
             })
             .collect();
-        let (expect, counts) = merge(&particles, &bin(&particles, &grid, 1.0), 1.3);
+        let (expect, counts) = merge(&particles, &bin(&particles, &grid, &MergeRule::anywhere(1.0)), 1.3);
         assert!(counts.removed > 1000, "the test must merge: {counts:?}");
         particles.resize(capacity as usize, Particle::default());
         let input = ctx.storage_init("sph:buffer:particles-a", &particles);
         let output = ctx.storage("sph:buffer:particles-b", capacity as u64 * 48, wgpu::BufferUsages::empty());
         let live = ctx.storage_init("sph:buffer:live", &[n as u32, 0, 0, 0]);
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
-        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&grid, 1.0), &input, &live, capacity).unwrap();
+        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&grid, &MergeRule::anywhere(1.0)), &input, &live, capacity).unwrap();
         let merge_pass = GpuMerge::new(&ctx, 1.3, &bin_pass, &live, &input, &output, capacity).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);

@@ -111,6 +111,7 @@ mod tests {
     fn sizes_match_wgsl() {
         assert_eq!(std::mem::size_of::<GpuSphParams>(), 80);
         assert_eq!(std::mem::size_of::<GpuAdaptiveParams>(), 32);
+        assert_eq!(std::mem::size_of::<crate::sim::bin::GpuBucketGrid>(), 64);
         assert_eq!(std::mem::size_of::<crate::reference::interact::Interaction>(), 48);
     }
 }

@@ -1,4 +1,4 @@
-//! Validation (DESIGN section 6): the CPU reference (tier 2), the GPU passes against it on a real
+//! Validation (docs/architecture.md, "Test tiers"): the CPU reference (tier 2), the GPU passes against it on a real
 //! wgpu device (tier 3), the plugin in a headless app (tier 4), and the headless runner.
 //! One integration-test binary (each links all of Bevy); the scenarios are its modules.
 

@@ -1,4 +1,4 @@
-//! GPU passes against their CPU twins on a real wgpu device (lavapipe here; DESIGN tier 3), and
+//! GPU passes against their CPU twins on a real wgpu device (lavapipe here; tier 3 of docs/architecture.md), and
 //! whole GPU steps against the reference solver.
 
 use bevy_adaptive_sph::prelude::*;

@@ -1,4 +1,4 @@
-//! The metaball material in a headless app, rendered to an image on lavapipe (DESIGN tier 4,
+//! The metaball material in a headless app, rendered to an image on lavapipe (tier 4 of docs/architecture.md,
 //! issue 4): fluid pixels where the particles are, depth against the scene's objects, the debug
 //! view's colours. Every test prints its measured fractions next to its thresholds.
 

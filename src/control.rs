@@ -52,7 +52,8 @@ impl Default for SimulationControl {
 /// What the plugin is doing, for the app and the panel.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub enum SimulationStatus {
-    /// No `FluidDomain` entity yet.
+    /// No `FluidDomain` entity: none spawned yet, or it was despawned (a level unloading), which
+    /// stops the simulation, frees its GPU buffers and removes the surface.
     #[default]
     NoScene,
     /// Simulating.

@@ -55,7 +55,7 @@
 //! }
 //! ```
 //!
-//! ## The step (DESIGN section 3)
+//! ## The step (docs/architecture.md, "One step")
 //! ```text
 //! 1. bin      voxel = round((x - min) / s); inner particles -> 2 round((x - min) / 2s)
 //! 2. merge    particles sharing a voxel -> one: m = sum m_i, x, v, rho mass-weighted

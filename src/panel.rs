@@ -229,6 +229,8 @@ pub struct Sample {
     pub rho: [f32; 3],
     /// Steps per second of wall-clock time.
     pub steps_per_second: f64,
+    /// Simulated seconds per wall-clock second.
+    pub real_time_factor: f64,
 }
 
 /// The recent history of [`FluidStats`], one sample per new step seen, for the plots.
@@ -275,6 +277,7 @@ impl FluidHistory {
             merges: stats.merges,
             rho: [stats.rho_min, stats.rho_avg, stats.rho_max],
             steps_per_second: stats.steps_per_second,
+            real_time_factor: stats.real_time_factor,
         });
         true
     }

@@ -335,7 +335,7 @@ pub struct ParamError {
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}.{} = {}: ", self.resource, self.field, self.value)?;
+        write!(f, "{}.{} = {}: ", self.resource, self.field, Typed(self.value))?;
         match &self.kind {
             ParamErrorKind::NotFinite => write!(f, "must be a finite number"),
             ParamErrorKind::OutOfRange(allowed) => write!(f, "must lie in {allowed}"),
@@ -344,13 +344,24 @@ impl fmt::Display for ParamError {
                 "is below the Eq 9 bound {bound:.4e} kg for this bucket cell size (children of a split would share a voxel)"
             ),
             ParamErrorKind::Contradicts { other, other_value, rule } => {
-                write!(f, "contradicts {other} = {other_value} ({rule})")
+                write!(f, "contradicts {other} = {} ({rule})", Typed(*other_value))
             }
         }
     }
 }
 
 impl std::error::Error for ParamError {}
+
+/// A value as the user typed it: an `f64` that holds an `f32` prints as that `f32` (`0.9`, not
+/// `0.8999999761581421`).
+struct Typed(f64);
+
+impl fmt::Display for Typed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let single = self.0 as f32;
+        if single as f64 == self.0 { write!(f, "{single}") } else { write!(f, "{}", self.0) }
+    }
+}
 
 /// A parameter combination that is allowed but probably not what the user wants.
 #[derive(Clone, Debug, PartialEq)]
@@ -605,6 +616,10 @@ mod tests {
         assert_eq!(msg, "SphParams.speed_of_sound = -3: must lie in (0, 10000]");
         let p = SphParams { gamma: f32::NAN, ..default() };
         assert!(p.validate().unwrap_err().to_string().contains("finite"));
+        // Values print as typed, not as the f64 nearest to the f32.
+        let a = AdaptiveParams { inner_threshold: 0.9, surface_threshold: 0.7, ..default() };
+        let msg = a.validate(&SphParams::default(), 0.002).unwrap_err().to_string();
+        assert!(msg.starts_with("AdaptiveParams.inner_threshold = 0.9: contradicts surface_threshold = 0.7 "), "{msg}");
     }
 
     #[test]

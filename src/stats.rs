@@ -55,6 +55,9 @@ pub struct FluidStats {
     pub wall_ms: f64,
     /// Steps per second of wall-clock time, measured between readbacks (plugin).
     pub steps_per_second: f64,
+    /// The real-time factor: simulated seconds per wall-clock second, measured between readbacks
+    /// (plugin). 1 means the water moves at real speed; 0.1 is slow motion at a tenth.
+    pub real_time_factor: f64,
 }
 
 impl FluidStats {

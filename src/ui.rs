@@ -270,6 +270,11 @@ fn statistics(ui: &mut egui::Ui, stats: &FluidStats, history: &FluidHistory, rho
         ui.label("steps/s");
         ui.label(format!("{:.1}", stats.steps_per_second));
         ui.end_row();
+        ui.label("");
+        ui.label("");
+        ui.label("real time x").on_hover_text("simulated seconds per wall-clock second (1 = real speed)");
+        ui.label(format!("{:.4}", stats.real_time_factor));
+        ui.end_row();
         ui.label("surface / inner");
         ui.label(format!("{} / {}", stats.surface, stats.inner));
         ui.label("time");
@@ -308,4 +313,6 @@ fn statistics(ui: &mut egui::Ui, stats: &FluidStats, history: &FluidHistory, rho
     });
     ui.label("steps per second");
     Plot::new("sph-plot-speed").height(70.0).show(ui, |p| p.line(line("steps/s", &|s| s.steps_per_second)));
+    ui.label("real-time factor (simulated s per wall s)");
+    Plot::new("sph-plot-real-time").height(70.0).show(ui, |p| p.line(line("real time x", &|s| s.real_time_factor)));
 }

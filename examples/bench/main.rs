@@ -52,6 +52,9 @@ struct Row {
     avg: f64,
     steps_per_s: f64,
     cpu_steps_per_s: Option<f64>,
+    /// Simulated seconds per wall second, GPU and CPU.
+    real_time_factor: f64,
+    cpu_real_time_factor: Option<f64>,
     paper: Option<f64>,
     candidates_per_neighbour: f64,
     phases_ms: [f64; 4],
@@ -63,8 +66,17 @@ fn scene(config: &Config) -> SceneDescription {
     scene
 }
 
-/// steps/s, average particles, candidates per neighbour, phase ms, suppressed splits, timestamped.
-type GpuFigures = (f64, f64, f64, [f64; 4], u32, bool);
+/// What one GPU configuration measured.
+struct GpuFigures {
+    steps_per_s: f64,
+    /// Simulated seconds per wall second over the timed steps.
+    real_time_factor: f64,
+    avg_particles: f64,
+    candidates_per_neighbour: f64,
+    phases_ms: [f64; 4],
+    suppressed: u32,
+    timestamped: bool,
+}
 
 fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures, String> {
     let scene = scene(config);
@@ -77,6 +89,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
     wait()?;
     let batch = 10u32;
     let (mut done, mut count_sum, mut samples) = (0u32, 0f64, 0u32);
+    let sim_start = sim.read_state(ctx).time();
     let start = Instant::now();
     while done < steps {
         sim.step(ctx, batch);
@@ -85,6 +98,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
         samples += 1;
     }
     let elapsed = start.elapsed().as_secs_f64();
+    let real_time_factor = (sim.read_state(ctx).time() - sim_start) / elapsed;
     // Neighbour search efficiency from one interaction pass.
     let inter = sim.read_interactions(ctx);
     let (cand, neigh) = inter.iter().fold((0u64, 0u64), |(c, n), i| (c + i.candidates as u64, n + i.neighbours as u64));
@@ -121,7 +135,15 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
             }
         }
         let suppressed = sim.read_state(ctx).suppressed;
-        return Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed, true));
+        return Ok(GpuFigures {
+            steps_per_s: done as f64 / elapsed,
+            real_time_factor,
+            avg_particles: count_sum / samples as f64,
+            candidates_per_neighbour: cand as f64 / neigh.max(1) as f64,
+            phases_ms: phases,
+            suppressed,
+            timestamped: true,
+        });
     }
     for _ in 0..reps {
         for (k, phase) in phases.iter_mut().enumerate() {
@@ -139,19 +161,29 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
         }
     }
     let suppressed = sim.read_state(ctx).suppressed;
-    Ok((done as f64 / elapsed, count_sum / samples as f64, cand as f64 / neigh.max(1) as f64, phases, suppressed, false))
+    Ok(GpuFigures {
+        steps_per_s: done as f64 / elapsed,
+        real_time_factor,
+        avg_particles: count_sum / samples as f64,
+        candidates_per_neighbour: cand as f64 / neigh.max(1) as f64,
+        phases_ms: phases,
+        suppressed,
+        timestamped: false,
+    })
 }
 
-fn bench_cpu(config: &Config, steps: u32) -> Result<f64, String> {
+/// steps/s and the real-time factor of the CPU reference.
+fn bench_cpu(config: &Config, steps: u32) -> Result<(f64, f64), String> {
     let mut solver = ReferenceSolver::new(&scene(config)).map_err(|e| e.to_string())?;
     for _ in 0..3 {
         solver.step().map_err(|e| e.to_string())?;
     }
-    let start = Instant::now();
+    let (sim_start, start) = (solver.time(), Instant::now());
     for _ in 0..steps {
         solver.step().map_err(|e| e.to_string())?;
     }
-    Ok(steps as f64 / start.elapsed().as_secs_f64())
+    let elapsed = start.elapsed().as_secs_f64();
+    Ok((steps as f64 / elapsed, (solver.time() - sim_start) / elapsed))
 }
 
 fn main() -> ExitCode {
@@ -208,15 +240,15 @@ fn main() -> ExitCode {
     let mut timestamped = false;
     for config in &configs {
         eprintln!("  {} ...", config.name);
-        let (steps_per_s, avg, cpn, phases, suppressed, timed) = match bench_gpu(&ctx, config, gpu_steps) {
+        let gpu = match bench_gpu(&ctx, config, gpu_steps) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("error: {}: {e}", config.name);
                 return ExitCode::from(1);
             }
         };
-        if suppressed > 0 {
-            eprintln!("  note: {} splits suppressed by the capacity in {}", suppressed, config.name);
+        if gpu.suppressed > 0 {
+            eprintln!("  note: {} splits suppressed by the capacity in {}", gpu.suppressed, config.name);
         }
         let cpu = if no_cpu || (quick && config.particles > 7_000) {
             None
@@ -229,17 +261,19 @@ fn main() -> ExitCode {
                 }
             }
         };
-        timestamped = timed;
+        timestamped = gpu.timestamped;
         rows.push(Row {
             name: config.name.to_string(),
             adaptive: config.adaptive,
             initial: config.particles,
-            avg,
-            steps_per_s,
-            cpu_steps_per_s: cpu,
+            avg: gpu.avg_particles,
+            steps_per_s: gpu.steps_per_s,
+            cpu_steps_per_s: cpu.map(|c| c.0),
+            real_time_factor: gpu.real_time_factor,
+            cpu_real_time_factor: cpu.map(|c| c.1),
             paper: config.paper,
-            candidates_per_neighbour: cpn,
-            phases_ms: phases,
+            candidates_per_neighbour: gpu.candidates_per_neighbour,
+            phases_ms: gpu.phases_ms,
         });
     }
     println!();
@@ -247,19 +281,21 @@ fn main() -> ExitCode {
         "phase times: {}",
         if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
     );
-    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | candidates/neighbour | merge / interact / update / split ms |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let cpu = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{c:.2}"));
         let ratio = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{:.2}", r.steps_per_s / c));
         let paper = r.paper.map_or("-".to_string(), |p| format!("{p:.2}"));
+        let cpu_rtf = r.cpu_real_time_factor.map_or("-".to_string(), |c| format!("{c:.5}"));
         println!(
-            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} |",
+            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.5} | {cpu_rtf} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} |",
             r.name,
             if r.adaptive { "yes" } else { "no" },
             r.initial,
             r.avg,
             r.steps_per_s,
+            r.real_time_factor,
             r.candidates_per_neighbour,
             r.phases_ms[0],
             r.phases_ms[1],
@@ -272,7 +308,7 @@ fn main() -> ExitCode {
             .iter()
             .map(|r| {
                 format!(
-                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}}}",
+                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}, \"real_time_factor\": {:.6}, \"cpu_real_time_factor\": {}}}",
                     r.name,
                     r.adaptive,
                     r.initial,
@@ -281,7 +317,9 @@ fn main() -> ExitCode {
                     r.cpu_steps_per_s.map_or("null".to_string(), |c| format!("{c:.4}")),
                     device.replace('"', "'"),
                     r.paper.map_or("null".to_string(), |p| format!("{p}")),
-                    r.candidates_per_neighbour
+                    r.candidates_per_neighbour,
+                    r.real_time_factor,
+                    r.cpu_real_time_factor.map_or("null".to_string(), |c| format!("{c:.6}"))
                 )
             })
             .collect();

@@ -12,7 +12,8 @@
 //! `frame_<step>.png` (every `--render-every` steps: the metaball material seen from a fixed
 //! camera that frames the domain, or from `--camera` eye and target; `--debug-view` draws the
 //! particles coloured like the paper's Fig. 9 instead; default size 640x360), and `scene.ron` (the
-//! scene with every parameter as run). Bad arguments end the program with exit code 2 and a
+//! scene with every parameter as run). `stats.csv` is written row by row and each snapshot appears
+//! only once complete, so an interrupted run keeps what it measured. Bad arguments end the program with exit code 2 and a
 //! one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs the GPU
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
 //! headless Bevy app with `AdaptiveSphPlugin` (one frame per step); `--backend cpu` the reference
@@ -21,7 +22,7 @@
 mod app;
 
 use std::fs::{self, File};
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, LineWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -244,10 +245,15 @@ fn main() -> ExitCode {
     }
 }
 
+/// Writes `particles_<step>.ply` whole or not at all: into a temporary file, renamed when complete,
+/// so that an interrupted run never leaves a truncated snapshot.
 fn snapshot(dir: &std::path::Path, step: u64, particles: &[Particle]) -> Result<(), String> {
     let path = dir.join(format!("particles_{step:06}.ply"));
-    let mut w = BufWriter::new(File::create(&path).map_err(|e| format!("cannot create {}: {e}", path.display()))?);
-    write_ply(&mut w, particles).and_then(|_| w.flush()).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    let partial = dir.join(format!(".particles_{step:06}.ply.partial"));
+    let mut w = BufWriter::new(File::create(&partial).map_err(|e| format!("cannot create {}: {e}", partial.display()))?);
+    write_ply(&mut w, particles).and_then(|_| w.flush()).map_err(|e| format!("cannot write {}: {e}", partial.display()))?;
+    drop(w);
+    fs::rename(&partial, &path).map_err(|e| format!("cannot rename {} to {}: {e}", partial.display(), path.display()))
 }
 
 /// The simulation behind the runner: the CPU reference, the GPU engine, or the GPU engine inside
@@ -398,7 +404,8 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         }
     }
     let stats_path = dir.join("stats.csv");
-    let mut csv = BufWriter::new(File::create(&stats_path).map_err(|e| format!("cannot create {}: {e}", stats_path.display()))?);
+    // Row by row (a line-buffered writer): an interrupted run keeps every row it measured.
+    let mut csv = LineWriter::new(File::create(&stats_path).map_err(|e| format!("cannot create {}: {e}", stats_path.display()))?);
     let io = |e: std::io::Error| format!("cannot write {}: {e}", stats_path.display());
     writeln!(csv, "{STATS_HEADER}").map_err(io)?;
     let initial = sim.stats(None)?;
@@ -454,14 +461,15 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
             };
             let filled = (fraction.clamp(0.0, 1.0) * 30.0).round() as usize;
             eprintln!(
-                "  [{}{}] {:5.1}%  step {}  t = {:.4} s  {} particles  {:.1} steps/s",
+                "  [{}{}] {:5.1}%  step {}  t = {:.4} s  {} particles  {:.1} steps/s  real time x {:.5}",
                 "#".repeat(filled),
                 ".".repeat(30 - filled),
                 100.0 * fraction.min(1.0),
                 report.step,
                 report.time,
                 report.particles,
-                report.step as f64 / start.elapsed().as_secs_f64()
+                report.step as f64 / start.elapsed().as_secs_f64(),
+                report.time / start.elapsed().as_secs_f64()
             );
         }
         last = Some(report);
@@ -479,12 +487,13 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let drift = (final_stats.mass - initial.mass) / initial.mass;
     let frames = if args.render.is_some() { format!("; {frames} frames") } else { String::new() };
     println!(
-        "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s); particles {} -> {} (min {}, max {}); \
+        "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s, real time x {:.5}); particles {} -> {} (min {}, max {}); \
          splits {}, merges {}, suppressed {}; mass drift {:.2e}{frames}; output in {}",
         final_stats.step,
         final_stats.time,
         wall,
         final_stats.step as f64 / wall.max(1e-9),
+        final_stats.time / wall.max(1e-9),
         initial.particles,
         final_stats.particles,
         min_n,

@@ -137,6 +137,16 @@ fn sync_fluid_surface(
     surfaces: Query<(Entity, &MeshMaterial3d<FluidMaterial>), With<FluidSurface>>,
     mut last_upload: Local<u64>,
 ) {
+    if upload.generation != *last_upload && upload.domain.is_none() {
+        // The scene was removed: so is its surface.
+        *last_upload = upload.generation;
+        for (entity, _) in &surfaces {
+            commands.entity(entity).despawn();
+        }
+        if settings.plan.take().is_some() {
+            settings.generation += 1;
+        }
+    }
     if upload.generation != *last_upload
         && let Some(domain) = upload.domain
     {

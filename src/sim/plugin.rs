@@ -46,6 +46,8 @@ pub mod diagnostics {
     pub const SURFACE: DiagnosticPath = DiagnosticPath::const_new("sph/surface_particles");
     /// Simulation steps per second of wall-clock time.
     pub const STEPS_PER_SECOND: DiagnosticPath = DiagnosticPath::const_new("sph/steps_per_second");
+    /// Simulated seconds per wall-clock second (the real-time factor).
+    pub const REAL_TIME_FACTOR: DiagnosticPath = DiagnosticPath::const_new("sph/real_time_factor");
     /// Splits in the last step.
     pub const SPLITS: DiagnosticPath = DiagnosticPath::const_new("sph/splits");
     /// Particles removed by merging in the last step.
@@ -54,7 +56,7 @@ pub mod diagnostics {
     pub const TIME_STEP_MS: DiagnosticPath = DiagnosticPath::const_new("sph/time_step_ms");
 
     /// All of them.
-    pub const ALL: [DiagnosticPath; 6] = [PARTICLES, SURFACE, STEPS_PER_SECOND, SPLITS, MERGES, TIME_STEP_MS];
+    pub const ALL: [DiagnosticPath; 7] = [PARTICLES, SURFACE, STEPS_PER_SECOND, REAL_TIME_FACTOR, SPLITS, MERGES, TIME_STEP_MS];
 }
 
 /// Smallest storage-buffer binding the passes need: the particle buffer of the smallest
@@ -281,16 +283,19 @@ fn validate_params(
 }
 
 /// Builds the particle set when the scene entities change or a reset is requested.
+#[allow(clippy::too_many_arguments)]
 fn sync_scene(
     domains: Query<Ref<FluidDomain>>,
     blocks: Query<Ref<FluidBlock>>,
+    mut removed_domains: RemovedComponents<FluidDomain>,
     active: Res<ActiveParams>,
     mut control: ResMut<SimulationControl>,
     mut upload: ResMut<SphUpload>,
     mut status: ResMut<SimulationStatus>,
     mut last_blocks: Local<usize>,
 ) {
-    let changed = domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
+    let removed = removed_domains.read().count() > 0;
+    let changed = removed || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
     if !(changed || control.reset) {
         return;
     }
@@ -298,6 +303,14 @@ fn sync_scene(
     *last_blocks = blocks.iter().len();
     let domain = match domains.iter().len() {
         0 => {
+            // The level that held the water is gone: stop, and let the render world free the
+            // simulation's buffers and the surface go (an upload without a domain).
+            if upload.domain.is_some() {
+                info!("AdaptiveSphPlugin: the FluidDomain was removed; the simulation stops and its GPU buffers are freed");
+                upload.generation += 1;
+                upload.domain = None;
+                upload.particles = Arc::new(Vec::new());
+            }
             *status = SimulationStatus::NoScene;
             return;
         }
@@ -360,7 +373,7 @@ fn receive_feedback(
     mut status: ResMut<SimulationStatus>,
     time: Res<Time<Real>>,
     mut diagnostics: Diagnostics,
-    mut last: Local<Option<(u64, f64)>>,
+    mut last: Local<Option<(u64, f64, f64)>>,
     mut monitor: Local<AdaptivityMonitor>,
     adaptive: Res<AdaptiveParams>,
 ) {
@@ -371,16 +384,18 @@ fn receive_feedback(
     }
     if let Some(mut new) = fb.stats.take() {
         let now = time.elapsed_secs_f64();
-        if let Some((step, at)) = *last
+        if let Some((step, sim_time, at)) = *last
             && now > at
             && new.step >= step
         {
             new.steps_per_second = (new.step - step) as f64 / (now - at);
+            new.real_time_factor = (new.time - sim_time).max(0.0) / (now - at);
         }
-        *last = Some((new.step, now));
+        *last = Some((new.step, new.time, now));
         diagnostics.add_measurement(&diagnostics::PARTICLES, || new.particles as f64);
         diagnostics.add_measurement(&diagnostics::SURFACE, || new.surface as f64);
         diagnostics.add_measurement(&diagnostics::STEPS_PER_SECOND, || new.steps_per_second);
+        diagnostics.add_measurement(&diagnostics::REAL_TIME_FACTOR, || new.real_time_factor);
         diagnostics.add_measurement(&diagnostics::SPLITS, || new.splits as f64);
         diagnostics.add_measurement(&diagnostics::MERGES, || new.merges as f64);
         diagnostics.add_measurement(&diagnostics::TIME_STEP_MS, || new.dt as f64 * 1e3);

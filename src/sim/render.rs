@@ -140,6 +140,17 @@ pub fn prepare_simulation(
     }
     if let Some(upload) = &upload
         && upload.generation != sph.upload_generation
+        && upload.domain.is_none()
+    {
+        // The scene was removed: drop the simulation (its buffers go with it).
+        sph.upload_generation = upload.generation;
+        if sph.sim.take().is_some() {
+            sph.generation += 1;
+        }
+        sph.domain = None;
+    }
+    if let Some(upload) = &upload
+        && upload.generation != sph.upload_generation
         && let Some(domain) = upload.domain
     {
         sph.upload_generation = upload.generation;

@@ -1,4 +1,4 @@
-//! The plugin in a real Bevy app without a window (DESIGN tier 4): frames run, the simulation
+//! The plugin in a real Bevy app without a window (tier 4 of docs/architecture.md): frames run, the simulation
 //! steps on the GPU, and `FluidStats` arrives in the main world.
 
 use bevy::prelude::*;
@@ -38,6 +38,10 @@ fn plugin_simulates_in_a_headless_app() {
     let diagnostics = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
     let particles = diagnostics.get(&bevy_adaptive_sph::sim::plugin::diagnostics::PARTICLES).and_then(|d| d.value());
     assert_eq!(particles, Some(stats.particles as f64), "the particle-count diagnostic");
+    // The real-time factor: simulated seconds per wall second between readbacks.
+    assert!(stats.real_time_factor > 0.0 && stats.real_time_factor.is_finite(), "{stats:?}");
+    let rtf = diagnostics.get(&bevy_adaptive_sph::sim::plugin::diagnostics::REAL_TIME_FACTOR).and_then(|d| d.value());
+    assert_eq!(rtf, Some(stats.real_time_factor), "the real-time-factor diagnostic");
 
     // Pause: the step count stops. Single step: exactly one more.
     app.world_mut().resource_mut::<SimulationControl>().paused = true;
@@ -72,6 +76,55 @@ fn plugin_simulates_in_a_headless_app() {
     let stats = *app.world().resource::<FluidStats>();
     assert_eq!(stats.step, 0, "reset restarts at step 0: {stats:?}");
     assert_eq!(stats.particles as u64, scene.particle_count());
+}
+
+#[test]
+fn despawning_the_domain_stops_the_simulation_and_frees_it() {
+    use bevy::render::RenderApp;
+    use bevy_adaptive_sph::sim::render::RenderSph;
+    let mut app = headless_app();
+    app.insert_resource(SimulationControl { steps_per_frame: 2, stats_interval: 1, ..default() });
+    let scene = SceneDescription::dam_break(Some(1000));
+    app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
+    let domain = app.world_mut().spawn(scene.domain).id();
+    app.world_mut().spawn(scene.blocks[0]);
+    app.finish();
+    app.cleanup();
+    for _ in 0..12 {
+        app.update();
+    }
+    let surfaces = |app: &mut App| app.world_mut().query_filtered::<Entity, With<FluidSurface>>().iter(app.world()).count();
+    let simulated = |app: &App| app.sub_app(RenderApp).world().resource::<RenderSph>().simulation().is_some();
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+    assert!(app.world().resource::<FluidStats>().step > 0);
+    assert_eq!(surfaces(&mut app), 1, "the surface entity");
+    assert!(simulated(&app));
+
+    // The level unloads: the blocks stay, the domain goes.
+    app.world_mut().despawn(domain);
+    for _ in 0..4 {
+        app.update();
+    }
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::NoScene);
+    assert!(!simulated(&app), "the GPU simulation (and its buffers) must be dropped");
+    assert_eq!(surfaces(&mut app), 0, "the surface must go with the scene");
+    let stopped = app.world().resource::<FluidStats>().step;
+    for _ in 0..4 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<FluidStats>().step, stopped, "no steps without a scene");
+
+    // A domain again: a fresh simulation from step 0.
+    app.world_mut().spawn(scene.domain);
+    for _ in 0..6 {
+        app.update();
+    }
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+    assert!(simulated(&app));
+    assert_eq!(surfaces(&mut app), 1);
+    let stats = *app.world().resource::<FluidStats>();
+    assert!(stopped > 12, "the first run must outlast the second: {stopped}");
+    assert!(stats.step > 0 && stats.step <= 2 * 6, "a fresh start, not a continuation: {stats:?} (stopped at {stopped})");
 }
 
 #[test]

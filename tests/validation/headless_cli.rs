@@ -30,6 +30,15 @@ fn short_cpu_run_writes_stats_and_snapshots() {
         .output()
         .unwrap();
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    // The summary names the real-time factor: simulated seconds per wall second.
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    let rtf: f64 = stdout
+        .split("real time x ")
+        .nth(1)
+        .and_then(|rest| rest.split(')').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no real-time factor in the summary: {stdout}"));
+    assert!(rtf > 0.0 && rtf.is_finite(), "{stdout}");
     let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(lines.next(), Some(STATS_HEADER));
@@ -43,6 +52,52 @@ fn short_cpu_run_writes_stats_and_snapshots() {
     }
     let scene = std::fs::read_to_string(out.join("scene.ron")).unwrap();
     assert!(scene.contains("viscosity: 0.06"), "the --set value is recorded");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn an_interrupted_run_keeps_its_rows_and_whole_snapshots() {
+    // A run far longer than the test: kill it once rows have appeared, as a time limit would.
+    let out = temp_dir("interrupted");
+    let mut child = headless()
+        .args(["--scene", "dam_break", "--backend", "cpu", "--particles", "1000", "--adaptive", "off", "--steps", "1000000"])
+        .args(["--snapshot-every", "3", "--out"])
+        .arg(&out)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let csv_path = out.join("stats.csv");
+    let start = std::time::Instant::now();
+    let rows = loop {
+        let rows = std::fs::read_to_string(&csv_path).map(|s| s.lines().count().saturating_sub(1)).unwrap_or(0);
+        if rows >= 20 || start.elapsed().as_secs() > 120 {
+            break rows;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(rows >= 20, "stats.csv must grow while the run goes: {rows} rows after {:?}", start.elapsed());
+    // Every row is whole (a line-buffered writer never leaves half a row behind).
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    assert!(csv.ends_with('\n'));
+    for (i, line) in csv.lines().skip(1).enumerate() {
+        assert!(line.starts_with(&format!("{i},")) && line.split(',').count() == STATS_HEADER.split(',').count(), "row {i}: {line}");
+    }
+    // Every snapshot under its final name is complete (fixed sampling: all hold the first count).
+    let first = read_ply(&std::fs::read_to_string(out.join("particles_000000.ply")).unwrap()).unwrap().len();
+    assert!(first > 500);
+    let mut snapshots = 0;
+    for entry in std::fs::read_dir(&out).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("particles_") {
+            let ply = std::fs::read_to_string(&path).unwrap();
+            assert_eq!(read_ply(&ply).unwrap_or_else(|e| panic!("{name}: {e}")).len(), first, "{name}");
+            snapshots += 1;
+        }
+    }
+    assert!(snapshots >= 6, "snapshots every 3 steps: {snapshots}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

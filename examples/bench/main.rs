@@ -107,7 +107,8 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
     let mut phases = [0.0f64; 4];
     let reps = 5;
     let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-    if ctx.device.features().contains(timestamps) {
+    let timestamped = ctx.device.features().contains(timestamps);
+    if timestamped {
         let queries = ctx.device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:phases"), ty: wgpu::QueryType::Timestamp, count: 5 });
         let resolve = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("sph:buffer:timestamps"),
@@ -134,41 +135,31 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
                 *phase += ticks[k + 1].wrapping_sub(ticks[k]) as f64 * period / reps as f64;
             }
         }
-        let suppressed = sim.read_state(ctx).suppressed;
-        return Ok(GpuFigures {
-            steps_per_s: done as f64 / elapsed,
-            real_time_factor,
-            avg_particles: count_sum / samples as f64,
-            candidates_per_neighbour: cand as f64 / neigh.max(1) as f64,
-            phases_ms: phases,
-            suppressed,
-            timestamped: true,
-        });
-    }
-    for _ in 0..reps {
-        for (k, phase) in phases.iter_mut().enumerate() {
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            match k {
-                0 => sim.encode_merge_phase(&mut encoder),
-                1 => sim.encode_interact_phase(&mut encoder),
-                2 => sim.encode_update_phase(&mut encoder),
-                _ => sim.encode_split_phase(&mut encoder),
+    } else {
+        for _ in 0..reps {
+            for (k, phase) in phases.iter_mut().enumerate() {
+                let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                match k {
+                    0 => sim.encode_merge_phase(&mut encoder),
+                    1 => sim.encode_interact_phase(&mut encoder),
+                    2 => sim.encode_update_phase(&mut encoder),
+                    _ => sim.encode_split_phase(&mut encoder),
+                }
+                let t = Instant::now();
+                ctx.queue.submit([encoder.finish()]);
+                wait()?;
+                *phase += t.elapsed().as_secs_f64() * 1e3 / reps as f64;
             }
-            let t = Instant::now();
-            ctx.queue.submit([encoder.finish()]);
-            wait()?;
-            *phase += t.elapsed().as_secs_f64() * 1e3 / reps as f64;
         }
     }
-    let suppressed = sim.read_state(ctx).suppressed;
     Ok(GpuFigures {
         steps_per_s: done as f64 / elapsed,
         real_time_factor,
         avg_particles: count_sum / samples as f64,
         candidates_per_neighbour: cand as f64 / neigh.max(1) as f64,
         phases_ms: phases,
-        suppressed,
-        timestamped: false,
+        suppressed: sim.read_state(ctx).suppressed,
+        timestamped,
     })
 }
 

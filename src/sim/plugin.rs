@@ -282,7 +282,9 @@ fn validate_params(
     }
 }
 
-/// Builds the particle set when the scene entities change or a reset is requested.
+/// Builds the particle set when the scene entities change or a reset is requested; when the
+/// `FluidDomain` is despawned, uploads "no scene" so that the render world frees the simulation.
+// A Bevy system: each argument is a query, resource or local it needs.
 #[allow(clippy::too_many_arguments)]
 fn sync_scene(
     domains: Query<Ref<FluidDomain>>,
@@ -367,6 +369,8 @@ fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDom
 }
 
 /// Takes in the statistics and errors the render world produced.
+// A Bevy system: each argument is a resource or local it reads or writes.
+#[allow(clippy::too_many_arguments)]
 fn receive_feedback(
     feedback: Res<SphFeedback>,
     mut stats: ResMut<FluidStats>,

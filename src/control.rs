@@ -66,6 +66,22 @@ pub enum SimulationStatus {
     GpuError(String),
 }
 
-/// The last parameter change that was refused, with its validation message (shown by the panel).
+/// The last refused parameter change of each validated resource, with its validation message
+/// (shown by the panel). Each slot is cleared by the next accepted change of its own resources
+/// only, so accepting a metaball change does not hide a refused simulation change.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
-pub struct ParamRejection(pub Option<String>);
+pub struct ParamRejection {
+    /// `SphParams` and `AdaptiveParams` (validated together: `AdaptiveParams` checks against the
+    /// SPH parameters).
+    pub simulation: Option<String>,
+    /// `MetaballParams`.
+    pub metaball: Option<String>,
+}
+
+impl ParamRejection {
+    /// Every pending message, `; `-separated; `None` when nothing is refused.
+    pub fn message(&self) -> Option<String> {
+        let parts: Vec<&str> = [&self.simulation, &self.metaball].into_iter().flatten().map(String::as_str).collect();
+        (!parts.is_empty()).then(|| parts.join("; "))
+    }
+}

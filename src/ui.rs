@@ -172,7 +172,7 @@ fn panel(
         });
         if let Some(error) = &draft.error {
             ui.colored_label(egui::Color32::from_rgb(230, 80, 60), format!("not applied: {error}"));
-        } else if let Some(refused) = &rejection.0 {
+        } else if let Some(refused) = rejection.message() {
             ui.colored_label(egui::Color32::from_rgb(230, 160, 60), format!("refused: {refused}"));
         }
         egui::CollapsingHeader::new("Statistics").default_open(true).show(ui, |ui| statistics(ui, &stats, &history, rho0));

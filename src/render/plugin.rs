@@ -110,11 +110,11 @@ fn validate_metaball_params(mut params: ResMut<MetaballParams>, mut settings: Re
         Ok(()) => {
             settings.params = params.clone();
             settings.generation += 1;
-            rejection.0 = None;
+            rejection.metaball = None;
         }
         Err(e) => {
             warn!("FluidRenderPlugin: parameter change refused, previous value kept: {e}");
-            rejection.0 = Some(e.to_string());
+            rejection.metaball = Some(e.to_string());
             if settings.generation == 0 {
                 settings.params = MetaballParams::default();
                 settings.generation = 1;

@@ -265,11 +265,11 @@ fn validate_params(
             active.sph = sph.clone();
             active.adaptive = adaptive.clone();
             active.generation += 1;
-            rejection.0 = None;
+            rejection.simulation = None;
         }
         Err(e) => {
             warn!("AdaptiveSphPlugin: parameter change refused, previous value kept: {e}");
-            rejection.0 = Some(e.to_string());
+            rejection.simulation = Some(e.to_string());
             if active.generation == 0 {
                 // Invalid from the start: fall back to the defaults.
                 active.sph = SphParams::default();

@@ -294,7 +294,7 @@ fn the_debug_view_shows_surface_and_inner_particles() {
     s.app.world_mut().resource_mut::<MetaballParams>().c2 = 1.5;
     s.app.update();
     assert_eq!(s.app.world().resource::<MetaballParams>().c2, MetaballParams::default().c2);
-    let rejection = s.app.world().resource::<ParamRejection>().0.clone().unwrap_or_default();
+    let rejection = s.app.world().resource::<ParamRejection>().metaball.clone().unwrap_or_default();
     assert!(rejection.contains("c2"), "{rejection}");
 }
 

@@ -28,7 +28,7 @@ struct BucketGrid {
     // Particles at or above this mass keep their closest voxel (AdaptiveParams.max_mass).
     merge_cap: f32,
     // The domain walls; particles closer than wall_clearance * h to one keep their closest voxel
-    // (AdaptiveParams.merge_wall_clearance; MergeRule in src/reference/bin.rs).
+    // (AdaptiveParams.merge_wall_clearance; MergeRule in src/grid.rs).
     wall_min: vec3<f32>,
     wall_clearance: f32,
     wall_max: vec3<f32>,
@@ -52,7 +52,6 @@ fn voxel_linear(grid: BucketGrid, v: vec3<u32>) -> u32 {
     return v.x + grid.dims.x * (v.y + grid.dims.y * v.z);
 }
 
-// The voxel a particle is binned to (reference::bin::voxel_of).
 // Distance from x to the nearest wall (MergeRule::wall_distance, same expression).
 fn wall_distance(grid: BucketGrid, x: vec3<f32>) -> f32 {
     let lo = x - grid.wall_min;
@@ -66,6 +65,7 @@ fn may_merge(grid: BucketGrid, p: Particle) -> bool {
         && wall_distance(grid, p.position) >= grid.wall_clearance * p.h;
 }
 
+// The voxel a particle is binned to (reference::bin::voxel_of).
 fn voxel_of(grid: BucketGrid, p: Particle) -> u32 {
     if may_merge(grid, p) {
         return voxel_linear(grid, closest_even_voxel(grid, p.position));

@@ -37,15 +37,18 @@ pub struct GpuBucketGrid {
 impl GpuBucketGrid {
     /// From the CPU grid and the merge rule.
     pub fn new(grid: &BucketGrid, rule: &MergeRule) -> Self {
+        let geometry = Self { origin: grid.origin.to_array(), inv_cell: grid.inv_cell(), dims: grid.dims.to_array(), ..Self::zeroed() };
+        geometry.with_rule(rule)
+    }
+
+    /// The same grid with another merge rule.
+    pub fn with_rule(self, rule: &MergeRule) -> Self {
         Self {
-            origin: grid.origin.to_array(),
-            inv_cell: grid.inv_cell(),
-            dims: grid.dims.to_array(),
             merge_cap: rule.cap,
             wall_min: rule.wall_min.to_array(),
             wall_clearance: rule.wall_clearance,
             wall_max: rule.wall_max.to_array(),
-            _pad: 0,
+            ..self
         }
     }
 }
@@ -107,10 +110,7 @@ impl GpuBin {
 
     /// Changes the merge rule for the following steps (a live `AdaptiveParams` change).
     pub fn set_merge_rule(&mut self, ctx: &GpuContext, rule: &MergeRule) {
-        self.grid.merge_cap = rule.cap;
-        self.grid.wall_clearance = rule.wall_clearance;
-        self.grid.wall_min = rule.wall_min.to_array();
-        self.grid.wall_max = rule.wall_max.to_array();
+        self.grid = self.grid.with_rule(rule);
         ctx.queue.write_buffer(&self.grid_buffer, 0, bytemuck::bytes_of(&self.grid));
     }
 

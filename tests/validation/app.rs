@@ -12,16 +12,23 @@ pub fn headless_app() -> App {
     }
 }
 
-#[test]
-fn plugin_simulates_in_a_headless_app() {
+/// A headless app with the dam break of about `particles` particles, `steps_per_frame` steps and
+/// statistics every frame; returns the scene and the domain entity.
+fn dam_break_app(particles: u32, steps_per_frame: u32) -> (App, SceneDescription, Entity) {
     let mut app = headless_app();
-    app.insert_resource(SimulationControl { steps_per_frame: 3, stats_interval: 1, ..default() });
-    let scene = SceneDescription::dam_break(Some(1500));
+    app.insert_resource(SimulationControl { steps_per_frame, stats_interval: 1, ..default() });
+    let scene = SceneDescription::dam_break(Some(particles));
     app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
-    app.world_mut().spawn(scene.domain);
+    let domain = app.world_mut().spawn(scene.domain).id();
     app.world_mut().spawn(scene.blocks[0]);
     app.finish();
     app.cleanup();
+    (app, scene, domain)
+}
+
+#[test]
+fn plugin_simulates_in_a_headless_app() {
+    let (mut app, scene, _) = dam_break_app(1500, 3);
     for _ in 0..12 {
         app.update();
     }
@@ -93,14 +100,7 @@ fn plugin_simulates_in_a_headless_app() {
 fn despawning_the_domain_stops_the_simulation_and_frees_it() {
     use bevy::render::RenderApp;
     use bevy_adaptive_sph::sim::render::RenderSph;
-    let mut app = headless_app();
-    app.insert_resource(SimulationControl { steps_per_frame: 2, stats_interval: 1, ..default() });
-    let scene = SceneDescription::dam_break(Some(1000));
-    app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
-    let domain = app.world_mut().spawn(scene.domain).id();
-    app.world_mut().spawn(scene.blocks[0]);
-    app.finish();
-    app.cleanup();
+    let (mut app, scene, domain) = dam_break_app(1000, 2);
     for _ in 0..12 {
         app.update();
     }

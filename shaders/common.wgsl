@@ -73,6 +73,59 @@ fn voxel_of(grid: BucketGrid, p: Particle) -> u32 {
     return voxel_linear(grid, closest_voxel(grid, p.position));
 }
 
+// ---------------------------------------------------------------------------------------------
+// Neighbour search geometry (src/neighbours.rs, same expressions): levels by h, each a grid of
+// cells hashed into one table of buckets; a row of cells is a contiguous run of buckets.
+const NEIGHBOUR_LEVELS: u32 = 4u;
+const NEIGHBOUR_LEVEL_RATIO: f32 = 2.0;
+const NEIGHBOUR_CELLS_PER_RADIUS: f32 = 1.5;
+const NEIGHBOUR_CELL_SLACK: f32 = 1.02;
+const NEIGHBOUR_MAX_CELLS_PER_AXIS: u32 = 1048576u;
+
+// Mirror of `NeighbourLevel` (src/neighbours.rs): 32 bytes.
+struct NeighbourLevel {
+    threshold: f32,
+    h_hi: f32,
+    cell: f32,
+    pad0: u32,
+    dims: vec3<u32>,
+    pad1: u32,
+}
+
+// neighbours::hash_u32 (lowbias32).
+fn hash_u32(v: u32) -> u32 {
+    var x = v;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
+}
+
+// neighbours::row_hash.
+fn row_hash(level: u32, y: u32, z: u32) -> u32 {
+    return hash_u32((y * 0x9e3779b1u) ^ (z * 0x85ebca77u) ^ (level * 0xc2b2ae3du));
+}
+
+// neighbours::bucket (table is a power of two).
+fn neighbour_bucket(level: u32, c: vec3<u32>, table: u32) -> u32 {
+    return (c.x + row_hash(level, c.y, c.z)) & (table - 1u);
+}
+
+// neighbours::cell_of.
+fn neighbour_cell(x: vec3<f32>, origin: vec3<f32>, lv: NeighbourLevel) -> vec3<u32> {
+    let c = clamp(floor((x - origin) / lv.cell), vec3<f32>(0.0), vec3<f32>(lv.dims - vec3<u32>(1u)));
+    return vec3<u32>(c);
+}
+
+// neighbours::level_cells: the cell size of a level whose largest h is h_hi.
+fn neighbour_level_cell(h_hi: f32, extent: vec3<f32>) -> f32 {
+    var cell = max(SUPPORT * h_hi * NEIGHBOUR_CELL_SLACK / NEIGHBOUR_CELLS_PER_RADIUS, 1e-6);
+    let needed = extent / f32(NEIGHBOUR_MAX_CELLS_PER_AXIS);
+    return max(cell, max(needed.x, max(needed.y, needed.z)));
+}
+
 // Linear workgroup index of a 2-D dispatch.
 fn linear_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wg.x + wg.y * nwg.x;
@@ -148,8 +201,8 @@ struct Interaction {
     neighbour_mass: f32,
     neighbours: u32,
     candidates: u32,
+    slots: u32,
     pad0: u32,
-    pad1: u32,
 }
 
 const PI: f32 = 3.14159265358979;

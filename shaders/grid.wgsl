@@ -1,13 +1,17 @@
-// Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; driver:
-// src/sim/grid.rs): cells 2.04 h_max wide, built by counting sort like the bucket grid.
-// `reduce_h` finds h_max / h_min / v_max with atomics, `setup_grid` (one thread) derives the cell
-// size, the dims and the dispatch arguments of the cell scan, `count_cells` counts with ranks;
-// the scan and the scatter are scan.wgsl and bin_scatter.wgsl.
+// Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; geometry:
+// src/neighbours.rs; driver: src/sim/grid.rs): particles in levels by h, each level's cells hashed
+// into one table of `bounds.table` buckets, built by counting sort like the bucket grid.
+// `reduce_h` finds h_max / h_min / v_max with atomics, `setup_levels` (one thread) the level
+// thresholds, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
+// size and dims, `count_cells` counts with ranks; the scan and the scatter are scan.wgsl and
+// bin_scatter.wgsl.
 
 struct GridBounds {
-    // Most cells per axis the buffers were sized for.
-    max_dims: vec3<u32>,
-    pad: u32,
+    // Buckets in the table (a power of two, from the capacity: neighbours::table_size).
+    table: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: SphParams;
@@ -17,6 +21,29 @@ struct GridBounds {
 @group(0) @binding(4) var<storage, read_write> cell_counts: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> particle_cell: array<u32>;
 @group(0) @binding(6) var<storage, read_write> particle_rank: array<u32>;
+// The levels as words (8 per level, the layout of NeighbourLevel), so h_hi can be reduced.
+@group(0) @binding(7) var<storage, read_write> level_words: array<atomic<u32>>;
+
+const LEVEL_WORDS: u32 = 8u;
+
+fn load_level(l: u32) -> NeighbourLevel {
+    var lv: NeighbourLevel;
+    let w = l * LEVEL_WORDS;
+    lv.threshold = bitcast<f32>(atomicLoad(&level_words[w]));
+    lv.h_hi = bitcast<f32>(atomicLoad(&level_words[w + 1u]));
+    lv.cell = bitcast<f32>(atomicLoad(&level_words[w + 2u]));
+    lv.dims = vec3<u32>(atomicLoad(&level_words[w + 4u]), atomicLoad(&level_words[w + 5u]), atomicLoad(&level_words[w + 6u]));
+    return lv;
+}
+
+// NeighbourLevels::level_of.
+fn level_of(h: f32) -> u32 {
+    var l = 0u;
+    while l + 1u < NEIGHBOUR_LEVELS && h >= bitcast<f32>(atomicLoad(&level_words[(l + 1u) * LEVEL_WORDS])) {
+        l++;
+    }
+    return l;
+}
 
 @compute @workgroup_size(256)
 fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -31,27 +58,57 @@ fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
     atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(p.velocity)));
 }
 
-fn cell_of(x: vec3<f32>, cell: f32, dims: vec3<u32>) -> u32 {
-    let c = clamp(floor((x - params.domain_min) / cell), vec3<f32>(0.0), vec3<f32>(dims - vec3<u32>(1u)));
-    let u = vec3<u32>(c);
-    return u.x + dims.x * (u.y + dims.y * u.z);
+// NeighbourLevels::from_h_min: thresholds h_min r^l (the same multiplications); h_hi cleared.
+@compute @workgroup_size(1)
+fn setup_levels() {
+    var h_min = bitcast<f32>(atomicLoad(&state[STATE_H_MIN]));
+    if h_min > 3.0e38 {
+        h_min = 1.0;
+    }
+    var t = h_min;
+    for (var l = 0u; l < NEIGHBOUR_LEVELS; l++) {
+        let w = l * LEVEL_WORDS;
+        atomicStore(&level_words[w], bitcast<u32>(t));
+        atomicStore(&level_words[w + 1u], 0u);
+        t *= NEIGHBOUR_LEVEL_RATIO;
+    }
 }
 
+@compute @workgroup_size(256)
+fn reduce_levels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let h = particles[i].h;
+    atomicMax(&level_words[level_of(h) * LEVEL_WORDS + 1u], bitcast<u32>(h));
+}
+
+// NeighbourLevels::finish: cell size and dims of each non-empty level.
 @compute @workgroup_size(1)
 fn setup_grid() {
-    let h_max = bitcast<f32>(atomicLoad(&state[STATE_H_MAX]));
     let extent = params.domain_max - params.domain_min;
-    var cell = max(SUPPORT * h_max * 1.02, 1e-6);
-    // Never more cells than the buffers hold (only a guard: the bounds come from the smallest h).
-    let needed = extent / vec3<f32>(bounds.max_dims);
-    cell = max(cell, max(needed.x, max(needed.y, needed.z)));
-    // (The min only guards against rounding: with the cell widened above, ceil <= max_dims.)
-    let dims = clamp(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u), bounds.max_dims);
-    atomicStore(&state[STATE_CELL], bitcast<u32>(cell));
-    atomicStore(&state[STATE_DIMS], dims.x);
-    atomicStore(&state[STATE_DIMS + 1u], dims.y);
-    atomicStore(&state[STATE_DIMS + 2u], dims.z);
-    atomicStore(&state[STATE_CELLS], dims.x * dims.y * dims.z);
+    for (var l = 0u; l < NEIGHBOUR_LEVELS; l++) {
+        let w = l * LEVEL_WORDS;
+        let h_hi = bitcast<f32>(atomicLoad(&level_words[w + 1u]));
+        if h_hi > 0.0 {
+            let cell = neighbour_level_cell(h_hi, extent);
+            let dims = clamp(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u), vec3<u32>(NEIGHBOUR_MAX_CELLS_PER_AXIS));
+            atomicStore(&level_words[w + 2u], bitcast<u32>(cell));
+            atomicStore(&level_words[w + 4u], dims.x);
+            atomicStore(&level_words[w + 5u], dims.y);
+            atomicStore(&level_words[w + 6u], dims.z);
+            if l == 0u {
+                // The finest level's cell, for the statistics readback.
+                atomicStore(&state[STATE_CELL], bitcast<u32>(cell));
+                atomicStore(&state[STATE_DIMS], dims.x);
+                atomicStore(&state[STATE_DIMS + 1u], dims.y);
+                atomicStore(&state[STATE_DIMS + 2u], dims.z);
+            }
+        }
+    }
+    atomicStore(&state[STATE_CELLS], bounds.table);
 }
 
 @compute @workgroup_size(256)
@@ -61,11 +118,12 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
-    let cell = bitcast<f32>(atomicLoad(&state[STATE_CELL]));
-    let dims = vec3<u32>(atomicLoad(&state[STATE_DIMS]), atomicLoad(&state[STATE_DIMS + 1u]), atomicLoad(&state[STATE_DIMS + 2u]));
-    let c = cell_of(particles[i].position, cell, dims);
-    particle_cell[i] = c;
-    particle_rank[i] = atomicAdd(&cell_counts[c], 1u);
+    let p = particles[i];
+    let l = level_of(p.h);
+    let c = neighbour_cell(p.position, params.domain_min, load_level(l));
+    let b = neighbour_bucket(l, c, bounds.table);
+    particle_cell[i] = b;
+    particle_rank[i] = atomicAdd(&cell_counts[b], 1u);
 }
 
 // Clears the reductions before `reduce_h`.
@@ -111,8 +169,9 @@ fn count_merges() {
     atomicAdd(&state[STATE_TOTAL_MERGED], merged);
 }
 
-// Sorts each cell's particle indices ascending (one thread per cell, insertion sort), so that the
-// gathers visit neighbours in the same order as the CPU twin and the GPU result is deterministic.
+// Sorts each bucket's particle indices ascending (one thread per bucket, insertion sort), so that
+// the gathers visit neighbours in the same order as the CPU twin and the GPU result is
+// deterministic.
 // Bound separately: the scanned offsets and the scattered indices.
 @group(1) @binding(0) var<storage, read> sort_offsets: array<u32>;
 @group(1) @binding(1) var<storage, read_write> sort_indices: array<u32>;
@@ -141,7 +200,7 @@ fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     }
 }
 
-// Dispatch arguments for one thread per neighbour cell.
+// Dispatch arguments for one thread per bucket.
 @group(1) @binding(2) var<storage, read_write> cell_args: array<u32>;
 
 @compute @workgroup_size(1)

@@ -93,6 +93,7 @@ pub mod control;
 pub mod gpu;
 pub mod grid;
 pub mod kernel;
+pub mod neighbours;
 pub mod output;
 pub mod overrides;
 pub mod panel;

@@ -96,8 +96,12 @@ pub struct Interaction {
     pub neighbour_mass: f32,
     /// Neighbours within the interaction radius (walls' mirror images included).
     pub neighbours: u32,
-    /// Candidates examined in the grid cells (for the neighbour-search efficiency figure).
+    /// Candidates: particles of the cells the search visited, each tested by distance (the
+    /// neighbour-search efficiency figure is `candidates / neighbours`).
     pub candidates: u32,
+    /// Table slots the search read: the candidates and the particles of other cells that share
+    /// their buckets, rejected by their cell key without a distance test.
+    pub slots: u32,
     /// Padding to the WGSL struct's 16-byte alignment.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
 }

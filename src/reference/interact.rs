@@ -44,7 +44,7 @@
 use bevy::math::Vec3;
 use rayon::prelude::*;
 
-use super::neighbors::CellGrid;
+use super::neighbors::NeighbourGrid;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
@@ -124,45 +124,53 @@ fn mirrors(x: Vec3, domain: &FluidDomain, reach: f32, out: &mut Vec<Mirror>) {
 }
 
 /// Calls `f(j, x_b, v_b, r_vec, r2)` for every neighbour `b` of particle `i` (real particles and
-/// wall mirror images) with `0 < r < 2 max(h_a, h_b)`; returns the number of candidates examined.
+/// wall mirror images) with `0 < r < 2 max(h_a, h_b)`, in the order (level, mirror, z, y, x,
+/// index) that the GPU's `neighbours.wgsl` follows; returns the candidates (particles of the
+/// visited cells, tested by distance) and the table slots read.
 #[inline]
 fn for_each_neighbour(
     i: usize,
     particles: &[Particle],
-    grid: &CellGrid,
+    grid: &NeighbourGrid,
     domain: &FluidDomain,
     mirror_buf: &mut Vec<Mirror>,
     mut f: impl FnMut(usize, Vec3, Vec3, Vec3, f32),
-) -> u32 {
+) -> (u32, u32) {
     let a = &particles[i];
     let (xa, ha) = (a.position, a.h);
-    let mut candidates = 0u32;
-    mirrors(xa, domain, grid.cell_size(), mirror_buf);
-    for (mi, mirror) in mirror_buf.iter().enumerate() {
-        grid.for_each_candidate(mirror.apply(xa), |j| {
-            candidates += 1;
-            let j = j as usize;
-            if mi == 0 && j == i {
-                return;
-            }
-            let b = &particles[j];
-            let xb = mirror.apply(b.position);
-            let r_vec = xa - xb;
-            let r2 = r_vec.length_squared();
-            let support = kernel::SUPPORT * ha.max(b.h);
-            if r2 >= support * support || r2 == 0.0 {
-                return;
-            }
-            f(j, xb, mirror.sign * b.velocity, r_vec, r2);
-        });
+    let (mut candidates, mut slots) = (0u32, 0u32);
+    for (level, lv) in grid.levels().levels.iter().enumerate() {
+        if lv.h_hi <= 0.0 {
+            continue;
+        }
+        let radius = kernel::SUPPORT * ha.max(lv.h_hi);
+        mirrors(xa, domain, radius, mirror_buf);
+        for (mi, mirror) in mirror_buf.iter().enumerate() {
+            slots += grid.for_each_in_sphere(level, mirror.apply(xa), radius, |j| {
+                candidates += 1;
+                let j = j as usize;
+                if mi == 0 && j == i {
+                    return;
+                }
+                let b = &particles[j];
+                let xb = mirror.apply(b.position);
+                let r_vec = xa - xb;
+                let r2 = r_vec.length_squared();
+                let support = kernel::SUPPORT * ha.max(b.h);
+                if r2 >= support * support || r2 == 0.0 {
+                    return;
+                }
+                f(j, xb, mirror.sign * b.velocity, r_vec, r2);
+            });
+        }
     }
-    candidates
+    (candidates, slots)
 }
 
 /// The density pass: fills `density_rate` (Eq 4), `centre_offset` (Eq 8), `neighbour_mass`,
-/// `neighbours` and `candidates` of each particle from positions and velocities. `grid` must have a
-/// cell size of at least `2 max h`.
-pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+/// `neighbours` and `candidates` of each particle from positions and velocities. `grid` must be
+/// built over the same positions and `h`.
+pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
     (0..particles.len())
         .into_par_iter()
         .with_min_len(256)
@@ -171,7 +179,7 @@ pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidD
             let (xa, va, ha) = (a.position, a.velocity, a.h);
             let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
             let (mut drho, mut chi, mut msum, mut neighbours) = (0.0f32, Vec3::ZERO, 0.0f32, 0u32);
-            let candidates = for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, xb, vb, r_vec, r2| {
+            let (candidates, slots) = for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, xb, vb, r_vec, r2| {
                 let b = &particles[j];
                 neighbours += 1;
                 let r = r2.sqrt();
@@ -191,7 +199,8 @@ pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidD
                 neighbour_mass: msum / a.mass,
                 neighbours,
                 candidates,
-                _pad: [0; 2],
+                slots,
+                _pad: 0,
             }
         })
         .collect()
@@ -201,7 +210,7 @@ pub fn interact_density(particles: &[Particle], grid: &CellGrid, domain: &FluidD
 /// `interactions[i].acceleration`, from the densities (already advanced by the density pass).
 pub fn interact_forces(
     particles: &[Particle],
-    grid: &CellGrid,
+    grid: &NeighbourGrid,
     domain: &FluidDomain,
     k: &InteractionConstants,
     interactions: &mut [Interaction],
@@ -235,7 +244,7 @@ pub fn interact_forces(
 
 /// Both passes on a fixed state (density pass, then the force pass with the same densities);
 /// used by tests and tools that want all terms of one configuration.
-pub fn interact(particles: &[Particle], grid: &CellGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+pub fn interact(particles: &[Particle], grid: &NeighbourGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
     let mut out = interact_density(particles, grid, domain, k);
     interact_forces(particles, grid, domain, k, &mut out);
     out
@@ -281,8 +290,7 @@ mod tests {
         // Far from the walls, internal forces sum to zero (momentum conservation).
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
         let ps = cloud(2000, 11);
-        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
-        let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
+        let grid = NeighbourGrid::build(&ps, &domain);
         let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() });
         let out = interact(&ps, &grid, &domain, &k);
         let total: bevy::math::DVec3 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration).as_dvec3()).sum();
@@ -300,8 +308,7 @@ mod tests {
     fn matches_brute_force_sum() {
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
         let ps = cloud(400, 5);
-        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
-        let grid = CellGrid::build(&ps, &domain, 2.0 * hmax);
+        let grid = NeighbourGrid::build(&ps, &domain);
         let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction: false, ..AdaptiveParams::default() });
         let out = interact(&ps, &grid, &domain, &k);
         for i in [0usize, 17, 123] {
@@ -354,8 +361,7 @@ mod tests {
         let density = 1003.0;
         let (domain, ps) = two_size_lattice(dx, density);
         let sph = SphParams::default();
-        let hmax = ps.iter().map(|p| p.h).fold(0.0, f32::max);
-        let grid = CellGrid::build(&ps, &domain, 2.04 * hmax);
+        let grid = NeighbourGrid::build(&ps, &domain);
         let pressure = kernel::tait_pressure(density, sph.rest_density, sph.tait_b(), sph.gamma);
         let scale = pressure / (density * 1.3 * dx); // P / (rho h): the acceleration of an O(1) imbalance
         let interface = 0.5 * domain.max.y;
@@ -388,7 +394,7 @@ mod tests {
         // A compressed particle next to the floor is pushed up by its mirror image.
         let mut p = Particle::new(Vec3::new(0.5, 0.004, 0.5), Vec3::ZERO, 1e-3, 1010.0, 0.013);
         p.velocity.y = -0.1;
-        let grid = CellGrid::build(&[p], &domain, 0.026);
+        let grid = NeighbourGrid::build(&[p], &domain);
         let out = interact(&[p], &grid, &domain, &InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() }));
         assert!(out[0].acceleration.y > 0.0);
         assert!(out[0].density_rate > 0.0, "approaching the wall compresses");

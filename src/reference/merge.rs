@@ -155,7 +155,7 @@ mod tests {
     /// acceleration in units of `P / (rho h)` (0 for an untouched lattice, by symmetry).
     fn push_on_merged(a: [u32; 3], b: [u32; 3]) -> f32 {
         use super::super::interact::{interact, InteractionConstants};
-        use super::super::neighbors::CellGrid;
+        use super::super::neighbors::NeighbourGrid;
         use crate::params::{AdaptiveParams, SphParams};
         let (n, dx, density) = (10u32, 0.01f32, 1003.0f32);
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::splat(n as f32 * dx), cell_size: dx / 2.5 };
@@ -187,8 +187,7 @@ mod tests {
         assert_eq!(counts.removed, 1);
         let at = merged.iter().position(|p| p.mass > 1.5 * m).expect("the merged particle");
         let sph = SphParams::default();
-        let hmax = merged.iter().map(|p| p.h).fold(0.0, f32::max);
-        let grid = CellGrid::build(&merged, &domain, 2.04 * hmax);
+        let grid = NeighbourGrid::build(&merged, &domain);
         let out = interact(&merged, &grid, &domain, &InteractionConstants::new(&sph, &AdaptiveParams::default()));
         let pressure = kernel::tait_pressure(density, sph.rest_density, sph.tait_b(), sph.gamma);
         out[at].acceleration.length() / (pressure / (density * h))

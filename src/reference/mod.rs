@@ -38,7 +38,7 @@ use crate::stats::FluidStats;
 use bin::BucketGrid;
 use interact::{Interaction, InteractionConstants};
 use merge::MergeCounts;
-use neighbors::CellGrid;
+use neighbors::NeighbourGrid;
 use split::{SplitConstants, SplitCounts};
 
 /// Why the solver refused to start or to take a step.
@@ -258,15 +258,10 @@ impl ReferenceSolver {
         dt
     }
 
-    fn h_max(&self) -> f32 {
-        self.particles.iter().map(|p| p.h).fold(0.0, f32::max)
-    }
-
-    /// The neighbour grid over the current positions, cells `2.04 h_max` wide (2% slack covers
-    /// the rounding of cell indices; the same formula as `setup_grid` in `shaders/grid.wgsl`).
-    fn neighbour_grid(&self) -> CellGrid {
-        let cell = (kernel::SUPPORT * self.h_max() * 1.02).max(1e-6);
-        CellGrid::build(&self.particles, &self.domain, cell)
+    /// The neighbour grid over the current positions and `h` (levels by `h`, see
+    /// [`crate::neighbours`]; the same construction as `shaders/grid.wgsl`).
+    fn neighbour_grid(&self) -> NeighbourGrid {
+        NeighbourGrid::build(&self.particles, &self.domain)
     }
 
     /// The time step for the current state: `min(time_step, CFL bound)` (s), with the largest

@@ -1,117 +1,180 @@
-//! Neighbour search for the interaction pass: a uniform cell grid with cells as wide as the largest
-//! interaction radius `2 h_max`, built by counting sort (Hoetzlein's insert / prefix sum / copy),
-//! so that every neighbour of a point lies in the 3 x 3 x 3 cells around it.
+//! Neighbour search for the interaction pass (the twin of `shaders/grid.wgsl` and
+//! `shaders/neighbours.wgsl`): particles in levels by `h`, each level a grid of cells hashed into
+//! one table of buckets, built by counting sort (count, prefix sum, scatter in index order). See
+//! [`crate::neighbours`] for the geometry and why it was chosen.
 
-use bevy::math::{IVec3, UVec3, Vec3};
+use bevy::math::{UVec3, Vec3};
 
 use super::scan::exclusive_scan;
+use crate::neighbours::{self, NeighbourLevels};
 use crate::particle::Particle;
 use crate::scene::FluidDomain;
 
-/// A uniform grid of particle indices.
+/// The neighbour table over a particle set.
 #[derive(Clone, Debug, Default)]
-pub struct CellGrid {
+pub struct NeighbourGrid {
     origin: Vec3,
-    cell: f32,
-    dims: UVec3,
-    /// `start[c]..start[c + 1]` is the range of `indices` in cell `c`.
+    levels: NeighbourLevels,
+    table: u32,
+    /// `start[b]..start[b + 1]` is the range of `indices` in bucket `b`.
     start: Vec<u32>,
-    /// Particle indices, grouped by cell, ascending within a cell.
+    /// Particle indices, grouped by bucket, ascending within a bucket.
     indices: Vec<u32>,
+    /// [`neighbours::cell_key`] of each entry of `indices` (tells apart the cells that share a
+    /// bucket; the GPU recomputes it from the particle instead).
+    keys: Vec<u64>,
 }
 
-impl CellGrid {
-    /// Builds the grid over the domain with cell size `cell` (m); points are clamped into it.
-    pub fn build(particles: &[Particle], domain: &FluidDomain, cell: f32) -> Self {
-        let extent = domain.extent();
-        let dims = ((extent / cell).ceil().max(Vec3::ONE)).as_uvec3();
-        let mut grid = Self { origin: domain.min, cell, dims, start: Vec::new(), indices: Vec::new() };
-        let n_cells = (dims.x * dims.y * dims.z) as usize;
-        let cells: Vec<u32> = particles.iter().map(|p| grid.linear(grid.cell_of(p.position))).collect();
-        let mut counts = vec![0u32; n_cells];
-        for &c in &cells {
-            counts[c as usize] += 1;
+impl NeighbourGrid {
+    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for this many
+    /// particles) over the current positions and `h`.
+    pub fn build(particles: &[Particle], domain: &FluidDomain) -> Self {
+        Self::build_with_table(particles, domain, neighbours::table_size(particles.len() as u32))
+    }
+
+    /// As [`NeighbourGrid::build`], with `table` buckets (a power of two; the GPU's comes from
+    /// its capacity). The neighbours found and their order do not depend on it.
+    pub fn build_with_table(particles: &[Particle], domain: &FluidDomain, table: u32) -> Self {
+        assert!(table.is_power_of_two(), "the neighbour table needs a power-of-two size");
+        let h_min = particles.iter().map(|p| p.h).fold(f32::INFINITY, f32::min);
+        let mut levels = NeighbourLevels::from_h_min(if h_min.is_finite() { h_min } else { 1.0 });
+        for p in particles {
+            let l = levels.level_of(p.h);
+            levels.levels[l].h_hi = levels.levels[l].h_hi.max(p.h);
+        }
+        levels.finish(domain.extent());
+        let mut grid = Self { origin: domain.min, levels, table, start: Vec::new(), indices: Vec::new(), keys: Vec::new() };
+        let cells: Vec<(u32, u64)> = particles.iter().map(|p| grid.cell_of(p)).collect();
+        let mut counts = vec![0u32; table as usize];
+        for &(b, _) in &cells {
+            counts[b as usize] += 1;
         }
         let (mut start, total) = exclusive_scan(&counts);
         start.push(total);
         let mut cursor = start.clone();
         let mut indices = vec![0u32; particles.len()];
-        for (i, &c) in cells.iter().enumerate() {
-            indices[cursor[c as usize] as usize] = i as u32;
-            cursor[c as usize] += 1;
+        let mut keys = vec![0u64; particles.len()];
+        for (i, &(b, key)) in cells.iter().enumerate() {
+            let slot = cursor[b as usize] as usize;
+            indices[slot] = i as u32;
+            keys[slot] = key;
+            cursor[b as usize] += 1;
         }
         grid.start = start;
         grid.indices = indices;
+        grid.keys = keys;
         grid
     }
 
-    /// Cell size (m).
-    pub fn cell_size(&self) -> f32 {
-        self.cell
+    /// The levels of this build.
+    pub fn levels(&self) -> &NeighbourLevels {
+        &self.levels
     }
 
-    fn cell_of(&self, x: Vec3) -> UVec3 {
-        let c = ((x - self.origin) / self.cell).floor();
-        c.clamp(Vec3::ZERO, (self.dims - UVec3::ONE).as_vec3()).as_uvec3()
+    /// Buckets in the table.
+    pub fn table_size(&self) -> u32 {
+        self.table
     }
 
-    fn linear(&self, c: UVec3) -> u32 {
-        c.x + self.dims.x * (c.y + self.dims.y * c.z)
-    }
-
-    /// Calls `f` with every particle index in the 27 cells around `q` (a superset of the particles
-    /// within one cell size of `q`; `q` may lie outside the domain, e.g. a wall mirror image).
+    /// Bucket and cell key of a particle.
     #[inline]
-    pub fn for_each_candidate(&self, q: Vec3, mut f: impl FnMut(u32)) {
-        let c = ((q - self.origin) / self.cell).floor().as_ivec3();
-        let hi = self.dims.as_ivec3() - IVec3::ONE;
-        let lo_c = (c - IVec3::ONE).clamp(IVec3::ZERO, hi);
-        let hi_c = (c + IVec3::ONE).clamp(IVec3::ZERO, hi);
-        if (c + IVec3::ONE).cmplt(IVec3::ZERO).any() || (c - IVec3::ONE).cmpgt(hi).any() {
-            return;
+    fn cell_of(&self, p: &Particle) -> (u32, u64) {
+        let l = self.levels.level_of(p.h);
+        let c = neighbours::cell_of(p.position, self.origin, &self.levels.levels[l]);
+        (neighbours::bucket(l as u32, c, self.table), neighbours::cell_key(l as u32, c))
+    }
+
+    /// Calls `f` with every particle of level `level` whose cell the sphere of radius `radius`
+    /// around `q` touches (a superset of the level's particles within `radius` of `q`; `q` may lie
+    /// outside the domain, e.g. a wall mirror image), in (z, y, x, index) order. Returns the
+    /// number of table slots examined (the candidates, counting other rows' particles that share
+    /// a bucket).
+    #[inline]
+    pub fn for_each_in_sphere(&self, level: usize, q: Vec3, radius: f32, mut f: impl FnMut(u32)) -> u32 {
+        let lv = &self.levels.levels[level];
+        if lv.h_hi <= 0.0 {
+            return 0;
         }
-        for z in lo_c.z..=hi_c.z {
-            for y in lo_c.y..=hi_c.y {
-                let row = self.linear(UVec3::new(0, y as u32, z as u32)) as usize;
-                let a = self.start[row + lo_c.x as usize] as usize;
-                let b = self.start[row + hi_c.x as usize + 1] as usize;
-                for &i in &self.indices[a..b] {
-                    f(i);
+        let rows = neighbours::SphereRows::new(q, self.origin, lv, radius);
+        let centre = rows.centre();
+        let mask = self.table - 1;
+        let mut examined = 0;
+        for z in rows.lo.z..=rows.hi.z {
+            let dz2 = neighbours::SphereRows::slab2(centre.z, z);
+            for y in rows.lo.y..=rows.hi.y {
+                let Some((x0, x1)) = rows.span(neighbours::SphereRows::slab2(centre.y, y), dz2) else { continue };
+                let row_start = UVec3::new(x0 as u32, y as u32, z as u32);
+                let first = neighbours::bucket(level as u32, row_start, self.table);
+                let row = neighbours::cell_key(level as u32, row_start) >> 20;
+                let last = (first + (x1 - x0) as u32) & mask;
+                let ranges = if first <= last {
+                    [(self.start[first as usize], self.start[last as usize + 1]), (0, 0)]
+                } else {
+                    [(self.start[first as usize], self.start[self.table as usize]), (0, self.start[last as usize + 1])]
+                };
+                for (a, b) in ranges {
+                    let (a, b) = (a as usize, b as usize);
+                    examined += (b - a) as u32;
+                    for (&i, &key) in self.indices[a..b].iter().zip(&self.keys[a..b]) {
+                        let x = (key & 0xf_ffff) as i32;
+                        if key >> 20 == row && x >= x0 && x <= x1 {
+                            f(i);
+                        }
+                    }
                 }
             }
         }
+        examined
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::neighbours::MAX_LEVELS;
 
     #[test]
-    fn finds_every_neighbour_within_one_cell() {
+    fn finds_every_neighbour_of_every_size_once() {
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::new(1.0, 0.5, 0.3), cell_size: 0.01 };
         let mut s = 3u64;
         let mut rnd = || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
+        // h from 0.01 to 0.045: three levels in use.
         let ps: Vec<Particle> = (0..3000)
-            .map(|_| Particle::new(Vec3::new(rnd(), rnd() * 0.5, rnd() * 0.3), Vec3::ZERO, 1.0, 1.0, 0.03))
+            .map(|_| {
+                let x = Vec3::new(rnd(), rnd() * 0.5, rnd() * 0.3);
+                Particle::new(x, Vec3::ZERO, 1.0, 1.0, 0.01 + 0.035 * rnd() * rnd())
+            })
             .collect();
-        let r = 0.07;
-        let grid = CellGrid::build(&ps, &domain, r);
-        for q in [Vec3::new(0.5, 0.25, 0.15), Vec3::new(0.0, 0.0, 0.0), Vec3::new(-0.03, 0.2, 0.31)] {
-            let mut found = Vec::new();
-            grid.for_each_candidate(q, |i| {
-                if ps[i as usize].position.distance(q) < r {
-                    found.push(i)
+        // A small table forces bucket collisions between rows; a large one has almost none.
+        for table in [1024, 1 << 16] {
+            let grid = NeighbourGrid::build_with_table(&ps, &domain, table);
+            assert!(grid.levels().levels.iter().filter(|l| l.h_hi > 0.0).count() >= 3);
+            for q in [Vec3::new(0.5, 0.25, 0.15), Vec3::new(0.0, 0.0, 0.0), Vec3::new(-0.03, 0.2, 0.31), Vec3::new(0.99, 0.49, 0.01)] {
+                for ha in [0.01f32, 0.03] {
+                    let mut found = Vec::new();
+                    for l in 0..MAX_LEVELS {
+                        let radius = 2.0 * ha.max(grid.levels().levels[l].h_hi);
+                        grid.for_each_in_sphere(l, q, radius, |i| {
+                            let p = &ps[i as usize];
+                            if p.position.distance(q) < 2.0 * ha.max(p.h) {
+                                found.push(i)
+                            }
+                        });
+                    }
+                    let mut sorted = found.clone();
+                    sorted.sort_unstable();
+                    sorted.dedup();
+                    assert_eq!(sorted.len(), found.len(), "a particle visited twice (table {table})");
+                    let brute: Vec<u32> = (0..ps.len() as u32)
+                        .filter(|&i| ps[i as usize].position.distance(q) < 2.0 * ha.max(ps[i as usize].h))
+                        .collect();
+                    assert_eq!(sorted, brute, "query {q}, h {ha}, table {table}");
+                    assert!(!brute.is_empty() || q.x < 0.0);
                 }
-            });
-            found.sort_unstable();
-            let brute: Vec<u32> =
-                (0..ps.len() as u32).filter(|&i| ps[i as usize].position.distance(q) < r).collect();
-            assert_eq!(found, brute, "query {q}");
-            assert!(!brute.is_empty() || q.x < 0.0);
+            }
         }
     }
 }

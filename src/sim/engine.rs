@@ -12,7 +12,6 @@
 //! The live count stays in the GPU step state; every dispatch size comes from indirect arguments
 //! the GPU writes; nothing is read back inside a step.
 
-use bevy::math::Vec3;
 use bytemuck::{Pod, Zeroable};
 
 use super::bin::{GpuBin, GpuBucketGrid};
@@ -28,7 +27,6 @@ use super::split::GpuSplit;
 use super::stats::{GpuFluidStats, GpuStats};
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;
-use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
@@ -217,8 +215,8 @@ impl GpuSimulation {
         check("particle", particle_bytes)?;
         let bucket = BucketGrid::new(domain);
         check("bucket grid", bucket.voxel_count() * 4)?;
-        let max_dims = neighbour_grid_bound(domain, sph, adaptive, m_min);
-        check("neighbour grid", max_dims.iter().map(|&d| d as u64).product::<u64>() * 4)?;
+        let table = crate::neighbours::table_size(capacity);
+        check("neighbour table", table as u64 * 4)?;
 
         let mut initial = particles.to_vec();
         initial.resize(capacity as usize, Particle::default());
@@ -238,7 +236,7 @@ impl GpuSimulation {
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
         let copy = ctx.compute_pipeline("sph:pipeline:copy", &with_common(include_str!("../../shaders/copy.wgsl")), "copy_particles").map_err(p)?;
         let copy_group = ctx.bind_group("sph:bind-group:copy", &copy.get_bind_group_layout(0), &[(0, &state), (1, &a), (2, &b)]);
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, max_dims).map_err(p)?;
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table).map_err(p)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
@@ -412,26 +410,6 @@ impl GpuSimulation {
         let n = self.read_state(ctx).live as usize;
         ctx.read_back(&self.interactions, n)
     }
-}
-
-/// Most neighbour cells per axis: cells are never narrower than `2.04 h` for the smallest `h` that
-/// can occur (the smallest initial `h` or split child, at the density cap `2 rho0`).
-fn neighbour_grid_bound(domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams, m_min: f32) -> [u32; 3] {
-    let mut m_min = m_min;
-    if adaptive.enabled {
-        m_min = m_min.min(0.25 * adaptive.split_mass(sph, domain.cell_size));
-    }
-    if !m_min.is_finite() {
-        m_min = sph.rest_density * domain.cell_size.powi(3);
-    }
-    let h_lower = kernel::smoothing_length(m_min, 2.0 * sph.rest_density, sph.sigma);
-    let cell = kernel::SUPPORT * h_lower * 1.02;
-    let dims = (domain.extent() / cell).ceil() + Vec3::ONE;
-    // At most 2^24 cells in all (64 MiB of counters); beyond that the cells widen on the GPU.
-    let total = dims.x as f64 * dims.y as f64 * dims.z as f64;
-    let scale = if total > (1u64 << 24) as f64 { (total / (1u64 << 24) as f64).cbrt() } else { 1.0 };
-    let d = (dims / scale as f32).floor().max(Vec3::ONE);
-    [d.x as u32, d.y as u32, d.z as u32]
 }
 
 #[cfg(test)]

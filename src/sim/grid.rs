@@ -1,7 +1,8 @@
 //! The neighbour grid on the GPU (`shaders/grid.wgsl`): the twin of
 //! [`crate::reference::neighbors`], plus the reductions and the time step that need the same
-//! pass structure. Cells are `2.04 h_max` wide; the cell size and dims are computed on the GPU
-//! from the reduced `h_max`, so nothing is read back.
+//! pass structure. Levels by `h` and their cells ([`crate::neighbours`]) are computed on the GPU
+//! from the reduced `h`, so nothing is read back; the table of buckets is sized by the capacity,
+//! not by the domain.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -9,17 +10,15 @@ use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
 use super::shader::with_common;
+use crate::neighbours::{NeighbourLevel, MAX_LEVELS};
 
 /// Mirror of the WGSL `GridBounds`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct GpuGridBounds {
-    max_dims: [u32; 3],
-    _pad: u32,
+    table: u32,
+    _pad: [u32; 3],
 }
-
-/// Index of the cell count in the step state (WGSL `STATE_CELLS`).
-const STATE_CELLS: u32 = 9;
 
 /// Pipelines and buffers of the neighbour grid.
 pub struct GpuGrid {
@@ -28,6 +27,8 @@ pub struct GpuGrid {
     count_merges: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
     choose_dt: wgpu::ComputePipeline,
+    setup_levels: wgpu::ComputePipeline,
+    reduce_levels: wgpu::ComputePipeline,
     setup: wgpu::ComputePipeline,
     count: wgpu::ComputePipeline,
     scatter: wgpu::ComputePipeline,
@@ -36,7 +37,7 @@ pub struct GpuGrid {
     cell_args_pipeline: wgpu::ComputePipeline,
     cell_args_groups: [wgpu::BindGroup; 2],
     cell_args: wgpu::Buffer,
-    groups: [wgpu::BindGroup; 5],
+    groups: [wgpu::BindGroup; 7],
     counters: [wgpu::BindGroup; 3],
     finish_step: wgpu::ComputePipeline,
     scatter_group: wgpu::BindGroup,
@@ -44,20 +45,23 @@ pub struct GpuGrid {
     scan_bindings: ScanBindings,
     /// Per-cell counts, scanned into offsets.
     pub cell_offsets: wgpu::Buffer,
-    /// Particle indices grouped by cell.
+    /// Particle indices grouped by bucket.
     pub cell_sorted: wgpu::Buffer,
+    /// The levels of the current build (`NeighbourLevel` x `MAX_LEVELS`).
+    pub levels: wgpu::Buffer,
     cell_bytes: u64,
 }
 
 impl GpuGrid {
-    /// A grid over `particles` with at most `max_dims` cells per axis.
+    /// A grid over `particles` (at most `capacity`) with a table of `table` buckets (a power of
+    /// two: [`crate::neighbours::table_size`]).
     pub fn new(
         ctx: &GpuContext,
         params: &wgpu::Buffer,
         state: &wgpu::Buffer,
         particles: &wgpu::Buffer,
         capacity: u32,
-        max_dims: [u32; 3],
+        table: u32,
     ) -> Result<Self, String> {
         let source = with_common(include_str!("../../shaders/grid.wgsl"));
         let pipeline = |entry: &str| ctx.compute_pipeline(&format!("sph:pipeline:grid-{entry}"), &source, entry);
@@ -65,10 +69,13 @@ impl GpuGrid {
             (pipeline("reset_reductions")?, pipeline("reduce_h")?, pipeline("choose_dt")?, pipeline("setup_grid")?, pipeline("count_cells")?);
         let (step_start, count_merges) = (pipeline("mark_step_start")?, pipeline("count_merges")?);
         let scatter = ctx.compute_pipeline("sph:pipeline:grid-scatter", &with_common(include_str!("../../shaders/bin_scatter.wgsl")), "scatter")?;
-        let max_cells = max_dims.iter().map(|&d| d as u64).product::<u64>();
-        let max_cells = u32::try_from(max_cells).map_err(|_| format!("{max_cells} neighbour cells do not fit a u32 index"))?;
-        let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { max_dims, _pad: 0 });
-        let cell_bytes = max_cells as u64 * 4;
+        let (setup_levels, reduce_levels) = (pipeline("setup_levels")?, pipeline("reduce_levels")?);
+        if !table.is_power_of_two() {
+            return Err(format!("the neighbour table needs a power-of-two size, not {table}"));
+        }
+        let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
+        let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
+        let cell_bytes = table as u64 * 4;
         let cell_offsets = ctx.storage("sph:buffer:cell-offsets", cell_bytes, wgpu::BufferUsages::empty());
         let per_particle = capacity as u64 * 4;
         let particle_cell = ctx.storage("sph:buffer:particle-cell", per_particle, wgpu::BufferUsages::empty());
@@ -81,8 +88,10 @@ impl GpuGrid {
             group(&reset, &[(3, state)]),
             group(&reduce, &[(2, particles), (3, state)]),
             group(&choose_dt, &[(0, params), (3, state)]),
-            group(&setup, &[(0, params), (1, &bounds), (3, state)]),
-            group(&count, &[(0, params), (2, particles), (3, state), (4, &cell_offsets), (5, &particle_cell), (6, &particle_rank)]),
+            group(&setup, &[(0, params), (1, &bounds), (3, state), (7, &levels)]),
+            group(&count, &[(0, params), (1, &bounds), (2, particles), (3, state), (4, &cell_offsets), (5, &particle_cell), (6, &particle_rank), (7, &levels)]),
+            group(&setup_levels, &[(3, state), (7, &levels)]),
+            group(&reduce_levels, &[(2, particles), (3, state), (7, &levels)]),
         ];
         let scatter_group = group(&scatter, &[(0, state), (1, &cell_offsets), (2, &particle_cell), (3, &particle_rank), (4, &cell_sorted)]);
         let sort = pipeline("sort_cells")?;
@@ -96,9 +105,9 @@ impl GpuGrid {
             ctx.bind_group("sph:bind-group:cell-args", &cell_args_pipeline.get_bind_group_layout(0), &[(3, state)]),
             ctx.bind_group("sph:bind-group:cell-args-out", &cell_args_pipeline.get_bind_group_layout(1), &[(2, &cell_args)]),
         ];
-        let scan = GpuScan::new(ctx, "cells", max_cells, ScanLength::Dynamic(STATE_CELLS))?;
-        let scan_bindings = scan.bind(ctx, &cell_offsets, Some(state));
-        Ok(Self { finish_step, sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, cell_bytes })
+        let scan = GpuScan::new(ctx, "cells", table, ScanLength::Static(table))?;
+        let scan_bindings = scan.bind(ctx, &cell_offsets, None);
+        Ok(Self { finish_step, sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup_levels, reduce_levels, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, levels, cell_bytes })
     }
 
     /// Remembers the live count before the merge pass.
@@ -127,8 +136,10 @@ impl GpuGrid {
         GpuContext::pass(encoder, "sph:pass:choose-dt", &self.choose_dt, &self.groups[2], None);
     }
 
-    /// Builds the grid for the current positions and `h_max` (after [`GpuGrid::encode_reduce`]).
+    /// Builds the grid for the current positions and `h` (after [`GpuGrid::encode_reduce`]).
     pub fn encode_build(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
+        GpuContext::pass(encoder, "sph:pass:grid-setup-levels", &self.setup_levels, &self.groups[5], None);
+        GpuContext::pass(encoder, "sph:pass:grid-reduce-levels", &self.reduce_levels, &self.groups[6], Some(&dispatch.args));
         GpuContext::pass(encoder, "sph:pass:grid-setup", &self.setup, &self.groups[3], None);
         encoder.clear_buffer(&self.cell_offsets, 0, Some(self.cell_bytes));
         GpuContext::pass(encoder, "sph:pass:grid-count", &self.count, &self.groups[4], Some(&dispatch.args));

@@ -8,3 +8,11 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub fn with_common(pass: &str) -> String {
     format!("{COMMON}\n{pass}")
 }
+
+/// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
+pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
+
+/// A gather's source with the common library and the neighbour iteration in front of it.
+pub fn with_neighbours(pass: &str) -> String {
+    format!("{COMMON}\n{NEIGHBOURS}\n{pass}")
+}

@@ -29,7 +29,7 @@ fn adaptive_tank(particles: u32) -> (SceneDescription, f32) {
 }
 
 /// The neighbour search's cost figure of the last step: candidates examined per real neighbour, and
-/// the spread of `h` that sizes the cells (2.04 h_max).
+/// the spread of `h` over the search's levels (`crate::neighbours`).
 fn search_cost(solver: &ReferenceSolver) -> String {
     let (c, n) = solver.interactions().iter().fold((0u64, 0u64), |(c, n), i| (c + i.candidates as u64, n + i.neighbours as u64));
     let (lo, hi) = solver.particles().iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), p| (lo.min(p.h), hi.max(p.h)));

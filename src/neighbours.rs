@@ -1,0 +1,298 @@
+//! Geometry of the neighbour search, shared by the CPU reference ([`crate::reference::neighbors`])
+//! and the GPU engine (`shaders/common.wgsl`, `shaders/grid.wgsl`, `shaders/neighbours.wgsl`).
+//!
+//! **Levels.** Under adaptivity `h` varies 4x and more; a single grid sized for the largest `h`
+//! makes every small particle visit the whole neighbourhood of the largest one (35 candidates per
+//! real neighbour on the adaptive dam break, 8,000 particles at 0.2 s). Particles are therefore
+//! grouped into [`MAX_LEVELS`] levels by `h`: level `l` holds `h_min r^l <= h < h_min r^(l+1)`
+//! with `r =` [`LEVEL_RATIO`] (the last level is open above). Each level has its own grid with
+//! cells of `2 * 1.02 h_hi / CELLS_PER_RADIUS`, `h_hi` its largest `h`. A particle `a` looks for
+//! neighbours of level `l` within `R = 2 max(h_a, h_hi)` (every pair `|x_a - x_b| < 2 max(h_a,
+//! h_b)` is found), visiting only the cells of each row of the level's grid that the sphere of
+//! radius `R` touches.
+//!
+//! **Buckets, not a dense grid.** A cell `(x, y, z)` of level `l` lives in bucket
+//! `(x + row_hash(l, y, z)) mod T` of one table of `T` buckets (a power of two, from the particle
+//! capacity: nothing is proportional to the domain). A row of cells is a contiguous range of
+//! buckets (two when it wraps), so one row costs two offset reads. Cells of different rows that
+//! share a bucket are told apart by recomputing the candidate's level and cell.
+//!
+//! **Order.** The visit order is (level, mirror, z, y, x, particle index): it does not depend on
+//! `T` or on the hash, so the CPU and the GPU sum the same terms in the same order.
+//!
+//! **Chosen by measurement** (CPU reference, one density gather with the grid build, on two
+//! snapshots of the adaptive dam break with 8,000 particles; `examples/neighbour_probe.rs`;
+//! candidates are the particles of the visited cells, tested by distance; slots add the particles
+//! of other cells that share a bucket, rejected by key):
+//!
+//! | scheme | t = 0.07 s: candidates / neighbour, ms | t = 0.2 s (h_max / h_min = 3.9) |
+//! |---|---|---|
+//! | one grid of `2.04 h_max`, rows culled | 10.0, 24.9 | 27.7, 44.5 |
+//! | levels x1.26, cells `R/2` | 2.51, 30.8 | 2.51, 41.8 |
+//! | levels x1.41, cells `R/2` | 2.59, 23.8 | 2.91, 30.8 |
+//! | levels x2, cells `R/2` | 2.73, 18.9 | 4.45, 23.7 |
+//! | **levels x2, cells `R/1.5` (chosen)** | 3.44, 18.1 | 5.58, 20.5 |
+//!
+//! A row costs about as much as ten candidates here (a hash, a square root, two offset reads and
+//! unpredictable branches), so narrower levels and finer cells, which visit fewer candidates but
+//! more rows, are slower: the fastest scheme is chosen, 2.2x faster than one grid at `t = 0.2 s`.
+
+use bevy::math::{IVec3, UVec3, Vec3};
+use bytemuck::{Pod, Zeroable};
+
+use crate::kernel::SUPPORT;
+
+/// Most levels (WGSL `NEIGHBOUR_LEVELS`): with [`LEVEL_RATIO`] they span `h_max / h_min` up to 8
+/// before the last level is open-ended.
+pub const MAX_LEVELS: usize = 4;
+/// Ratio of `h` between consecutive levels.
+pub const LEVEL_RATIO: f32 = 2.0;
+/// Cells per search radius `2 h_hi` of a level.
+pub const CELLS_PER_RADIUS: f32 = 1.5;
+/// Slack on the cell size and the culling radius (covers the rounding of cell indices).
+pub const CELL_SLACK: f32 = 1.02;
+/// Most cells per axis of one level (2^20: a cell key packs into 64 bits; a level wider than
+/// this gets wider cells).
+pub const MAX_CELLS_PER_AXIS: u32 = 1 << 20;
+
+/// Buckets in the table for `capacity` particles: the power of two at or above `4 capacity`
+/// (at least 1,024), so that about one bucket in eight holds a cell of another row.
+pub fn table_size(capacity: u32) -> u32 {
+    (capacity.max(256) as u64 * 4).next_power_of_two().min(1 << 31) as u32
+}
+
+/// One level of the search (mirror of the WGSL `NeighbourLevel`, 32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct NeighbourLevel {
+    /// Lowest `h` of the level (m): `h_min r^l`.
+    pub threshold: f32,
+    /// Largest `h` of the level (m); 0 when the level is empty.
+    pub h_hi: f32,
+    /// Cell size (m).
+    pub cell: f32,
+    /// Unused (alignment).
+    pub _pad0: u32,
+    /// Cells per axis.
+    pub dims: [u32; 3],
+    /// Unused (alignment).
+    pub _pad1: u32,
+}
+
+/// The levels of one grid build.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NeighbourLevels {
+    /// Per level; empty levels have `h_hi == 0`.
+    pub levels: [NeighbourLevel; MAX_LEVELS],
+}
+
+impl NeighbourLevels {
+    /// The thresholds from the smallest `h` (the same multiplications as `setup_levels` in
+    /// `shaders/grid.wgsl`, so both engines put every particle into the same level).
+    pub fn from_h_min(h_min: f32) -> Self {
+        let mut levels = [NeighbourLevel::default(); MAX_LEVELS];
+        let mut t = h_min;
+        for level in &mut levels {
+            level.threshold = t;
+            t *= LEVEL_RATIO;
+        }
+        Self { levels }
+    }
+
+    /// The level of a particle with smoothing length `h`.
+    #[inline]
+    pub fn level_of(&self, h: f32) -> usize {
+        let mut l = 0;
+        while l + 1 < MAX_LEVELS && h >= self.levels[l + 1].threshold {
+            l += 1;
+        }
+        l
+    }
+
+    /// Cell size and dims of every non-empty level, once `h_hi` is known (`setup_grid`).
+    pub fn finish(&mut self, extent: Vec3) {
+        for level in &mut self.levels {
+            if level.h_hi > 0.0 {
+                let (cell, dims) = level_cells(level.h_hi, extent);
+                level.cell = cell;
+                level.dims = dims.to_array();
+            }
+        }
+    }
+}
+
+/// Cell size and dims of a level whose largest `h` is `h_hi` over a domain of `extent`.
+pub fn level_cells(h_hi: f32, extent: Vec3) -> (f32, UVec3) {
+    let mut cell = (SUPPORT * h_hi * CELL_SLACK / CELLS_PER_RADIUS).max(1e-6);
+    let needed = extent / MAX_CELLS_PER_AXIS as f32;
+    cell = cell.max(needed.x.max(needed.y).max(needed.z));
+    let dims = (extent / cell).ceil().as_uvec3().clamp(UVec3::ONE, UVec3::splat(MAX_CELLS_PER_AXIS));
+    (cell, dims)
+}
+
+/// `floor(v)` as an integer, without a call into libm (`f32::floor` is one on targets without
+/// SSE4.1, and the neighbour search takes millions per step); exact for `|v| < 2^31`.
+#[inline]
+pub fn floor_i32(v: f32) -> i32 {
+    let t = v as i32;
+    if (t as f32) > v { t - 1 } else { t }
+}
+
+/// Cell of a point in a level: `floor((x - origin) / cell)`, clamped into the level's dims.
+#[inline]
+pub fn cell_of(x: Vec3, origin: Vec3, level: &NeighbourLevel) -> UVec3 {
+    let v = (x - origin) / level.cell;
+    let c = IVec3::new(floor_i32(v.x), floor_i32(v.y), floor_i32(v.z));
+    let dims = UVec3::from_array(level.dims).as_ivec3();
+    c.clamp(IVec3::ZERO, dims - IVec3::ONE).as_uvec3()
+}
+
+/// A cell's identity as one number: `level << 60 | z << 40 | y << 20 | x` (the row is
+/// `key >> 20`).
+#[inline]
+pub fn cell_key(level: u32, c: UVec3) -> u64 {
+    (level as u64) << 60 | (c.z as u64) << 40 | (c.y as u64) << 20 | c.x as u64
+}
+
+/// Chris Wellons' `lowbias32` integer hash (WGSL `hash_u32`, same wrapping arithmetic).
+#[inline]
+pub fn hash_u32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^= x >> 16;
+    x
+}
+
+/// Where row `(y, z)` of level `l` starts in the table (before adding `x` and wrapping): one
+/// `lowbias32` round over a multiply-xor of the three (a row costs one hash).
+#[inline]
+pub fn row_hash(level: u32, y: u32, z: u32) -> u32 {
+    hash_u32(y.wrapping_mul(0x9e37_79b1) ^ z.wrapping_mul(0x85eb_ca77) ^ level.wrapping_mul(0xc2b2_ae3d))
+}
+
+/// Bucket of cell `c` of level `l` in a table of `table` (a power of two) buckets.
+#[inline]
+pub fn bucket(level: u32, c: UVec3, table: u32) -> u32 {
+    c.x.wrapping_add(row_hash(level, c.y, c.z)) & (table - 1)
+}
+
+/// The rows and row spans of a level's grid that a sphere touches (the query of one level and
+/// one mirror; WGSL `sphere_rows` / `row_span` in `shaders/neighbours.wgsl`). Culling only needs
+/// to be conservative: cells it keeps that hold no neighbour cost candidates, not accuracy.
+#[derive(Clone, Copy, Debug)]
+pub struct SphereRows {
+    /// Centre relative to the grid origin, in units of cells.
+    p: Vec3,
+    /// Radius (with [`CELL_SLACK`]) squared, in cells squared.
+    r2: f32,
+    /// Rows that may be touched: `lo.y..=hi.y` by `lo.z..=hi.z` (`x` unused).
+    pub lo: IVec3,
+    /// See `lo`.
+    pub hi: IVec3,
+    x_max: i32,
+}
+
+impl SphereRows {
+    /// The query of the sphere `(q, radius)` in `level` of a grid at `origin`. `q` may lie
+    /// outside the domain (a mirror image).
+    #[inline]
+    pub fn new(q: Vec3, origin: Vec3, level: &NeighbourLevel, radius: f32) -> Self {
+        let inv = 1.0 / level.cell;
+        let p = (q - origin) * inv;
+        let r = radius * CELL_SLACK * inv;
+        let floor = |v: Vec3| IVec3::new(floor_i32(v.x), floor_i32(v.y), floor_i32(v.z));
+        let dims = UVec3::from_array(level.dims).as_ivec3();
+        let lo = floor(p - Vec3::splat(r)).max(IVec3::ZERO);
+        let hi = floor(p + Vec3::splat(r)).min(dims - IVec3::ONE);
+        Self { p, r2: r * r, lo, hi, x_max: dims.x - 1 }
+    }
+
+    /// Squared distance (in cells) from the centre to slab `k..k+1` of one axis.
+    #[inline]
+    pub fn slab2(p: f32, k: i32) -> f32 {
+        let d = (k as f32 - p).max(p - (k + 1) as f32).max(0.0);
+        d * d
+    }
+
+    /// The cells `x0..=x1` of row `(y, z)` the sphere touches, given `slab2` of the row's `y`
+    /// and `z` (computed once per `y` and per `z`), or `None`.
+    #[inline]
+    pub fn span(&self, dy2: f32, dz2: f32) -> Option<(i32, i32)> {
+        let d2 = dy2 + dz2;
+        if d2 >= self.r2 {
+            return None;
+        }
+        let w = (self.r2 - d2).sqrt();
+        let x0 = floor_i32(self.p.x - w).max(self.lo.x);
+        let x1 = floor_i32(self.p.x + w).min(self.x_max);
+        (x0 <= x1).then_some((x0, x1))
+    }
+
+    /// The centre, in cells.
+    pub fn centre(&self) -> Vec3 {
+        self.p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floor_i32_is_floor() {
+        for v in [0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999_999_8, -2.999_999_8, 1e6 + 0.5, -1e6 - 0.5, 7.0, -7.0] {
+            assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
+        }
+    }
+
+    #[test]
+    fn levels_split_h_by_the_ratio() {
+        let levels = NeighbourLevels::from_h_min(0.01);
+        assert_eq!(levels.level_of(0.01), 0);
+        assert_eq!(levels.level_of(0.0199), 0);
+        assert_eq!(levels.level_of(0.02), 1);
+        assert_eq!(levels.level_of(0.0399), 1);
+        assert_eq!(levels.level_of(0.0401), 2);
+        assert_eq!(levels.level_of(1.0), MAX_LEVELS - 1);
+    }
+
+    #[test]
+    fn a_row_is_contiguous_in_the_table() {
+        let t = table_size(1000);
+        assert!(t.is_power_of_two() && t >= 4000);
+        let b0 = bucket(2, UVec3::new(10, 7, 3), t);
+        for x in 11..40 {
+            assert_eq!(bucket(2, UVec3::new(x, 7, 3), t), (b0 + x - 10) & (t - 1));
+        }
+        // Other rows and levels land elsewhere.
+        assert_ne!(row_hash(2, 7, 3), row_hash(2, 8, 3));
+        assert_ne!(row_hash(2, 7, 3), row_hash(3, 7, 3));
+    }
+
+    #[test]
+    fn row_spans_cover_the_sphere() {
+        let mut levels = NeighbourLevels::from_h_min(0.01);
+        levels.levels[0].h_hi = 0.0125;
+        levels.finish(Vec3::splat(1.0));
+        let level = levels.levels[0];
+        let q = Vec3::new(0.5, 0.5, 0.5);
+        let r = 0.025;
+        let mut s = 5u64;
+        for _ in 0..2000 {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let d = Vec3::new((s >> 40) as f32, (s >> 20 & 0xfffff) as f32, (s & 0xfffff) as f32) / Vec3::new(16777216.0, 1048576.0, 1048576.0);
+            let p = q + (d - 0.5) * 2.0 * r;
+            if p.distance(q) >= r {
+                continue;
+            }
+            let c = cell_of(p, Vec3::ZERO, &level).as_ivec3();
+            let rows = SphereRows::new(q, Vec3::ZERO, &level, r);
+            let pc = rows.centre();
+            let (x0, x1) = rows.span(SphereRows::slab2(pc.y, c.y), SphereRows::slab2(pc.z, c.z)).expect("row touched");
+            assert!(x0 <= c.x && c.x <= x1, "{p}");
+            assert!(c.y >= rows.lo.y && c.y <= rows.hi.y && c.z >= rows.lo.z && c.z <= rows.hi.z);
+        }
+    }
+}

@@ -1,14 +1,16 @@
 // Pass 1, bin (paper section 5.3 step 1; CPU twin: src/reference/bin.rs; driver: src/sim/bin.rs).
-// Counting sort of the live particles by voxel: count with atomics (each particle keeps its rank
-// within its voxel), exclusive scan of the counts (scan.wgsl), scatter. The order within a voxel
-// is whatever the atomics gave; the merge pass restores index order.
+// Counting sort of the live particles by bucket (BucketGrid: a table sized by the capacity, not
+// the domain): count with atomics (each particle keeps its rank within its bucket), exclusive
+// scan of the counts (scan.wgsl), scatter (bin_scatter.wgsl), then `sort_buckets` orders each
+// bucket by (voxel key, index), so that a voxel's particles are one run in index order.
 
 @group(0) @binding(0) var<uniform> grid: BucketGrid;
 @group(0) @binding(1) var<storage, read> particles: array<Particle>;
 @group(0) @binding(2) var<storage, read> live: array<u32>;
-@group(0) @binding(3) var<storage, read_write> voxel_counts: array<atomic<u32>>;
-@group(0) @binding(4) var<storage, read_write> particle_voxel: array<u32>;
+@group(0) @binding(3) var<storage, read_write> bucket_counts: array<atomic<u32>>;
+@group(0) @binding(4) var<storage, read_write> particle_bucket: array<u32>;
 @group(0) @binding(5) var<storage, read_write> particle_rank: array<u32>;
+@group(0) @binding(6) var<storage, read_write> particle_key: array<vec2<u32>>;
 
 @compute @workgroup_size(256)
 fn count_voxels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -18,6 +20,8 @@ fn count_voxels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         return;
     }
     let v = voxel_of(grid, particles[i]);
-    particle_voxel[i] = v;
-    particle_rank[i] = atomicAdd(&voxel_counts[v], 1u);
+    let b = voxel_bucket(grid, v);
+    particle_bucket[i] = b;
+    particle_key[i] = voxel_key(v);
+    particle_rank[i] = atomicAdd(&bucket_counts[b], 1u);
 }

@@ -1,4 +1,5 @@
-// Pass 1b, bin scatter: sorted[offset[voxel] + rank] = particle index (see bin.wgsl).
+// Pass 1b, bin scatter: sorted[offset[bucket] + rank] = particle index (see bin.wgsl; the
+// neighbour grid uses it too, with cells for buckets).
 
 @group(0) @binding(0) var<storage, read> live: array<u32>;
 @group(0) @binding(1) var<storage, read> voxel_offsets: array<u32>;

@@ -19,7 +19,8 @@ const FLAG_INNER: u32 = 2u;
 const FLAG_SPLIT: u32 = 4u;
 const FLAG_MERGED: u32 = 8u;
 
-// Mirror of `GpuBucketGrid` (src/sim/bin.rs): the bucket grid of the domain.
+// Mirror of `GpuBucketGrid` (src/sim/bin.rs): the bucket grid of the domain (BucketGrid in
+// src/grid.rs): nothing is stored per voxel; voxels are binned through a table of `table` buckets.
 struct BucketGrid {
     origin: vec3<f32>,
     // 1 / s
@@ -32,7 +33,8 @@ struct BucketGrid {
     wall_min: vec3<f32>,
     wall_clearance: f32,
     wall_max: vec3<f32>,
-    _pad: u32,
+    // Buckets of the binning table (a power of two).
+    table: u32,
 }
 
 // Closest voxel: floor((x - origin) / s + 0.5), clamped into the grid (BucketGrid::closest).
@@ -48,8 +50,22 @@ fn closest_even_voxel(grid: BucketGrid, x: vec3<f32>) -> vec3<u32> {
     return vec3<u32>(clamp(v, vec3<f32>(0.0), vec3<f32>(max_even)));
 }
 
-fn voxel_linear(grid: BucketGrid, v: vec3<u32>) -> u32 {
-    return v.x + grid.dims.x * (v.y + grid.dims.y * v.z);
+// BucketGrid::key, as (low, high) words: x | y << 21 | z << 42.
+fn voxel_key(v: vec3<u32>) -> vec2<u32> {
+    return vec2<u32>(v.x | (v.y << 21u), (v.y >> 11u) | (v.z << 10u));
+}
+
+// Seed of the bucket grid's row hash (BUCKET_ROW_SEED in src/grid.rs).
+const BUCKET_ROW_SEED: u32 = 0x51edu;
+
+// BucketGrid::bucket: a row of voxels is a run of buckets.
+fn voxel_bucket(grid: BucketGrid, v: vec3<u32>) -> u32 {
+    return (v.x + row_hash(BUCKET_ROW_SEED, v.y, v.z)) & (grid.table - 1u);
+}
+
+// Whether voxel key a orders before b (the u64 order of BucketGrid::key).
+fn key_less(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.y < b.y || (a.y == b.y && a.x < b.x);
 }
 
 // Distance from x to the nearest wall (MergeRule::wall_distance, same expression).
@@ -66,11 +82,11 @@ fn may_merge(grid: BucketGrid, p: Particle) -> bool {
 }
 
 // The voxel a particle is binned to (reference::bin::voxel_of).
-fn voxel_of(grid: BucketGrid, p: Particle) -> u32 {
+fn voxel_of(grid: BucketGrid, p: Particle) -> vec3<u32> {
     if may_merge(grid, p) {
-        return voxel_linear(grid, closest_even_voxel(grid, p.position));
+        return closest_even_voxel(grid, p.position);
     }
-    return voxel_linear(grid, closest_voxel(grid, p.position));
+    return closest_voxel(grid, p.position);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 // src/sim/merge.rs). The particles of each voxel run of the sorted order become one: mass sum,
 // mass-weighted position, velocity and density; h from Eq 3; the survivor is the lowest index.
 // `mark_heads` flags the first slot of each run; the flags are scanned in place (scan.wgsl) into
-// output slots, so the output is compact and in voxel order; `merge_runs` lets each head merge
+// output slots, so the output is compact and in the binning's order (bucket, voxel); `merge_runs` lets each head merge
 // its run, visiting the members in ascending index order so the sums are deterministic.
 
 struct MergeParams {
@@ -17,7 +17,7 @@ struct MergeParams {
 @group(0) @binding(0) var<uniform> params: MergeParams;
 @group(0) @binding(1) var<storage, read> live: array<u32>;
 @group(0) @binding(2) var<storage, read> sorted: array<u32>;
-@group(0) @binding(3) var<storage, read> particle_voxel: array<u32>;
+@group(0) @binding(3) var<storage, read> particle_key: array<vec2<u32>>;
 // Head flags, then (after the scan) the output slot of each run's head.
 @group(0) @binding(4) var<storage, read_write> head_slot: array<u32>;
 @group(0) @binding(5) var<storage, read> particles_in: array<Particle>;
@@ -31,14 +31,14 @@ fn mark_heads(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         return;
     }
     var head = 1u;
-    if s > 0u && particle_voxel[sorted[s - 1u]] == particle_voxel[sorted[s]] {
+    if s > 0u && all(particle_key[sorted[s - 1u]] == particle_key[sorted[s]]) {
         head = 0u;
     }
     head_slot[s] = head;
 }
 
 fn is_head(s: u32) -> bool {
-    return s == 0u || particle_voxel[sorted[s - 1u]] != particle_voxel[sorted[s]];
+    return s == 0u || any(particle_key[sorted[s - 1u]] != particle_key[sorted[s]]);
 }
 
 @compute @workgroup_size(256)
@@ -49,9 +49,9 @@ fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     if s >= n || !is_head(s) {
         return;
     }
-    let voxel = particle_voxel[sorted[s]];
+    let voxel = particle_key[sorted[s]];
     var end = s + 1u;
-    while end < n && particle_voxel[sorted[end]] == voxel {
+    while end < n && all(particle_key[sorted[end]] == voxel) {
         end++;
     }
     let dst = head_slot[s];

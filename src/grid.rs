@@ -7,21 +7,47 @@ use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
 use crate::scene::FluidDomain;
 
-/// The dense bucket grid over the domain: voxel centres at `min + i s`.
+/// Most voxels per axis of the bucket grid: a voxel key packs three 21-bit coordinates into 64
+/// bits ([`BucketGrid::key`]).
+pub const MAX_VOXELS_PER_AXIS: u32 = 1 << 21;
+
+/// Seed of the bucket grid's row hash (the neighbour table's levels use 0..4).
+const BUCKET_ROW_SEED: u32 = 0x51ed;
+
+/// The bucket grid over the domain: voxel centres at `min + i s`. Nothing is stored per voxel:
+/// binning sorts the particles by voxel through a table of `table` buckets (a power of two, from
+/// the particle capacity), voxel `(x, y, z)` in bucket `(x + hash(y, z)) mod table` (a row of
+/// voxels is a run of buckets: particles stay in memory order along `x`), then by voxel key and
+/// index within a bucket. The order depends on `table`; the CPU twin uses the GPU's.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BucketGrid {
     /// Centre of voxel (0, 0, 0) (the domain's lower corner), in m.
     pub origin: Vec3,
     /// Voxel size `s`, in m.
     pub cell_size: f32,
-    /// Voxels per axis.
+    /// Voxels per axis (at most [`MAX_VOXELS_PER_AXIS`]).
     pub dims: UVec3,
+    /// Buckets of the binning table (a power of two).
+    pub table: u32,
 }
 
 impl BucketGrid {
-    /// The bucket grid of a domain.
-    pub fn new(domain: &FluidDomain) -> Self {
-        Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims() }
+    /// The bucket grid of a domain, binning through a table for `capacity` particles
+    /// ([`crate::neighbours::table_size`]).
+    pub fn new(domain: &FluidDomain, capacity: u32) -> Self {
+        Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims(), table: crate::neighbours::table_size(capacity) }
+    }
+
+    /// The identity of a voxel: `x | y << 21 | z << 42`.
+    #[inline]
+    pub fn key(v: UVec3) -> u64 {
+        v.x as u64 | (v.y as u64) << 21 | (v.z as u64) << 42
+    }
+
+    /// The bucket of a voxel (WGSL `voxel_bucket`).
+    #[inline]
+    pub fn bucket(&self, v: UVec3) -> u32 {
+        v.x.wrapping_add(crate::neighbours::row_hash(BUCKET_ROW_SEED, v.y, v.z)) & (self.table - 1)
     }
 
     /// `1 / s`: both the CPU and the GPU multiply by it (no division), so they agree bitwise.
@@ -43,12 +69,7 @@ impl BucketGrid {
         v.clamp(Vec3::ZERO, max_even).as_uvec3()
     }
 
-    /// Linear index of a voxel (x fastest).
-    pub fn linear(&self, v: UVec3) -> u32 {
-        v.x + self.dims.x * (v.y + self.dims.y * v.z)
-    }
-
-    /// Number of voxels.
+    /// Number of voxels (none is stored: the binning table follows the particle capacity).
     pub fn voxel_count(&self) -> u64 {
         self.dims.x as u64 * self.dims.y as u64 * self.dims.z as u64
     }

@@ -55,10 +55,11 @@ pub const CELL_SLACK: f32 = 1.02;
 /// this gets wider cells).
 pub const MAX_CELLS_PER_AXIS: u32 = 1 << 20;
 
-/// Buckets in the table for `capacity` particles: the power of two at or above `4 capacity`
-/// (at least 1,024), so that about one bucket in eight holds a cell of another row.
+/// Buckets in a table for `capacity` particles: the power of two at or above `2 capacity` (at
+/// least 1,024). The GPU's capacity is 4 to 8 times the particle count, so a table holds 8 to 16
+/// buckets per particle; the CPU twin sizes its neighbour table for 4 times its count.
 pub fn table_size(capacity: u32) -> u32 {
-    (capacity.max(256) as u64 * 4).next_power_of_two().min(1 << 31) as u32
+    (capacity.max(512) as u64 * 2).next_power_of_two().min(1 << 31) as u32
 }
 
 /// One level of the search (mirror of the WGSL `NeighbourLevel`, 32 bytes).
@@ -261,7 +262,7 @@ mod tests {
     #[test]
     fn a_row_is_contiguous_in_the_table() {
         let t = table_size(1000);
-        assert!(t.is_power_of_two() && t >= 4000);
+        assert!(t.is_power_of_two() && t >= 2000);
         let b0 = bucket(2, UVec3::new(10, 7, 3), t);
         for x in 11..40 {
             assert_eq!(bucket(2, UVec3::new(x, 7, 3), t), (b0 + x - 10) & (t - 1));

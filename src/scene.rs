@@ -12,8 +12,7 @@ use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, SphParams};
 use crate::particle::Particle;
 
-/// Most voxels the dense bucket grid may have (2^25; 128 MiB of `u32` counters on the GPU).
-pub const MAX_BUCKET_VOXELS: u64 = 1 << 25;
+pub use crate::grid::MAX_VOXELS_PER_AXIS;
 
 /// Fraction of the domain's largest side that particles keep from the walls.
 pub const WALL_MARGIN: f32 = 1e-5;
@@ -243,9 +242,10 @@ pub enum SceneError {
         /// Bucket cell size (m).
         cell_size: f32,
     },
-    /// The dense bucket grid would exceed [`MAX_BUCKET_VOXELS`].
+    /// The bucket grid would need more than [`MAX_VOXELS_PER_AXIS`] voxels along an axis (its
+    /// keys hold 21 bits per axis; nothing is stored per voxel, so the volume itself is free).
     TooManyVoxels {
-        /// Voxels needed.
+        /// Voxels needed along the longest axis.
         voxels: u64,
         /// The limit.
         limit: u64,
@@ -293,7 +293,7 @@ impl fmt::Display for SceneError {
             ),
             SceneError::TooManyVoxels { voxels, limit } => write!(
                 f,
-                "scene: the bucket grid needs {voxels} voxels, more than the limit {limit}; use a larger cell_size"
+                "scene: the bucket grid needs {voxels} voxels along an axis, more than its keys hold ({limit}); use a larger cell_size"
             ),
             SceneError::EmptyBlock(i) => write!(f, "scene: block {i} has zero volume (min must be below max on every axis)"),
             SceneError::BlockOutsideDomain(i) => write!(f, "scene: block {i} is not inside the domain"),
@@ -459,10 +459,9 @@ impl SceneDescription {
         if d.cell_size <= 0.0 || d.extent().cmple(Vec3::splat(4.0 * d.cell_size)).any() {
             return Err(SceneError::DomainTooSmall { extent: d.extent(), cell_size: d.cell_size });
         }
-        let dims = d.bucket_dims();
-        let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
-        if voxels > MAX_BUCKET_VOXELS {
-            return Err(SceneError::TooManyVoxels { voxels, limit: MAX_BUCKET_VOXELS });
+        let longest = (d.extent() / d.cell_size).floor().max_element() as u64 + 1;
+        if longest > MAX_VOXELS_PER_AXIS as u64 {
+            return Err(SceneError::TooManyVoxels { voxels: longest, limit: MAX_VOXELS_PER_AXIS as u64 });
         }
         self.sph.validate()?;
         self.adaptive.validate(&self.sph, d.cell_size)?;
@@ -616,8 +615,13 @@ mod tests {
         s.domain.max = Vec3::splat(base.domain.cell_size * 2.0);
         assert!(matches!(s.validate(), Err(SceneError::DomainTooSmall { .. })));
         let mut s = base.clone();
-        s.domain.cell_size = 1e-5;
+        s.domain.cell_size = 1e-7;
         assert!(matches!(s.validate(), Err(SceneError::TooManyVoxels { .. })));
+        // A large box is accepted: nothing is proportional to its volume (a 20 m x 5 m x 20 m
+        // level around the dam-break block: 2.5 * 10^11 voxels of 2 mm).
+        let mut s = base.clone();
+        s.domain.max = Vec3::new(20.0, 5.0, 20.0);
+        assert!(s.validate().is_ok(), "{:?}", s.validate());
         let mut s = base.clone();
         s.domain.min.x = f32::NAN;
         assert!(matches!(s.validate(), Err(SceneError::NotFinite(_))));

@@ -3,8 +3,10 @@
 //! coordinates, so that nearby inner particles share a voxel and merge (section 5.2, Fig. 4).
 //! Not in the paper: a particle within `merge_wall_clearance * h` of a domain wall keeps its
 //! closest voxel (it does not merge), see [`MergeRule`].
-//! The output is the particle order sorted by (voxel, index): the order the GPU counting sort
-//! produces once each voxel's run is ordered by index.
+//! The output is the particle order sorted by (bucket, voxel key, index) (see [`BucketGrid`]):
+//! the order the GPU counting sort produces once each bucket is ordered by key and index.
+
+use bevy::math::UVec3;
 
 use crate::particle::Particle;
 
@@ -12,26 +14,26 @@ pub use crate::grid::{BucketGrid, MergeRule};
 
 /// The voxel a particle is binned to: the closest even voxel for a particle that may merge (see
 /// [`MergeRule`]), the closest voxel otherwise.
-pub fn voxel_of(p: &Particle, grid: &BucketGrid, rule: &MergeRule) -> u32 {
-    let v = if rule.may_merge(p) { grid.closest_even(p.position) } else { grid.closest(p.position) };
-    grid.linear(v)
+pub fn voxel_of(p: &Particle, grid: &BucketGrid, rule: &MergeRule) -> UVec3 {
+    if rule.may_merge(p) { grid.closest_even(p.position) } else { grid.closest(p.position) }
 }
 
 /// The result of binning.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Binning {
-    /// Voxel of each particle (by particle index).
-    pub voxel: Vec<u32>,
-    /// Particle indices sorted by (voxel, index).
+    /// Voxel key ([`BucketGrid::key`]) of each particle (by particle index).
+    pub voxel: Vec<u64>,
+    /// Particle indices sorted by (bucket, voxel key, index).
     pub order: Vec<u32>,
 }
 
 /// Bins every particle (see the module docs).
 pub fn bin(particles: &[Particle], grid: &BucketGrid, rule: &MergeRule) -> Binning {
-    let voxel: Vec<u32> = particles.iter().map(|p| voxel_of(p, grid, rule)).collect();
-    let mut keys: Vec<u64> = voxel.iter().enumerate().map(|(i, &v)| ((v as u64) << 32) | i as u64).collect();
-    keys.sort_unstable();
-    let order = keys.into_iter().map(|k| k as u32).collect();
+    let voxels: Vec<UVec3> = particles.iter().map(|p| voxel_of(p, grid, rule)).collect();
+    let voxel: Vec<u64> = voxels.iter().map(|&v| BucketGrid::key(v)).collect();
+    let mut sort: Vec<(u32, u64, u32)> = voxels.iter().zip(&voxel).enumerate().map(|(i, (&v, &k))| (grid.bucket(v), k, i as u32)).collect();
+    sort.sort_unstable();
+    let order = sort.into_iter().map(|(_, _, i)| i).collect();
     Binning { voxel, order }
 }
 
@@ -40,10 +42,10 @@ mod tests {
     use super::*;
     use crate::particle::ParticleFlags;
     use crate::scene::FluidDomain;
-    use bevy::math::{UVec3, Vec3};
+    use bevy::math::Vec3;
 
     fn grid() -> BucketGrid {
-        BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.1 })
+        BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.1 }, 1000)
     }
 
     #[test]
@@ -62,11 +64,11 @@ mod tests {
     fn inner_particles_go_to_even_voxels_unless_heavy() {
         let g = grid();
         let mut p = Particle::new(Vec3::new(0.31, 0.31, 0.31), Vec3::ZERO, 1.0, 1000.0, 0.1);
-        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), g.linear(UVec3::splat(3)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), UVec3::splat(3));
         p.flags = ParticleFlags::INNER;
-        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), g.linear(UVec3::splat(4)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(10.0)), UVec3::splat(4));
         // At or above the merge cap the particle keeps its own closest voxel.
-        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(1.0)), g.linear(UVec3::splat(3)));
+        assert_eq!(voxel_of(&p, &g, &MergeRule::anywhere(1.0)), UVec3::splat(3));
     }
 
     #[test]
@@ -77,7 +79,7 @@ mod tests {
         p.flags = ParticleFlags::INNER;
         // 0.31 m from the nearest wall, clearance 0.126 m: merges (even voxel 4).
         assert!(rule.may_merge(&p));
-        assert_eq!(voxel_of(&p, &g, &rule), g.linear(UVec3::splat(4)));
+        assert_eq!(voxel_of(&p, &g, &rule), UVec3::splat(4));
         // Any one coordinate within the clearance of its wall, low or high side: keeps voxel 3 / 9.
         for (x, closest) in [
             (Vec3::new(0.31, 0.12, 0.31), UVec3::new(3, 1, 3)),
@@ -85,7 +87,7 @@ mod tests {
         ] {
             p.position = x;
             assert!(!rule.may_merge(&p), "{x}");
-            assert_eq!(voxel_of(&p, &g, &rule), g.linear(closest), "{x}");
+            assert_eq!(voxel_of(&p, &g, &rule), closest, "{x}");
         }
         assert!((rule.wall_distance(Vec3::new(0.31, 0.31, 0.88)) - 0.12).abs() < 1e-6);
         // Just outside the clearance it merges again; a clearance of 0 is the paper's rule.
@@ -96,7 +98,7 @@ mod tests {
     }
 
     #[test]
-    fn order_is_sorted_by_voxel_then_index() {
+    fn order_is_sorted_by_bucket_voxel_then_index() {
         let g = grid();
         let ps: Vec<Particle> = (0..200)
             .map(|i| {
@@ -106,9 +108,18 @@ mod tests {
             .collect();
         let b = bin(&ps, &g, &MergeRule::anywhere(10.0));
         assert_eq!(b.order.len(), ps.len());
+        let bucket = |i: usize| g.bucket(voxel_of(&ps[i], &g, &MergeRule::anywhere(10.0)));
         for w in b.order.windows(2) {
             let (a, c) = (w[0] as usize, w[1] as usize);
-            assert!((b.voxel[a], a) < (b.voxel[c], c));
+            assert!((bucket(a), b.voxel[a], a) < (bucket(c), b.voxel[c], c));
+        }
+        // Each voxel's particles are one run.
+        let mut seen = std::collections::HashSet::new();
+        for w in b.order.windows(2) {
+            let (a, c) = (b.voxel[w[0] as usize], b.voxel[w[1] as usize]);
+            if a != c {
+                assert!(seen.insert(a), "voxel {a} split into two runs");
+            }
         }
     }
 }

@@ -6,7 +6,7 @@
 //! ```
 //!
 //! The survivor is the lowest particle index of the voxel; the others are removed. The output is
-//! compact and in voxel order. Sums are taken in `f64` and in index order, so the result is
+//! compact and in the binning's order (bucket, voxel). Sums are taken in `f64` and in index order, so the result is
 //! deterministic and conserves mass and momentum to `f32` round-off.
 
 use bevy::math::DVec3;
@@ -97,7 +97,7 @@ mod tests {
 
     #[test]
     fn merge_conserves_mass_and_momentum_and_is_compact() {
-        let grid = BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.05 });
+        let grid = BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.05 }, 1000);
         let mut s = 7u64;
         let ps: Vec<Particle> = (0..5000)
             .map(|_| {
@@ -120,7 +120,7 @@ mod tests {
         assert!((p1 - p0).length() <= 1e-6 * momentum_scale(&ps), "momentum {p0} -> {p1}");
         // No two survivors share a voxel.
         let b2 = bin(&out, &grid, &MergeRule::anywhere(100.0));
-        let mut voxels: Vec<u32> = out.iter().zip(&b2.voxel).map(|(_, &v)| v).collect();
+        let mut voxels: Vec<u64> = out.iter().zip(&b2.voxel).map(|(_, &v)| v).collect();
         let before = voxels.len();
         voxels.sort_unstable();
         voxels.dedup();
@@ -131,7 +131,7 @@ mod tests {
 
     #[test]
     fn survivor_and_weighted_averages() {
-        let grid = BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.1 });
+        let grid = BucketGrid::new(&FluidDomain { min: Vec3::ZERO, max: Vec3::splat(1.0), cell_size: 0.1 }, 1000);
         let a = Particle::new(Vec3::new(0.49, 0.5, 0.5), Vec3::X, 1.0, 1000.0, 0.1);
         let b = Particle::new(Vec3::new(0.52, 0.5, 0.5), -Vec3::X, 3.0, 1004.0, 0.1);
         let far = Particle::new(Vec3::new(0.1, 0.1, 0.1), Vec3::ZERO, 1.0, 1000.0, 0.1);
@@ -178,9 +178,9 @@ mod tests {
             }
         }
         // Every particle its own voxel, except that `b` joins `a`'s.
-        let mut voxel: Vec<u32> = (0..ps.len() as u32).collect();
-        voxel[ib] = ia as u32;
-        let mut keys: Vec<(u32, u32)> = voxel.iter().enumerate().map(|(i, &v)| (v, i as u32)).collect();
+        let mut voxel: Vec<u64> = (0..ps.len() as u64).collect();
+        voxel[ib] = ia as u64;
+        let mut keys: Vec<(u64, u32)> = voxel.iter().enumerate().map(|(i, &v)| (v, i as u32)).collect();
         keys.sort_unstable();
         let binning = Binning { voxel, order: keys.into_iter().map(|(_, i)| i).collect() };
         let (merged, counts) = merge(&ps, &binning, 1.3);

@@ -26,10 +26,10 @@ pub struct NeighbourGrid {
 }
 
 impl NeighbourGrid {
-    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for this many
-    /// particles) over the current positions and `h`.
+    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for four times this
+    /// many particles, the GPU's usual capacity) over the current positions and `h`.
     pub fn build(particles: &[Particle], domain: &FluidDomain) -> Self {
-        Self::build_with_table(particles, domain, neighbours::table_size(particles.len() as u32))
+        Self::build_with_table(particles, domain, neighbours::table_size((particles.len() as u32).saturating_mul(4)))
     }
 
     /// As [`NeighbourGrid::build`], with `table` buckets (a power of two; the GPU's comes from

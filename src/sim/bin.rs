@@ -1,8 +1,9 @@
-//! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_scatter.wgsl`): the twin of
-//! [`crate::reference::bin`]. A counting sort by voxel: atomic counts (each particle keeps its rank
-//! within its voxel), an exclusive scan of the dense voxel counts, a scatter. Afterwards
-//! `sorted[offsets[v] .. offsets[v] + count[v]]` are the particles of voxel `v`, in an order the
-//! atomics chose (the merge pass restores index order).
+//! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_scatter.wgsl`,
+//! `shaders/bin_sort.wgsl`): the twin of [`crate::reference::bin`]. A counting sort by bucket of
+//! the binning table ([`BucketGrid`]: sized by the capacity, not the domain): atomic counts (each
+//! particle keeps its rank within its bucket), an exclusive scan of the bucket counts, a scatter,
+//! then each bucket ordered by (voxel key, index). Afterwards `sorted` is the reference's order
+//! and each voxel's particles are one run.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -31,13 +32,13 @@ pub struct GpuBucketGrid {
     /// `MergeRule::wall_max` (m).
     pub wall_max: [f32; 3],
     /// Padding to 16 bytes.
-    pub _pad: u32,
+    pub table: u32,
 }
 
 impl GpuBucketGrid {
     /// From the CPU grid and the merge rule.
     pub fn new(grid: &BucketGrid, rule: &MergeRule) -> Self {
-        let geometry = Self { origin: grid.origin.to_array(), inv_cell: grid.inv_cell(), dims: grid.dims.to_array(), ..Self::zeroed() };
+        let geometry = Self { origin: grid.origin.to_array(), inv_cell: grid.inv_cell(), dims: grid.dims.to_array(), table: grid.table, ..Self::zeroed() };
         geometry.with_rule(rule)
     }
 
@@ -57,16 +58,20 @@ impl GpuBucketGrid {
 pub struct GpuBin {
     count: wgpu::ComputePipeline,
     scatter: wgpu::ComputePipeline,
+    sort: wgpu::ComputePipeline,
     count_group: wgpu::BindGroup,
     scatter_group: wgpu::BindGroup,
+    sort_group: wgpu::BindGroup,
     scan: GpuScan,
     scan_bindings: ScanBindings,
     grid: GpuBucketGrid,
     grid_buffer: wgpu::Buffer,
-    /// Dense voxel counts, scanned in place into offsets.
+    /// Bucket counts, scanned in place into offsets.
     pub voxel_offsets: wgpu::Buffer,
-    /// Voxel of each particle.
+    /// Bucket of each particle.
     pub particle_voxel: wgpu::Buffer,
+    /// Voxel key of each particle (`vec2<u32>`: the low and high words of [`BucketGrid::key`]).
+    pub particle_key: wgpu::Buffer,
     /// Rank of each particle within its voxel.
     pub particle_rank: wgpu::Buffer,
     /// Particle indices in voxel order.
@@ -83,15 +88,19 @@ impl GpuBin {
         live: &wgpu::Buffer,
         capacity: u32,
     ) -> Result<Self, String> {
-        let voxels = grid.dims.iter().map(|&d| d as u64).product::<u64>();
-        let voxels = u32::try_from(voxels).map_err(|_| format!("{voxels} voxels do not fit a u32 index"))?;
+        let voxels = grid.table;
+        if !voxels.is_power_of_two() {
+            return Err(format!("the binning table needs a power-of-two size, not {voxels}"));
+        }
         let count = ctx.compute_pipeline("sph:pipeline:bin-count", &with_common(include_str!("../../shaders/bin.wgsl")), "count_voxels")?;
+        let sort = ctx.compute_pipeline("sph:pipeline:bin-sort", &with_common(include_str!("../../shaders/bin_sort.wgsl")), "sort_buckets")?;
         let scatter = ctx.compute_pipeline("sph:pipeline:bin-scatter", &with_common(include_str!("../../shaders/bin_scatter.wgsl")), "scatter")?;
         let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
         let voxel_bytes = voxels as u64 * 4;
         let voxel_offsets = ctx.storage("sph:buffer:voxel-offsets", voxel_bytes, wgpu::BufferUsages::empty());
         let per_particle = capacity as u64 * 4;
-        let particle_voxel = ctx.storage("sph:buffer:particle-voxel", per_particle, wgpu::BufferUsages::empty());
+        let particle_voxel = ctx.storage("sph:buffer:particle-bucket", per_particle, wgpu::BufferUsages::empty());
+        let particle_key = ctx.storage("sph:buffer:particle-voxel-key", 2 * per_particle, wgpu::BufferUsages::empty());
         let particle_rank = ctx.storage("sph:buffer:particle-rank", per_particle, wgpu::BufferUsages::empty());
         let sorted = ctx.storage("sph:buffer:sorted", per_particle, wgpu::BufferUsages::empty());
         let count_group = ctx.bind_group("sph:bind-group:bin-count", &count.get_bind_group_layout(0), &[
@@ -101,11 +110,13 @@ impl GpuBin {
                 (3, &voxel_offsets),
                 (4, &particle_voxel),
                 (5, &particle_rank),
+                (6, &particle_key),
             ]);
         let scatter_group = ctx.bind_group("sph:bind-group:bin-scatter", &scatter.get_bind_group_layout(0), &[(0, live), (1, &voxel_offsets), (2, &particle_voxel), (3, &particle_rank), (4, &sorted)]);
+        let sort_group = ctx.bind_group("sph:bind-group:bin-sort", &sort.get_bind_group_layout(0), &[(0, &grid_buffer), (1, live), (2, &voxel_offsets), (3, &particle_key), (4, &sorted)]);
         let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Static(voxels))?;
         let scan_bindings = scan.bind(ctx, &voxel_offsets, None);
-        Ok(Self { count, scatter, count_group, scatter_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_rank, sorted, voxel_bytes })
+        Ok(Self { count, scatter, sort, count_group, scatter_group, sort_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_key, particle_rank, sorted, voxel_bytes })
     }
 
     /// Changes the merge rule for the following steps (a live `AdaptiveParams` change).
@@ -124,10 +135,18 @@ impl GpuBin {
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         self.scan.encode(encoder, &self.scan_bindings);
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-scatter"), timestamp_writes: None });
-        pass.set_pipeline(&self.scatter);
-        pass.set_bind_group(0, &self.scatter_group, &[]);
-        pass.dispatch_workgroups_indirect(&dispatch.args, 0);
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-scatter"), timestamp_writes: None });
+            pass.set_pipeline(&self.scatter);
+            pass.set_bind_group(0, &self.scatter_group, &[]);
+            pass.dispatch_workgroups_indirect(&dispatch.args, 0);
+        }
+        let groups = self.grid.table.div_ceil(256);
+        let x = groups.min(65_535);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-sort"), timestamp_writes: None });
+        pass.set_pipeline(&self.sort);
+        pass.set_bind_group(0, &self.sort_group, &[]);
+        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
     }
 }
 
@@ -143,14 +162,14 @@ mod tests {
     fn gpu_bin_matches_cpu() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let domain = FluidDomain { min: Vec3::new(-0.1, 0.0, 0.2), max: Vec3::new(0.5, 0.3, 0.35), cell_size: 0.004 };
-        let grid = BucketGrid::new(&domain);
+        let capacity = 30_000u32;
+        let grid = BucketGrid::new(&domain, capacity);
         let mut s = 99u64;
         let mut rnd = || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
         let n = 20_011usize;
-        let capacity = 30_000u32;
         let mut particles: Vec<Particle> = (0..n)
             .map(|_| {
                 let x = domain.min + Vec3::new(rnd(), rnd(), rnd()) * domain.extent();
@@ -177,21 +196,19 @@ mod tests {
         dispatch.encode(&mut encoder);
         pass.encode(&mut encoder, &dispatch);
         ctx.queue.submit([encoder.finish()]);
-        let voxel: Vec<u32> = ctx.read_back(&pass.particle_voxel, n);
-        assert_eq!(voxel, expect.voxel, "voxel of each particle");
+        let keys: Vec<[u32; 2]> = ctx.read_back(&pass.particle_key, n);
+        let voxel: Vec<u64> = keys.iter().map(|k| k[0] as u64 | (k[1] as u64) << 32).collect();
+        assert_eq!(voxel, expect.voxel, "voxel key of each particle");
+        // The sort is exactly the reference's: by (bucket, voxel key, index).
         let sorted: Vec<u32> = ctx.read_back(&pass.sorted, n);
-        // Voxels are non-decreasing along the sorted order, and within each voxel the same set.
-        let mut pairs: Vec<(u32, u32)> = sorted.iter().map(|&i| (voxel[i as usize], i)).collect();
-        assert!(pairs.windows(2).all(|w| w[0].0 <= w[1].0), "not sorted by voxel");
-        pairs.sort_unstable();
-        let order: Vec<u32> = pairs.into_iter().map(|(_, i)| i).collect();
-        assert_eq!(order, expect.order);
-        // Running it again (counts cleared each time) gives the same voxels and offsets.
-        let offsets: Vec<u32> = ctx.read_back(&pass.voxel_offsets, grid.voxel_count() as usize);
+        assert_eq!(sorted, expect.order);
+        // Running it again (counts cleared each time) gives the same offsets.
+        let offsets: Vec<u32> = ctx.read_back(&pass.voxel_offsets, grid.table as usize);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);
         pass.encode(&mut encoder, &dispatch);
         ctx.queue.submit([encoder.finish()]);
-        assert_eq!(ctx.read_back::<u32>(&pass.voxel_offsets, grid.voxel_count() as usize), offsets);
+        assert_eq!(ctx.read_back::<u32>(&pass.voxel_offsets, grid.table as usize), offsets);
+        assert_eq!(ctx.read_back::<u32>(&pass.sorted, n), expect.order);
     }
 }

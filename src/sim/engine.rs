@@ -132,7 +132,9 @@ impl std::error::Error for GpuSimError {}
 pub struct GpuSimulation {
     /// Particle capacity of the buffers.
     pub capacity: u32,
-    /// Smallest initial particle mass (bounds the neighbour grid).
+    /// Buckets of the binning table (from the first capacity; kept when the buffers grow).
+    bucket_table: u32,
+    /// Smallest initial particle mass (emitters may not add lighter particles).
     m_min: f32,
     /// Particle buffers: the step starts and ends in `particles[0]`.
     pub particles: [wgpu::Buffer; 2],
@@ -170,7 +172,7 @@ impl GpuSimulation {
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
         let m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
-        Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity)
+        Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity, crate::neighbours::table_size(capacity))
     }
 
     /// A simulation with larger buffers holding the same state: the live particles and the step
@@ -183,7 +185,8 @@ impl GpuSimulation {
         adaptive: &AdaptiveParams,
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
-        let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
+        // The binning table keeps its size: the particle order (and the CPU twin's) stays the same.
+        let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity), self.bucket_table)?;
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph).map_err(GpuSimError::Pipeline)?;
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
@@ -203,6 +206,7 @@ impl GpuSimulation {
         particles: &[Particle],
         m_min: f32,
         capacity: u32,
+        bucket_table: u32,
     ) -> Result<Self, GpuSimError> {
         if particles.len() > capacity as usize {
             return Err(GpuSimError::OverCapacity { particles: particles.len(), capacity });
@@ -213,8 +217,8 @@ impl GpuSimulation {
         };
         let particle_bytes = capacity as u64 * std::mem::size_of::<Particle>() as u64;
         check("particle", particle_bytes)?;
-        let bucket = BucketGrid::new(domain);
-        check("bucket grid", bucket.voxel_count() * 4)?;
+        let bucket = BucketGrid { table: bucket_table, ..BucketGrid::new(domain, capacity) };
+        check("binning table", bucket.table as u64 * 4)?;
         let table = crate::neighbours::table_size(capacity);
         check("neighbour table", table as u64 * 4)?;
 
@@ -244,6 +248,7 @@ impl GpuSimulation {
         let surface = GpuSurface::new(ctx, &state, &a, capacity).map_err(p)?;
         Ok(Self {
             capacity,
+            bucket_table,
             m_min,
             particles: [a, b],
             state,
@@ -403,6 +408,13 @@ impl GpuSimulation {
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;
         ctx.read_back(&self.particles[buffer], n)
+    }
+
+    /// Buckets of the binning table: the particle order after each merge depends on it (give it to
+    /// [`crate::reference::ReferenceSolver::set_bucket_table`] to compare the two particle by
+    /// particle).
+    pub fn bucket_table(&self) -> u32 {
+        self.bucket_table
     }
 
     /// Reads the interaction results of the live particles back (tests only).

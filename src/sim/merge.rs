@@ -54,12 +54,12 @@ impl GpuMerge {
         let runs = ctx.compute_pipeline("sph:pipeline:merge-runs", &with_common(include_str!("../../shaders/merge.wgsl")), "merge_runs")?;
         let params = ctx.uniform("sph:buffer:merge-params", &GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] });
         let head_slot = ctx.storage("sph:buffer:merge-head-slot", capacity as u64 * 4, wgpu::BufferUsages::empty());
-        let mark_group = ctx.bind_group("sph:bind-group:merge-heads", &mark.get_bind_group_layout(0), &[(1, live), (2, &bin.sorted), (3, &bin.particle_voxel), (4, &head_slot)]);
+        let mark_group = ctx.bind_group("sph:bind-group:merge-heads", &mark.get_bind_group_layout(0), &[(1, live), (2, &bin.sorted), (3, &bin.particle_key), (4, &head_slot)]);
         let runs_group = ctx.bind_group("sph:bind-group:merge-runs", &runs.get_bind_group_layout(0), &[
                 (0, &params),
                 (1, live),
                 (2, &bin.sorted),
-                (3, &bin.particle_voxel),
+                (3, &bin.particle_key),
                 (4, &head_slot),
                 (5, particles_in),
                 (6, particles_out),
@@ -109,14 +109,14 @@ mod tests {
     fn gpu_merge_matches_cpu() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::new(0.3, 0.2, 0.1), cell_size: 0.004 };
-        let grid = BucketGrid::new(&domain);
+        let capacity = 20_000u32;
+        let grid = BucketGrid::new(&domain, capacity);
         let mut s = 5u64;
         let mut rnd = || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
         let n = 15_071usize;
-        let capacity = 20_000u32;
         let mut particles: Vec<Particle> = (0..n)
             .map(|_| {
                 let x = Vec3::new(rnd(), rnd(), rnd()) * domain.extent();

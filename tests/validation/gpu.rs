@@ -21,8 +21,12 @@ fn evolved_solver(particles: u32, steps: u32) -> ReferenceSolver {
     solver
 }
 
-fn gpu_for(ctx: &GpuContext, solver: &ReferenceSolver, capacity: u32) -> GpuSimulation {
-    GpuSimulation::new(ctx, solver.domain(), solver.sph(), solver.adaptive(), solver.particles(), capacity).unwrap()
+/// A GPU simulation of the solver's state; the solver then bins through the GPU's table, so the
+/// two keep the same particle order.
+fn gpu_for(ctx: &GpuContext, solver: &mut ReferenceSolver, capacity: u32) -> GpuSimulation {
+    let sim = GpuSimulation::new(ctx, solver.domain(), solver.sph(), solver.adaptive(), solver.particles(), capacity).unwrap();
+    solver.set_bucket_table(sim.bucket_table());
+    sim
 }
 
 fn relative(a: f32, b: f32, scale: f32) -> f32 {
@@ -33,7 +37,7 @@ fn relative(a: f32, b: f32, scale: f32) -> f32 {
 fn gpu_phases_match_the_reference() {
     let ctx = context();
     let mut cpu = evolved_solver(3000, 30);
-    let gpu = gpu_for(&ctx, &cpu, 20_000);
+    let gpu = gpu_for(&ctx, &mut cpu, 20_000);
 
     // Phase 1-2: bin + merge.
     let merge = cpu.merge_phase();
@@ -93,7 +97,7 @@ fn gpu_phases_match_the_reference() {
 fn gpu_steps_track_the_reference() {
     let ctx = context();
     let mut cpu = evolved_solver(2500, 0);
-    let mut gpu = gpu_for(&ctx, &cpu, 20_000);
+    let mut gpu = gpu_for(&ctx, &mut cpu, 20_000);
     let (m0, _) = mass_and_momentum(cpu.particles());
     let mut worst_position = 0.0f32;
     for step in 1..=20 {
@@ -146,8 +150,8 @@ fn gpu_steps_track_the_reference() {
 #[test]
 fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
     let ctx = context();
-    let cpu = evolved_solver(2000, 0);
-    let gpu = gpu_for(&ctx, &cpu, 2300);
+    let mut cpu = evolved_solver(2000, 0);
+    let gpu = gpu_for(&ctx, &mut cpu, 2300);
     gpu.step(&ctx, 3);
     let state = gpu.read_state(&ctx);
     assert!(state.live <= 2300, "capacity exceeded: {}", state.live);

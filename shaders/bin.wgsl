@@ -1,6 +1,6 @@
 // Pass 1, bin (paper section 5.3 step 1; CPU twin: src/reference/bin.rs; driver: src/sim/bin.rs).
-// Counting sort of the live particles by bucket (BucketGrid: a table sized by the capacity, not
-// the domain): count with atomics (each particle keeps its rank within its bucket), exclusive
+// Counting sort of the live particles by bucket (BucketGrid: a table of STATE_BIN_TABLE buckets,
+// sized by the live count, not the domain): count with atomics (each particle keeps its rank within its bucket), exclusive
 // scan of the counts (scan.wgsl), scatter (bin_scatter.wgsl), then `sort_buckets` orders each
 // bucket by (voxel key, index), so that a voxel's particles are one run in index order.
 
@@ -20,7 +20,7 @@ fn count_voxels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         return;
     }
     let v = voxel_of(grid, particles[i]);
-    let b = voxel_bucket(grid, v);
+    let b = voxel_bucket(v, live[STATE_BIN_TABLE]);
     particle_bucket[i] = b;
     particle_key[i] = voxel_key(v);
     particle_rank[i] = atomicAdd(&bucket_counts[b], 1u);

@@ -2,7 +2,6 @@
 // bucket, insertion sort: a bucket holds a handful of particles), the order of the CPU twin
 // (reference::bin::bin). Driver: src/sim/bin.rs.
 
-@group(0) @binding(0) var<uniform> grid: BucketGrid;
 @group(0) @binding(1) var<storage, read> live: array<u32>;
 @group(0) @binding(2) var<storage, read> bucket_offsets: array<u32>;
 @group(0) @binding(3) var<storage, read> particle_key: array<vec2<u32>>;
@@ -18,12 +17,13 @@ fn before(a: u32, b: u32) -> bool {
 fn sort_buckets(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
     let b = linear_workgroup(wg, nwg) * 256u + lid;
-    if b >= grid.table {
+    let table = live[STATE_BIN_TABLE];
+    if b >= table {
         return;
     }
     let start = bucket_offsets[b];
     var end = live[0];
-    if b + 1u < grid.table {
+    if b + 1u < table {
         end = bucket_offsets[b + 1u];
     }
     for (var i = start + 1u; i < end; i++) {

@@ -33,7 +33,8 @@ struct BucketGrid {
     wall_min: vec3<f32>,
     wall_clearance: f32,
     wall_max: vec3<f32>,
-    // Buckets of the binning table (a power of two).
+    // Buckets allocated for the binning table (a power of two; the table in use this step,
+    // STATE_BIN_TABLE, follows the live count).
     table: u32,
 }
 
@@ -58,9 +59,9 @@ fn voxel_key(v: vec3<u32>) -> vec2<u32> {
 // Seed of the bucket grid's row hash (BUCKET_ROW_SEED in src/grid.rs).
 const BUCKET_ROW_SEED: u32 = 0x51edu;
 
-// BucketGrid::bucket: a row of voxels is a run of buckets.
-fn voxel_bucket(grid: BucketGrid, v: vec3<u32>) -> u32 {
-    return (v.x + row_hash(BUCKET_ROW_SEED, v.y, v.z)) & (grid.table - 1u);
+// BucketGrid::bucket: a row of voxels is a run of buckets (`table`: the buckets in use).
+fn voxel_bucket(v: vec3<u32>, table: u32) -> u32 {
+    return (v.x + row_hash(BUCKET_ROW_SEED, v.y, v.z)) & (table - 1u);
 }
 
 // Whether voxel key a orders before b (the u64 order of BucketGrid::key).
@@ -124,6 +125,13 @@ fn row_hash(level: u32, y: u32, z: u32) -> u32 {
     return hash_u32((y * 0x9e3779b1u) ^ (z * 0x85ebca77u) ^ (level * 0xc2b2ae3du));
 }
 
+// neighbours::table_size: the buckets of a table for n particles, max(2n, 1024) rounded up to a
+// power of two. The tables in use follow the live count (the buffers are sized by the capacity).
+fn table_for(n: u32) -> u32 {
+    let m = max(2u * n, 1024u);
+    return 1u << (32u - countLeadingZeros(m - 1u));
+}
+
 // neighbours::bucket (table is a power of two).
 fn neighbour_bucket(level: u32, c: vec3<u32>, table: u32) -> u32 {
     return (c.x + row_hash(level, c.y, c.z)) & (table - 1u);
@@ -170,7 +178,8 @@ const STATE_SURFACE: u32 = 18u;    // entries of the surface list
 const STATE_EMIT_SUPPRESSED: u32 = 19u; // emitted particles that did not fit this step (emit.wgsl)
 const STATE_TOTAL_SPLITS: u32 = 20u; // splits since the start (wraps at 2^32)
 const STATE_TOTAL_MERGED: u32 = 21u; // particles removed by merging since the start (wraps)
-const STATE_WORDS: u32 = 22u;
+const STATE_BIN_TABLE: u32 = 22u;  // buckets of the binning table in use this step
+const STATE_WORDS: u32 = 23u;
 
 // Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.
 struct SphParams {

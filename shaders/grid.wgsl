@@ -1,15 +1,16 @@
 // Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; geometry:
 // src/neighbours.rs; driver: src/sim/grid.rs): particles in levels by h, each level's cells hashed
-// into one table of `bounds.table` buckets, built by counting sort like the bucket grid.
+// into one table of STATE_CELLS buckets (table_for the live count), built by counting sort like the bucket grid.
 // `reduce_h` finds h_max / h_min / v_max with atomics, `setup_levels` (one thread) the level
 // thresholds, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
 // size and dims, `count_cells` counts with ranks; the scan and the scatter are scan.wgsl and
 // bin_scatter.wgsl.
 
 struct GridBounds {
-    // Buckets in the table (a power of two, from the capacity: neighbours::table_size).
+    // Buckets allocated for the neighbour table and the binning table (powers of two, from the
+    // capacity); the tables in use follow the live count (table_for).
     table: u32,
-    pad0: u32,
+    bin_table: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -108,7 +109,13 @@ fn setup_grid() {
             }
         }
     }
-    atomicStore(&state[STATE_CELLS], bounds.table);
+    atomicStore(&state[STATE_CELLS], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.table));
+}
+
+// The binning table in use this step (before the bin pass): follows the live count.
+@compute @workgroup_size(1)
+fn setup_bin_table() {
+    atomicStore(&state[STATE_BIN_TABLE], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.bin_table));
 }
 
 @compute @workgroup_size(256)
@@ -121,7 +128,7 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     let p = particles[i];
     let l = level_of(p.h);
     let c = neighbour_cell(p.position, params.domain_min, load_level(l));
-    let b = neighbour_bucket(l, c, bounds.table);
+    let b = neighbour_bucket(l, c, atomicLoad(&state[STATE_CELLS]));
     particle_cell[i] = b;
     particle_rank[i] = atomicAdd(&cell_counts[b], 1u);
 }

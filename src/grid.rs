@@ -15,10 +15,10 @@ pub const MAX_VOXELS_PER_AXIS: u32 = 1 << 21;
 const BUCKET_ROW_SEED: u32 = 0x51ed;
 
 /// The bucket grid over the domain: voxel centres at `min + i s`. Nothing is stored per voxel:
-/// binning sorts the particles by voxel through a table of `table` buckets (a power of two, from
-/// the particle capacity), voxel `(x, y, z)` in bucket `(x + hash(y, z)) mod table` (a row of
+/// binning sorts the particles by voxel through a table of `table` buckets (a power of two, for
+/// the live particle count), voxel `(x, y, z)` in bucket `(x + hash(y, z)) mod table` (a row of
 /// voxels is a run of buckets: particles stay in memory order along `x`), then by voxel key and
-/// index within a bucket. The order depends on `table`; the CPU twin uses the GPU's.
+/// index within a bucket. Both engines use the table for the live count: the same order.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BucketGrid {
     /// Centre of voxel (0, 0, 0) (the domain's lower corner), in m.
@@ -32,10 +32,10 @@ pub struct BucketGrid {
 }
 
 impl BucketGrid {
-    /// The bucket grid of a domain, binning through a table for `capacity` particles
-    /// ([`crate::neighbours::table_size`]).
-    pub fn new(domain: &FluidDomain, capacity: u32) -> Self {
-        Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims(), table: crate::neighbours::table_size(capacity) }
+    /// The bucket grid of a domain, binning through the table for `n` particles
+    /// ([`crate::neighbours::table_size`]; on the GPU, the room for its capacity).
+    pub fn new(domain: &FluidDomain, n: u32) -> Self {
+        Self { origin: domain.min, cell_size: domain.cell_size, dims: domain.bucket_dims(), table: crate::neighbours::table_size(n) }
     }
 
     /// The identity of a voxel: `x | y << 21 | z << 42`.

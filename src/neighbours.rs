@@ -55,11 +55,11 @@ pub const CELL_SLACK: f32 = 1.02;
 /// this gets wider cells).
 pub const MAX_CELLS_PER_AXIS: u32 = 1 << 20;
 
-/// Buckets in a table for `capacity` particles: the power of two at or above `2 capacity` (at
-/// least 1,024). The GPU's capacity is 4 to 8 times the particle count, so a table holds 8 to 16
-/// buckets per particle; the CPU twin sizes its neighbour table for 4 times its count.
-pub fn table_size(capacity: u32) -> u32 {
-    (capacity.max(512) as u64 * 2).next_power_of_two().min(1 << 31) as u32
+/// Buckets in a table for `n` particles: the power of two at or above `2 n` (at least 1,024;
+/// WGSL `table_for`). The GPU allocates the table for its capacity and uses, each step, the
+/// table for its live count, as the CPU twin does: the same bucket order on both.
+pub fn table_size(n: u32) -> u32 {
+    (n.max(512) as u64 * 2).next_power_of_two().min(1 << 31) as u32
 }
 
 /// One level of the search (mirror of the WGSL `NeighbourLevel`, 32 bytes).

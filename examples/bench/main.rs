@@ -2,7 +2,7 @@
 //! on the CPU reference, printed beside the paper's figures (8800 GTX, 2008).
 //!
 //! ```text
-//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million]
+//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...]
 //! cargo run --release --example bench -- --render [--quick]
 //! ```
 //!
@@ -27,22 +27,39 @@ use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
+/// Which scene a configuration runs.
+#[derive(Clone, Copy)]
+enum Setup {
+    /// The paper's column at 1 cm spacing.
+    Paper,
+    /// The dam break in its tank with every side scaled by this factor (1, 2, 4: the tank, 8x
+    /// and 64x its volume; the water block stays the same).
+    DamBreak(f32),
+    /// A 20 m x 5 m x 20 m box holding a 1 m^3 block at 2 cm spacing (a game level's size).
+    Level,
+}
+
 struct Config {
     name: &'static str,
+    setup: Setup,
     adaptive: bool,
     particles: u32,
     /// The paper's steps per second (simulation only).
     paper: Option<f64>,
 }
 
-const CONFIGS: [Config; 7] = [
-    Config { name: "table1-3003", adaptive: true, particles: 3_003, paper: Some(129.71) },
-    Config { name: "table1-6992", adaptive: true, particles: 6_992, paper: Some(75.61) },
-    Config { name: "table1-19964", adaptive: true, particles: 19_964, paper: Some(19.34) },
-    Config { name: "table2-6992", adaptive: false, particles: 6_992, paper: Some(388.00) },
-    Config { name: "table2-19964", adaptive: false, particles: 19_964, paper: Some(126.69) },
-    Config { name: "table2-61336", adaptive: false, particles: 61_336, paper: Some(43.16) },
-    Config { name: "table2-127452", adaptive: false, particles: 127_452, paper: Some(21.18) },
+const CONFIGS: [Config; 11] = [
+    Config { name: "table1-3003", setup: Setup::Paper, adaptive: true, particles: 3_003, paper: Some(129.71) },
+    Config { name: "table1-6992", setup: Setup::Paper, adaptive: true, particles: 6_992, paper: Some(75.61) },
+    Config { name: "table1-19964", setup: Setup::Paper, adaptive: true, particles: 19_964, paper: Some(19.34) },
+    Config { name: "table2-6992", setup: Setup::Paper, adaptive: false, particles: 6_992, paper: Some(388.00) },
+    Config { name: "table2-19964", setup: Setup::Paper, adaptive: false, particles: 19_964, paper: Some(126.69) },
+    Config { name: "table2-61336", setup: Setup::Paper, adaptive: false, particles: 61_336, paper: Some(43.16) },
+    Config { name: "table2-127452", setup: Setup::Paper, adaptive: false, particles: 127_452, paper: Some(21.18) },
+    Config { name: "dam-break-8000", setup: Setup::DamBreak(1.0), adaptive: true, particles: 8_000, paper: None },
+    Config { name: "dam-break-8000-tank8x", setup: Setup::DamBreak(2.0), adaptive: true, particles: 8_000, paper: None },
+    Config { name: "dam-break-8000-tank64x", setup: Setup::DamBreak(4.0), adaptive: true, particles: 8_000, paper: None },
+    Config { name: "level-20x5x20-1m3", setup: Setup::Level, adaptive: true, particles: 125_000, paper: None },
 ];
 
 struct Row {
@@ -58,10 +75,31 @@ struct Row {
     paper: Option<f64>,
     candidates_per_neighbour: f64,
     phases_ms: [f64; 4],
+    bytes_per_particle: f64,
+    gpu_bytes: u64,
+    dispatches_per_step: u64,
+    domain_volume: f64,
 }
 
 fn scene(config: &Config) -> SceneDescription {
-    let mut scene = SceneDescription::paper(Some(config.particles));
+    let mut scene = match config.setup {
+        Setup::Paper => SceneDescription::paper(Some(config.particles)),
+        Setup::DamBreak(scale) => {
+            let mut s = SceneDescription::dam_break(Some(config.particles));
+            s.domain.max = s.domain.min + (s.domain.max - s.domain.min) * scale;
+            s
+        }
+        Setup::Level => {
+            let mut s = SceneDescription::dam_break(None);
+            s.name = "level".into();
+            s.domain.max = bevy::math::Vec3::new(20.0, 5.0, 20.0);
+            s.domain.cell_size = 0.008;
+            s.blocks[0].min = bevy::math::Vec3::ZERO;
+            s.blocks[0].max = bevy::math::Vec3::ONE;
+            s.blocks[0].sampling = BlockSampling::Spacing(0.02);
+            s
+        }
+    };
     scene.adaptive.enabled = config.adaptive;
     scene
 }
@@ -76,13 +114,20 @@ struct GpuFigures {
     phases_ms: [f64; 4],
     suppressed: u32,
     timestamped: bool,
+    /// Bytes of the simulation's buffers, and per particle of capacity.
+    gpu_bytes: u64,
+    bytes_per_particle: f64,
+    dispatches_per_step: u64,
 }
 
 fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures, String> {
     let scene = scene(config);
     let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
     let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
+    let allocated = ctx.bytes_allocated();
     let sim = GpuSimulation::new(ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).map_err(|e| e.to_string())?;
+    let gpu_bytes = ctx.bytes_allocated() - allocated;
+    let dispatches_per_step = sim.dispatches_per_step(ctx);
     let wait = || ctx.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| e.to_string());
     // Warm up (pipelines, the first splits).
     sim.step(ctx, 10);
@@ -160,6 +205,9 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
         phases_ms: phases,
         suppressed: sim.read_state(ctx).suppressed,
         timestamped,
+        gpu_bytes,
+        bytes_per_particle: gpu_bytes as f64 / sim.capacity as f64,
+        dispatches_per_step,
     })
 }
 
@@ -196,10 +244,11 @@ fn main() -> ExitCode {
         };
     }
     let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
+    let only: Option<Vec<String>> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).map(|v| v.split(',').map(str::to_string).collect());
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
-        !["--quick", "--no-cpu", "--million", "--json"].contains(&a.as_str()) && (*i == 0 || args[i - 1] != "--json")
+        !["--quick", "--no-cpu", "--million", "--json", "--only"].contains(&a.as_str()) && (*i == 0 || (args[i - 1] != "--json" && args[i - 1] != "--only"))
     }) {
-        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million)", unknown.1);
+        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME])", unknown.1);
         return ExitCode::from(2);
     }
     let json = match json {
@@ -225,13 +274,22 @@ fn main() -> ExitCode {
         configs.retain(|c| c.particles <= 20_000);
     }
     if million {
-        configs.push(Config { name: "fixed-1M", adaptive: false, particles: 1_000_000, paper: None });
+        configs.push(Config { name: "fixed-1M", setup: Setup::Paper, adaptive: false, particles: 1_000_000, paper: None });
+    }
+    if let Some(only) = &only {
+        configs = CONFIGS.into_iter().filter(|c| only.iter().any(|o| o == c.name)).collect();
+        if configs.is_empty() {
+            eprintln!("error: --only names no configuration ({})", CONFIGS.iter().map(|c| c.name).collect::<Vec<_>>().join(", "));
+            return ExitCode::from(2);
+        }
     }
     let mut rows = Vec::new();
     let mut timestamped = false;
     for config in &configs {
         eprintln!("  {} ...", config.name);
-        let gpu = match bench_gpu(&ctx, config, gpu_steps) {
+        // The level's 125,000 particles take about a second per step on a software device.
+        let steps = if matches!(config.setup, Setup::Level) { 10 } else { gpu_steps };
+        let gpu = match bench_gpu(&ctx, config, steps) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("error: {}: {e}", config.name);
@@ -241,7 +299,7 @@ fn main() -> ExitCode {
         if gpu.suppressed > 0 {
             eprintln!("  note: {} splits suppressed by the capacity in {}", gpu.suppressed, config.name);
         }
-        let cpu = if no_cpu || (quick && config.particles > 7_000) {
+        let cpu = if no_cpu || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
             None
         } else {
             match bench_cpu(config, cpu_steps) {
@@ -265,6 +323,13 @@ fn main() -> ExitCode {
             paper: config.paper,
             candidates_per_neighbour: gpu.candidates_per_neighbour,
             phases_ms: gpu.phases_ms,
+            bytes_per_particle: gpu.bytes_per_particle,
+            gpu_bytes: gpu.gpu_bytes,
+            dispatches_per_step: gpu.dispatches_per_step,
+            domain_volume: {
+                let e = scene(config).domain.extent();
+                e.x as f64 * e.y as f64 * e.z as f64
+            },
         });
     }
     println!();
@@ -272,15 +337,15 @@ fn main() -> ExitCode {
         "phase times: {}",
         if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
     );
-    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | domain m^3 |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let cpu = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{c:.2}"));
         let ratio = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{:.2}", r.steps_per_s / c));
         let paper = r.paper.map_or("-".to_string(), |p| format!("{p:.2}"));
         let cpu_rtf = r.cpu_real_time_factor.map_or("-".to_string(), |c| format!("{c:.5}"));
         println!(
-            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.5} | {cpu_rtf} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} |",
+            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.5} | {cpu_rtf} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} | {:.1} | {:.0} | {} | {:.4} |",
             r.name,
             if r.adaptive { "yes" } else { "no" },
             r.initial,
@@ -291,7 +356,11 @@ fn main() -> ExitCode {
             r.phases_ms[0],
             r.phases_ms[1],
             r.phases_ms[2],
-            r.phases_ms[3]
+            r.phases_ms[3],
+            r.gpu_bytes as f64 / (1 << 20) as f64,
+            r.bytes_per_particle,
+            r.dispatches_per_step,
+            r.domain_volume
         );
     }
     if let Some(path) = json {
@@ -299,7 +368,7 @@ fn main() -> ExitCode {
             .iter()
             .map(|r| {
                 format!(
-                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}, \"real_time_factor\": {:.6}, \"cpu_real_time_factor\": {}}}",
+                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}, \"real_time_factor\": {:.6}, \"cpu_real_time_factor\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {:.1}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"domain_volume\": {:.6}}}",
                     r.name,
                     r.adaptive,
                     r.initial,
@@ -310,7 +379,11 @@ fn main() -> ExitCode {
                     r.paper.map_or("null".to_string(), |p| format!("{p}")),
                     r.candidates_per_neighbour,
                     r.real_time_factor,
-                    r.cpu_real_time_factor.map_or("null".to_string(), |c| format!("{c:.6}"))
+                    r.cpu_real_time_factor.map_or("null".to_string(), |c| format!("{c:.6}")),
+                    r.bytes_per_particle,
+                    r.gpu_bytes,
+                    r.dispatches_per_step,
+                    r.domain_volume
                 )
             })
             .collect();

@@ -117,9 +117,6 @@ pub struct ReferenceSolver {
     last_a_max: f32,
     /// The state before the current step, restored if the step diverges (reused, no allocation).
     backup: Vec<Particle>,
-    /// Buckets of the binning table ([`BucketGrid`]): the particle order after a merge depends
-    /// on it, so the twin tests give the solver the GPU's.
-    bucket_table: u32,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -156,20 +153,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        let bucket_table = crate::neighbours::table_size((4 * particles.len() as u32).max(65_536));
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), last_a_max: 0.0, backup: Vec::new(), bucket_table })
-    }
-
-    /// Bins through a table of `table` buckets (rounded up to a power of two) from now on: the
-    /// particle order after each merge is then the one a [`crate::sim::engine::GpuSimulation`]
-    /// with [`bucket_table`](crate::sim::engine::GpuSimulation::bucket_table) `table` produces.
-    pub fn set_bucket_table(&mut self, table: u32) {
-        self.bucket_table = table.max(1).next_power_of_two();
-    }
-
-    /// Buckets of the binning table.
-    pub fn bucket_table(&self) -> u32 {
-        self.bucket_table
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), last_a_max: 0.0, backup: Vec::new() })
     }
 
     /// The particles.
@@ -250,7 +234,8 @@ impl ReferenceSolver {
             self.pending.merge = MergeCounts::default();
             return self.pending.merge;
         }
-        let grid = BucketGrid { table: self.bucket_table, ..BucketGrid::new(&self.domain, 0) };
+        // The table for the live count, as on the GPU (STATE_BIN_TABLE): the same particle order.
+        let grid = BucketGrid::new(&self.domain, self.particles.len() as u32);
         let binning = bin::bin(&self.particles, &grid, &bin::MergeRule::new(&self.adaptive, &self.sph, &self.domain));
         let (merged, counts) = merge::merge(&self.particles, &binning, self.sph.sigma);
         self.particles = merged;

@@ -26,14 +26,14 @@ pub struct NeighbourGrid {
 }
 
 impl NeighbourGrid {
-    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for four times this
-    /// many particles, the GPU's usual capacity) over the current positions and `h`.
+    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for this many
+    /// particles, as on the GPU) over the current positions and `h`.
     pub fn build(particles: &[Particle], domain: &FluidDomain) -> Self {
-        Self::build_with_table(particles, domain, neighbours::table_size((particles.len() as u32).saturating_mul(4)))
+        Self::build_with_table(particles, domain, neighbours::table_size(particles.len() as u32))
     }
 
-    /// As [`NeighbourGrid::build`], with `table` buckets (a power of two; the GPU's comes from
-    /// its capacity). The neighbours found and their order do not depend on it.
+    /// As [`NeighbourGrid::build`], with `table` buckets (a power of two). The neighbours found and
+    /// their order do not depend on it.
     pub fn build_with_table(particles: &[Particle], domain: &FluidDomain, table: u32) -> Self {
         assert!(table.is_power_of_two(), "the neighbour table needs a power-of-two size");
         let h_min = particles.iter().map(|p| p.h).fold(f32::INFINITY, f32::min);

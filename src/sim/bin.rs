@@ -55,6 +55,10 @@ impl GpuBucketGrid {
 }
 
 /// Buffers and pipelines of the bin pass for a particle buffer.
+/// Index of the binning table's size in use in the step state (WGSL `STATE_BIN_TABLE`).
+pub const STATE_BIN_TABLE: u32 = 22;
+
+/// The bin pass: pipelines and buffers.
 pub struct GpuBin {
     count: wgpu::ComputePipeline,
     scatter: wgpu::ComputePipeline,
@@ -80,7 +84,8 @@ pub struct GpuBin {
 }
 
 impl GpuBin {
-    /// The bin pass over `particles` (capacity `capacity`), whose live count is `live[0]`.
+    /// The bin pass over `particles` (capacity `capacity`), whose live count is `live[0]` and
+    /// whose table in use is `live[STATE_BIN_TABLE]` buckets (at most `grid.table`).
     pub fn new(
         ctx: &GpuContext,
         grid: &GpuBucketGrid,
@@ -113,9 +118,9 @@ impl GpuBin {
                 (6, &particle_key),
             ]);
         let scatter_group = ctx.bind_group("sph:bind-group:bin-scatter", &scatter.get_bind_group_layout(0), &[(0, live), (1, &voxel_offsets), (2, &particle_voxel), (3, &particle_rank), (4, &sorted)]);
-        let sort_group = ctx.bind_group("sph:bind-group:bin-sort", &sort.get_bind_group_layout(0), &[(0, &grid_buffer), (1, live), (2, &voxel_offsets), (3, &particle_key), (4, &sorted)]);
-        let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Static(voxels))?;
-        let scan_bindings = scan.bind(ctx, &voxel_offsets, None);
+        let sort_group = ctx.bind_group("sph:bind-group:bin-sort", &sort.get_bind_group_layout(0), &[(1, live), (2, &voxel_offsets), (3, &particle_key), (4, &sorted)]);
+        let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Dynamic(STATE_BIN_TABLE))?;
+        let scan_bindings = scan.bind(ctx, &voxel_offsets, Some(live));
         Ok(Self { count, scatter, sort, count_group, scatter_group, sort_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_key, particle_rank, sorted, voxel_bytes })
     }
 
@@ -132,6 +137,7 @@ impl GpuBin {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-count"), timestamp_writes: None });
             pass.set_pipeline(&self.count);
             pass.set_bind_group(0, &self.count_group, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         self.scan.encode(encoder, &self.scan_bindings);
@@ -139,6 +145,7 @@ impl GpuBin {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-scatter"), timestamp_writes: None });
             pass.set_pipeline(&self.scatter);
             pass.set_bind_group(0, &self.scatter_group, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         let groups = self.grid.table.div_ceil(256);
@@ -146,24 +153,32 @@ impl GpuBin {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-sort"), timestamp_writes: None });
         pass.set_pipeline(&self.sort);
         pass.set_bind_group(0, &self.sort_group, &[]);
+        super::context::count_dispatch();
         pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
     }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::particle::{Particle, ParticleFlags};
     use crate::reference::bin::bin;
     use crate::scene::FluidDomain;
     use bevy::math::Vec3;
 
+    /// A step state with `n` live particles and the binning table in use for them.
+    pub(crate) fn state_words(n: u32) -> Vec<u32> {
+        let mut words = vec![0u32; 24];
+        words[0] = n;
+        words[STATE_BIN_TABLE as usize] = crate::neighbours::table_size(n);
+        words
+    }
+
     #[test]
     fn gpu_bin_matches_cpu() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let domain = FluidDomain { min: Vec3::new(-0.1, 0.0, 0.2), max: Vec3::new(0.5, 0.3, 0.35), cell_size: 0.004 };
-        let capacity = 30_000u32;
-        let grid = BucketGrid::new(&domain, capacity);
+        let capacity = 40_000u32;
         let mut s = 99u64;
         let mut rnd = || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -185,11 +200,14 @@ mod tests {
         let rule = MergeRule { cap: 5.0, wall_min: domain.min, wall_max: domain.max, wall_clearance: 1.26 };
         let near_wall = particles.iter().filter(|p| p.is_inner() && p.mass < rule.cap && !rule.may_merge(p)).count();
         assert!(near_wall > 1000, "the test must exercise the wall clearance: {near_wall}");
+        // The CPU bins through the table for n particles; the GPU has room for its capacity and
+        // uses the table for its live count, the same.
+        let grid = BucketGrid::new(&domain, n as u32);
         let expect = bin(&particles, &grid, &rule);
         particles.resize(capacity as usize, Particle::default());
         let buffer = ctx.storage_init("sph:buffer:particles", &particles);
-        let live = ctx.storage_init("sph:buffer:live", &[n as u32, 0, 0, 0]);
-        let gpu_grid = GpuBucketGrid::new(&grid, &rule);
+        let live = ctx.storage_init("sph:buffer:live", &state_words(n as u32));
+        let gpu_grid = GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &rule);
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
         let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
@@ -203,6 +221,7 @@ mod tests {
         let sorted: Vec<u32> = ctx.read_back(&pass.sorted, n);
         assert_eq!(sorted, expect.order);
         // Running it again (counts cleared each time) gives the same offsets.
+        assert!(grid.table < gpu_grid.table, "the test must use a table smaller than the room");
         let offsets: Vec<u32> = ctx.read_back(&pass.voxel_offsets, grid.table as usize);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);

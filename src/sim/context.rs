@@ -1,8 +1,26 @@
 //! The wgpu device the simulation runs on, and small buffer helpers.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use wgpu::util::DeviceExt;
 
 use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
+
+/// Compute dispatches recorded by the engine since the start (every dispatch site calls
+/// [`count_dispatch`]); [`crate::sim::engine::GpuSimulation::dispatches_per_step`] reads it.
+static DISPATCHES: AtomicU64 = AtomicU64::new(0);
+
+/// Counts one recorded compute dispatch.
+#[inline]
+pub fn count_dispatch() {
+    DISPATCHES.fetch_add(1, Ordering::Relaxed);
+}
+
+/// Compute dispatches recorded since the start (all contexts and threads).
+pub fn dispatches_recorded() -> u64 {
+    DISPATCHES.load(Ordering::Relaxed)
+}
+
 
 /// A device and its queue. In a Bevy app these come from the render world; tests and the bench
 /// create their own with [`GpuContext::new`].
@@ -13,6 +31,8 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     /// What the adapter is.
     pub adapter: AdapterSummary,
+    /// Bytes of the buffers created through this context (see [`GpuContext::bytes_allocated`]).
+    allocated: AtomicU64,
 }
 
 /// How a buffer is bound in a compute shader.
@@ -63,11 +83,24 @@ impl GpuContext {
             ..Default::default()
         };
         let (device, queue) = bevy::tasks::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device(e.to_string()))?;
-        Ok(Self { device, queue, adapter: summary })
+        Ok(Self { device, queue, adapter: summary, allocated: AtomicU64::new(0) })
+    }
+
+    /// A context over an existing device (the render world's).
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, adapter: AdapterSummary) -> Self {
+        Self { device, queue, adapter, allocated: AtomicU64::new(0) }
+    }
+
+    /// Bytes of buffers created through [`GpuContext::storage`], [`GpuContext::storage_init`] and
+    /// [`GpuContext::uniform`] so far (buffers dropped are not subtracted): the difference around a
+    /// construction is what it allocated.
+    pub fn bytes_allocated(&self) -> u64 {
+        self.allocated.load(Ordering::Relaxed)
     }
 
     /// A storage buffer initialised with `data`.
     pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        self.allocated.fetch_add(std::mem::size_of_val(data) as u64, Ordering::Relaxed);
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
             contents: bytemuck::cast_slice(data),
@@ -77,6 +110,7 @@ impl GpuContext {
 
     /// A zeroed storage buffer of `size` bytes (at least 16).
     pub fn storage(&self, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+        self.allocated.fetch_add(size.max(16), Ordering::Relaxed);
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: size.max(16),
@@ -87,6 +121,7 @@ impl GpuContext {
 
     /// A uniform buffer holding `value`.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.allocated.fetch_add(std::mem::size_of::<T>() as u64, Ordering::Relaxed);
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
             contents: bytemuck::bytes_of(value),
@@ -130,6 +165,7 @@ impl GpuContext {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, group, &[]);
+        count_dispatch();
         match args {
             Some(args) => pass.dispatch_workgroups_indirect(args, 0),
             None => pass.dispatch_workgroups(1, 1, 1),

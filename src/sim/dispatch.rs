@@ -28,6 +28,7 @@ impl ParticleDispatch {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:particle-args"), timestamp_writes: None });
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
+        super::context::count_dispatch();
         pass.dispatch_workgroups(1, 1, 1);
     }
 }

@@ -76,6 +76,8 @@ pub struct GpuStepState {
     pub total_splits: u32,
     /// Particles removed by merging since the start (wraps at 2^32).
     pub total_merged: u32,
+    /// Buckets of the binning table in use in the last step (follows the live count).
+    pub bin_table: u32,
 }
 
 impl GpuStepState {
@@ -132,8 +134,6 @@ impl std::error::Error for GpuSimError {}
 pub struct GpuSimulation {
     /// Particle capacity of the buffers.
     pub capacity: u32,
-    /// Buckets of the binning table (from the first capacity; kept when the buffers grow).
-    bucket_table: u32,
     /// Smallest initial particle mass (emitters may not add lighter particles).
     m_min: f32,
     /// Particle buffers: the step starts and ends in `particles[0]`.
@@ -172,7 +172,7 @@ impl GpuSimulation {
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
         let m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
-        Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity, crate::neighbours::table_size(capacity))
+        Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity)
     }
 
     /// A simulation with larger buffers holding the same state: the live particles and the step
@@ -185,8 +185,7 @@ impl GpuSimulation {
         adaptive: &AdaptiveParams,
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
-        // The binning table keeps its size: the particle order (and the CPU twin's) stays the same.
-        let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity), self.bucket_table)?;
+        let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph).map_err(GpuSimError::Pipeline)?;
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
@@ -206,7 +205,6 @@ impl GpuSimulation {
         particles: &[Particle],
         m_min: f32,
         capacity: u32,
-        bucket_table: u32,
     ) -> Result<Self, GpuSimError> {
         if particles.len() > capacity as usize {
             return Err(GpuSimError::OverCapacity { particles: particles.len(), capacity });
@@ -217,7 +215,7 @@ impl GpuSimulation {
         };
         let particle_bytes = capacity as u64 * std::mem::size_of::<Particle>() as u64;
         check("particle", particle_bytes)?;
-        let bucket = BucketGrid { table: bucket_table, ..BucketGrid::new(domain, capacity) };
+        let bucket = BucketGrid::new(domain, capacity);
         check("binning table", bucket.table as u64 * 4)?;
         let table = crate::neighbours::table_size(capacity);
         check("neighbour table", table as u64 * 4)?;
@@ -240,7 +238,7 @@ impl GpuSimulation {
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
         let copy = ctx.compute_pipeline("sph:pipeline:copy", &with_common(include_str!("../../shaders/copy.wgsl")), "copy_particles").map_err(p)?;
         let copy_group = ctx.bind_group("sph:bind-group:copy", &copy.get_bind_group_layout(0), &[(0, &state), (1, &a), (2, &b)]);
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table).map_err(p)?;
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table, bucket.table).map_err(p)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
@@ -248,7 +246,6 @@ impl GpuSimulation {
         let surface = GpuSurface::new(ctx, &state, &a, capacity).map_err(p)?;
         Ok(Self {
             capacity,
-            bucket_table,
             m_min,
             particles: [a, b],
             state,
@@ -303,6 +300,16 @@ impl GpuSimulation {
         self.adaptive_enabled = adaptive.enabled;
     }
 
+    /// Compute dispatches one step records (fixed or adaptive as configured), counted by recording
+    /// a step into an encoder that is never submitted. Uses the process-wide counter of
+    /// [`super::context::count_dispatch`]: do not record other work on other threads meanwhile.
+    pub fn dispatches_per_step(&self, ctx: &GpuContext) -> u64 {
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:count-dispatches") });
+        let before = super::context::dispatches_recorded();
+        self.encode_step(&mut encoder);
+        super::context::dispatches_recorded() - before
+    }
+
     /// Records one whole step.
     pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
         // Emission first: the step then records its live count and dispatches over the new ones.
@@ -322,6 +329,7 @@ impl GpuSimulation {
         self.dispatch.encode(encoder);
         self.grid.encode_step_start(encoder);
         if self.adaptive_enabled {
+            self.grid.encode_bin_table(encoder);
             self.bin.encode(encoder, &self.dispatch);
             self.merge.encode(encoder, &self.dispatch, &self.state);
             self.grid.encode_count_merges(encoder);
@@ -408,13 +416,6 @@ impl GpuSimulation {
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;
         ctx.read_back(&self.particles[buffer], n)
-    }
-
-    /// Buckets of the binning table: the particle order after each merge depends on it (give it to
-    /// [`crate::reference::ReferenceSolver::set_bucket_table`] to compare the two particle by
-    /// particle).
-    pub fn bucket_table(&self) -> u32 {
-        self.bucket_table
     }
 
     /// Reads the interaction results of the live particles back (tests only).

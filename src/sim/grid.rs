@@ -17,8 +17,12 @@ use crate::neighbours::{NeighbourLevel, MAX_LEVELS};
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct GpuGridBounds {
     table: u32,
-    _pad: [u32; 3],
+    bin_table: u32,
+    _pad: [u32; 2],
 }
+
+/// Index of the neighbour table's size in the step state (WGSL `STATE_CELLS`).
+const STATE_CELLS: u32 = 9;
 
 /// Pipelines and buffers of the neighbour grid.
 pub struct GpuGrid {
@@ -27,6 +31,8 @@ pub struct GpuGrid {
     count_merges: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
     choose_dt: wgpu::ComputePipeline,
+    setup_bin_table: wgpu::ComputePipeline,
+    bin_table_group: wgpu::BindGroup,
     setup_levels: wgpu::ComputePipeline,
     reduce_levels: wgpu::ComputePipeline,
     setup: wgpu::ComputePipeline,
@@ -53,8 +59,9 @@ pub struct GpuGrid {
 }
 
 impl GpuGrid {
-    /// A grid over `particles` (at most `capacity`) with a table of `table` buckets (a power of
-    /// two: [`crate::neighbours::table_size`]).
+    /// A grid over `particles` (at most `capacity`) with room for a table of `table` buckets (a
+    /// power of two: [`crate::neighbours::table_size`] of the capacity); `bin_table` is the
+    /// binning table's room, whose size in use this pass also sets each step.
     pub fn new(
         ctx: &GpuContext,
         params: &wgpu::Buffer,
@@ -62,6 +69,7 @@ impl GpuGrid {
         particles: &wgpu::Buffer,
         capacity: u32,
         table: u32,
+        bin_table: u32,
     ) -> Result<Self, String> {
         let source = with_common(include_str!("../../shaders/grid.wgsl"));
         let pipeline = |entry: &str| ctx.compute_pipeline(&format!("sph:pipeline:grid-{entry}"), &source, entry);
@@ -70,10 +78,11 @@ impl GpuGrid {
         let (step_start, count_merges) = (pipeline("mark_step_start")?, pipeline("count_merges")?);
         let scatter = ctx.compute_pipeline("sph:pipeline:grid-scatter", &with_common(include_str!("../../shaders/bin_scatter.wgsl")), "scatter")?;
         let (setup_levels, reduce_levels) = (pipeline("setup_levels")?, pipeline("reduce_levels")?);
-        if !table.is_power_of_two() {
-            return Err(format!("the neighbour table needs a power-of-two size, not {table}"));
+        if !table.is_power_of_two() || !bin_table.is_power_of_two() {
+            return Err(format!("the neighbour and binning tables need power-of-two sizes, not {table} and {bin_table}"));
         }
-        let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
+        let setup_bin_table = pipeline("setup_bin_table")?;
+        let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, bin_table, _pad: [0; 2] });
         let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
         let cell_bytes = table as u64 * 4;
         let cell_offsets = ctx.storage("sph:buffer:cell-offsets", cell_bytes, wgpu::BufferUsages::empty());
@@ -89,7 +98,7 @@ impl GpuGrid {
             group(&reduce, &[(2, particles), (3, state)]),
             group(&choose_dt, &[(0, params), (3, state)]),
             group(&setup, &[(0, params), (1, &bounds), (3, state), (7, &levels)]),
-            group(&count, &[(0, params), (1, &bounds), (2, particles), (3, state), (4, &cell_offsets), (5, &particle_cell), (6, &particle_rank), (7, &levels)]),
+            group(&count, &[(0, params), (2, particles), (3, state), (4, &cell_offsets), (5, &particle_cell), (6, &particle_rank), (7, &levels)]),
             group(&setup_levels, &[(3, state), (7, &levels)]),
             group(&reduce_levels, &[(2, particles), (3, state), (7, &levels)]),
         ];
@@ -105,9 +114,15 @@ impl GpuGrid {
             ctx.bind_group("sph:bind-group:cell-args", &cell_args_pipeline.get_bind_group_layout(0), &[(3, state)]),
             ctx.bind_group("sph:bind-group:cell-args-out", &cell_args_pipeline.get_bind_group_layout(1), &[(2, &cell_args)]),
         ];
-        let scan = GpuScan::new(ctx, "cells", table, ScanLength::Static(table))?;
-        let scan_bindings = scan.bind(ctx, &cell_offsets, None);
-        Ok(Self { finish_step, sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup_levels, reduce_levels, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, levels, cell_bytes })
+        let bin_table_group = group(&setup_bin_table, &[(1, &bounds), (3, state)]);
+        let scan = GpuScan::new(ctx, "cells", table, ScanLength::Dynamic(STATE_CELLS))?;
+        let scan_bindings = scan.bind(ctx, &cell_offsets, Some(state));
+        Ok(Self { setup_bin_table, bin_table_group, finish_step, sort, sort_groups, cell_args_pipeline, cell_args_groups, cell_args, reset, step_start, count_merges, counters, reduce, choose_dt, setup_levels, reduce_levels, setup, count, scatter, groups, scatter_group, scan, scan_bindings, cell_offsets, cell_sorted, levels, cell_bytes })
+    }
+
+    /// Sets the binning table in use for the live count (before the bin pass).
+    pub fn encode_bin_table(&self, encoder: &mut wgpu::CommandEncoder) {
+        GpuContext::pass(encoder, "sph:pass:bin-table", &self.setup_bin_table, &self.bin_table_group, None);
     }
 
     /// Remembers the live count before the merge pass.
@@ -150,12 +165,14 @@ impl GpuGrid {
             pass.set_pipeline(&self.cell_args_pipeline);
             pass.set_bind_group(0, &self.cell_args_groups[0], &[]);
             pass.set_bind_group(1, &self.cell_args_groups[1], &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups(1, 1, 1);
         }
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:sort-cells"), timestamp_writes: None });
         pass.set_pipeline(&self.sort);
         pass.set_bind_group(0, &self.sort_groups[0], &[]);
         pass.set_bind_group(1, &self.sort_groups[1], &[]);
+        super::context::count_dispatch();
         pass.dispatch_workgroups_indirect(&self.cell_args, 0);
     }
 }

@@ -81,6 +81,7 @@ impl GpuMerge {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:merge-heads"), timestamp_writes: None });
             pass.set_pipeline(&self.mark);
             pass.set_bind_group(0, &self.mark_group, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         self.scan.encode(encoder, &self.scan_bindings);
@@ -88,6 +89,7 @@ impl GpuMerge {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:merge-runs"), timestamp_writes: None });
             pass.set_pipeline(&self.runs);
             pass.set_bind_group(0, &self.runs_group, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         // The new live count: the number of runs.
@@ -110,7 +112,6 @@ mod tests {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::new(0.3, 0.2, 0.1), cell_size: 0.004 };
         let capacity = 20_000u32;
-        let grid = BucketGrid::new(&domain, capacity);
         let mut s = 5u64;
         let mut rnd = || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -128,14 +129,15 @@ mod tests {
                 p
             })
             .collect();
+        let grid = BucketGrid::new(&domain, n as u32);
         let (expect, counts) = merge(&particles, &bin(&particles, &grid, &MergeRule::anywhere(1.0)), 1.3);
         assert!(counts.removed > 1000, "the test must merge: {counts:?}");
         particles.resize(capacity as usize, Particle::default());
         let input = ctx.storage_init("sph:buffer:particles-a", &particles);
         let output = ctx.storage("sph:buffer:particles-b", capacity as u64 * 48, wgpu::BufferUsages::empty());
-        let live = ctx.storage_init("sph:buffer:live", &[n as u32, 0, 0, 0]);
+        let live = ctx.storage_init("sph:buffer:live", &crate::sim::bin::tests::state_words(n as u32));
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
-        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&grid, &MergeRule::anywhere(1.0)), &input, &live, capacity).unwrap();
+        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &MergeRule::anywhere(1.0)), &input, &live, capacity).unwrap();
         let merge_pass = GpuMerge::new(&ctx, 1.3, &bin_pass, &live, &input, &output, capacity).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);

@@ -105,16 +105,16 @@ pub fn prepare_simulation(
     let sph = &mut *sph;
     if sph.ctx.is_none() {
         let info = &info.0;
-        sph.ctx = Some(GpuContext {
-            device: device.wgpu_device().clone(),
-            queue: wgpu::Queue::clone(&queue.0),
-            adapter: AdapterSummary {
+        sph.ctx = Some(GpuContext::from_device(
+            device.wgpu_device().clone(),
+            wgpu::Queue::clone(&queue.0),
+            AdapterSummary {
                 name: info.name.clone(),
                 backend: format!("{:?}", info.backend),
                 device_type: format!("{:?}", info.device_type),
                 driver: format!("{} {}", info.driver, info.driver_info),
             },
-        });
+        ));
         sph.staging = (0..STAGING_BUFFERS)
             .map(|_| Staging {
                 buffer: device.wgpu_device().create_buffer(&wgpu::BufferDescriptor {

@@ -119,18 +119,21 @@ impl GpuScan {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan-args"), timestamp_writes: None });
             pass.set_pipeline(&self.write_args);
             pass.set_bind_group(0, &bindings.args, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups(1, 1, 1);
         }
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan"), timestamp_writes: None });
         pass.set_pipeline(&self.scan);
         for (k, bg) in bindings.levels.iter().enumerate() {
             pass.set_bind_group(0, bg, &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&self.args, 12 * k as u64);
         }
         // The add pass shares the scan's bind group layout (same bindings 0-3).
         pass.set_pipeline(&self.add);
         for k in (0..self.levels().saturating_sub(1)).rev() {
             pass.set_bind_group(0, &bindings.levels[k], &[]);
+            super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&self.args, 12 * k as u64);
         }
     }

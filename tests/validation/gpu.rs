@@ -21,12 +21,8 @@ fn evolved_solver(particles: u32, steps: u32) -> ReferenceSolver {
     solver
 }
 
-/// A GPU simulation of the solver's state; the solver then bins through the GPU's table, so the
-/// two keep the same particle order.
-fn gpu_for(ctx: &GpuContext, solver: &mut ReferenceSolver, capacity: u32) -> GpuSimulation {
-    let sim = GpuSimulation::new(ctx, solver.domain(), solver.sph(), solver.adaptive(), solver.particles(), capacity).unwrap();
-    solver.set_bucket_table(sim.bucket_table());
-    sim
+fn gpu_for(ctx: &GpuContext, solver: &ReferenceSolver, capacity: u32) -> GpuSimulation {
+    GpuSimulation::new(ctx, solver.domain(), solver.sph(), solver.adaptive(), solver.particles(), capacity).unwrap()
 }
 
 fn relative(a: f32, b: f32, scale: f32) -> f32 {
@@ -37,7 +33,7 @@ fn relative(a: f32, b: f32, scale: f32) -> f32 {
 fn gpu_phases_match_the_reference() {
     let ctx = context();
     let mut cpu = evolved_solver(3000, 30);
-    let gpu = gpu_for(&ctx, &mut cpu, 20_000);
+    let gpu = gpu_for(&ctx, &cpu, 20_000);
 
     // Phase 1-2: bin + merge.
     let merge = cpu.merge_phase();
@@ -97,7 +93,7 @@ fn gpu_phases_match_the_reference() {
 fn gpu_steps_track_the_reference() {
     let ctx = context();
     let mut cpu = evolved_solver(2500, 0);
-    let mut gpu = gpu_for(&ctx, &mut cpu, 20_000);
+    let mut gpu = gpu_for(&ctx, &cpu, 20_000);
     let (m0, _) = mass_and_momentum(cpu.particles());
     let mut worst_position = 0.0f32;
     for step in 1..=20 {
@@ -150,8 +146,8 @@ fn gpu_steps_track_the_reference() {
 #[test]
 fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
     let ctx = context();
-    let mut cpu = evolved_solver(2000, 0);
-    let gpu = gpu_for(&ctx, &mut cpu, 2300);
+    let cpu = evolved_solver(2000, 0);
+    let gpu = gpu_for(&ctx, &cpu, 2300);
     gpu.step(&ctx, 3);
     let state = gpu.read_state(&ctx);
     assert!(state.live <= 2300, "capacity exceeded: {}", state.live);
@@ -219,4 +215,53 @@ fn emitters_pour_layers_on_the_gpu_within_the_capacity() {
     assert!(all.iter().all(|p| p.position.is_finite() && scene.domain.contains(p.position)), "an emitted particle left the domain");
     let falling = all.iter().filter(|p| p.position.x > 3.0 * a && p.velocity.y < -1.0).count() as u32;
     assert!(falling >= layer, "the emitted water does not fall: {falling}");
+}
+
+/// A dam-break block in tanks of 1x, 8x and 64x the volume: the GPU allocates the same buffers
+/// (nothing is proportional to the domain) and the step counts agree exactly.
+#[test]
+fn the_domain_size_costs_no_memory() {
+    let ctx = context();
+    let mut bytes = Vec::new();
+    let mut counts = Vec::new();
+    for scale in [1.0f32, 2.0, 4.0] {
+        let mut scene = SceneDescription::dam_break(Some(3000));
+        scene.domain.max = scene.domain.min + scene.domain.extent() * scale;
+        let particles = scene.spawn_particles().unwrap();
+        let before = ctx.bytes_allocated();
+        let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_384).unwrap();
+        bytes.push(ctx.bytes_allocated() - before);
+        sim.step(&ctx, 5);
+        let state = sim.read_state(&ctx);
+        counts.push((state.live, state.step));
+    }
+    println!("GPU buffers for the tank, 8x and 64x its volume: {bytes:?} bytes; (live, steps) {counts:?}");
+    assert!(bytes.iter().all(|&b| b == bytes[0]), "buffers grew with the domain: {bytes:?}");
+    assert!(counts.iter().all(|c| c.1 == 5 && c.0 > 0), "{counts:?}");
+}
+
+/// A game level's box, 20 m x 5 m x 20 m, holding a 1 m^3 block at 2 cm spacing (125,000
+/// particles, 2.5 x 10^10 bucket voxels of 8 mm): accepted, and it steps on the GPU with every
+/// particle accounted for.
+#[test]
+fn a_level_sized_box_is_accepted_and_steps() {
+    let ctx = context();
+    let mut scene = SceneDescription::dam_break(None);
+    scene.domain.max = bevy::math::Vec3::new(20.0, 5.0, 20.0);
+    scene.domain.cell_size = 0.008;
+    scene.blocks[0].min = bevy::math::Vec3::ZERO;
+    scene.blocks[0].max = bevy::math::Vec3::ONE;
+    scene.blocks[0].sampling = BlockSampling::Spacing(0.02);
+    scene.validate().unwrap();
+    let particles = scene.spawn_particles().unwrap();
+    assert_eq!(particles.len(), 125_000);
+    let (m0, _) = mass_and_momentum(&particles);
+    let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 262_144).unwrap();
+    sim.step(&ctx, 2);
+    let state = sim.read_state(&ctx);
+    assert_eq!(state.step, 2);
+    let after = sim.read_particles(&ctx, 0);
+    let (m1, _) = mass_and_momentum(&after);
+    assert!(((m1 - m0) / m0).abs() < 1e-5, "mass {m0} -> {m1}");
+    assert!(after.iter().all(|p| p.is_finite() && scene.domain.contains(p.position)), "a particle left the level or is not finite");
 }

@@ -94,7 +94,6 @@ fn gpu_and_reference_statistics_agree_over_a_long_run() {
     let scene = SceneDescription::dam_break(Some(2000));
     let sim = gpu(&ctx, &scene, 32_768);
     let mut cpu = ReferenceSolver::new(&scene).unwrap();
-    cpu.set_bucket_table(sim.bucket_table());
     let steps = 600;
     for _ in 0..steps {
         cpu.step().unwrap();

@@ -27,8 +27,52 @@ fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
 }
 
 // Specialised per pipeline: false = the density gather, true = the force gather. Both gathers
-// share the neighbour loop below; the other branch is compiled away.
+// share the neighbour iteration (neighbours.wgsl) and this visitor; the other branch is compiled
+// away.
 override FORCES: bool = false;
+
+// What the gathers sum over the neighbours of `a`.
+struct NeighbourAcc {
+    a: Particle,
+    // P_a / rho_a^2 (force gather).
+    pa: f32,
+    acc: vec3<f32>,
+    drho: f32,
+    chi: vec3<f32>,
+    msum: f32,
+    neighbours: u32,
+}
+
+fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
+    let a = (*g).a;
+    let b = nb.b;
+    let r2 = nb.r2;
+    let r_vec = nb.r_vec;
+    let r = sqrt(r2);
+    let mb = b.mass * dynamics_correction(a.h, b.h, r);
+    let grad = kernel_dw_sym(r, a.h, b.h) / r; // grad W = grad * r_vec
+    let vr = dot(a.velocity - nb.vb, r_vec);
+    if FORCES {
+        // Eq 2 with Eq 5 and Monaghan's Pi_ab.
+        var pi = 0.0;
+        if vr < 0.0 {
+            let h_ab = 0.5 * (a.h + b.h);
+            let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+            pi = -params.viscosity * params.speed_of_sound * mu / (0.5 * (a.density + b.density));
+        }
+        (*g).acc -= mb * ((*g).pa + pressure_terms[nb.j] + pi) * grad * r_vec;
+    } else {
+        // Eq 4, and Eq 8 with the delta sum over p's own neighbourhood.
+        (*g).neighbours++;
+        (*g).drho += mb * grad * vr;
+        let support_a = SUPPORT * a.h;
+        if r2 < support_a * support_a {
+            let mc = b.mass * neighbourhood_correction(a.h, b.h, r);
+            (*g).chi += mc * (nb.xb - a.position);
+            (*g).msum += mc;
+        }
+    }
+}
 
 @compute @workgroup_size(256)
 fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -37,61 +81,32 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
     if i >= state[STATE_LIVE] {
         return;
     }
-    let a = particles[i];
-    let support_a2 = (SUPPORT * a.h) * (SUPPORT * a.h);
-    var pa = 0.0;
+    var g: NeighbourAcc;
+    g.a = particles[i];
+    g.pa = 0.0;
     if FORCES {
-        pa = pressure_terms[i];
+        g.pa = pressure_terms[i];
     }
-    var acc = vec3<f32>(0.0);
-    var drho = 0.0;
-    var chi = vec3<f32>(0.0);
-    var msum = 0.0;
-    var neighbours = 0u;
-    var it = neighbours_begin(i, a);
-    var nb: Neighbour;
-    while neighbours_next(&it, &nb) {
-        let b = nb.b;
-        let r2 = nb.r2;
-        let r_vec = nb.r_vec;
-        let r = sqrt(r2);
-        let mb = b.mass * dynamics_correction(a.h, b.h, r);
-        let grad = kernel_dw_sym(r, a.h, b.h) / r; // grad W = grad * r_vec
-        let vr = dot(a.velocity - nb.vb, r_vec);
-        if FORCES {
-            // Eq 2 with Eq 5 and Monaghan's Pi_ab.
-            var pi = 0.0;
-            if vr < 0.0 {
-                let h_ab = 0.5 * (a.h + b.h);
-                let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-                pi = -params.viscosity * params.speed_of_sound * mu / (0.5 * (a.density + b.density));
-            }
-            acc -= mb * (pa + pressure_terms[nb.j] + pi) * grad * r_vec;
-        } else {
-            // Eq 4, and Eq 8 with the delta sum over p's own neighbourhood.
-            neighbours++;
-            drho += mb * grad * vr;
-            if r2 < support_a2 {
-                let mc = b.mass * neighbourhood_correction(a.h, b.h, r);
-                chi += mc * (nb.xb - a.position);
-                msum += mc;
-            }
-        }
-    }
+    g.acc = vec3<f32>(0.0);
+    g.drho = 0.0;
+    g.chi = vec3<f32>(0.0);
+    g.msum = 0.0;
+    g.neighbours = 0u;
+    let counts = for_each_neighbour(i, g.a, &g);
     if FORCES {
-        interactions[i].acceleration = acc;
+        interactions[i].acceleration = g.acc;
         return;
     }
     var out: Interaction;
     out.acceleration = vec3<f32>(0.0);
-    out.density_rate = drho;
+    out.density_rate = g.drho;
     out.centre_offset = vec3<f32>(0.0);
-    if msum > 0.0 {
-        out.centre_offset = -chi / msum;
+    if g.msum > 0.0 {
+        out.centre_offset = -g.chi / g.msum;
     }
-    out.neighbour_mass = msum / a.mass;
-    out.neighbours = neighbours;
-    out.candidates = it.candidates;
-    out.slots = it.slots;
+    out.neighbour_mass = g.msum / g.a.mass;
+    out.neighbours = g.neighbours;
+    out.candidates = counts.x;
+    out.slots = counts.y;
     interactions[i] = out;
 }

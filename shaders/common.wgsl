@@ -95,7 +95,7 @@ fn voxel_of(grid: BucketGrid, p: Particle) -> vec3<u32> {
 // cells hashed into one table of buckets; a row of cells is a contiguous run of buckets.
 const NEIGHBOUR_LEVELS: u32 = 4u;
 const NEIGHBOUR_LEVEL_RATIO: f32 = 2.0;
-const NEIGHBOUR_CELLS_PER_RADIUS: f32 = 1.5;
+const NEIGHBOUR_CELLS_PER_RADIUS: f32 = 2.0;
 const NEIGHBOUR_CELL_SLACK: f32 = 1.02;
 const NEIGHBOUR_MAX_CELLS_PER_AXIS: u32 = 1048576u;
 

@@ -6,7 +6,7 @@
 //! real neighbour on the adaptive dam break, 8,000 particles at 0.2 s). Particles are therefore
 //! grouped into [`MAX_LEVELS`] levels by `h`: level `l` holds `h_min r^l <= h < h_min r^(l+1)`
 //! with `r =` [`LEVEL_RATIO`] (the last level is open above). Each level has its own grid with
-//! cells of `2 * 1.02 h_hi / CELLS_PER_RADIUS`, `h_hi` its largest `h`. A particle `a` looks for
+//! cells of `2 * 1.02 h_hi / CELLS_PER_RADIUS` (`R/2`), `h_hi` its largest `h`. A particle `a` looks for
 //! neighbours of level `l` within `R = 2 max(h_a, h_hi)` (every pair `|x_a - x_b| < 2 max(h_a,
 //! h_b)` is found), visiting only the cells of each row of the level's grid that the sphere of
 //! radius `R` touches.
@@ -20,22 +20,26 @@
 //! **Order.** The visit order is (level, mirror, z, y, x, particle index): it does not depend on
 //! `T` or on the hash, so the CPU and the GPU sum the same terms in the same order.
 //!
-//! **Chosen by measurement** (CPU reference, one density gather with the grid build, on two
-//! snapshots of the adaptive dam break with 8,000 particles; `examples/neighbour_probe.rs`;
-//! candidates are the particles of the visited cells, tested by distance; slots add the particles
-//! of other cells that share a bucket, rejected by key):
+//! **Chosen by measurement**, on lavapipe (llvmpipe, 2 CPU cores) for the GPU engine, which is the
+//! product path, and on the CPU reference. CPU: one density gather with its grid build on two
+//! snapshots of the adaptive dam break with 8,000 particles (`examples/neighbour_probe.rs`;
+//! candidates are the particles of the visited cells, tested by distance):
 //!
 //! | scheme | t = 0.07 s: candidates / neighbour, ms | t = 0.2 s (h_max / h_min = 3.9) |
 //! |---|---|---|
 //! | one grid of `2.04 h_max`, rows culled | 10.0, 24.9 | 27.7, 44.5 |
 //! | levels x1.26, cells `R/2` | 2.51, 30.8 | 2.51, 41.8 |
 //! | levels x1.41, cells `R/2` | 2.59, 23.8 | 2.91, 30.8 |
-//! | levels x2, cells `R/2` | 2.73, 18.9 | 4.45, 23.7 |
-//! | **levels x2, cells `R/1.5` (chosen)** | 3.44, 18.1 | 5.58, 20.5 |
+//! | levels x2, cells `R/1.5` | 3.44, 17.3 | 5.58, 21.1 |
+//! | **levels x2, cells `R/2` (chosen)** | 2.73, 19.2 | 4.45, 23.4 |
+//! | levels x2, cells `R/2.5` | 2.36, 23.2 | 3.84, 30.0 |
 //!
-//! A row costs about as much as ten candidates here (a hash, a square root, two offset reads and
-//! unpredictable branches), so narrower levels and finer cells, which visit fewer candidates but
-//! more rows, are slower: the fastest scheme is chosen, 2.2x faster than one grid at `t = 0.2 s`.
+//! GPU engine, steps/s of the bench (`--quick --only table1-6992,table2-19964,dam-break-8000`)
+//! for cells `R/k`, levels x2, nested loops: k = 1: 8.71 / 5.56 / 7.20; k = 1.5: 10.66 / 7.03 /
+//! 9.46; **k = 2: 10.44 / 7.58 / 10.14**; k = 2.5: 10.88 / 7.18 / 9.77; k = 3: 9.47 / 6.59 / 8.60.
+//! On the CPU a row costs about ten candidates (a hash, a square root, two offset reads and
+//! unpredictable branches), so finer levels and cells, which visit fewer candidates, are slower
+//! there; on the GPU cells of `R/2` and `R/2.5` are equally fast and the fastest: `R/2` is chosen.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};
@@ -48,7 +52,7 @@ pub const MAX_LEVELS: usize = 4;
 /// Ratio of `h` between consecutive levels.
 pub const LEVEL_RATIO: f32 = 2.0;
 /// Cells per search radius `2 h_hi` of a level.
-pub const CELLS_PER_RADIUS: f32 = 1.5;
+pub const CELLS_PER_RADIUS: f32 = 2.0;
 /// Slack on the cell size and the culling radius (covers the rounding of cell indices).
 pub const CELL_SLACK: f32 = 1.02;
 /// Most cells per axis of one level (2^20: a cell key packs into 64 bits; a level wider than

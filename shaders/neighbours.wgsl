@@ -55,6 +55,7 @@ fn mirror(k: u32, x: vec3<f32>, reach: f32, sign: ptr<function, vec3<f32>>, offs
 }
 
 // NeighbourLevels::level_of with the thresholds of levels 1..3 (increasing): how many h reaches.
+// Written for NEIGHBOUR_LEVELS = 4 (a test checks it against neighbours::MAX_LEVELS).
 fn level_of_h(h: f32, t: vec3<f32>) -> u32 {
     return u32(h >= t.x) + u32(h >= t.y) + u32(h >= t.z);
 }

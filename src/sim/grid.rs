@@ -15,14 +15,14 @@ use crate::neighbours::{NeighbourLevel, MAX_LEVELS};
 /// Mirror of the WGSL `GridBounds`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
-struct GpuGridBounds {
+pub(crate) struct GpuGridBounds {
     table: u32,
     bin_table: u32,
     _pad: [u32; 2],
 }
 
 /// Index of the neighbour table's size in the step state (WGSL `STATE_CELLS`).
-const STATE_CELLS: u32 = 9;
+pub(crate) const STATE_CELLS: u32 = 9;
 
 /// Pipelines and buffers of the neighbour grid.
 pub struct GpuGrid {

@@ -16,7 +16,7 @@ const SOURCE: &str = include_str!("../../shaders/scan.wgsl");
 /// Mirror of the WGSL `ScanParams`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
-struct GpuScanParams {
+pub(crate) struct GpuScanParams {
     level: u32,
     static_len: u32,
     dynamic_len: u32,

@@ -184,8 +184,9 @@ pub fn bucket(level: u32, c: UVec3, table: u32) -> u32 {
 }
 
 /// The rows and row spans of a level's grid that a sphere touches (the query of one level and
-/// one mirror; WGSL `sphere_rows` / `row_span` in `shaders/neighbours.wgsl`). Culling only needs
-/// to be conservative: cells it keeps that hold no neighbour cost candidates, not accuracy.
+/// one mirror; the same arithmetic inline in `for_each_neighbour`, `shaders/neighbours.wgsl`).
+/// Culling only needs to be conservative: cells it keeps that hold no neighbour cost candidates,
+/// not accuracy.
 #[derive(Clone, Copy, Debug)]
 pub struct SphereRows {
     /// Centre relative to the grid origin, in units of cells.

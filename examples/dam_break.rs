@@ -23,7 +23,7 @@ fn main() {
             primary_window: Some(Window { title: "bevy_adaptive_sph: dam break".into(), resolution: (1280, 720).into(), ..default() }),
             ..default()
         }))
-        .add_plugins((AdaptiveSphPlugin, EguiPlugin::default(), SphEguiPlugin::default()))
+        .add_plugins((AdaptiveSphPlugins, EguiPlugin::default(), SphEguiPlugin::default()))
         .insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
         .insert_resource(SimulationControl { real_time: false, steps_per_frame: 4, ..default() })

@@ -33,7 +33,7 @@ fn main() -> AppExit {
             app.add_plugins(DefaultPlugins);
         }
     }
-    app.add_plugins(AdaptiveSphPlugin).add_systems(Startup, setup).run()
+    app.add_plugins(AdaptiveSphPlugins).add_systems(Startup, setup).run()
 }
 
 fn setup(mut commands: Commands) {

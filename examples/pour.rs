@@ -40,7 +40,7 @@ fn main() -> AppExit {
         }
     }
     // Fixed sampling keeps the particle count equal to what was poured.
-    app.add_plugins(AdaptiveSphPlugin)
+    app.add_plugins(AdaptiveSphPlugins)
         .insert_resource(AdaptiveParams { enabled: false, ..default() })
         .insert_resource(SphParams { speed_of_sound: 25.0, ..default() })
         .add_systems(Startup, setup)

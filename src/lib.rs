@@ -22,7 +22,7 @@
 //! use bevy_adaptive_sph::prelude::*;
 //!
 //! App::new()
-//!     .add_plugins((DefaultPlugins, AdaptiveSphPlugin))
+//!     .add_plugins((DefaultPlugins, AdaptiveSphPlugins))
 //!     .insert_resource(SphParams { speed_of_sound: 30.0, ..default() })
 //!     .add_systems(Startup, |mut commands: Commands| {
 //!         commands.spawn(FluidDomain::new(Vec3::ZERO, Vec3::new(1.6, 0.8, 0.6)));
@@ -115,7 +115,7 @@ pub mod prelude {
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};
     pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
-    pub use crate::sim::plugin::{AdaptiveSphPlugin, SphSystems};
+    pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphSystems};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;

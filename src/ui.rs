@@ -16,7 +16,7 @@ use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
 use crate::stats::FluidStats;
 
-/// Adds the egui panel. Needs `bevy_egui::EguiPlugin` and [`AdaptiveSphPlugin`](crate::prelude::AdaptiveSphPlugin).
+/// Adds the egui panel. Needs `bevy_egui::EguiPlugin` and [`AdaptiveSphPlugins`](crate::prelude::AdaptiveSphPlugins).
 pub struct SphEguiPlugin {
     /// Folder of scene presets (`*.ron`) offered for loading, and where presets are saved.
     pub presets: PathBuf,

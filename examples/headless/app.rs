@@ -1,4 +1,4 @@
-//! The runner's rendering backend: the scene in a headless Bevy app with `AdaptiveSphPlugin`
+//! The runner's rendering backend: the scene in a headless Bevy app with `AdaptiveSphPlugins`
 //! (one step per frame), an offscreen camera that is switched on only for the frames written to
 //! `frame_<step>.png`, and the statistics read from the render world's simulation.
 

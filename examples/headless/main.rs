@@ -16,7 +16,7 @@
 //! only once complete, so an interrupted run keeps what it measured. Bad arguments end the program with exit code 2 and a
 //! one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs the GPU
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
-//! headless Bevy app with `AdaptiveSphPlugin` (one frame per step); `--backend cpu` the reference
+//! headless Bevy app with `AdaptiveSphPlugins` (one frame per step); `--backend cpu` the reference
 //! solver.
 
 mod app;

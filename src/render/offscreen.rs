@@ -16,9 +16,9 @@ use bevy::window::ExitCondition;
 
 use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
 use crate::scene::FluidDomain;
-use crate::sim::plugin::AdaptiveSphPlugin;
+use crate::sim::plugin::AdaptiveSphPlugins;
 
-/// A window-less app with `DefaultPlugins` and [`AdaptiveSphPlugin`] on the Vulkan adapter
+/// A window-less app with `DefaultPlugins` and [`AdaptiveSphPlugins`] on the Vulkan adapter
 /// (lavapipe on a machine without a GPU): no window and no exit when there is none, pipelines
 /// compiled synchronously (a frame is complete when `update` returns), pipelined rendering off
 /// (the render world can be read between frames), no winit when the crate's `window` feature
@@ -42,7 +42,7 @@ pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAd
             .set(bevy::log::LogPlugin { level: log, ..default() })
             .disable::<PipelinedRenderingPlugin>(),
     )
-    .add_plugins(AdaptiveSphPlugin);
+    .add_plugins(AdaptiveSphPlugins);
     Ok((app, adapter))
 }
 

@@ -1,6 +1,7 @@
-//! [`FluidRenderPlugin`]: draws the simulated fluid with [`FluidMaterial`]. Added by
-//! [`AdaptiveSphPlugin`](crate::sim::plugin::AdaptiveSphPlugin) whenever the app renders 3-D
-//! (bevy's `PbrPlugin` is present); nothing to spawn by hand.
+//! [`FluidRenderPlugin`]: draws the simulated fluid with [`FluidMaterial`]. Part of
+//! [`AdaptiveSphPlugins`](crate::sim::plugin::AdaptiveSphPlugins), after
+//! [`AdaptiveSphPlugin`](crate::sim::plugin::AdaptiveSphPlugin); it draws wherever the app renders
+//! 3-D (bevy's `PbrPlugin` is present) and stands aside otherwise; nothing to spawn by hand.
 //!
 //! Main world: [`MetaballParams`] changes are validated (refused ones reverted, logged and shown in
 //! [`ParamRejection`]); each new scene gets a [`RenderGridPlan`] and a proxy entity
@@ -45,8 +46,23 @@ pub struct FluidRenderSettings {
     pub params: MetaballParams,
 }
 
+impl FluidRenderPlugin {
+    /// Whether the app can draw the fluid: the simulation plugin and bevy's 3-D renderer.
+    fn applies(app: &App) -> bool {
+        app.is_plugin_added::<crate::sim::plugin::AdaptiveSphPlugin>() && app.is_plugin_added::<bevy::pbr::PbrPlugin>()
+    }
+}
+
 impl Plugin for FluidRenderPlugin {
     fn build(&self, app: &mut App) {
+        if !app.is_plugin_added::<crate::sim::plugin::AdaptiveSphPlugin>() {
+            warn!("FluidRenderPlugin: add it after AdaptiveSphPlugin (or add AdaptiveSphPlugins); the fluid is not drawn");
+            return;
+        }
+        if !app.is_plugin_added::<bevy::pbr::PbrPlugin>() {
+            info!("FluidRenderPlugin: no PbrPlugin, the fluid is simulated but not drawn (add AdaptiveSphPlugins after PbrPlugin to draw it)");
+            return;
+        }
         match app.world_mut().get_resource_mut::<Assets<Shader>>() {
             Some(mut shaders) => {
                 let shader = Shader::from_wgsl(include_str!("../../shaders/metaball.wgsl"), "bevy_adaptive_sph/shaders/metaball.wgsl");
@@ -75,6 +91,9 @@ impl Plugin for FluidRenderPlugin {
     }
 
     fn finish(&self, app: &mut App) {
+        if !Self::applies(app) {
+            return;
+        }
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
         if let Some(device) = render_app.world().get_resource::<RenderDevice>() {
             let available = device.limits().max_storage_buffers_per_shader_stage;

@@ -17,8 +17,21 @@ use crate::particle::Particle;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
 
-/// Adds the adaptive SPH simulation. Spawn one [`FluidDomain`] and any number of [`FluidBlock`]s;
-/// tune with [`SphParams`], [`AdaptiveParams`] and [`SimulationControl`]; read [`FluidStats`].
+/// The crate's plugins, grouped the way avian groups its own: [`AdaptiveSphPlugin`] (the
+/// simulation) then [`FluidRenderPlugin`](crate::render::FluidRenderPlugin) (the surface; it stands
+/// aside with a log line in apps without bevy's `PbrPlugin`). Add it after `DefaultPlugins`;
+/// `AdaptiveSphPlugins.build().disable::<FluidRenderPlugin>()` simulates without drawing.
+pub struct AdaptiveSphPlugins;
+
+impl PluginGroup for AdaptiveSphPlugins {
+    fn build(self) -> bevy::app::PluginGroupBuilder {
+        bevy::app::PluginGroupBuilder::start::<Self>().add(AdaptiveSphPlugin).add(crate::render::FluidRenderPlugin)
+    }
+}
+
+/// The adaptive SPH simulation (part of [`AdaptiveSphPlugins`]). Spawn one [`FluidDomain`] and any
+/// number of [`FluidBlock`]s; tune with [`SphParams`], [`AdaptiveParams`] and
+/// [`SimulationControl`]; read [`FluidStats`]. Alone it simulates without drawing.
 #[derive(Default)]
 pub struct AdaptiveSphPlugin;
 
@@ -171,18 +184,18 @@ impl Plugin for AdaptiveSphPlugin {
                     (receive_feedback, plan_frame).in_set(SphSystems::Control),
                 ),
             )
-            .add_plugins((
-                ExtractResourcePlugin::<SphUpload>::default(),
-                ExtractResourcePlugin::<ActiveParams>::default(),
-                ExtractResourcePlugin::<SphFrame>::default(),
-                ExtractResourcePlugin::<SphEmitters>::default(),
-            ));
-        // The fluid is drawn wherever the app renders 3-D meshes.
-        if app.is_plugin_added::<bevy::pbr::PbrPlugin>() {
-            app.add_plugins(crate::render::FluidRenderPlugin);
-        } else {
-            info!("AdaptiveSphPlugin: no PbrPlugin, the fluid is simulated but not drawn (add FluidRenderPlugin after PbrPlugin to draw it)");
+            ;
+        // The engine runs in bevy's render world: without one nothing is extracted (`finish` says
+        // so once and sets `SimulationStatus::Unsupported`).
+        if app.get_sub_app(RenderApp).is_none() {
+            return;
         }
+        app.add_plugins((
+            ExtractResourcePlugin::<SphUpload>::default(),
+            ExtractResourcePlugin::<ActiveParams>::default(),
+            ExtractResourcePlugin::<SphFrame>::default(),
+            ExtractResourcePlugin::<SphEmitters>::default(),
+        ));
     }
 
     fn finish(&self, app: &mut App) {

@@ -181,3 +181,31 @@ fn the_plugin_grows_the_buffers_when_splits_are_suppressed() {
     let mass = scene.particle_count() as f64 * scene.blocks[0].spacing().powi(3) as f64 * scene.sph.rest_density as f64;
     assert!((stats.mass - mass).abs() < 1e-4 * mass, "mass {} vs {mass}: particles were lost or duplicated", stats.mass);
 }
+
+/// `AdaptiveSphPlugins` is the simulation plus the surface; the surface plugin stands aside where
+/// it cannot draw (no PbrPlugin) and where the simulation plugin is missing, and the simulation
+/// alone adds no drawing.
+#[test]
+fn the_plugin_group_adds_the_simulation_and_the_surface() {
+    use bevy_adaptive_sph::render::plugin::FluidRenderSettings;
+    // With bevy's 3-D renderer: both plugins, and the surface's resources.
+    let mut app = headless_app();
+    app.finish();
+    assert!(app.is_plugin_added::<AdaptiveSphPlugin>() && app.is_plugin_added::<FluidRenderPlugin>());
+    assert!(app.world().get_resource::<FluidRenderSettings>().is_some(), "the surface plugin did not set up");
+    // Without a renderer: the group still simulates; the surface plugin is inert.
+    let mut bare = App::new();
+    bare.add_plugins((MinimalPlugins, AdaptiveSphPlugins));
+    bare.finish();
+    bare.cleanup();
+    bare.update();
+    assert!(bare.world().get_resource::<SphParams>().is_some(), "the simulation plugin set up");
+    assert!(matches!(bare.world().resource::<SimulationStatus>(), SimulationStatus::Unsupported(_)), "no render world: says so");
+    assert!(bare.world().get_resource::<FluidRenderSettings>().is_none(), "the surface plugin must stand aside without PbrPlugin");
+    // The surface plugin alone (no simulation): inert, not a panic.
+    let mut alone = App::new();
+    alone.add_plugins((MinimalPlugins, FluidRenderPlugin));
+    alone.finish();
+    alone.update();
+    assert!(alone.world().get_resource::<FluidRenderSettings>().is_none());
+}

@@ -1,8 +1,8 @@
 //! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_scatter.wgsl`,
 //! `shaders/bin_sort.wgsl`): the twin of [`crate::reference::bin`]. A counting sort by bucket of
-//! the binning table ([`BucketGrid`]: sized by the capacity, not the domain): atomic counts (each
-//! particle keeps its rank within its bucket), an exclusive scan of the bucket counts, a scatter,
-//! then each bucket ordered by (voxel key, index). Afterwards `sorted` is the reference's order
+//! the binning table ([`BucketGrid`]: room for the capacity, the live count's size in use; nothing
+//! per voxel of the domain): atomic counts (each particle keeps its rank within its bucket), an
+//! exclusive scan of the bucket counts, a scatter, then each bucket ordered by (voxel key, index). Afterwards `sorted` is the reference's order
 //! and each voxel's particles are one run.
 
 use bytemuck::{Pod, Zeroable};
@@ -54,11 +54,10 @@ impl GpuBucketGrid {
     }
 }
 
-/// Buffers and pipelines of the bin pass for a particle buffer.
 /// Index of the binning table's size in use in the step state (WGSL `STATE_BIN_TABLE`).
 pub const STATE_BIN_TABLE: u32 = 22;
 
-/// The bin pass: pipelines and buffers.
+/// Buffers and pipelines of the bin pass for a particle buffer.
 pub struct GpuBin {
     count: wgpu::ComputePipeline,
     scatter: wgpu::ComputePipeline,

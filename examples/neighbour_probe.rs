@@ -9,6 +9,7 @@
 //! ```
 
 use bevy::math::Vec3;
+use bevy_adaptive_sph::boundary::BoxBoundary;
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::reference::interact::{interact_density, InteractionConstants};
 use bevy_adaptive_sph::reference::neighbors::NeighbourGrid;
@@ -42,14 +43,14 @@ fn main() {
     let scene = SceneDescription::dam_break(None);
     let k = InteractionConstants::new(&scene.sph, &scene.adaptive);
     let grid = NeighbourGrid::build(&ps, &scene.domain);
-    let inter = interact_density(&ps, &grid, &scene.domain, &k);
+    let inter = interact_density(&ps, &grid, &BoxBoundary::new(&scene.domain, &scene.sph), &k);
     let (c, n, s) = inter.iter().fold((0u64, 0u64, 0u64), |(c, n, s), i| (c + i.candidates as u64, n + i.neighbours as u64, s + i.slots as u64));
     let (h_lo, h_hi) = ps.iter().fold((f32::INFINITY, 0.0f32), |(lo, hi), p| (lo.min(p.h), hi.max(p.h)));
     let reps = 10;
     let t = std::time::Instant::now();
     for _ in 0..reps {
         let grid = NeighbourGrid::build(&ps, &scene.domain);
-        std::hint::black_box(interact_density(&ps, &grid, &scene.domain, &k));
+        std::hint::black_box(interact_density(&ps, &grid, &BoxBoundary::new(&scene.domain, &scene.sph), &k));
     }
     let ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
     let per = |x: u64| x as f64 / ps.len().max(1) as f64;

@@ -1,5 +1,7 @@
 // Types and functions shared by every pass: the mirror of src/particle.rs and src/kernel.rs.
-// Prepended to each pass's source by src/sim/shader.rs.
+// Prepended to each pass's source by src/sim/shader.rs, after the generated prelude: the constants
+// Rust and WGSL share (particle flags, step-state words, neighbour-search geometry, kernel support,
+// mass-correction bits, wall margin) are written there from their Rust definitions, not here.
 
 // Mirror of `Particle` (src/particle.rs): 48 bytes.
 struct Particle {
@@ -13,11 +15,7 @@ struct Particle {
     pad1: u32,
 }
 
-// Bits of Particle.flags (ParticleFlags).
-const FLAG_SURFACE: u32 = 1u;
-const FLAG_INNER: u32 = 2u;
-const FLAG_SPLIT: u32 = 4u;
-const FLAG_MERGED: u32 = 8u;
+// Bits of Particle.flags: FLAG_* in the prelude (ParticleFlags).
 
 // Mirror of `GpuBucketGrid` (src/sim/bin.rs): the bucket grid of the domain (BucketGrid in
 // src/grid.rs): nothing is stored per voxel; voxels are binned through a table of `table` buckets.
@@ -57,7 +55,6 @@ fn voxel_key(v: vec3<u32>) -> vec2<u32> {
 }
 
 // Seed of the bucket grid's row hash (BUCKET_ROW_SEED in src/grid.rs).
-const BUCKET_ROW_SEED: u32 = 0x51edu;
 
 // BucketGrid::bucket: a row of voxels is a run of buckets (`table`: the buckets in use).
 fn voxel_bucket(v: vec3<u32>, table: u32) -> u32 {
@@ -69,17 +66,10 @@ fn key_less(a: vec2<u32>, b: vec2<u32>) -> bool {
     return a.y < b.y || (a.y == b.y && a.x < b.x);
 }
 
-// Distance from x to the nearest wall (MergeRule::wall_distance, same expression).
-fn wall_distance(grid: BucketGrid, x: vec3<f32>) -> f32 {
-    let lo = x - grid.wall_min;
-    let hi = grid.wall_max - x;
-    return min(min(min(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
-}
-
 // MergeRule::may_merge.
 fn may_merge(grid: BucketGrid, p: Particle) -> bool {
     return (p.flags & FLAG_INNER) != 0u && p.mass < grid.merge_cap
-        && wall_distance(grid, p.position) >= grid.wall_clearance * p.h;
+        && boundary_box_distance(grid.wall_min, grid.wall_max, p.position) >= grid.wall_clearance * p.h;
 }
 
 // The voxel a particle is binned to (reference::bin::voxel_of).
@@ -93,11 +83,6 @@ fn voxel_of(grid: BucketGrid, p: Particle) -> vec3<u32> {
 // ---------------------------------------------------------------------------------------------
 // Neighbour search geometry (src/neighbours.rs, same expressions): levels by h, each a grid of
 // cells hashed into one table of buckets; a row of cells is a contiguous run of buckets.
-const NEIGHBOUR_LEVELS: u32 = 4u;
-const NEIGHBOUR_LEVEL_RATIO: f32 = 2.0;
-const NEIGHBOUR_CELLS_PER_RADIUS: f32 = 2.0;
-const NEIGHBOUR_CELL_SLACK: f32 = 1.02;
-const NEIGHBOUR_MAX_CELLS_PER_AXIS: u32 = 1048576u;
 
 // Mirror of `NeighbourLevel` (src/neighbours.rs): 32 bytes.
 struct NeighbourLevel {
@@ -156,30 +141,9 @@ fn linear_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Step state: one u32 word array shared by all passes (src/sim/state.rs). Floats are stored as
-// their bits; positive floats order like their bits, so atomicMax/atomicMin reduce them.
-const STATE_LIVE: u32 = 0u;        // live particle count
-const STATE_H_MAX: u32 = 1u;       // largest h (f32 bits)
-const STATE_H_MIN: u32 = 2u;       // smallest h (f32 bits)
-const STATE_V_MAX: u32 = 3u;       // largest speed (f32 bits)
-const STATE_A_MAX: u32 = 4u;       // largest |dv/dt + g| of the last update (f32 bits)
-const STATE_CELL: u32 = 5u;        // neighbour-grid cell size (f32 bits)
-const STATE_DIMS: u32 = 6u;        // neighbour-grid dims x, y, z (3 words)
-const STATE_CELLS: u32 = 9u;       // neighbour-grid cell count
-const STATE_DT: u32 = 10u;         // time step of this step (f32 bits)
-const STATE_SPLITS: u32 = 11u;     // splits performed in the last split pass
-const STATE_SUPPRESSED: u32 = 12u; // splits suppressed by the capacity
-const STATE_MERGED: u32 = 13u;     // particles removed by the last merge
-const STATE_BEFORE_MERGE: u32 = 14u; // live count before the last merge
-const STATE_STEP: u32 = 15u;       // steps taken
-const STATE_TIME: u32 = 16u;       // simulated time: Kahan sum (f32 bits) ...
-const STATE_TIME_C: u32 = 17u;     // ... and its compensation (f32 bits)
-const STATE_SURFACE: u32 = 18u;    // entries of the surface list
-const STATE_EMIT_SUPPRESSED: u32 = 19u; // emitted particles that did not fit this step (emit.wgsl)
-const STATE_TOTAL_SPLITS: u32 = 20u; // splits since the start (wraps at 2^32)
-const STATE_TOTAL_MERGED: u32 = 21u; // particles removed by merging since the start (wraps)
-const STATE_BIN_TABLE: u32 = 22u;  // buckets of the binning table in use this step
-const STATE_WORDS: u32 = 23u;
+// Step state: one u32 word array shared by all passes (GpuStepState in src/sim/engine.rs; the
+// STATE_* word indices are in the prelude, from its field offsets). Floats are stored as their
+// bits; positive floats order like their bits, so atomicMax/atomicMin reduce them.
 
 // Mirror of `GpuSphParams` (src/sim/params.rs) = SphParams plus the domain and derived B.
 struct SphParams {
@@ -200,23 +164,8 @@ struct SphParams {
     mass_correction: u32,
 }
 
-// SphParams.mass_correction bits: Eq 6-7 in the neighbourhood measures (Eq 8, delta;
+// SphParams.mass_correction bits (prelude): Eq 6-7 in the neighbourhood measures (Eq 8, delta;
 // AdaptiveParams::mass_correction) and in Eq 2 / Eq 4 (AdaptiveParams::mass_correction_in_dynamics).
-const MASS_CORRECTION_NEIGHBOURHOOD: u32 = 1u;
-const MASS_CORRECTION_DYNAMICS: u32 = 2u;
-
-// FluidDomain::interior: the domain shrunk by WALL_MARGIN of its largest side.
-const WALL_MARGIN: f32 = 1e-5;
-
-fn domain_interior_lo(params: SphParams) -> vec3<f32> {
-    let e = params.domain_max - params.domain_min;
-    return params.domain_min + vec3<f32>(WALL_MARGIN * max(max(e.x, e.y), e.z));
-}
-
-fn domain_interior_hi(params: SphParams) -> vec3<f32> {
-    let e = params.domain_max - params.domain_min;
-    return params.domain_max - vec3<f32>(WALL_MARGIN * max(max(e.x, e.y), e.z));
-}
 
 // Mirror of `Interaction` (src/reference/interact.rs): 48 bytes.
 struct Interaction {
@@ -231,8 +180,6 @@ struct Interaction {
 }
 
 const PI: f32 = 3.14159265358979;
-const SUPPORT: f32 = 2.0;
-const MASS_CORRECTION_TOLERANCE: f32 = 1e-4;
 
 // Wendland C2, support 2h (kernel::kernel).
 fn kernel_w(r: f32, h: f32) -> f32 {

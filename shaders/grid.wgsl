@@ -1,16 +1,16 @@
 // Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; geometry:
 // src/neighbours.rs; driver: src/sim/grid.rs): particles in levels by h, each level's cells hashed
 // into one table of STATE_CELLS buckets (table_for the live count), built by counting sort like the bucket grid.
-// `reduce_h` finds h_max / h_min / v_max with atomics, `setup_levels` (one thread) the level
-// thresholds, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
+// The reductions of h and v it starts from are step control (step.wgsl); `setup_levels` (one
+// thread) sets the level thresholds from h_min, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
 // size and dims, `count_cells` counts with ranks; the scan and the scatter are scan.wgsl and
 // bin_scatter.wgsl.
 
 struct GridBounds {
-    // Buckets allocated for the neighbour table and the binning table (powers of two, from the
-    // capacity); the tables in use follow the live count (table_for).
+    // Buckets allocated for the neighbour table (a power of two, from the capacity); the table in
+    // use follows the live count (table_for).
     table: u32,
-    bin_table: u32,
+    pad0: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -44,19 +44,6 @@ fn level_of(h: f32) -> u32 {
         l++;
     }
     return l;
-}
-
-@compute @workgroup_size(256)
-fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-            @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
-    if i >= atomicLoad(&state[STATE_LIVE]) {
-        return;
-    }
-    let p = particles[i];
-    atomicMax(&state[STATE_H_MAX], bitcast<u32>(p.h));
-    atomicMin(&state[STATE_H_MIN], bitcast<u32>(p.h));
-    atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(p.velocity)));
 }
 
 // NeighbourLevels::from_h_min: thresholds h_min r^l (the same multiplications); h_hi cleared.
@@ -112,12 +99,6 @@ fn setup_grid() {
     atomicStore(&state[STATE_CELLS], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.table));
 }
 
-// The binning table in use this step (before the bin pass): follows the live count.
-@compute @workgroup_size(1)
-fn setup_bin_table() {
-    atomicStore(&state[STATE_BIN_TABLE], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.bin_table));
-}
-
 @compute @workgroup_size(256)
 fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
@@ -131,49 +112,6 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     let b = neighbour_bucket(l, c, atomicLoad(&state[STATE_CELLS]));
     particle_cell[i] = b;
     particle_rank[i] = atomicAdd(&cell_counts[b], 1u);
-}
-
-// Clears the reductions before `reduce_h`.
-@compute @workgroup_size(1)
-fn reset_reductions() {
-    atomicStore(&state[STATE_H_MAX], 0u);
-    atomicStore(&state[STATE_H_MIN], 0x7f800000u); // +inf
-    atomicStore(&state[STATE_V_MAX], 0u);
-}
-
-// The time step: min(time_step, courant h_min / (c_s + v_max), 0.25 sqrt(h_min / a_max)) with
-// a_max from the previous update (at least |g|) (ReferenceSolver::time_step). Clears a_max for the
-// coming update.
-@compute @workgroup_size(1)
-fn choose_dt() {
-    let h_min = bitcast<f32>(atomicLoad(&state[STATE_H_MIN]));
-    let v_max = bitcast<f32>(atomicLoad(&state[STATE_V_MAX]));
-    let a_max = max(bitcast<f32>(atomicLoad(&state[STATE_A_MAX])), length(params.gravity));
-    var dt = params.time_step;
-    if h_min < 3.0e38 {
-        var bound = params.courant * h_min / (params.speed_of_sound + v_max);
-        if a_max > 0.0 {
-            bound = min(bound, 0.25 * sqrt(h_min / a_max));
-        }
-        dt = min(dt, bound);
-    }
-    atomicStore(&state[STATE_DT], bitcast<u32>(dt));
-    atomicStore(&state[STATE_A_MAX], 0u);
-}
-
-// Remembers the live count before the merge pass.
-@compute @workgroup_size(1)
-fn mark_step_start() {
-    atomicStore(&state[STATE_BEFORE_MERGE], atomicLoad(&state[STATE_LIVE]));
-    atomicStore(&state[STATE_MERGED], 0u);
-}
-
-// Particles removed by the merge pass.
-@compute @workgroup_size(1)
-fn count_merges() {
-    let merged = atomicLoad(&state[STATE_BEFORE_MERGE]) - atomicLoad(&state[STATE_LIVE]);
-    atomicStore(&state[STATE_MERGED], merged);
-    atomicAdd(&state[STATE_TOTAL_MERGED], merged);
 }
 
 // Sorts each bucket's particle indices ascending (one thread per bucket, insertion sort), so that
@@ -217,17 +155,4 @@ fn write_cell_args() {
     cell_args[0] = x;
     cell_args[1] = (groups + x - 1u) / x;
     cell_args[2] = 1u;
-}
-
-// Ends a step: counts it and adds dt to the simulated time (Kahan-compensated f32 sum).
-@compute @workgroup_size(1)
-fn finish_step() {
-    atomicAdd(&state[STATE_STEP], 1u);
-    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
-    let sum = bitcast<f32>(atomicLoad(&state[STATE_TIME]));
-    let c = bitcast<f32>(atomicLoad(&state[STATE_TIME_C]));
-    let y = dt - c;
-    let t = sum + y;
-    atomicStore(&state[STATE_TIME_C], bitcast<u32>((t - sum) - y));
-    atomicStore(&state[STATE_TIME], bitcast<u32>(t));
 }

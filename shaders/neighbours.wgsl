@@ -27,33 +27,6 @@ struct Neighbour {
     r2: f32,
 }
 
-// Wall mirror number `k` in 0..27 (base-3 digits x, y, z: none / low wall / high wall), in the
-// CPU twin's order (identity first, then axis by axis). Returns false when a digit names a wall
-// `reach` or farther from x.
-fn mirror(k: u32, x: vec3<f32>, reach: f32, sign: ptr<function, vec3<f32>>, offset: ptr<function, vec3<f32>>) -> bool {
-    var s = vec3<f32>(1.0);
-    var o = vec3<f32>(0.0);
-    var digits = k;
-    for (var axis = 0u; axis < 3u; axis++) {
-        let d = digits % 3u;
-        digits = digits / 3u;
-        if d != 0u {
-            var wall = params.domain_min[axis];
-            if d == 2u {
-                wall = params.domain_max[axis];
-            }
-            if abs(x[axis] - wall) >= reach {
-                return false;
-            }
-            s[axis] = -1.0;
-            o[axis] = 2.0 * wall;
-        }
-    }
-    *sign = s;
-    *offset = o;
-    return true;
-}
-
 // NeighbourLevels::level_of with the thresholds of levels 1..3 (increasing): how many h reaches.
 // Written for NEIGHBOUR_LEVELS = 4 (a test checks it against neighbours::MAX_LEVELS).
 fn level_of_h(h: f32, t: vec3<f32>) -> u32 {
@@ -80,6 +53,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
     let t = vec3<f32>(neighbour_levels[1].threshold, neighbour_levels[2].threshold, neighbour_levels[3].threshold);
     var candidates = 0u;
     var slots = 0u;
+    let bd = domain_boundary(params);
     for (var level = 0u; level < NEIGHBOUR_LEVELS; level++) {
         let lv = neighbour_levels[level];
         if lv.h_hi <= 0.0 {
@@ -90,10 +64,10 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
         let rc = radius * NEIGHBOUR_CELL_SLACK * inv;
         let rc2 = rc * rc;
         let dims = vec3<i32>(lv.dims);
-        for (var mi = 0u; mi < 27u; mi++) {
+        for (var mi = 0u; mi < BOUNDARY_MIRRORS; mi++) {
             var sign: vec3<f32>;
             var off: vec3<f32>;
-            if !mirror(mi, a.position, radius, &sign, &off) {
+            if !boundary_mirror(bd, mi, a.position, radius, &sign, &off) {
                 continue;
             }
             // SphereRows::new: the centre in cells and the box of rows.

@@ -83,10 +83,10 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     child.mass = 0.25 * p.mass;
     child.h = params.sigma * pow(child.mass / p.density, 1.0 / 3.0);
     child.flags = FLAG_SURFACE | FLAG_SPLIT;
+    let bd = domain_boundary(params);
     for (var c = 0u; c < 4u; c++) {
         let t = TETRA[c];
-        child.position = clamp(p.position + d * (t.x * x + t.y * y + t.z * z),
-                               domain_interior_lo(params), domain_interior_hi(params));
+        child.position = boundary_contain(bd, p.position + d * (t.x * x + t.y * y + t.z * z));
         particles_out[slot + c] = child;
     }
 }

@@ -54,23 +54,7 @@ fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(a)));
     var v = p.velocity + dt * a;
     var x = p.position + dt * v;
-    let lo = domain_interior_lo(params);
-    let hi = domain_interior_hi(params);
-    for (var axis = 0u; axis < 3u; axis++) {
-        var outward = false;
-        if x[axis] < lo[axis] {
-            x[axis] = lo[axis];
-            outward = v[axis] < 0.0;
-        } else if x[axis] > hi[axis] {
-            x[axis] = hi[axis];
-            outward = v[axis] > 0.0;
-        }
-        if outward {
-            v[axis] = -params.wall_restitution * v[axis];
-            v[(axis + 1u) % 3u] *= 1.0 - params.wall_friction;
-            v[(axis + 2u) % 3u] *= 1.0 - params.wall_friction;
-        }
-    }
+    boundary_resolve(domain_boundary(params), &x, &v);
     p.position = x;
     p.velocity = v;
     p.flags = (p.flags & ~(FLAG_SURFACE | FLAG_INNER)) | kind;

@@ -66,6 +66,27 @@ pub enum SimulationStatus {
     GpuError(String),
 }
 
+/// The GPU pipeline set: compiled once per device on a background thread as soon as the app is
+/// set up (before the first scene; frames go on meanwhile), then shared by every scene, reset,
+/// buffer growth and emitter, which compile nothing. A scene spawned while it compiles waits for
+/// the rest of the compilation; spawn the `FluidDomain` once this is `Ready` to never wait.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub enum FluidPipelines {
+    /// Compiling (or not started: no render app).
+    #[default]
+    Compiling,
+    /// Compiled.
+    Ready {
+        /// Pipelines in the set.
+        pipelines: usize,
+        /// Wall-clock seconds the compilation took.
+        seconds: f64,
+    },
+    /// A pipeline failed to compile (the message names it); nothing can be simulated on this
+    /// device, and `SimulationStatus` is `GpuError` with the same message.
+    Failed(String),
+}
+
 /// The last refused parameter change of each validated resource, with its validation message
 /// (shown by the panel). Each slot is cleared by the next accepted change of its own resources
 /// only, so accepting a metaball change does not hide a refused simulation change.

@@ -12,7 +12,7 @@ use crate::scene::FluidDomain;
 pub const MAX_VOXELS_PER_AXIS: u32 = 1 << 21;
 
 /// Seed of the bucket grid's row hash (the neighbour table's levels use 0..4).
-const BUCKET_ROW_SEED: u32 = 0x51ed;
+pub(crate) const BUCKET_ROW_SEED: u32 = 0x51ed;
 
 /// The bucket grid over the domain: voxel centres at `min + i s`. Nothing is stored per voxel:
 /// binning sorts the particles by voxel through a table of `table` buckets (a power of two, for
@@ -109,12 +109,11 @@ impl MergeRule {
         Self { cap, wall_min: Vec3::splat(f32::NEG_INFINITY), wall_max: Vec3::splat(f32::INFINITY), wall_clearance: 0.0 }
     }
 
-    /// Distance from `x` to the nearest wall (m); the WGSL twin evaluates the same expression.
+    /// Distance from `x` to the nearest wall (m), through the boundary seam
+    /// ([`crate::boundary::box_distance`]; `boundary_box_distance` on the GPU).
     #[inline]
     pub fn wall_distance(&self, x: Vec3) -> f32 {
-        let lo = x - self.wall_min;
-        let hi = self.wall_max - x;
-        lo.x.min(lo.y).min(lo.z).min(hi.x.min(hi.y).min(hi.z))
+        crate::boundary::box_distance(self.wall_min, self.wall_max, x)
     }
 
     /// Whether `p` goes to an even voxel (and merges with the other particles there).

@@ -89,6 +89,7 @@
 //!   in [`panel`], which needs no feature.
 #![deny(missing_docs)]
 
+pub mod boundary;
 pub mod control;
 pub mod gpu;
 pub mod grid;
@@ -113,7 +114,7 @@ pub mod prelude {
     pub use crate::particle::{Particle, ParticleFlags};
     pub use crate::reference::{ReferenceSolver, SolverError};
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};
-    pub use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+    pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphSystems};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};

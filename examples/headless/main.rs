@@ -260,7 +260,7 @@ fn snapshot(dir: &std::path::Path, step: u64, particles: &[Particle]) -> Result<
 /// a Bevy app that also renders.
 enum Simulation {
     Cpu(Box<ReferenceSolver>),
-    Gpu { ctx: GpuContext, sim: Box<GpuSimulation>, time: f64, step: u64, adapter: String },
+    Gpu { ctx: Box<GpuContext>, sim: Box<GpuSimulation>, time: f64, step: u64, adapter: String },
     App { app: Box<app::AppBackend>, time: f64, step: u64 },
 }
 
@@ -309,7 +309,7 @@ impl Simulation {
                 let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
                     .map_err(|e| e.to_string())?;
                 let adapter = ctx.adapter.to_string();
-                Ok(Simulation::Gpu { ctx, sim: Box::new(sim), time: 0.0, step: 0, adapter })
+                Ok(Simulation::Gpu { ctx: Box::new(ctx), sim: Box::new(sim), time: 0.0, step: 0, adapter })
             }
         }
     }

@@ -48,7 +48,7 @@ use super::neighbors::NeighbourGrid;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
-use crate::scene::FluidDomain;
+use crate::boundary::{BoxBoundary, Mirror};
 
 pub use crate::particle::Interaction;
 
@@ -88,40 +88,6 @@ impl InteractionConstants {
     }
 }
 
-/// A reflection `x -> sign * x + offset` (identity, or mirrors in one to three walls).
-#[derive(Clone, Copy, Debug)]
-struct Mirror {
-    sign: Vec3,
-    offset: Vec3,
-}
-
-impl Mirror {
-    #[inline]
-    fn apply(&self, x: Vec3) -> Vec3 {
-        self.sign * x + self.offset
-    }
-}
-
-/// The mirrors (identity first) for a particle at `x` whose interactions reach `reach` metres.
-fn mirrors(x: Vec3, domain: &FluidDomain, reach: f32, out: &mut Vec<Mirror>) {
-    out.clear();
-    out.push(Mirror { sign: Vec3::ONE, offset: Vec3::ZERO });
-    for axis in 0..3 {
-        let lo = domain.min[axis];
-        let hi = domain.max[axis];
-        let n = out.len();
-        for wall in [lo, hi] {
-            if (x[axis] - wall).abs() < reach {
-                for k in 0..n {
-                    let mut m = out[k];
-                    m.sign[axis] = -1.0;
-                    m.offset[axis] = 2.0 * wall;
-                    out.push(m);
-                }
-            }
-        }
-    }
-}
 
 /// Calls `f(j, x_b, v_b, r_vec, r2)` for every neighbour `b` of particle `i` (real particles and
 /// wall mirror images) with `0 < r < 2 max(h_a, h_b)`, in the order (level, mirror, z, y, x,
@@ -132,7 +98,7 @@ fn for_each_neighbour(
     i: usize,
     particles: &[Particle],
     grid: &NeighbourGrid,
-    domain: &FluidDomain,
+    boundary: &BoxBoundary,
     mirror_buf: &mut Vec<Mirror>,
     mut f: impl FnMut(usize, Vec3, Vec3, Vec3, f32),
 ) -> (u32, u32) {
@@ -144,7 +110,7 @@ fn for_each_neighbour(
             continue;
         }
         let radius = kernel::SUPPORT * ha.max(lv.h_hi);
-        mirrors(xa, domain, radius, mirror_buf);
+        boundary.mirrors(xa, radius, mirror_buf);
         for (mi, mirror) in mirror_buf.iter().enumerate() {
             slots += grid.for_each_in_sphere(level, mirror.apply(xa), radius, |j| {
                 candidates += 1;
@@ -160,7 +126,7 @@ fn for_each_neighbour(
                 if r2 >= support * support || r2 == 0.0 {
                     return;
                 }
-                f(j, xb, mirror.sign * b.velocity, r_vec, r2);
+                f(j, xb, mirror.apply_velocity(b.velocity), r_vec, r2);
             });
         }
     }
@@ -170,7 +136,7 @@ fn for_each_neighbour(
 /// The density pass: fills `density_rate` (Eq 4), `centre_offset` (Eq 8), `neighbour_mass`,
 /// `neighbours` and `candidates` of each particle from positions and velocities. `grid` must be
 /// built over the same positions and `h`.
-pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
+pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, k: &InteractionConstants) -> Vec<Interaction> {
     (0..particles.len())
         .into_par_iter()
         .with_min_len(256)
@@ -179,7 +145,7 @@ pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, domain: &F
             let (xa, va, ha) = (a.position, a.velocity, a.h);
             let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
             let (mut drho, mut chi, mut msum, mut neighbours) = (0.0f32, Vec3::ZERO, 0.0f32, 0u32);
-            let (candidates, slots) = for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, xb, vb, r_vec, r2| {
+            let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, xb, vb, r_vec, r2| {
                 let b = &particles[j];
                 neighbours += 1;
                 let r = r2.sqrt();
@@ -211,7 +177,7 @@ pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, domain: &F
 pub fn interact_forces(
     particles: &[Particle],
     grid: &NeighbourGrid,
-    domain: &FluidDomain,
+    boundary: &BoxBoundary,
     k: &InteractionConstants,
     interactions: &mut [Interaction],
 ) {
@@ -223,7 +189,7 @@ pub fn interact_forces(
         let a = &particles[i];
         let (va, ha, pa) = (a.velocity, a.h, pressure_terms[i]);
         let mut acc = Vec3::ZERO;
-        for_each_neighbour(i, particles, grid, domain, mirror_buf, |j, _xb, vb, r_vec, r2| {
+        for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, _xb, vb, r_vec, r2| {
             let b = &particles[j];
             let r = r2.sqrt();
             let mb = b.mass * dynamics_correction(k, ha, b.h, r);
@@ -244,9 +210,9 @@ pub fn interact_forces(
 
 /// Both passes on a fixed state (density pass, then the force pass with the same densities);
 /// used by tests and tools that want all terms of one configuration.
-pub fn interact(particles: &[Particle], grid: &NeighbourGrid, domain: &FluidDomain, k: &InteractionConstants) -> Vec<Interaction> {
-    let mut out = interact_density(particles, grid, domain, k);
-    interact_forces(particles, grid, domain, k, &mut out);
+pub fn interact(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, k: &InteractionConstants) -> Vec<Interaction> {
+    let mut out = interact_density(particles, grid, boundary, k);
+    interact_forces(particles, grid, boundary, k, &mut out);
     out
 }
 
@@ -267,6 +233,12 @@ mod tests {
     use super::*;
     use crate::reference::merge::momentum_scale;
     use bevy::prelude::default;
+    use crate::scene::FluidDomain;
+
+    /// The domain's walls (the interaction uses their mirrors only).
+    fn walls(domain: &FluidDomain) -> BoxBoundary {
+        BoxBoundary::new(domain, &SphParams::default())
+    }
 
     fn cloud(n: usize, seed: u64) -> Vec<Particle> {
         let mut s = seed;
@@ -292,14 +264,14 @@ mod tests {
         let ps = cloud(2000, 11);
         let grid = NeighbourGrid::build(&ps, &domain);
         let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() });
-        let out = interact(&ps, &grid, &domain, &k);
+        let out = interact(&ps, &grid, &walls(&domain), &k);
         let total: bevy::math::DVec3 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration).as_dvec3()).sum();
         let scale: f64 = ps.iter().zip(&out).map(|(p, o)| (p.mass * o.acceleration.length()) as f64).sum();
         assert!(scale > 0.0);
         assert!(total.length() < 1e-5 * scale, "net internal force {total} vs scale {scale}");
         // And the density rate of a rigid translation is zero.
         let moved: Vec<Particle> = ps.iter().map(|p| Particle { velocity: Vec3::new(0.3, -0.2, 0.1), ..*p }).collect();
-        let out = interact(&moved, &grid, &domain, &k);
+        let out = interact(&moved, &grid, &walls(&domain), &k);
         assert!(out.iter().all(|o| o.density_rate.abs() < 1e-2), "rigid motion changes density");
         let _ = momentum_scale(&ps);
     }
@@ -310,7 +282,7 @@ mod tests {
         let ps = cloud(400, 5);
         let grid = NeighbourGrid::build(&ps, &domain);
         let k = InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction: false, ..AdaptiveParams::default() });
-        let out = interact(&ps, &grid, &domain, &k);
+        let out = interact(&ps, &grid, &walls(&domain), &k);
         for i in [0usize, 17, 123] {
             let a = &ps[i];
             let (mut n, mut drho) = (0u32, 0.0f64);
@@ -367,7 +339,7 @@ mod tests {
         let interface = 0.5 * domain.max.y;
         let mean_push = |in_dynamics: bool| {
             let k = InteractionConstants::new(&sph, &AdaptiveParams { mass_correction_in_dynamics: in_dynamics, ..default() });
-            let out = interact(&ps, &grid, &domain, &k);
+            let out = interact(&ps, &grid, &walls(&domain), &k);
             let near: Vec<f32> = ps
                 .iter()
                 .zip(&out)
@@ -384,18 +356,13 @@ mod tests {
     }
 
     #[test]
-    fn walls_push_back_and_mirror_counts() {
+    fn walls_push_back() {
         let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.01 };
-        let mut buf = Vec::new();
-        mirrors(Vec3::new(0.01, 0.5, 0.995), &domain, 0.02, &mut buf);
-        assert_eq!(buf.len(), 4); // identity, x-low, z-high, both
-        mirrors(Vec3::splat(0.5), &domain, 0.02, &mut buf);
-        assert_eq!(buf.len(), 1);
         // A compressed particle next to the floor is pushed up by its mirror image.
         let mut p = Particle::new(Vec3::new(0.5, 0.004, 0.5), Vec3::ZERO, 1e-3, 1010.0, 0.013);
         p.velocity.y = -0.1;
         let grid = NeighbourGrid::build(&[p], &domain);
-        let out = interact(&[p], &grid, &domain, &InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() }));
+        let out = interact(&[p], &grid, &walls(&domain), &InteractionConstants::new(&SphParams::default(), &AdaptiveParams { mass_correction_in_dynamics: true, ..AdaptiveParams::default() }));
         assert!(out[0].acceleration.y > 0.0);
         assert!(out[0].density_rate > 0.0, "approaching the wall compresses");
         assert_eq!(out[0].neighbours, 1);

@@ -188,7 +188,7 @@ mod tests {
         let at = merged.iter().position(|p| p.mass > 1.5 * m).expect("the merged particle");
         let sph = SphParams::default();
         let grid = NeighbourGrid::build(&merged, &domain);
-        let out = interact(&merged, &grid, &domain, &InteractionConstants::new(&sph, &AdaptiveParams::default()));
+        let out = interact(&merged, &grid, &crate::boundary::BoxBoundary::new(&domain, &sph), &InteractionConstants::new(&sph, &AdaptiveParams::default()));
         let pressure = kernel::tait_pressure(density, sph.rest_density, sph.tait_b(), sph.gamma);
         out[at].acceleration.length() / (pressure / (density * h))
     }

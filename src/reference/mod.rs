@@ -30,6 +30,7 @@ use std::time::Instant;
 
 use bevy::math::Vec3;
 
+use crate::boundary::BoxBoundary;
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, ParamWarning, SphParams};
 use crate::particle::Particle;
@@ -249,14 +250,19 @@ impl ReferenceSolver {
     pub fn interact_phase(&mut self) -> f32 {
         let k = InteractionConstants::new(&self.sph, &self.adaptive);
         let grid = self.neighbour_grid();
-        self.interactions = interact::interact_density(&self.particles, &grid, &self.domain, &k);
+        self.interactions = interact::interact_density(&self.particles, &grid, &self.boundary(), &k);
         let dt = self.time_step();
         update::advance_density(&mut self.particles, &self.interactions, dt, &self.sph);
         // h changed with the density: the force gather gets a grid for the new h_max (as on the GPU).
         let grid = self.neighbour_grid();
-        interact::interact_forces(&self.particles, &grid, &self.domain, &k, &mut self.interactions);
+        interact::interact_forces(&self.particles, &grid, &self.boundary(), &k, &mut self.interactions);
         self.pending.dt = dt;
         dt
+    }
+
+    /// The solids the passes meet (the domain's walls; see [`crate::boundary`]).
+    pub fn boundary(&self) -> BoxBoundary {
+        BoxBoundary::new(&self.domain, &self.sph)
     }
 
     /// The neighbour grid over the current positions and `h` (levels by `h`, see
@@ -289,7 +295,8 @@ impl ReferenceSolver {
             .iter()
             .map(|i| (i.acceleration + self.sph.gravity).length())
             .fold(0.0, f32::max);
-        update::integrate(&mut self.particles, &self.interactions, self.pending.dt, &self.sph, &self.adaptive, &self.domain);
+        let boundary = self.boundary();
+        update::integrate(&mut self.particles, &self.interactions, self.pending.dt, &self.sph, &self.adaptive, &boundary);
     }
 
     /// Phase 4b: split surface particles heavier than `epsilon_m` (adaptive mode only).
@@ -305,7 +312,7 @@ impl ReferenceSolver {
             capacity: self.adaptive.particle_capacity,
         };
         let outward: Vec<Vec3> = self.interactions.iter().map(|i| i.centre_offset).collect();
-        let (out, counts) = split::split(&self.particles, &outward, &k, &self.domain);
+        let (out, counts) = split::split(&self.particles, &outward, &k, &self.boundary());
         self.particles = out;
         self.pending.split = counts;
         counts

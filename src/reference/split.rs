@@ -21,7 +21,7 @@ use bevy::math::Vec3;
 use super::scan::exclusive_scan;
 use crate::kernel;
 use crate::particle::{Particle, ParticleFlags};
-use crate::scene::FluidDomain;
+use crate::boundary::BoxBoundary;
 
 /// What a split pass did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -87,14 +87,13 @@ pub fn wants_split(p: &Particle, k: &SplitConstants) -> bool {
 }
 
 /// Splits the surface particles (see the module docs). `outward[i]` is `x_i - chi_i`.
-pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, domain: &FluidDomain) -> (Vec<Particle>, SplitCounts) {
+pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, boundary: &BoxBoundary) -> (Vec<Particle>, SplitCounts) {
     let requests: Vec<u32> = particles.iter().map(|p| wants_split(p, k) as u32).collect();
     let (rank, total) = exclusive_scan(&requests);
     let n = particles.len() as u32;
     let allowed = (k.capacity.saturating_sub(n) / 3).min(total);
     let out_len = n + 3 * allowed;
     let mut out = vec![Particle::default(); out_len as usize];
-    let (lo, hi) = domain.interior();
     for (i, p) in particles.iter().enumerate() {
         let offset = i as u32 + 3 * rank[i].min(allowed);
         if requests[i] == 1 && rank[i] < allowed {
@@ -102,7 +101,7 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, domai
             let h = kernel::smoothing_length(mass, p.density, k.sigma);
             let xs = child_positions(p.position, outward[i], k.split_distance * p.h);
             for (c, x) in xs.into_iter().enumerate() {
-                let mut child = Particle::new(x.clamp(lo, hi), p.velocity, mass, p.density, h);
+                let mut child = Particle::new(boundary.contain(x), p.velocity, mass, p.density, h);
                 child.flags = ParticleFlags::SURFACE | ParticleFlags::SPLIT;
                 out[(offset + c as u32) as usize] = child;
             }
@@ -117,6 +116,8 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, domai
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::SphParams;
+    use crate::scene::FluidDomain;
     use crate::reference::merge::{mass_and_momentum, momentum_scale};
 
     #[test]
@@ -183,7 +184,7 @@ mod tests {
         let requests = ps.iter().filter(|p| p.is_surface()).count() as u32;
         for capacity in [10_000u32, 101 + 3 * 20 + 2, 101, 50] {
             let k = SplitConstants { split_mass: 1e-4, split_distance: 0.4, sigma: 1.3, capacity };
-            let (out, counts) = split(&ps, &outward, &k, &domain);
+            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()));
             let expect = (capacity.saturating_sub(101) / 3).min(requests);
             assert_eq!(counts.splits, expect, "capacity {capacity}");
             assert_eq!(counts.splits + counts.suppressed, requests);

@@ -19,7 +19,7 @@ use super::interact::Interaction;
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::{Particle, ParticleFlags};
-use crate::scene::FluidDomain;
+use crate::boundary::BoxBoundary;
 
 /// Surface/inner classification of one particle from its interaction (see the module docs).
 #[inline]
@@ -53,30 +53,13 @@ pub fn integrate(
     dt: f32,
     sph: &SphParams,
     adaptive: &AdaptiveParams,
-    domain: &FluidDomain,
+    boundary: &BoxBoundary,
 ) {
-    let (lo, hi) = domain.interior();
     particles.par_iter_mut().zip(interactions.par_iter()).with_min_len(512).for_each(|(p, inter)| {
         let class = classify(p, inter, adaptive);
         let mut v = p.velocity + dt * (inter.acceleration + sph.gravity);
         let mut x = p.position + dt * v;
-        for axis in 0..3 {
-            let outward = if x[axis] < lo[axis] {
-                x[axis] = lo[axis];
-                v[axis] < 0.0
-            } else if x[axis] > hi[axis] {
-                x[axis] = hi[axis];
-                v[axis] > 0.0
-            } else {
-                false
-            };
-            if outward {
-                v[axis] *= -sph.wall_restitution;
-                for t in [(axis + 1) % 3, (axis + 2) % 3] {
-                    v[t] *= 1.0 - sph.wall_friction;
-                }
-            }
-        }
+        boundary.resolve(&mut x, &mut v);
         p.position = x;
         p.velocity = v;
         p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
@@ -86,6 +69,7 @@ pub fn integrate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::FluidDomain;
     use bevy::math::Vec3;
 
     #[test]
@@ -108,7 +92,7 @@ mod tests {
         let sph = SphParams { wall_restitution: 0.5, ..default() };
         let mut ps = vec![Particle::new(Vec3::new(0.5, 0.001, 0.999), Vec3::new(0.0, -10.0, 5.0), 1e-3, 1000.0, 0.01)];
         let inter = vec![Interaction::default()];
-        integrate(&mut ps, &inter, 0.01, &sph, &AdaptiveParams::default(), &domain);
+        integrate(&mut ps, &inter, 0.01, &sph, &AdaptiveParams::default(), &BoxBoundary::new(&domain, &sph));
         let p = ps[0];
         assert!(domain.contains(p.position), "{:?}", p.position);
         assert!(p.velocity.y > 0.0 && p.velocity.z < 0.0, "{:?}", p.velocity);

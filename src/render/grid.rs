@@ -16,7 +16,6 @@ use crate::sim::context::GpuContext;
 use crate::sim::dispatch::ParticleDispatch;
 use crate::sim::engine::GpuSimulation;
 use crate::sim::scan::{GpuScan, ScanBindings, ScanLength};
-use crate::sim::shader::with_common;
 
 /// Most cells a render grid may have; beyond it the cells grow instead.
 pub const MAX_RENDER_CELLS: u32 = 1 << 22;
@@ -153,10 +152,7 @@ pub struct RenderGrid {
 impl RenderGrid {
     /// The render grid of `sim` laid out by `plan`.
     pub fn new(ctx: &GpuContext, sim: &GpuSimulation, plan: &RenderGridPlan, params: &MetaballParams) -> Result<Self, String> {
-        let source = with_common(include_str!("../../shaders/render_grid.wgsl"));
-        let collect = ctx.compute_pipeline("sph:pipeline:render-collect", &source, "collect_items")?;
-        let count = ctx.compute_pipeline("sph:pipeline:render-count", &source, "count_items")?;
-        let scatter = ctx.compute_pipeline("sph:pipeline:render-scatter", &source, "scatter_items")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let cells = plan.cells();
         let binding_words = ctx.device.limits().max_storage_buffer_binding_size / 4;
         let max_entries = (sim.capacity as u64 * ENTRIES_PER_PARTICLE).min(binding_words).min(u32::MAX as u64) as u32;
@@ -169,33 +165,22 @@ impl RenderGrid {
         let item_flags = ctx.storage("sph:buffer:render-item-flags", sim.capacity as u64 * 4, wgpu::BufferUsages::empty());
         let render_state = ctx.storage("sph:buffer:render-state", 16, wgpu::BufferUsages::empty());
         let scan = GpuScan::new(ctx, "render", cells + 1, ScanLength::Static(cells + 1))?;
-        let scan_bindings = scan.bind(ctx, &starts, None);
+        let scan_bindings = scan.bind(ctx, &starts, None)?;
         let dispatch = ParticleDispatch::new(ctx, &sim.state)?;
-        let groups = [
-            ctx.bind_group(
-                "sph:bind-group:render-collect",
-                &collect.get_bind_group_layout(0),
-                &[
-                    (0, &uniform_buffer),
-                    (1, &sim.state),
-                    (2, sim.surface_list()),
-                    (3, &sim.particles[0]),
-                    (4, &items),
-                    (5, &item_flags),
-                    (9, &render_state),
-                ],
-            ),
-            ctx.bind_group(
-                "sph:bind-group:render-count",
-                &count.get_bind_group_layout(0),
-                &[(0, &uniform_buffer), (1, &sim.state), (4, &items), (6, &starts), (9, &render_state)],
-            ),
-            ctx.bind_group(
-                "sph:bind-group:render-scatter",
-                &scatter.get_bind_group_layout(0),
-                &[(0, &uniform_buffer), (1, &sim.state), (4, &items), (6, &starts), (7, &fill), (8, &entries), (9, &render_state)],
-            ),
+        let buffers = [
+            ("grid", &uniform_buffer),
+            ("state", &sim.state),
+            ("surface", sim.surface_list()),
+            ("particles", &sim.particles[0]),
+            ("items", &items),
+            ("item_flags", &item_flags),
+            ("counts", &starts),
+            ("fill", &fill),
+            ("entries", &entries),
+            ("render_state", &render_state),
         ];
+        let groups = [pipes.render_collect.bind(ctx, 0, &buffers)?, pipes.render_count.bind(ctx, 0, &buffers)?, pipes.render_scatter.bind(ctx, 0, &buffers)?];
+        let (collect, count, scatter) = (pipes.render_collect.pipeline().clone(), pipes.render_count.pipeline().clone(), pipes.render_scatter.pipeline().clone());
         Ok(Self {
             uniform,
             uniform_buffer,

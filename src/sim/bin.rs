@@ -10,7 +10,6 @@ use bytemuck::{Pod, Zeroable};
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
-use super::shader::with_common;
 use crate::grid::{BucketGrid, MergeRule};
 
 /// Mirror of the WGSL `BucketGrid` (64 bytes): the bucket grid and the [`MergeRule`].
@@ -96,9 +95,7 @@ impl GpuBin {
         if !voxels.is_power_of_two() {
             return Err(format!("the binning table needs a power-of-two size, not {voxels}"));
         }
-        let count = ctx.compute_pipeline("sph:pipeline:bin-count", &with_common(include_str!("../../shaders/bin.wgsl")), "count_voxels")?;
-        let sort = ctx.compute_pipeline("sph:pipeline:bin-sort", &with_common(include_str!("../../shaders/bin_sort.wgsl")), "sort_buckets")?;
-        let scatter = ctx.compute_pipeline("sph:pipeline:bin-scatter", &with_common(include_str!("../../shaders/bin_scatter.wgsl")), "scatter")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
         let voxel_bytes = voxels as u64 * 4;
         let voxel_offsets = ctx.storage("sph:buffer:voxel-offsets", voxel_bytes, wgpu::BufferUsages::empty());
@@ -107,19 +104,27 @@ impl GpuBin {
         let particle_key = ctx.storage("sph:buffer:particle-voxel-key", 2 * per_particle, wgpu::BufferUsages::empty());
         let particle_rank = ctx.storage("sph:buffer:particle-rank", per_particle, wgpu::BufferUsages::empty());
         let sorted = ctx.storage("sph:buffer:sorted", per_particle, wgpu::BufferUsages::empty());
-        let count_group = ctx.bind_group("sph:bind-group:bin-count", &count.get_bind_group_layout(0), &[
-                (0, &grid_buffer),
-                (1, particles),
-                (2, live),
-                (3, &voxel_offsets),
-                (4, &particle_voxel),
-                (5, &particle_rank),
-                (6, &particle_key),
-            ]);
-        let scatter_group = ctx.bind_group("sph:bind-group:bin-scatter", &scatter.get_bind_group_layout(0), &[(0, live), (1, &voxel_offsets), (2, &particle_voxel), (3, &particle_rank), (4, &sorted)]);
-        let sort_group = ctx.bind_group("sph:bind-group:bin-sort", &sort.get_bind_group_layout(0), &[(1, live), (2, &voxel_offsets), (3, &particle_key), (4, &sorted)]);
+        // The bucket counts are scanned in place into offsets; the scatter and the sort read them
+        // under their own names.
+        let buffers = [
+            ("grid", &grid_buffer),
+            ("particles", particles),
+            ("live", live),
+            ("bucket_counts", &voxel_offsets),
+            ("voxel_offsets", &voxel_offsets),
+            ("bucket_offsets", &voxel_offsets),
+            ("particle_bucket", &particle_voxel),
+            ("particle_voxel", &particle_voxel),
+            ("particle_rank", &particle_rank),
+            ("particle_key", &particle_key),
+            ("sorted", &sorted),
+        ];
+        let count_group = pipes.bin_count.bind(ctx, 0, &buffers)?;
+        let scatter_group = pipes.scatter.bind(ctx, 0, &buffers)?;
+        let sort_group = pipes.bin_sort.bind(ctx, 0, &buffers)?;
+        let (count, scatter, sort) = (pipes.bin_count.pipeline().clone(), pipes.scatter.pipeline().clone(), pipes.bin_sort.pipeline().clone());
         let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Dynamic(STATE_BIN_TABLE))?;
-        let scan_bindings = scan.bind(ctx, &voxel_offsets, Some(live));
+        let scan_bindings = scan.bind(ctx, &voxel_offsets, Some(live))?;
         Ok(Self { count, scatter, sort, count_group, scatter_group, sort_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_key, particle_rank, sorted, voxel_bytes })
     }
 

@@ -1,9 +1,11 @@
 //! The wgpu device the simulation runs on, and small buffer helpers.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
 
 use wgpu::util::DeviceExt;
 
+use super::pipelines::{PipelineError, SphPipelines};
 use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
 
 /// Compute dispatches recorded by the engine since the start (every dispatch site calls
@@ -33,6 +35,10 @@ pub struct GpuContext {
     pub adapter: AdapterSummary,
     /// Bytes of the buffers created through this context (see [`GpuContext::bytes_allocated`]).
     allocated: AtomicU64,
+    /// Compute pipelines created through this context (see [`GpuContext::pipelines_created`]).
+    pipelines_created: AtomicU64,
+    /// The pipeline set of this device, compiled once (see [`GpuContext::pipelines`]).
+    pipelines: OnceLock<Result<Arc<SphPipelines>, PipelineError>>,
 }
 
 /// How a buffer is bound in a compute shader.
@@ -83,12 +89,38 @@ impl GpuContext {
             ..Default::default()
         };
         let (device, queue) = bevy::tasks::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device(e.to_string()))?;
-        Ok(Self { device, queue, adapter: summary, allocated: AtomicU64::new(0) })
+        Ok(Self::from_device(device, queue, summary))
     }
 
     /// A context over an existing device (the render world's).
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, adapter: AdapterSummary) -> Self {
-        Self { device, queue, adapter, allocated: AtomicU64::new(0) }
+        Self { device, queue, adapter, allocated: AtomicU64::new(0), pipelines_created: AtomicU64::new(0), pipelines: OnceLock::new() }
+    }
+
+    /// The pipeline set of this device: compiled on the first call (or taken from
+    /// [`GpuContext::install_pipelines`]), then shared by every simulation, emitter and render grid
+    /// made on this context. A failure is kept too: it names the pipeline, and nothing retries.
+    pub fn pipelines(&self) -> Result<Arc<SphPipelines>, PipelineError> {
+        self.pipelines.get_or_init(|| SphPipelines::new(self).map(Arc::new)).clone()
+    }
+
+    /// Hands over a set compiled elsewhere (on a background thread, with a context over the same
+    /// device) that created `created` pipelines; ignored when this context has its set already.
+    pub fn install_pipelines(&self, set: Result<Arc<SphPipelines>, PipelineError>, created: u64) {
+        if self.pipelines.set(set).is_ok() {
+            self.pipelines_created.fetch_add(created, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether the pipeline set is there (compiled or failed).
+    pub fn has_pipelines(&self) -> bool {
+        self.pipelines.get().is_some()
+    }
+
+    /// Compute pipelines created through this context so far (the pipeline set's, and any made
+    /// with [`GpuContext::compute_pipeline`]).
+    pub fn pipelines_created(&self) -> u64 {
+        self.pipelines_created.load(Ordering::Relaxed)
     }
 
     /// Bytes of buffers created through [`GpuContext::storage`], [`GpuContext::storage_init`] and
@@ -223,6 +255,30 @@ impl GpuContext {
         layout: Option<&wgpu::BindGroupLayout>,
         constants: &[(&str, f64)],
     ) -> Result<wgpu::ComputePipeline, String> {
+        let module = self.shader_module(label, source)?;
+        self.pipeline_from_module(label, &module, entry, layout, constants)
+    }
+
+    /// Compiles a WGSL shader module, turning compilation errors into a `Result`.
+    pub fn shader_module(&self, label: &str, source: &str) -> Result<wgpu::ShaderModule, String> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source.into()) });
+        match bevy::tasks::block_on(scope.pop()) {
+            Some(e) => Err(format!("{label}: {e}")),
+            None => Ok(module),
+        }
+    }
+
+    /// Creates a compute pipeline from a compiled module (layout from the shader unless given),
+    /// counted by [`GpuContext::pipelines_created`]; errors are a `Result`, not a panic.
+    pub fn pipeline_from_module(
+        &self,
+        label: &str,
+        module: &wgpu::ShaderModule,
+        entry: &str,
+        layout: Option<&wgpu::BindGroupLayout>,
+        constants: &[(&str, f64)],
+    ) -> Result<wgpu::ComputePipeline, String> {
         let pipeline_layout = layout.map(|l| {
             self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(label),
@@ -231,14 +287,11 @@ impl GpuContext {
             })
         });
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(label),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        self.pipelines_created.fetch_add(1, Ordering::Relaxed);
         let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(label),
             layout: pipeline_layout.as_ref(),
-            module: &module,
+            module,
             entry_point: Some(entry),
             compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
             cache: None,

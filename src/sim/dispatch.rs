@@ -17,10 +17,10 @@ pub struct ParticleDispatch {
 impl ParticleDispatch {
     /// Arguments computed from `live[0]`.
     pub fn new(ctx: &GpuContext, live: &wgpu::Buffer) -> Result<Self, String> {
-        let pipeline = ctx.compute_pipeline("sph:pipeline:particle-args", include_str!("../../shaders/dispatch.wgsl"), "write_particle_args")?;
+        let kernel = &ctx.pipelines().map_err(|e| e.to_string())?.particle_args;
         let args = ctx.storage("sph:buffer:particle-args", 12, wgpu::BufferUsages::INDIRECT);
-        let bind_group = ctx.bind_group("sph:bind-group:particle-args", &pipeline.get_bind_group_layout(0), &[(0, live), (1, &args)]);
-        Ok(Self { pipeline, bind_group, args })
+        let bind_group = kernel.bind(ctx, 0, &[("live", live), ("args", &args)])?;
+        Ok(Self { pipeline: kernel.pipeline().clone(), bind_group, args })
     }
 
     /// Records the argument pass (its own compute pass: the arguments are then used as INDIRECT).

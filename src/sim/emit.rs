@@ -6,7 +6,6 @@ use bevy::math::Vec3;
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
-use super::shader::with_common;
 use crate::kernel;
 use crate::params::SphParams;
 use crate::scene::FluidEmitter;
@@ -89,16 +88,16 @@ impl GpuEmitterPass {
             limit: emitter.limit,
             first: first as u32,
         };
-        let pipeline = ctx.compute_pipeline("sph:pipeline:emit", &with_common(include_str!("../../shaders/emit.wgsl")), "emit_layer")?;
+        let kernel = &ctx.pipelines().map_err(|e| e.to_string())?.emit;
         let uniform_buffer = ctx.uniform("sph:buffer:emitter", &uniform);
         let emit_state = ctx.storage("sph:buffer:emitter-state", 16, wgpu::BufferUsages::empty());
         let offsets = ctx.storage_init("sph:buffer:emitter-offsets", &offsets);
-        let group = ctx.bind_group(
-            "sph:bind-group:emit",
-            &pipeline.get_bind_group_layout(0),
-            &[(0, &uniform_buffer), (1, state), (2, particles), (3, &emit_state), (4, &offsets)],
-        );
-        Ok(Self { pipeline, group, mass, emit_state })
+        let group = kernel.bind(
+            ctx,
+            0,
+            &[("emitter", &uniform_buffer), ("state", state), ("particles", particles), ("emit_state", &emit_state), ("offsets", &offsets)],
+        )?;
+        Ok(Self { pipeline: kernel.pipeline().clone(), group, mass, emit_state })
     }
 
     /// Records the pass (one workgroup; first thing in a step).

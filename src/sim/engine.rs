@@ -22,9 +22,9 @@ use super::grid::GpuGrid;
 use super::interact::GpuInteract;
 use super::merge::GpuMerge;
 use super::params::{GpuAdaptiveParams, GpuSphParams};
-use super::shader::with_common;
 use super::split::GpuSplit;
 use super::stats::{GpuFluidStats, GpuStats};
+use super::step::GpuStepControl;
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;
 use crate::params::{AdaptiveParams, SphParams};
@@ -150,6 +150,7 @@ pub struct GpuSimulation {
     merge: GpuMerge,
     copy: wgpu::ComputePipeline,
     copy_group: wgpu::BindGroup,
+    step_control: GpuStepControl,
     grid: GpuGrid,
     interact: GpuInteract,
     update: GpuUpdate,
@@ -236,9 +237,11 @@ impl GpuSimulation {
         let dispatch = ParticleDispatch::new(ctx, &state).map_err(p)?;
         let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity).map_err(p)?;
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
-        let copy = ctx.compute_pipeline("sph:pipeline:copy", &with_common(include_str!("../../shaders/copy.wgsl")), "copy_particles").map_err(p)?;
-        let copy_group = ctx.bind_group("sph:bind-group:copy", &copy.get_bind_group_layout(0), &[(0, &state), (1, &a), (2, &b)]);
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table, bucket.table).map_err(p)?;
+        let pipes = ctx.pipelines().map_err(|e| GpuSimError::Pipeline(e.to_string()))?;
+        let copy = pipes.copy.pipeline().clone();
+        let copy_group = pipes.copy.bind(ctx, 0, &[("state", &state), ("particles_in", &a), ("particles_out", &b)]).map_err(p)?;
+        let step_control = GpuStepControl::new(ctx, &params_buffer, &state, &b, bucket.table).map_err(p)?;
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table).map_err(p)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
@@ -258,6 +261,7 @@ impl GpuSimulation {
             merge,
             copy,
             copy_group,
+            step_control,
             grid,
             interact,
             update,
@@ -321,18 +325,18 @@ impl GpuSimulation {
         self.encode_update_phase(encoder);
         self.encode_split_phase(encoder);
         self.encode_surface_phase(encoder);
-        self.grid.encode_finish_step(encoder);
+        self.step_control.encode_finish_step(encoder);
     }
 
     /// Phase 1-2: bin and merge `particles[0]` into `particles[1]` (a plain copy in fixed mode).
     pub fn encode_merge_phase(&self, encoder: &mut wgpu::CommandEncoder) {
         self.dispatch.encode(encoder);
-        self.grid.encode_step_start(encoder);
+        self.step_control.encode_step_start(encoder);
         if self.adaptive_enabled {
-            self.grid.encode_bin_table(encoder);
+            self.step_control.encode_bin_table(encoder);
             self.bin.encode(encoder, &self.dispatch);
             self.merge.encode(encoder, &self.dispatch, &self.state);
-            self.grid.encode_count_merges(encoder);
+            self.step_control.encode_count_merges(encoder);
             self.dispatch.encode(encoder);
         } else {
             GpuContext::pass(encoder, "sph:pass:copy", &self.copy, &self.copy_group, Some(&self.dispatch.args));
@@ -341,12 +345,12 @@ impl GpuSimulation {
 
     /// Phase 3: time step, density gather, density update, force gather (on `particles[1]`).
     pub fn encode_interact_phase(&self, encoder: &mut wgpu::CommandEncoder) {
-        self.grid.encode_reduce(encoder, &self.dispatch);
-        self.grid.encode_choose_dt(encoder);
+        self.step_control.encode_reduce(encoder, &self.dispatch);
+        self.step_control.encode_choose_dt(encoder);
         self.grid.encode_build(encoder, &self.dispatch);
         self.interact.encode_density(encoder, &self.dispatch);
         self.update.encode_advance_density(encoder, &self.dispatch);
-        self.grid.encode_reduce(encoder, &self.dispatch);
+        self.step_control.encode_reduce(encoder, &self.dispatch);
         self.grid.encode_build(encoder, &self.dispatch);
         self.interact.encode_forces(encoder, &self.dispatch);
     }

@@ -5,7 +5,6 @@
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::grid::GpuGrid;
-use super::shader::with_neighbours;
 
 /// The two gathers.
 pub struct GpuInteract {
@@ -26,14 +25,20 @@ impl GpuInteract {
         interactions: &wgpu::Buffer,
         pressure_terms: &wgpu::Buffer,
     ) -> Result<Self, String> {
-        let source = with_neighbours(include_str!("../../shaders/interact.wgsl"));
-        // One shader, specialised into the two gathers by the `FORCES` override.
-        let density = ctx.compute_pipeline_specialised("sph:pipeline:interact-density", &source, "gather", None, &[("FORCES", 0.0)])?;
-        let forces = ctx.compute_pipeline_specialised("sph:pipeline:interact-forces", &source, "gather", None, &[("FORCES", 1.0)])?;
-        let entries = [(0, params), (1, state), (2, particles), (3, &grid.cell_offsets), (4, &grid.cell_sorted), (5, interactions), (6, pressure_terms), (7, &grid.levels)];
-        let density_group = ctx.bind_group("sph:bind-group:interact-density", &density.get_bind_group_layout(0), &entries);
-        let forces_group = ctx.bind_group("sph:bind-group:interact-forces", &forces.get_bind_group_layout(0), &entries);
-        Ok(Self { density, forces, density_group, forces_group })
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+        let buffers = [
+            ("params", params),
+            ("state", state),
+            ("particles", particles),
+            ("cell_offsets", &grid.cell_offsets),
+            ("cell_sorted", &grid.cell_sorted),
+            ("interactions", interactions),
+            ("pressure_terms", pressure_terms),
+            ("neighbour_levels", &grid.levels),
+        ];
+        let density_group = pipes.interact_density.bind(ctx, 0, &buffers)?;
+        let forces_group = pipes.interact_forces.bind(ctx, 0, &buffers)?;
+        Ok(Self { density: pipes.interact_density.pipeline().clone(), forces: pipes.interact_forces.pipeline().clone(), density_group, forces_group })
     }
 
     /// The density gather.

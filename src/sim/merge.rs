@@ -9,7 +9,6 @@ use super::bin::GpuBin;
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
-use super::shader::with_common;
 
 /// Runs up to this length are merged in index order (deterministic); longer ones in slot order.
 pub const MAX_ORDERED_RUN: u32 = 64;
@@ -50,22 +49,23 @@ impl GpuMerge {
         particles_out: &wgpu::Buffer,
         capacity: u32,
     ) -> Result<Self, String> {
-        let mark = ctx.compute_pipeline("sph:pipeline:merge-heads", &with_common(include_str!("../../shaders/merge.wgsl")), "mark_heads")?;
-        let runs = ctx.compute_pipeline("sph:pipeline:merge-runs", &with_common(include_str!("../../shaders/merge.wgsl")), "merge_runs")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let params = ctx.uniform("sph:buffer:merge-params", &GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] });
         let head_slot = ctx.storage("sph:buffer:merge-head-slot", capacity as u64 * 4, wgpu::BufferUsages::empty());
-        let mark_group = ctx.bind_group("sph:bind-group:merge-heads", &mark.get_bind_group_layout(0), &[(1, live), (2, &bin.sorted), (3, &bin.particle_key), (4, &head_slot)]);
-        let runs_group = ctx.bind_group("sph:bind-group:merge-runs", &runs.get_bind_group_layout(0), &[
-                (0, &params),
-                (1, live),
-                (2, &bin.sorted),
-                (3, &bin.particle_key),
-                (4, &head_slot),
-                (5, particles_in),
-                (6, particles_out),
-            ]);
+        let buffers = [
+            ("params", &params),
+            ("live", live),
+            ("sorted", &bin.sorted),
+            ("particle_key", &bin.particle_key),
+            ("head_slot", &head_slot),
+            ("particles_in", particles_in),
+            ("particles_out", particles_out),
+        ];
+        let mark_group = pipes.merge_heads.bind(ctx, 0, &buffers)?;
+        let runs_group = pipes.merge_runs.bind(ctx, 0, &buffers)?;
+        let (mark, runs) = (pipes.merge_heads.pipeline().clone(), pipes.merge_runs.pipeline().clone());
         let scan = GpuScan::new(ctx, "merge", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &head_slot, Some(live));
+        let scan_bindings = scan.bind(ctx, &head_slot, Some(live))?;
         Ok(Self { mark, runs, mark_group, runs_group, scan, scan_bindings, params, head_slot })
     }
 

@@ -8,7 +8,8 @@
 //! | dispatch arguments from the live count | `dispatch.wgsl` | [`dispatch`] | |
 //! | bin (counting sort by voxel) | `bin.wgsl`, `bin_scatter.wgsl` | [`bin`] | [`crate::reference::bin`] |
 //! | merge (runs of a voxel become one, compaction) | `merge.wgsl` | [`merge`] | [`crate::reference::merge`] |
-//! | reductions, time step, neighbour grid | `grid.wgsl`, `bin_scatter.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
+//! | step control: reductions, time step (CFL), counters, time | `step.wgsl` | [`step`] | [`crate::reference::ReferenceSolver::time_step`] |
+//! | neighbour grid (levels by `h`, hashed table) | `grid.wgsl`, `bin_scatter.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
@@ -17,7 +18,8 @@
 //! | surface list (render buffer of the surface particles) | `surface.wgsl` | [`surface`] | [`crate::reference::ReferenceSolver::surface_indices`] |
 //! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | [`stats`] | [`crate::stats::FluidStats::measure`] |
 //!
-//! [`engine::GpuSimulation`] strings them into the step.
+//! [`engine::GpuSimulation`] strings them into the step. Every pipeline is compiled once per
+//! device in [`pipelines::SphPipelines`] and bound by WGSL name ([`pipelines::Kernel::bind`]).
 //!
 //! The engine works on a plain `wgpu::Device`, so it runs in Bevy's render world (whose
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
@@ -31,11 +33,13 @@ pub mod grid;
 pub mod interact;
 pub mod merge;
 pub mod params;
+pub mod pipelines;
 pub mod plugin;
 pub mod render;
 pub mod scan;
 pub mod shader;
 pub mod split;
 pub mod stats;
+pub mod step;
 pub mod surface;
 pub mod update;

@@ -43,6 +43,11 @@ pub struct GpuSphParams {
     pub mass_correction: u32,
 }
 
+/// [`GpuSphParams::mass_correction`] bit: Eq 6-7 in the neighbourhood measures (Eq 8, delta).
+pub const MASS_CORRECTION_NEIGHBOURHOOD: u32 = 1;
+/// [`GpuSphParams::mass_correction`] bit: Eq 6-7 in Eq 2 and Eq 4 as well.
+pub const MASS_CORRECTION_DYNAMICS: u32 = 2;
+
 impl GpuSphParams {
     /// From the resources.
     pub fn new(sph: &SphParams, adaptive: &AdaptiveParams, domain: &FluidDomain) -> Self {
@@ -60,7 +65,8 @@ impl GpuSphParams {
             wall_restitution: sph.wall_restitution,
             wall_friction: sph.wall_friction,
             tait_b: sph.tait_b(),
-            mass_correction: adaptive.mass_correction as u32 | (adaptive.mass_correction_in_dynamics as u32) << 1,
+            mass_correction: if adaptive.mass_correction { MASS_CORRECTION_NEIGHBOURHOOD } else { 0 }
+                | if adaptive.mass_correction_in_dynamics { MASS_CORRECTION_DYNAMICS } else { 0 },
         }
     }
 }

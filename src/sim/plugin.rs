@@ -7,11 +7,11 @@ use std::sync::{Arc, Mutex};
 use bevy::diagnostic::{Diagnostic, Diagnostics, RegisterDiagnostic};
 use bevy::prelude::*;
 use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
-use bevy::render::renderer::{RenderAdapter, RenderDevice, RenderGraph, RenderGraphSystems};
+use bevy::render::renderer::{RenderAdapter, RenderAdapterInfo, RenderDevice, RenderGraph, RenderGraphSystems, RenderQueue};
 use bevy::render::{Render, RenderApp, RenderSystems};
 
 use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
-use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::particle::Particle;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
@@ -134,6 +134,19 @@ pub struct Feedback {
     pub error: Option<String>,
     /// The render world's `FluidRenderBuffers` generation (the material rebinds when it changes).
     pub render_generation: u64,
+    /// The pipeline set's compilation, once it ended (an error names the pipeline).
+    pub pipelines: Option<Result<PipelineReport, String>>,
+}
+
+/// A compiled pipeline set, as reported to the main world.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineReport {
+    /// Pipelines in the set.
+    pub pipelines: usize,
+    /// Pipelines the compilation created (equal to `pipelines`: each is compiled once).
+    pub created: u64,
+    /// Wall-clock seconds it took.
+    pub seconds: f64,
 }
 
 /// Shared between the worlds (the render world writes, the main world takes).
@@ -157,6 +170,7 @@ impl Plugin for AdaptiveSphPlugin {
             .init_resource::<MetaballParams>()
             .init_resource::<SimulationControl>()
             .init_resource::<SimulationStatus>()
+            .init_resource::<FluidPipelines>()
             .init_resource::<ParamRejection>()
             .init_resource::<FluidStats>()
             .init_resource::<SphUpload>()
@@ -219,8 +233,14 @@ impl Plugin for AdaptiveSphPlugin {
             app.insert_resource(SimulationStatus::Unsupported(reason));
             return;
         }
+        let mut sph = RenderSph::new(feedback);
+        let world = render_app.world();
+        if let (Some(queue), Some(info)) = (world.get_resource::<RenderQueue>(), world.get_resource::<RenderAdapterInfo>()) {
+            // The pipeline set compiles from here on, on its own thread, while the app starts.
+            sph.start(device, queue, info);
+        }
         render_app
-            .insert_resource(RenderSph::new(feedback))
+            .insert_resource(sph)
             // New scenes, parameter changes and buffer growth are applied before anything renders.
             .add_systems(Render, prepare_simulation.in_set(RenderSystems::Prepare))
             // The step is recorded into the frame's command encoder ahead of the cameras, so the
@@ -307,6 +327,7 @@ fn sync_scene(
     mut control: ResMut<SimulationControl>,
     mut upload: ResMut<SphUpload>,
     mut status: ResMut<SimulationStatus>,
+    pipelines: Res<FluidPipelines>,
     mut last_blocks: Local<usize>,
 ) {
     let removed = removed_domains.read().count() > 0;
@@ -349,7 +370,11 @@ fn sync_scene(
             upload.generation += 1;
             upload.domain = Some(domain);
             upload.particles = Arc::new(particles);
-            *status = SimulationStatus::Running;
+            *status = match &*pipelines {
+                // Logged once when the compilation failed; the scene cannot run on this device.
+                FluidPipelines::Failed(e) => SimulationStatus::GpuError(e.clone()),
+                _ => SimulationStatus::Running,
+            };
         }
         Err(e) => {
             error!("AdaptiveSphPlugin: scene refused: {e}");
@@ -393,8 +418,21 @@ fn receive_feedback(
     mut last: Local<Option<(u64, f64, f64)>>,
     mut monitor: Local<AdaptivityMonitor>,
     adaptive: Res<AdaptiveParams>,
+    mut pipelines: ResMut<FluidPipelines>,
 ) {
     let mut fb = feedback.0.lock().expect("feedback lock");
+    match fb.pipelines.take() {
+        Some(Ok(report)) => {
+            info!("AdaptiveSphPlugin: {} GPU pipelines compiled in {:.2} s", report.pipelines, report.seconds);
+            *pipelines = FluidPipelines::Ready { pipelines: report.pipelines, seconds: report.seconds };
+        }
+        Some(Err(e)) => {
+            error!("AdaptiveSphPlugin: GPU pipeline compilation failed, nothing can be simulated: {e}");
+            *pipelines = FluidPipelines::Failed(e.clone());
+            *status = SimulationStatus::GpuError(e);
+        }
+        None => {}
+    }
     if let Some(error) = fb.error.take() {
         error!("AdaptiveSphPlugin: {error}");
         *status = SimulationStatus::GpuError(error);

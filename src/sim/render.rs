@@ -10,7 +10,8 @@ use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, Ren
 
 use super::context::GpuContext;
 use super::engine::{GpuSimulation, GpuStepState};
-use super::plugin::{ActiveParams, SphEmitters, SphFeedback, SphFrame, SphUpload};
+use super::pipelines::{PipelineError, SphPipelines};
+use super::plugin::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
 use crate::scene::FluidDomain;
@@ -46,7 +47,13 @@ pub struct RenderSph {
     generation: u64,
     /// `(simulation generation, emitter generation)` last applied.
     emitters_applied: (u64, u64),
+    /// The pipeline set compiling on its own thread (see [`RenderSph::start`]).
+    compiling: Option<std::thread::JoinHandle<Compiled>>,
 }
+
+/// What the compiling thread hands back: the set (or the failed pipeline), the pipelines it
+/// created and the time it took.
+type Compiled = (Result<SphPipelines, PipelineError>, u64, std::time::Duration);
 
 impl RenderSph {
     /// Nothing simulated yet.
@@ -62,7 +69,65 @@ impl RenderSph {
             wants_growth: false,
             generation: 0,
             emitters_applied: (0, 0),
+            compiling: None,
         }
+    }
+
+    /// Creates the device context and starts compiling the pipeline set on a background thread
+    /// (called from the plugin's `finish`, before the first frame): frames go on meanwhile, and the
+    /// first scene waits only for what is left of the compilation.
+    pub fn start(&mut self, device: &RenderDevice, queue: &RenderQueue, info: &RenderAdapterInfo) {
+        let info = &info.0;
+        let adapter = AdapterSummary {
+            name: info.name.clone(),
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            driver: format!("{} {}", info.driver, info.driver_info),
+        };
+        let (wgpu_device, wgpu_queue) = (device.wgpu_device().clone(), wgpu::Queue::clone(&queue.0));
+        self.staging = (0..STAGING_BUFFERS)
+            .map(|_| Staging {
+                buffer: wgpu_device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("sph:buffer:stats-staging"),
+                    size: STATS_BYTES + STATE_BYTES,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }),
+                copied: false,
+                mapping: false,
+                ready: Arc::new(AtomicBool::new(false)),
+            })
+            .collect();
+        let compiler = GpuContext::from_device(wgpu_device.clone(), wgpu_queue.clone(), adapter.clone());
+        self.ctx = Some(GpuContext::from_device(wgpu_device, wgpu_queue, adapter));
+        let spawned = std::thread::Builder::new().name("sph:pipelines".into()).spawn(move || {
+            let start = std::time::Instant::now();
+            let set = SphPipelines::new(&compiler);
+            (set, compiler.pipelines_created(), start.elapsed())
+        });
+        match spawned {
+            Ok(handle) => self.compiling = Some(handle),
+            // No thread: the first scene compiles the set in the render world.
+            Err(e) => warn!("AdaptiveSphPlugin: cannot start the pipeline compilation thread ({e}); compiling at the first scene"),
+        }
+    }
+
+    /// Takes the compiled set in once its thread is done (or, with `wait`, waits for it) and tells
+    /// the main world. Returns whether the set is in.
+    fn poll_pipelines(&mut self, wait: bool) -> bool {
+        let Some(ctx) = &self.ctx else { return false };
+        if let Some(handle) = self.compiling.take_if(|h| wait || h.is_finished()) {
+            let (set, created, took) = handle.join().unwrap_or_else(|_| {
+                (Err(PipelineError { label: "sph:pipelines".into(), message: "the compiling thread panicked".into() }), 0, Default::default())
+            });
+            let report = match &set {
+                Ok(set) => Ok(PipelineReport { pipelines: set.kernels().len(), created, seconds: took.as_secs_f64() }),
+                Err(e) => Err(e.to_string()),
+            };
+            ctx.install_pipelines(set.map(Arc::new), created);
+            self.feedback.0.lock().expect("feedback lock").pipelines = Some(report);
+        }
+        self.compiling.is_none()
     }
 
     /// The device context (once the first frame was prepared).
@@ -104,31 +169,13 @@ pub fn prepare_simulation(
 ) {
     let sph = &mut *sph;
     if sph.ctx.is_none() {
-        let info = &info.0;
-        sph.ctx = Some(GpuContext::from_device(
-            device.wgpu_device().clone(),
-            wgpu::Queue::clone(&queue.0),
-            AdapterSummary {
-                name: info.name.clone(),
-                backend: format!("{:?}", info.backend),
-                device_type: format!("{:?}", info.device_type),
-                driver: format!("{} {}", info.driver, info.driver_info),
-            },
-        ));
-        sph.staging = (0..STAGING_BUFFERS)
-            .map(|_| Staging {
-                buffer: device.wgpu_device().create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("sph:buffer:stats-staging"),
-                    size: STATS_BYTES + STATE_BYTES,
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                }),
-                copied: false,
-                mapping: false,
-                ready: Arc::new(AtomicBool::new(false)),
-            })
-            .collect();
+        // The plugin's `finish` starts this; here for a render app set up without it.
+        sph.start(&device, &queue, &info);
     }
+    let new_scene = upload.as_ref().is_some_and(|u| u.generation != sph.upload_generation && u.domain.is_some());
+    // A new scene needs the set: it waits for what is left of the compilation (frames without a
+    // scene never wait).
+    sph.poll_pipelines(new_scene);
     let ctx = sph.ctx.as_ref().expect("context created above");
     if let Some(active) = &active
         && active.generation != sph.active.generation
@@ -154,6 +201,10 @@ pub fn prepare_simulation(
         && let Some(domain) = upload.domain
     {
         sph.upload_generation = upload.generation;
+        if ctx.pipelines().is_err() {
+            // Reported once at start-up (`SimulationStatus::GpuError` names the pipeline).
+            return;
+        }
         let n = upload.particles.len() as u32;
         let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
         let requested = frame.as_ref().map_or(0, |f| f.initial_capacity);

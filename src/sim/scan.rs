@@ -9,9 +9,9 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::pipelines::ScanKernels;
 
 const BLOCK: u32 = 256;
-const SOURCE: &str = include_str!("../../shaders/scan.wgsl");
 
 /// Mirror of the WGSL `ScanParams`.
 #[repr(C)]
@@ -34,10 +34,7 @@ pub enum ScanLength {
 
 /// The pipelines and scratch buffers of a scan of at most `max_len` elements.
 pub struct GpuScan {
-    scan: wgpu::ComputePipeline,
-    add: wgpu::ComputePipeline,
-    write_args: wgpu::ComputePipeline,
-    layout: wgpu::BindGroupLayout,
+    kernels: ScanKernels,
     params: Vec<wgpu::Buffer>,
     args_params: wgpu::Buffer,
     sums: Vec<wgpu::Buffer>,
@@ -54,11 +51,7 @@ pub struct ScanBindings {
 impl GpuScan {
     /// Pipelines and scratch space for scanning up to `max_len` `u32`s.
     pub fn new(ctx: &GpuContext, label: &str, max_len: u32, length: ScanLength) -> Result<Self, String> {
-        use super::context::BufferKind::*;
-        let layout = ctx.buffer_layout(&format!("sph:layout:{label}:scan"), &[Uniform, ReadWrite, ReadWrite, ReadOnly]);
-        let scan = ctx.compute_pipeline_with_layout(&format!("sph:pipeline:{label}:scan"), SOURCE, "scan_blocks", Some(&layout))?;
-        let add = ctx.compute_pipeline_with_layout(&format!("sph:pipeline:{label}:add"), SOURCE, "add_block_sums", Some(&layout))?;
-        let write_args = ctx.compute_pipeline(&format!("sph:pipeline:{label}:args"), SOURCE, "write_args")?;
+        let kernels = ctx.pipelines().map_err(|e| e.to_string())?.scan.clone();
         // Sizes of A_1 .. A_L; the last has one element (the total).
         let mut sizes = Vec::new();
         let mut n = max_len.max(1);
@@ -86,7 +79,7 @@ impl GpuScan {
         let sums = sizes.iter().map(|&s| ctx.storage(&format!("sph:buffer:{label}:scan-sums"), s as u64 * 4, wgpu::BufferUsages::empty())).collect();
         let args = ctx.storage(&format!("sph:buffer:{label}:scan-args"), levels as u64 * 12, wgpu::BufferUsages::INDIRECT);
         let dummy_length = ctx.storage(&format!("sph:buffer:{label}:scan-length"), 16, wgpu::BufferUsages::empty());
-        Ok(Self { scan, add, write_args, layout, params, args_params, sums, args, dummy_length })
+        Ok(Self { kernels, params, args_params, sums, args, dummy_length })
     }
 
     /// Number of scan levels.
@@ -101,36 +94,37 @@ impl GpuScan {
 
     /// Bind groups scanning `data` in place; `length` holds the dynamic length (ignored for a
     /// static length).
-    pub fn bind(&self, ctx: &GpuContext, data: &wgpu::Buffer, length: Option<&wgpu::Buffer>) -> ScanBindings {
+    pub fn bind(&self, ctx: &GpuContext, data: &wgpu::Buffer, length: Option<&wgpu::Buffer>) -> Result<ScanBindings, String> {
         let length = length.unwrap_or(&self.dummy_length);
-        let args = ctx.bind_group("sph:bind-group:scan-args", &self.write_args.get_bind_group_layout(0), &[(0, &self.args_params), (3, length), (4, &self.args)]);
+        let args = self.kernels.args.bind(ctx, 0, &[("params", &self.args_params), ("length", length), ("args", &self.args)])?;
         let levels = (0..self.levels())
             .map(|k| {
                 let src = if k == 0 { data } else { &self.sums[k - 1] };
-                ctx.bind_group("sph:bind-group:scan-level", &self.layout, &[(0, &self.params[k]), (1, src), (2, &self.sums[k]), (3, length)])
+                // The block scan and the add share this layout (scan.wgsl's bindings 0-3).
+                self.kernels.scan.bind(ctx, 0, &[("params", &self.params[k]), ("data", src), ("sums", &self.sums[k]), ("length", length)])
             })
-            .collect();
-        ScanBindings { args, levels }
+            .collect::<Result<_, String>>()?;
+        Ok(ScanBindings { args, levels })
     }
 
     /// Records the scan into `encoder`.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, bindings: &ScanBindings) {
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan-args"), timestamp_writes: None });
-            pass.set_pipeline(&self.write_args);
+            pass.set_pipeline(self.kernels.args.pipeline());
             pass.set_bind_group(0, &bindings.args, &[]);
             super::context::count_dispatch();
             pass.dispatch_workgroups(1, 1, 1);
         }
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan"), timestamp_writes: None });
-        pass.set_pipeline(&self.scan);
+        pass.set_pipeline(self.kernels.scan.pipeline());
         for (k, bg) in bindings.levels.iter().enumerate() {
             pass.set_bind_group(0, bg, &[]);
             super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&self.args, 12 * k as u64);
         }
         // The add pass shares the scan's bind group layout (same bindings 0-3).
-        pass.set_pipeline(&self.add);
+        pass.set_pipeline(self.kernels.add.pipeline());
         for k in (0..self.levels().saturating_sub(1)).rev() {
             pass.set_bind_group(0, &bindings.levels[k], &[]);
             super::context::count_dispatch();
@@ -148,7 +142,7 @@ mod tests {
         let scan = GpuScan::new(ctx, "test", max_len, length).unwrap();
         let data = ctx.storage_init("sph:buffer:test-data", input);
         let len_buf = ctx.storage_init("sph:buffer:test-length", &[0u32, input.len() as u32, 0, 0]);
-        let bindings = scan.bind(ctx, &data, Some(&len_buf));
+        let bindings = scan.bind(ctx, &data, Some(&len_buf)).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         scan.encode(&mut encoder, &bindings);
         ctx.queue.submit([encoder.finish()]);
@@ -190,7 +184,7 @@ mod tests {
         let scan = GpuScan::new(&ctx, "test", 100_000, ScanLength::Dynamic(1)).unwrap();
         let data = ctx.storage_init("sph:buffer:test-data", &input);
         let len_buf = ctx.storage_init("sph:buffer:test-length", &[0u32, 15_071, 0, 0]);
-        let bindings = scan.bind(&ctx, &data, Some(&len_buf));
+        let bindings = scan.bind(&ctx, &data, Some(&len_buf)).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         scan.encode(&mut encoder, &bindings);
         ctx.queue.submit([encoder.finish()]);

@@ -5,7 +5,6 @@
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
-use super::shader::with_common;
 
 /// Pipelines and buffers of the split pass from one particle buffer into another.
 pub struct GpuSplit {
@@ -32,21 +31,25 @@ impl GpuSplit {
         particles_out: &wgpu::Buffer,
         capacity: u32,
     ) -> Result<Self, String> {
-        let source = with_common(include_str!("../../shaders/split.wgsl"));
-        let mark = ctx.compute_pipeline("sph:pipeline:split-mark", &source, "mark_splits")?;
-        let write = ctx.compute_pipeline("sph:pipeline:split-write", &source, "write_split")?;
-        let finish = ctx.compute_pipeline("sph:pipeline:split-finish", &source, "finish_split")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let split_rank = ctx.storage("sph:buffer:split-rank", capacity as u64 * 4, wgpu::BufferUsages::empty());
         let scan = GpuScan::new(ctx, "split", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &split_rank, Some(state));
+        let scan_bindings = scan.bind(ctx, &split_rank, Some(state))?;
         let total = scan.total_buffer();
-        let mark_group = ctx.bind_group("sph:bind-group:split-mark", &mark.get_bind_group_layout(0), &[(1, adaptive), (2, state), (3, particles_in), (5, &split_rank)]);
-        let write_group = ctx.bind_group(
-            "sph:bind-group:split-write",
-            &write.get_bind_group_layout(0),
-            &[(0, params), (1, adaptive), (2, state), (3, particles_in), (4, interactions), (5, &split_rank), (6, particles_out), (7, total)],
-        );
-        let finish_group = ctx.bind_group("sph:bind-group:split-finish", &finish.get_bind_group_layout(0), &[(1, adaptive), (2, state), (7, total)]);
+        let buffers = [
+            ("params", params),
+            ("adaptive", adaptive),
+            ("state", state),
+            ("particles_in", particles_in),
+            ("interactions", interactions),
+            ("split_rank", &split_rank),
+            ("particles_out", particles_out),
+            ("split_total", total),
+        ];
+        let mark_group = pipes.split_mark.bind(ctx, 0, &buffers)?;
+        let write_group = pipes.split_write.bind(ctx, 0, &buffers)?;
+        let finish_group = pipes.split_finish.bind(ctx, 0, &buffers)?;
+        let (mark, write, finish) = (pipes.split_mark.pipeline().clone(), pipes.split_write.pipeline().clone(), pipes.split_finish.pipeline().clone());
         Ok(Self { mark, write, finish, mark_group, write_group, finish_group, scan, scan_bindings })
     }
 

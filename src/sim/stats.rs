@@ -6,7 +6,6 @@ use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
-use super::shader::with_common;
 use crate::stats::FluidStats;
 
 /// Mirror of the WGSL `Stats` (80 bytes).
@@ -89,14 +88,13 @@ pub struct GpuStats {
 impl GpuStats {
     /// Statistics of `particles` (capacity `capacity`).
     pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, String> {
-        let source = with_common(include_str!("../../shaders/stats.wgsl"));
-        let partial = ctx.compute_pipeline("sph:pipeline:stats-partial", &source, "partial_stats")?;
-        let finish = ctx.compute_pipeline("sph:pipeline:stats-final", &source, "final_stats")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(256).max(1) as u64 * 48, wgpu::BufferUsages::empty());
         let buffer = ctx.storage("sph:buffer:stats", std::mem::size_of::<GpuFluidStats>() as u64, wgpu::BufferUsages::empty());
-        let partial_group = ctx.bind_group("sph:bind-group:stats-partial", &partial.get_bind_group_layout(0), &[(0, state), (1, particles), (2, &partials)]);
-        let finish_group = ctx.bind_group("sph:bind-group:stats-final", &finish.get_bind_group_layout(0), &[(0, state), (2, &partials), (3, &buffer)]);
-        Ok(Self { partial, finish, partial_group, finish_group, buffer })
+        let buffers = [("state", state), ("particles", particles), ("partials", &partials), ("stats", &buffer)];
+        let partial_group = pipes.stats_partial.bind(ctx, 0, &buffers)?;
+        let finish_group = pipes.stats_final.bind(ctx, 0, &buffers)?;
+        Ok(Self { partial: pipes.stats_partial.pipeline().clone(), finish: pipes.stats_final.pipeline().clone(), partial_group, finish_group, buffer })
     }
 
     /// Records the reduction (after a step, with `dispatch` encoded for the current count).

@@ -6,7 +6,6 @@
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
-use super::shader::with_common;
 
 /// Pipelines and buffers of the surface list.
 pub struct GpuSurface {
@@ -24,19 +23,14 @@ pub struct GpuSurface {
 impl GpuSurface {
     /// The surface list of `particles`.
     pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, String> {
-        let source = with_common(include_str!("../../shaders/surface.wgsl"));
-        let mark = ctx.compute_pipeline("sph:pipeline:surface-mark", &source, "mark_surface")?;
-        let write = ctx.compute_pipeline("sph:pipeline:surface-write", &source, "write_surface")?;
-        let finish = ctx.compute_pipeline("sph:pipeline:surface-finish", &source, "finish_surface")?;
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
         let rank = ctx.storage("sph:buffer:surface-rank", capacity as u64 * 4, wgpu::BufferUsages::empty());
         let list = ctx.storage("sph:buffer:surface-list", capacity as u64 * 16, wgpu::BufferUsages::empty());
         let scan = GpuScan::new(ctx, "surface", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &rank, Some(state));
-        let groups = [
-            ctx.bind_group("sph:bind-group:surface-mark", &mark.get_bind_group_layout(0), &[(0, state), (1, particles), (2, &rank)]),
-            ctx.bind_group("sph:bind-group:surface-write", &write.get_bind_group_layout(0), &[(0, state), (1, particles), (2, &rank), (3, &list)]),
-            ctx.bind_group("sph:bind-group:surface-finish", &finish.get_bind_group_layout(0), &[(0, state), (4, scan.total_buffer())]),
-        ];
+        let scan_bindings = scan.bind(ctx, &rank, Some(state))?;
+        let buffers = [("state", state), ("particles", particles), ("surface_rank", &rank), ("surface", &list), ("surface_total", scan.total_buffer())];
+        let groups = [pipes.surface_mark.bind(ctx, 0, &buffers)?, pipes.surface_write.bind(ctx, 0, &buffers)?, pipes.surface_finish.bind(ctx, 0, &buffers)?];
+        let (mark, write, finish) = (pipes.surface_mark.pipeline().clone(), pipes.surface_write.pipeline().clone(), pipes.surface_finish.pipeline().clone());
         Ok(Self { mark, write, finish, groups, scan, scan_bindings, list })
     }
 

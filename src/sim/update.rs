@@ -4,7 +4,6 @@
 
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
-use super::shader::with_common;
 
 /// The two update kernels.
 pub struct GpuUpdate {
@@ -25,20 +24,18 @@ impl GpuUpdate {
         interactions: &wgpu::Buffer,
         pressure_terms: &wgpu::Buffer,
     ) -> Result<Self, String> {
-        let source = with_common(include_str!("../../shaders/update.wgsl"));
-        let advance = ctx.compute_pipeline("sph:pipeline:advance-density", &source, "advance_density")?;
-        let integrate = ctx.compute_pipeline("sph:pipeline:integrate", &source, "integrate")?;
-        let advance_group = ctx.bind_group(
-            "sph:bind-group:advance-density",
-            &advance.get_bind_group_layout(0),
-            &[(0, params), (2, state), (3, particles), (4, interactions), (5, pressure_terms)],
-        );
-        let integrate_group = ctx.bind_group(
-            "sph:bind-group:integrate",
-            &integrate.get_bind_group_layout(0),
-            &[(0, params), (1, adaptive), (2, state), (3, particles), (4, interactions)],
-        );
-        Ok(Self { advance, integrate, advance_group, integrate_group })
+        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+        let buffers = [
+            ("params", params),
+            ("adaptive", adaptive),
+            ("state", state),
+            ("particles", particles),
+            ("interactions", interactions),
+            ("pressure_terms", pressure_terms),
+        ];
+        let advance_group = pipes.advance_density.bind(ctx, 0, &buffers)?;
+        let integrate_group = pipes.integrate.bind(ctx, 0, &buffers)?;
+        Ok(Self { advance: pipes.advance_density.pipeline().clone(), integrate: pipes.integrate.pipeline().clone(), advance_group, integrate_group })
     }
 
     /// `rho += dt d rho/dt`, Eq 3, pressure terms.

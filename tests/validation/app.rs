@@ -136,6 +136,38 @@ fn despawning_the_domain_stops_the_simulation_and_frees_it() {
     let stats = *app.world().resource::<FluidStats>();
     assert!(stopped > 12, "the first run must outlast the second: {stopped}");
     assert!(stats.step > 0 && stats.step <= 2 * 6, "a fresh start, not a continuation: {stats:?} (stopped at {stopped})");
+
+    // The pipelines were compiled once, at start-up: two scenes, their render grids and a
+    // despawn created no more than the set.
+    let FluidPipelines::Ready { pipelines, seconds } = app.world().resource::<FluidPipelines>().clone() else {
+        panic!("pipelines not ready: {:?}", app.world().resource::<FluidPipelines>());
+    };
+    println!("pipeline set: {pipelines} pipelines compiled in {seconds:.2} s");
+    let ctx = app.sub_app(RenderApp).world().resource::<RenderSph>().context().expect("a device context");
+    assert_eq!(ctx.pipelines_created(), pipelines as u64, "pipelines compiled after the set");
+    assert_eq!(ctx.pipelines().expect("the set").kernels().len(), pipelines);
+}
+
+/// The set compiles on its own thread while frames run: an app without a scene keeps updating
+/// (no frame waits for the compilation), and the set arrives in the main world as `Ready`.
+#[test]
+fn pipelines_compile_in_the_background_before_the_first_scene() {
+    let mut app = headless_app();
+    app.finish();
+    app.cleanup();
+    let start = std::time::Instant::now();
+    let mut frames = 0u32;
+    while !matches!(*app.world().resource::<FluidPipelines>(), FluidPipelines::Ready { .. }) {
+        app.update();
+        frames += 1;
+        assert!(start.elapsed().as_secs() < 300, "no pipeline set after {frames} frames: {:?}", app.world().resource::<FluidPipelines>());
+        let status = app.world().resource::<SimulationStatus>();
+        assert!(!matches!(status, SimulationStatus::GpuError(_)), "{status:?}");
+    }
+    let FluidPipelines::Ready { pipelines, seconds } = app.world().resource::<FluidPipelines>().clone() else { unreachable!() };
+    println!("{pipelines} pipelines in {seconds:.2} s, {frames} frames ran meanwhile");
+    assert!(pipelines >= 30, "{pipelines}");
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::NoScene);
 }
 
 #[test]

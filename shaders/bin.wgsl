@@ -1,7 +1,7 @@
 // Pass 1, bin (paper section 5.3 step 1; CPU twin: src/reference/bin.rs; driver: src/sim/bin.rs).
 // Counting sort of the live particles by bucket (BucketGrid: a table of STATE_BIN_TABLE buckets,
 // sized by the live count, not the domain): count with atomics (each particle keeps its rank within its bucket), exclusive
-// scan of the counts (scan.wgsl), scatter (bin_scatter.wgsl), then `sort_buckets` orders each
+// scan of the counts and scatter (the shared counting sort, sort.wgsl), then `sort_buckets` orders each
 // bucket by (voxel key, index), so that a voxel's particles are one run in index order.
 
 @group(0) @binding(0) var<uniform> grid: BucketGrid;

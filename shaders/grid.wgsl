@@ -3,8 +3,8 @@
 // into one table of STATE_CELLS buckets (table_for the live count), built by counting sort like the bucket grid.
 // The reductions of h and v it starts from are step control (step.wgsl); `setup_levels` (one
 // thread) sets the level thresholds from h_min, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
-// size and dims, `count_cells` counts with ranks; the scan and the scatter are scan.wgsl and
-// bin_scatter.wgsl.
+// size and dims, `count_cells` counts with ranks, `sort_cells` orders each bucket by index; the
+// clear, the scan and the scatter are the shared counting sort (sort.wgsl, scan.wgsl).
 
 struct GridBounds {
     // Buckets allocated for the neighbour table (a power of two, from the capacity); the table in
@@ -143,16 +143,4 @@ fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         }
         sort_indices[j] = v;
     }
-}
-
-// Dispatch arguments for one thread per bucket.
-@group(1) @binding(2) var<storage, read_write> cell_args: array<u32>;
-
-@compute @workgroup_size(1)
-fn write_cell_args() {
-    let groups = max((atomicLoad(&state[STATE_CELLS]) + 255u) / 256u, 1u);
-    let x = min(groups, 65535u);
-    cell_args[0] = x;
-    cell_args[1] = (groups + x - 1u) / x;
-    cell_args[2] = 1u;
 }

@@ -92,9 +92,10 @@ pub enum FluidPipelines {
 /// only, so accepting a metaball change does not hide a refused simulation change.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct ParamRejection {
-    /// `SphParams` and `AdaptiveParams` (validated together: `AdaptiveParams` checks against the
-    /// SPH parameters).
-    pub simulation: Option<String>,
+    /// `SphParams`.
+    pub sph: Option<String>,
+    /// `AdaptiveParams` (checked against the accepted `SphParams`).
+    pub adaptive: Option<String>,
     /// `MetaballParams`.
     pub metaball: Option<String>,
 }
@@ -102,7 +103,7 @@ pub struct ParamRejection {
 impl ParamRejection {
     /// Every pending message, `; `-separated; `None` when nothing is refused.
     pub fn message(&self) -> Option<String> {
-        let parts: Vec<&str> = [&self.simulation, &self.metaball].into_iter().flatten().map(String::as_str).collect();
+        let parts: Vec<&str> = [&self.sph, &self.adaptive, &self.metaball].into_iter().flatten().map(String::as_str).collect();
         (!parts.is_empty()).then(|| parts.join("; "))
     }
 }

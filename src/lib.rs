@@ -116,7 +116,7 @@ pub mod prelude {
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
-    pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphSystems};
+    pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;

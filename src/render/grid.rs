@@ -13,6 +13,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::params::MetaballParams;
 use crate::scene::FluidDomain;
 use crate::sim::context::GpuContext;
+use crate::sim::error::GpuSimError;
 use crate::sim::dispatch::ParticleDispatch;
 use crate::sim::engine::GpuSimulation;
 use crate::sim::scan::{GpuScan, ScanBindings, ScanLength};
@@ -151,8 +152,8 @@ pub struct RenderGrid {
 
 impl RenderGrid {
     /// The render grid of `sim` laid out by `plan`.
-    pub fn new(ctx: &GpuContext, sim: &GpuSimulation, plan: &RenderGridPlan, params: &MetaballParams) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    pub fn new(ctx: &GpuContext, sim: &GpuSimulation, plan: &RenderGridPlan, params: &MetaballParams) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let cells = plan.cells();
         let binding_words = ctx.device.limits().max_storage_buffer_binding_size / 4;
         let max_entries = (sim.capacity as u64 * ENTRIES_PER_PARTICLE).min(binding_words).min(u32::MAX as u64) as u32;

@@ -12,16 +12,16 @@
 use bevy::prelude::*;
 use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
 use bevy::render::render_resource::Buffer;
-use bevy::render::renderer::{RenderContext, RenderDevice, RenderGraph, RenderGraphSystems};
-use bevy::render::{Render, RenderApp, RenderSystems};
+use bevy::render::renderer::{RenderContext, RenderDevice, RenderGraph};
+use bevy::render::{Render, RenderApp};
 use bevy::shader::Shader;
 
 use super::grid::{RenderGrid, RenderGridPlan};
 use super::material::{FluidMaterial, FluidRenderBuffers, GpuMetaballParams, METABALL_SHADER};
 use crate::control::ParamRejection;
 use crate::params::MetaballParams;
-use crate::sim::plugin::{SphFeedback, SphSystems, SphUpload};
-use crate::sim::render::{prepare_simulation, run_simulation, RenderSph};
+use crate::sim::plugin::{SphFeedback, SphRenderSystems, SphSystems, SphUpload};
+use crate::sim::render::RenderSph;
 
 /// Storage buffers per fragment stage the material needs: its four plus the view's.
 pub const REQUIRED_FRAGMENT_STORAGE_BUFFERS: u32 = 8;
@@ -107,16 +107,12 @@ impl Plugin for FluidRenderPlugin {
         }
         render_app
             .init_resource::<RenderFluid>()
-            // The grid binds the simulation's buffers, which prepare_simulation may replace.
-            .add_systems(Render, prepare_render_grid.in_set(RenderSystems::Prepare).after(prepare_simulation))
-            // Built from the surface list of this frame's last step, before any camera draws it.
-            .add_systems(
-                RenderGraph,
-                encode_render_grid
-                    .in_set(RenderGraphSystems::Render)
-                    .after(run_simulation)
-                    .before(bevy::core_pipeline::schedule::camera_driver),
-            );
+            // The grid binds the simulation's buffers, which the simulation's prepare may replace
+            // (the set runs after it).
+            .add_systems(Render, prepare_render_grid.in_set(SphRenderSystems::PrepareRenderGrid))
+            // Built from the surface list of this frame's last step, before any camera draws it
+            // (the set runs after the steps, before the cameras).
+            .add_systems(RenderGraph, encode_render_grid.in_set(SphRenderSystems::RenderGrid));
     }
 }
 

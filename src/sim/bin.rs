@@ -1,15 +1,20 @@
-//! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_scatter.wgsl`,
-//! `shaders/bin_sort.wgsl`): the twin of [`crate::reference::bin`]. A counting sort by bucket of
-//! the binning table ([`BucketGrid`]: room for the capacity, the live count's size in use; nothing
-//! per voxel of the domain): atomic counts (each particle keeps its rank within its bucket), an
-//! exclusive scan of the bucket counts, a scatter, then each bucket ordered by (voxel key, index). Afterwards `sorted` is the reference's order
-//! and each voxel's particles are one run.
+//! Pass 1, **bin** on the GPU (`shaders/bin.wgsl`, `shaders/bin_sort.wgsl`, and the shared
+//! counting sort [`super::sort`]): the twin of [`crate::reference::bin`]. A counting sort by bucket
+//! of the binning table ([`BucketGrid`]: room for the capacity, the live count's size in use;
+//! nothing per voxel of the domain): atomic counts (each particle keeps its rank within its
+//! bucket), an exclusive scan of the bucket counts, a scatter, then each bucket ordered by (voxel
+//! key, index). Afterwards `sort.sorted` is the reference's order and each voxel's particles are
+//! one run.
+
+use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
 use super::dispatch::ParticleDispatch;
-use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::error::GpuSimError;
+use super::pipelines::SphPipelines;
+use super::sort::GpuCountingSort;
 use crate::grid::{BucketGrid, MergeRule};
 
 /// Mirror of the WGSL `BucketGrid` (64 bytes): the bucket grid and the [`MergeRule`].
@@ -56,29 +61,18 @@ impl GpuBucketGrid {
 /// Index of the binning table's size in use in the step state (WGSL `STATE_BIN_TABLE`).
 pub const STATE_BIN_TABLE: u32 = 22;
 
-/// Buffers and pipelines of the bin pass for a particle buffer.
+/// Buffers and bind groups of the bin pass for a particle buffer.
 pub struct GpuBin {
-    count: wgpu::ComputePipeline,
-    scatter: wgpu::ComputePipeline,
-    sort: wgpu::ComputePipeline,
+    pipes: Arc<SphPipelines>,
     count_group: wgpu::BindGroup,
-    scatter_group: wgpu::BindGroup,
-    sort_group: wgpu::BindGroup,
-    scan: GpuScan,
-    scan_bindings: ScanBindings,
+    order_group: wgpu::BindGroup,
     grid: GpuBucketGrid,
     grid_buffer: wgpu::Buffer,
-    /// Bucket counts, scanned in place into offsets.
-    pub voxel_offsets: wgpu::Buffer,
-    /// Bucket of each particle.
-    pub particle_voxel: wgpu::Buffer,
+    /// The counting sort by bucket of the binning table (offsets, bucket and rank per particle,
+    /// the sorted indices).
+    pub sort: GpuCountingSort,
     /// Voxel key of each particle (`vec2<u32>`: the low and high words of [`BucketGrid::key`]).
     pub particle_key: wgpu::Buffer,
-    /// Rank of each particle within its voxel.
-    pub particle_rank: wgpu::Buffer,
-    /// Particle indices in voxel order.
-    pub sorted: wgpu::Buffer,
-    voxel_bytes: u64,
 }
 
 impl GpuBin {
@@ -90,42 +84,33 @@ impl GpuBin {
         particles: &wgpu::Buffer,
         live: &wgpu::Buffer,
         capacity: u32,
-    ) -> Result<Self, String> {
-        let voxels = grid.table;
-        if !voxels.is_power_of_two() {
-            return Err(format!("the binning table needs a power-of-two size, not {voxels}"));
-        }
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
+        let sort = GpuCountingSort::new(ctx, "bin", grid.table, STATE_BIN_TABLE, capacity, live)?;
         let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
-        let voxel_bytes = voxels as u64 * 4;
-        let voxel_offsets = ctx.storage("sph:buffer:voxel-offsets", voxel_bytes, wgpu::BufferUsages::empty());
-        let per_particle = capacity as u64 * 4;
-        let particle_voxel = ctx.storage("sph:buffer:particle-bucket", per_particle, wgpu::BufferUsages::empty());
-        let particle_key = ctx.storage("sph:buffer:particle-voxel-key", 2 * per_particle, wgpu::BufferUsages::empty());
-        let particle_rank = ctx.storage("sph:buffer:particle-rank", per_particle, wgpu::BufferUsages::empty());
-        let sorted = ctx.storage("sph:buffer:sorted", per_particle, wgpu::BufferUsages::empty());
-        // The bucket counts are scanned in place into offsets; the scatter and the sort read them
-        // under their own names.
+        let particle_key = ctx.storage("sph:buffer:bin-voxel-key", 2 * capacity as u64 * 4, wgpu::BufferUsages::empty());
+        // bin.wgsl counts into the sort's offsets (scanned in place); bin_sort.wgsl orders its
+        // buckets by voxel key.
         let buffers = [
             ("grid", &grid_buffer),
             ("particles", particles),
             ("live", live),
-            ("bucket_counts", &voxel_offsets),
-            ("voxel_offsets", &voxel_offsets),
-            ("bucket_offsets", &voxel_offsets),
-            ("particle_bucket", &particle_voxel),
-            ("particle_voxel", &particle_voxel),
-            ("particle_rank", &particle_rank),
+            ("bucket_counts", &sort.offsets),
+            ("bucket_offsets", &sort.offsets),
+            ("particle_bucket", &sort.bucket),
+            ("particle_rank", &sort.rank),
             ("particle_key", &particle_key),
-            ("sorted", &sorted),
+            ("sorted", &sort.sorted),
         ];
-        let count_group = pipes.bin_count.bind(ctx, 0, &buffers)?;
-        let scatter_group = pipes.scatter.bind(ctx, 0, &buffers)?;
-        let sort_group = pipes.bin_sort.bind(ctx, 0, &buffers)?;
-        let (count, scatter, sort) = (pipes.bin_count.pipeline().clone(), pipes.scatter.pipeline().clone(), pipes.bin_sort.pipeline().clone());
-        let scan = GpuScan::new(ctx, "voxels", voxels, ScanLength::Dynamic(STATE_BIN_TABLE))?;
-        let scan_bindings = scan.bind(ctx, &voxel_offsets, Some(live))?;
-        Ok(Self { count, scatter, sort, count_group, scatter_group, sort_group, scan, scan_bindings, grid: *grid, grid_buffer, voxel_offsets, particle_voxel, particle_key, particle_rank, sorted, voxel_bytes })
+        Ok(Self {
+            count_group: pipes.bin_count.bind(ctx, 0, &buffers)?,
+            order_group: pipes.bin_sort.bind(ctx, 0, &buffers)?,
+            pipes: pipes.clone(),
+            grid: *grid,
+            grid_buffer,
+            sort,
+            particle_key,
+        })
     }
 
     /// Changes the merge rule for the following steps (a live `AdaptiveParams` change).
@@ -134,31 +119,13 @@ impl GpuBin {
         ctx.queue.write_buffer(&self.grid_buffer, 0, bytemuck::bytes_of(&self.grid));
     }
 
-    /// Records the pass; `dispatch` must have been encoded for the current live count.
+    /// Records the pass; `dispatch` must have been encoded for the current live count, and the
+    /// table in use (`STATE_BIN_TABLE`) set.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
-        encoder.clear_buffer(&self.voxel_offsets, 0, Some(self.voxel_bytes));
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-count"), timestamp_writes: None });
-            pass.set_pipeline(&self.count);
-            pass.set_bind_group(0, &self.count_group, &[]);
-            super::context::count_dispatch();
-            pass.dispatch_workgroups_indirect(&dispatch.args, 0);
-        }
-        self.scan.encode(encoder, &self.scan_bindings);
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-scatter"), timestamp_writes: None });
-            pass.set_pipeline(&self.scatter);
-            pass.set_bind_group(0, &self.scatter_group, &[]);
-            super::context::count_dispatch();
-            pass.dispatch_workgroups_indirect(&dispatch.args, 0);
-        }
-        let groups = self.grid.table.div_ceil(256);
-        let x = groups.min(65_535);
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:bin-sort"), timestamp_writes: None });
-        pass.set_pipeline(&self.sort);
-        pass.set_bind_group(0, &self.sort_group, &[]);
-        super::context::count_dispatch();
-        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+        self.sort.encode_clear(encoder, "bin");
+        self.pipes.bin_count.pass(encoder, "sph:pass:bin-count", &[&self.count_group], Some(&dispatch.args));
+        self.sort.encode_scatter(encoder, dispatch, "bin");
+        self.sort.encode_order(encoder, &self.pipes.bin_sort, &[&self.order_group], "bin");
     }
 }
 
@@ -222,16 +189,16 @@ pub(crate) mod tests {
         let voxel: Vec<u64> = keys.iter().map(|k| k[0] as u64 | (k[1] as u64) << 32).collect();
         assert_eq!(voxel, expect.voxel, "voxel key of each particle");
         // The sort is exactly the reference's: by (bucket, voxel key, index).
-        let sorted: Vec<u32> = ctx.read_back(&pass.sorted, n);
+        let sorted: Vec<u32> = ctx.read_back(&pass.sort.sorted, n);
         assert_eq!(sorted, expect.order);
         // Running it again (counts cleared each time) gives the same offsets.
         assert!(grid.table < gpu_grid.table, "the test must use a table smaller than the room");
-        let offsets: Vec<u32> = ctx.read_back(&pass.voxel_offsets, grid.table as usize);
+        let offsets: Vec<u32> = ctx.read_back(&pass.sort.offsets, grid.table as usize);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);
         pass.encode(&mut encoder, &dispatch);
         ctx.queue.submit([encoder.finish()]);
-        assert_eq!(ctx.read_back::<u32>(&pass.voxel_offsets, grid.table as usize), offsets);
-        assert_eq!(ctx.read_back::<u32>(&pass.sorted, n), expect.order);
+        assert_eq!(ctx.read_back::<u32>(&pass.sort.offsets, grid.table as usize), offsets);
+        assert_eq!(ctx.read_back::<u32>(&pass.sort.sorted, n), expect.order);
     }
 }

@@ -187,7 +187,7 @@ impl GpuContext {
 
     /// Creates a compute pipeline from WGSL source (layout from the shader), turning shader and
     /// pipeline errors into a `Result` instead of a panic.
-    pub fn compute_pipeline(&self, label: &str, source: &str, entry: &str) -> Result<wgpu::ComputePipeline, String> {
+    pub fn compute_pipeline(&self, label: &str, source: &str, entry: &str) -> Result<wgpu::ComputePipeline, PipelineError> {
         self.compute_pipeline_with_layout(label, source, entry, None)
     }
 
@@ -242,7 +242,7 @@ impl GpuContext {
         source: &str,
         entry: &str,
         layout: Option<&wgpu::BindGroupLayout>,
-    ) -> Result<wgpu::ComputePipeline, String> {
+    ) -> Result<wgpu::ComputePipeline, PipelineError> {
         self.compute_pipeline_specialised(label, source, entry, layout, &[])
     }
 
@@ -254,17 +254,17 @@ impl GpuContext {
         entry: &str,
         layout: Option<&wgpu::BindGroupLayout>,
         constants: &[(&str, f64)],
-    ) -> Result<wgpu::ComputePipeline, String> {
+    ) -> Result<wgpu::ComputePipeline, PipelineError> {
         let module = self.shader_module(label, source)?;
         self.pipeline_from_module(label, &module, entry, layout, constants)
     }
 
     /// Compiles a WGSL shader module, turning compilation errors into a `Result`.
-    pub fn shader_module(&self, label: &str, source: &str) -> Result<wgpu::ShaderModule, String> {
+    pub fn shader_module(&self, label: &str, source: &str) -> Result<wgpu::ShaderModule, PipelineError> {
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source.into()) });
         match bevy::tasks::block_on(scope.pop()) {
-            Some(e) => Err(format!("{label}: {e}")),
+            Some(e) => Err(PipelineError { label: label.to_string(), message: e.to_string() }),
             None => Ok(module),
         }
     }
@@ -278,7 +278,7 @@ impl GpuContext {
         entry: &str,
         layout: Option<&wgpu::BindGroupLayout>,
         constants: &[(&str, f64)],
-    ) -> Result<wgpu::ComputePipeline, String> {
+    ) -> Result<wgpu::ComputePipeline, PipelineError> {
         let pipeline_layout = layout.map(|l| {
             self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(label),
@@ -297,7 +297,7 @@ impl GpuContext {
             cache: None,
         });
         match bevy::tasks::block_on(scope.pop()) {
-            Some(e) => Err(format!("{label}: {e}")),
+            Some(e) => Err(PipelineError { label: label.to_string(), message: e.to_string() }),
             None => Ok(pipeline),
         }
     }
@@ -313,8 +313,10 @@ mod tests {
         let err = ctx
             .compute_pipeline("sph:pipeline:broken", "@compute @workgroup_size(1) fn main() { let x: u32 = 1.5; }", "main")
             .unwrap_err();
+        assert_eq!(err.label, "sph:pipeline:broken");
+        let err = err.to_string();
         assert!(err.contains("sph:pipeline:broken"), "{err}");
-        let err = ctx.compute_pipeline("sph:pipeline:missing-entry", "@compute @workgroup_size(1) fn main() {}", "nope").unwrap_err();
+        let err = ctx.compute_pipeline("sph:pipeline:missing-entry", "@compute @workgroup_size(1) fn main() {}", "nope").unwrap_err().to_string();
         assert!(err.contains("sph:pipeline:missing-entry"), "{err}");
     }
 }

@@ -2,6 +2,7 @@
 //! GPU turns its own particle count into workgroup counts, so the CPU never reads the count.
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 
 /// Workgroup size of every per-particle pass.
 pub const WORKGROUP: u32 = 256;
@@ -16,8 +17,8 @@ pub struct ParticleDispatch {
 
 impl ParticleDispatch {
     /// Arguments computed from `live[0]`.
-    pub fn new(ctx: &GpuContext, live: &wgpu::Buffer) -> Result<Self, String> {
-        let kernel = &ctx.pipelines().map_err(|e| e.to_string())?.particle_args;
+    pub fn new(ctx: &GpuContext, live: &wgpu::Buffer) -> Result<Self, GpuSimError> {
+        let kernel = &ctx.pipelines()?.particle_args;
         let args = ctx.storage("sph:buffer:particle-args", 12, wgpu::BufferUsages::INDIRECT);
         let bind_group = kernel.bind(ctx, 0, &[("live", live), ("args", &args)])?;
         Ok(Self { pipeline: kernel.pipeline().clone(), bind_group, args })

@@ -6,6 +6,7 @@ use bevy::math::Vec3;
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use crate::kernel;
 use crate::params::SphParams;
 use crate::scene::FluidEmitter;
@@ -62,10 +63,10 @@ impl GpuEmitterPass {
         first: bool,
         state: &wgpu::Buffer,
         particles: &wgpu::Buffer,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, GpuSimError> {
         let offsets = emitter.layer_offsets();
         if offsets.is_empty() || offsets.len() > MAX_LAYER {
-            return Err(format!("FluidEmitter: a layer of {} particles (allowed 1..={MAX_LAYER})", offsets.len()));
+            return Err(GpuSimError::EmitterLayer { particles: offsets.len(), max: MAX_LAYER });
         }
         let speed = emitter.velocity.length();
         let dir = emitter.velocity / speed;
@@ -88,7 +89,7 @@ impl GpuEmitterPass {
             limit: emitter.limit,
             first: first as u32,
         };
-        let kernel = &ctx.pipelines().map_err(|e| e.to_string())?.emit;
+        let kernel = &ctx.pipelines()?.emit;
         let uniform_buffer = ctx.uniform("sph:buffer:emitter", &uniform);
         let emit_state = ctx.storage("sph:buffer:emitter-state", 16, wgpu::BufferUsages::empty());
         let offsets = ctx.storage_init("sph:buffer:emitter-offsets", &offsets);

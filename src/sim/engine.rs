@@ -16,6 +16,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::bin::{GpuBin, GpuBucketGrid};
 use super::context::GpuContext;
+pub use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
 use super::grid::GpuGrid;
@@ -92,44 +93,6 @@ impl GpuStepState {
     }
 }
 
-/// Why the GPU simulation could not be created.
-#[derive(Clone, Debug, PartialEq)]
-pub enum GpuSimError {
-    /// More particles than the capacity.
-    OverCapacity {
-        /// Particles given.
-        particles: usize,
-        /// Buffer capacity.
-        capacity: u32,
-    },
-    /// A buffer would exceed the device's limit.
-    BufferTooLarge {
-        /// What.
-        what: &'static str,
-        /// Bytes needed.
-        bytes: u64,
-        /// The device's `max_storage_buffer_binding_size`.
-        limit: u64,
-    },
-    /// A shader or pipeline failed to build.
-    Pipeline(String),
-}
-
-impl std::fmt::Display for GpuSimError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            GpuSimError::OverCapacity { particles, capacity } => write!(f, "{particles} particles exceed the GPU capacity of {capacity}"),
-            GpuSimError::BufferTooLarge { what, bytes, limit } => write!(
-                f,
-                "the {what} buffer needs {bytes} bytes, more than this device's max_storage_buffer_binding_size of {limit}"
-            ),
-            GpuSimError::Pipeline(e) => write!(f, "GPU pipeline failed: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for GpuSimError {}
-
 /// The simulation's GPU buffers and passes.
 pub struct GpuSimulation {
     /// Particle capacity of the buffers.
@@ -187,7 +150,7 @@ impl GpuSimulation {
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
         let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
-        grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph).map_err(GpuSimError::Pipeline)?;
+        grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
@@ -233,20 +196,19 @@ impl GpuSimulation {
         let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, capacity);
         let adaptive_buffer = ctx.uniform("sph:buffer:adaptive-params", &gpu_adaptive);
 
-        let p = GpuSimError::Pipeline;
-        let dispatch = ParticleDispatch::new(ctx, &state).map_err(p)?;
-        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity).map_err(p)?;
-        let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity).map_err(p)?;
-        let pipes = ctx.pipelines().map_err(|e| GpuSimError::Pipeline(e.to_string()))?;
+        let dispatch = ParticleDispatch::new(ctx, &state)?;
+        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity)?;
+        let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity)?;
+        let pipes = ctx.pipelines()?;
         let copy = pipes.copy.pipeline().clone();
-        let copy_group = pipes.copy.bind(ctx, 0, &[("state", &state), ("particles_in", &a), ("particles_out", &b)]).map_err(p)?;
-        let step_control = GpuStepControl::new(ctx, &params_buffer, &state, &b, bucket.table).map_err(p)?;
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table).map_err(p)?;
-        let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms).map_err(p)?;
-        let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms).map_err(p)?;
-        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity).map_err(p)?;
-        let stats = GpuStats::new(ctx, &state, &a, capacity).map_err(p)?;
-        let surface = GpuSurface::new(ctx, &state, &a, capacity).map_err(p)?;
+        let copy_group = pipes.copy.bind(ctx, 0, &[("state", &state), ("particles_in", &a), ("particles_out", &b)])?;
+        let step_control = GpuStepControl::new(ctx, &params_buffer, &state, &b, bucket.table)?;
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table)?;
+        let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
+        let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
+        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity)?;
+        let stats = GpuStats::new(ctx, &state, &a, capacity)?;
+        let surface = GpuSurface::new(ctx, &state, &a, capacity)?;
         Ok(Self {
             capacity,
             m_min,
@@ -276,15 +238,12 @@ impl GpuSimulation {
 
     /// Replaces the emitters (each validated against the domain by the caller). Their particles
     /// must not be lighter than the lightest initial particle (the neighbour grid is sized by it).
-    pub fn set_emitters(&mut self, ctx: &GpuContext, emitters: &[FluidEmitter], sph: &SphParams) -> Result<(), String> {
+    pub fn set_emitters(&mut self, ctx: &GpuContext, emitters: &[FluidEmitter], sph: &SphParams) -> Result<(), GpuSimError> {
         let mut passes = Vec::with_capacity(emitters.len());
         for (i, e) in emitters.iter().enumerate() {
             let pass = GpuEmitterPass::new(ctx, e, sph, i == 0, &self.state, &self.particles[0])?;
             if pass.mass < self.m_min * (1.0 - 1e-6) {
-                return Err(format!(
-                    "FluidEmitter: particles of {} kg (spacing {}) are lighter than the scene's lightest ({} kg): use a spacing at least the blocks'",
-                    pass.mass, e.spacing, self.m_min
-                ));
+                return Err(GpuSimError::EmitterTooLight { mass: pass.mass, spacing: e.spacing, lightest: self.m_min });
             }
             passes.push(pass);
         }

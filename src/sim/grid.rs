@@ -8,9 +8,10 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use super::pipelines::SphPipelines;
-use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::sort::GpuCountingSort;
 use crate::neighbours::{NeighbourLevel, MAX_LEVELS};
 
 /// Mirror of the WGSL `GridBounds`.
@@ -27,81 +28,50 @@ pub(crate) const STATE_CELLS: u32 = 9;
 /// Bind groups and buffers of the neighbour grid (its kernels are `SphPipelines::grid`).
 pub struct GpuGrid {
     pipes: Arc<SphPipelines>,
-    /// `grid.wgsl` group 0, shared by its kernels (each takes the bindings it uses).
     setup_levels: wgpu::BindGroup,
     reduce_levels: wgpu::BindGroup,
     setup: wgpu::BindGroup,
     count: wgpu::BindGroup,
-    scatter: wgpu::BindGroup,
-    sort: [wgpu::BindGroup; 2],
-    cell_args_groups: [wgpu::BindGroup; 2],
-    cell_args: wgpu::Buffer,
-    scan: GpuScan,
-    scan_bindings: ScanBindings,
-    /// Per-cell counts, scanned into offsets.
-    pub cell_offsets: wgpu::Buffer,
-    /// Particle indices grouped by bucket.
-    pub cell_sorted: wgpu::Buffer,
+    order: [wgpu::BindGroup; 2],
+    /// The counting sort by bucket of the neighbour table: `sort.offsets` are the buckets'
+    /// offsets into `sort.sorted`, the particle indices bucket by bucket.
+    pub sort: GpuCountingSort,
     /// The levels of the current build (`NeighbourLevel` x `MAX_LEVELS`).
     pub levels: wgpu::Buffer,
-    cell_bytes: u64,
 }
 
 impl GpuGrid {
     /// A grid over `particles` (at most `capacity`) with room for a table of `table` buckets (a
     /// power of two: [`crate::neighbours::table_size`] of the capacity).
-    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32, table: u32) -> Result<Self, String> {
-        if !table.is_power_of_two() {
-            return Err(format!("the neighbour table needs a power-of-two size, not {table}"));
-        }
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32, table: u32) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let k = &pipes.grid;
+        let sort = GpuCountingSort::new(ctx, "cells", table, STATE_CELLS, capacity, state)?;
         let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
         let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
-        let cell_bytes = table as u64 * 4;
-        let cell_offsets = ctx.storage("sph:buffer:cell-offsets", cell_bytes, wgpu::BufferUsages::empty());
-        let per_particle = capacity as u64 * 4;
-        let particle_cell = ctx.storage("sph:buffer:particle-cell", per_particle, wgpu::BufferUsages::empty());
-        let particle_rank = ctx.storage("sph:buffer:particle-cell-rank", per_particle, wgpu::BufferUsages::empty());
-        let cell_sorted = ctx.storage("sph:buffer:cell-sorted", per_particle, wgpu::BufferUsages::empty());
-        let cell_args = ctx.storage("sph:buffer:cell-args", 12, wgpu::BufferUsages::INDIRECT);
-        // grid.wgsl's names; the scatter (bin_scatter.wgsl) names the same buffers as the binning
-        // does; the per-bucket sort binds the offsets and the sorted indices in group 1.
+        // grid.wgsl's names: it counts into the sort's offsets; `sort_cells` orders each bucket
+        // by index (group 1: the offsets and the sorted indices).
         let buffers = [
             ("params", params),
             ("bounds", &bounds),
             ("particles", particles),
             ("state", state),
-            ("live", state),
-            ("cell_counts", &cell_offsets),
-            ("voxel_offsets", &cell_offsets),
-            ("sort_offsets", &cell_offsets),
-            ("particle_cell", &particle_cell),
-            ("particle_voxel", &particle_cell),
-            ("particle_rank", &particle_rank),
-            ("sorted", &cell_sorted),
-            ("sort_indices", &cell_sorted),
+            ("cell_counts", &sort.offsets),
+            ("sort_offsets", &sort.offsets),
+            ("particle_cell", &sort.bucket),
+            ("particle_rank", &sort.rank),
+            ("sort_indices", &sort.sorted),
             ("level_words", &levels),
-            ("cell_args", &cell_args),
         ];
-        let scan = GpuScan::new(ctx, "cells", table, ScanLength::Dynamic(STATE_CELLS))?;
-        let scan_bindings = scan.bind(ctx, &cell_offsets, Some(state))?;
         Ok(Self {
             setup_levels: k.setup_levels.bind(ctx, 0, &buffers)?,
             reduce_levels: k.reduce_levels.bind(ctx, 0, &buffers)?,
             setup: k.setup_grid.bind(ctx, 0, &buffers)?,
             count: k.count_cells.bind(ctx, 0, &buffers)?,
-            scatter: pipes.scatter.bind(ctx, 0, &buffers)?,
-            sort: [k.sort_cells.bind(ctx, 0, &buffers)?, k.sort_cells.bind(ctx, 1, &buffers)?],
-            cell_args_groups: [k.write_cell_args.bind(ctx, 0, &buffers)?, k.write_cell_args.bind(ctx, 1, &buffers)?],
+            order: [k.sort_cells.bind(ctx, 0, &buffers)?, k.sort_cells.bind(ctx, 1, &buffers)?],
             pipes: pipes.clone(),
-            cell_args,
-            scan,
-            scan_bindings,
-            cell_offsets,
-            cell_sorted,
+            sort,
             levels,
-            cell_bytes,
         })
     }
 
@@ -110,12 +80,11 @@ impl GpuGrid {
         let k = &self.pipes.grid;
         k.setup_levels.pass(encoder, "sph:pass:grid-setup-levels", &[&self.setup_levels], None);
         k.reduce_levels.pass(encoder, "sph:pass:grid-reduce-levels", &[&self.reduce_levels], Some(&dispatch.args));
+        // Sets the table in use (STATE_CELLS) the sort then works over.
         k.setup_grid.pass(encoder, "sph:pass:grid-setup", &[&self.setup], None);
-        encoder.clear_buffer(&self.cell_offsets, 0, Some(self.cell_bytes));
+        self.sort.encode_clear(encoder, "cells");
         k.count_cells.pass(encoder, "sph:pass:grid-count", &[&self.count], Some(&dispatch.args));
-        self.scan.encode(encoder, &self.scan_bindings);
-        self.pipes.scatter.pass(encoder, "sph:pass:grid-scatter", &[&self.scatter], Some(&dispatch.args));
-        k.write_cell_args.pass(encoder, "sph:pass:cell-args", &[&self.cell_args_groups[0], &self.cell_args_groups[1]], None);
-        k.sort_cells.pass(encoder, "sph:pass:sort-cells", &[&self.sort[0], &self.sort[1]], Some(&self.cell_args));
+        self.sort.encode_scatter(encoder, dispatch, "cells");
+        self.sort.encode_order(encoder, &k.sort_cells, &[&self.order[0], &self.order[1]], "cells");
     }
 }

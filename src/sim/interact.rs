@@ -3,6 +3,7 @@
 //! update, the force gather (Eq 2, Eq 5, `Pi_ab`), with the walls as mirrors.
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use super::grid::GpuGrid;
 
@@ -24,14 +25,14 @@ impl GpuInteract {
         grid: &GpuGrid,
         interactions: &wgpu::Buffer,
         pressure_terms: &wgpu::Buffer,
-    ) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let buffers = [
             ("params", params),
             ("state", state),
             ("particles", particles),
-            ("cell_offsets", &grid.cell_offsets),
-            ("cell_sorted", &grid.cell_sorted),
+            ("cell_offsets", &grid.sort.offsets),
+            ("cell_sorted", &grid.sort.sorted),
             ("interactions", interactions),
             ("pressure_terms", pressure_terms),
             ("neighbour_levels", &grid.levels),

@@ -7,8 +7,9 @@ use bytemuck::{Pod, Zeroable};
 
 use super::bin::GpuBin;
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
-use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::compact::GpuCompaction;
 
 /// Runs up to this length are merged in index order (deterministic); longer ones in slot order.
 pub const MAX_ORDERED_RUN: u32 = 64;
@@ -31,11 +32,9 @@ pub struct GpuMerge {
     runs: wgpu::ComputePipeline,
     mark_group: wgpu::BindGroup,
     runs_group: wgpu::BindGroup,
-    scan: GpuScan,
-    scan_bindings: ScanBindings,
+    /// Head flags, scanned in place into output slots (`compaction.slots`).
+    pub compaction: GpuCompaction,
     params: wgpu::Buffer,
-    /// Head flags, scanned in place into output slots.
-    pub head_slot: wgpu::Buffer,
 }
 
 impl GpuMerge {
@@ -48,25 +47,23 @@ impl GpuMerge {
         particles_in: &wgpu::Buffer,
         particles_out: &wgpu::Buffer,
         capacity: u32,
-    ) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let params = ctx.uniform("sph:buffer:merge-params", &GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] });
-        let head_slot = ctx.storage("sph:buffer:merge-head-slot", capacity as u64 * 4, wgpu::BufferUsages::empty());
+        let compaction = GpuCompaction::new(ctx, "merge", capacity, live)?;
         let buffers = [
             ("params", &params),
             ("live", live),
-            ("sorted", &bin.sorted),
+            ("sorted", &bin.sort.sorted),
             ("particle_key", &bin.particle_key),
-            ("head_slot", &head_slot),
+            ("head_slot", &compaction.slots),
             ("particles_in", particles_in),
             ("particles_out", particles_out),
         ];
         let mark_group = pipes.merge_heads.bind(ctx, 0, &buffers)?;
         let runs_group = pipes.merge_runs.bind(ctx, 0, &buffers)?;
         let (mark, runs) = (pipes.merge_heads.pipeline().clone(), pipes.merge_runs.pipeline().clone());
-        let scan = GpuScan::new(ctx, "merge", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &head_slot, Some(live))?;
-        Ok(Self { mark, runs, mark_group, runs_group, scan, scan_bindings, params, head_slot })
+        Ok(Self { mark, runs, mark_group, runs_group, compaction, params })
     }
 
     /// Changes `sigma` of Eq 3 for the following steps (a live `SphParams` change).
@@ -84,7 +81,7 @@ impl GpuMerge {
             super::context::count_dispatch();
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
-        self.scan.encode(encoder, &self.scan_bindings);
+        self.compaction.encode_scan(encoder);
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:merge-runs"), timestamp_writes: None });
             pass.set_pipeline(&self.runs);
@@ -93,7 +90,7 @@ impl GpuMerge {
             pass.dispatch_workgroups_indirect(&dispatch.args, 0);
         }
         // The new live count: the number of runs.
-        encoder.copy_buffer_to_buffer(self.scan.total_buffer(), 0, live, 0, 4);
+        encoder.copy_buffer_to_buffer(self.compaction.total(), 0, live, 0, 4);
     }
 }
 

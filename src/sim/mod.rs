@@ -6,10 +6,11 @@
 //! |---|---|---|---|
 //! | exclusive prefix sum | `scan.wgsl` | [`scan`] | [`crate::reference::scan`] |
 //! | dispatch arguments from the live count | `dispatch.wgsl` | [`dispatch`] | |
-//! | bin (counting sort by voxel) | `bin.wgsl`, `bin_scatter.wgsl` | [`bin`] | [`crate::reference::bin`] |
+//! | counting sort (clear, scatter over the table in use; shared) | `sort.wgsl` | [`sort`] | |
+//! | bin (counting sort by voxel) | `bin.wgsl`, `bin_sort.wgsl` | [`bin`] | [`crate::reference::bin`] |
 //! | merge (runs of a voxel become one, compaction) | `merge.wgsl` | [`merge`] | [`crate::reference::merge`] |
 //! | step control: reductions, time step (CFL), counters, time | `step.wgsl` | [`step`] | [`crate::reference::ReferenceSolver::time_step`] |
-//! | neighbour grid (levels by `h`, hashed table) | `grid.wgsl`, `bin_scatter.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
+//! | neighbour grid (levels by `h`, hashed table) | `grid.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
@@ -25,10 +26,12 @@
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
 
 pub mod bin;
+pub mod compact;
 pub mod context;
 pub mod dispatch;
 pub mod emit;
 pub mod engine;
+pub mod error;
 pub mod grid;
 pub mod interact;
 pub mod merge;
@@ -38,6 +41,7 @@ pub mod plugin;
 pub mod render;
 pub mod scan;
 pub mod shader;
+pub mod sort;
 pub mod split;
 pub mod stats;
 pub mod step;

@@ -16,6 +16,7 @@
 use wgpu::naga;
 
 use super::context::{BufferKind, GpuContext};
+use super::error::{BindingError, BindingProblem};
 use super::shader::{with_common, with_neighbours};
 
 /// Why the pipeline set could not be built: the pipeline's label and what went wrong.
@@ -84,18 +85,16 @@ impl Kernel {
     /// point uses must be among `buffers` (by WGSL name) with the usage its declaration needs;
     /// names the entry point does not use are ignored, so a pass may offer one list to all its
     /// kernels.
-    pub fn bind(&self, ctx: &GpuContext, group: u32, buffers: &[(&str, &wgpu::Buffer)]) -> Result<wgpu::BindGroup, String> {
+    pub fn bind(&self, ctx: &GpuContext, group: u32, buffers: &[(&str, &wgpu::Buffer)]) -> Result<wgpu::BindGroup, BindingError> {
         let mut entries = Vec::new();
         for b in self.bindings.iter().filter(|b| b.group == group) {
+            let error = |problem| BindingError { kernel: self.label, name: b.name.clone(), group, binding: b.binding, problem };
             let Some(&(_, buffer)) = buffers.iter().find(|(name, _)| *name == b.name) else {
-                return Err(format!(
-                    "{}: no buffer given for the WGSL binding `{}` (@group({group}) @binding({}))",
-                    self.label, b.name, b.binding
-                ));
+                return Err(error(BindingProblem::Missing));
             };
             let needed = if b.kind == BufferKind::Uniform { wgpu::BufferUsages::UNIFORM } else { wgpu::BufferUsages::STORAGE };
             if !buffer.usage().contains(needed) {
-                return Err(format!("{}: `{}` is declared {:?} but its buffer has usages {:?}", self.label, b.name, b.kind, buffer.usage()));
+                return Err(error(BindingProblem::Usage { declared: b.kind, usages: buffer.usage() }));
             }
             entries.push(wgpu::BindGroupEntry { binding: b.binding, resource: buffer.as_entire_binding() });
         }
@@ -136,7 +135,7 @@ fn module(ctx: &GpuContext, label: &'static str, source: &str) -> Result<Module,
     let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
         .validate(&parsed)
         .map_err(|e| PipelineError::new(label, e.emit_to_string(source)))?;
-    let shader = ctx.shader_module(label, source).map_err(|e| PipelineError::new(label, e))?;
+    let shader = ctx.shader_module(label, source)?;
     Ok(Module { label, naga: parsed, info, shader })
 }
 
@@ -174,7 +173,7 @@ fn kernel(ctx: &GpuContext, module: &Module, label: &'static str, entry: &str) -
 
 fn specialised(ctx: &GpuContext, module: &Module, label: &'static str, entry: &str, constants: &[(&str, f64)]) -> Result<Kernel, PipelineError> {
     let bindings = reflect(module, label, entry, false)?;
-    let pipeline = ctx.pipeline_from_module(label, &module.shader, entry, None, constants).map_err(|e| PipelineError::new(label, e))?;
+    let pipeline = ctx.pipeline_from_module(label, &module.shader, entry, None, constants)?;
     Ok(Kernel { label, pipeline, layout: None, bindings })
 }
 
@@ -214,7 +213,7 @@ fn sharing_layout(ctx: &GpuContext, module: &Module, kernels: &[(&'static str, &
     kernels
         .iter()
         .map(|&(label, entry)| {
-            let pipeline = ctx.pipeline_from_module(label, &module.shader, entry, Some(&layout), &[]).map_err(|e| PipelineError::new(label, e))?;
+            let pipeline = ctx.pipeline_from_module(label, &module.shader, entry, Some(&layout), &[])?;
             Ok(Kernel { label, pipeline, layout: Some(layout.clone()), bindings: shared.clone() })
         })
         .collect()
@@ -242,8 +241,8 @@ pub struct SphPipelines {
     pub bin_count: Kernel,
     /// `bin_sort.wgsl`: each bucket ordered by (key, index).
     pub bin_sort: Kernel,
-    /// `bin_scatter.wgsl`: the counting sort's scatter, used by the binning and the neighbour grid.
-    pub scatter: Kernel,
+    /// `sort.wgsl`: the counting sort the binning and the neighbour grid share.
+    pub sort: SortKernels,
     /// `merge.wgsl`: run heads.
     pub merge_heads: Kernel,
     /// `merge.wgsl`: one particle per run.
@@ -288,6 +287,17 @@ pub struct SphPipelines {
     pub render_scatter: Kernel,
 }
 
+/// The kernels of `sort.wgsl`: the counting sort's shared steps.
+#[derive(Clone, Debug)]
+pub struct SortKernels {
+    /// One thread per bucket in use: indirect arguments.
+    pub bucket_args: Kernel,
+    /// Zeroes the counts of the buckets in use.
+    pub clear: Kernel,
+    /// Indices into their buckets.
+    pub scatter: Kernel,
+}
+
 /// The kernels of `step.wgsl`: reductions, time step, step counters.
 #[derive(Clone, Debug)]
 pub struct StepKernels {
@@ -318,8 +328,6 @@ pub struct GridKernels {
     pub setup_grid: Kernel,
     /// Particles per bucket.
     pub count_cells: Kernel,
-    /// Indirect arguments of the per-bucket sort.
-    pub write_cell_args: Kernel,
     /// Each bucket ordered by particle index.
     pub sort_cells: Kernel,
 }
@@ -332,7 +340,7 @@ impl SphPipelines {
         let scan = module(ctx, "sph:shader:scan", include_str!("../../shaders/scan.wgsl"))?;
         let bin = common("sph:shader:bin", include_str!("../../shaders/bin.wgsl"))?;
         let bin_sort = common("sph:shader:bin-sort", include_str!("../../shaders/bin_sort.wgsl"))?;
-        let scatter = common("sph:shader:bin-scatter", include_str!("../../shaders/bin_scatter.wgsl"))?;
+        let sort = common("sph:shader:sort", include_str!("../../shaders/sort.wgsl"))?;
         let merge = common("sph:shader:merge", include_str!("../../shaders/merge.wgsl"))?;
         let copy = common("sph:shader:copy", include_str!("../../shaders/copy.wgsl"))?;
         let step = common("sph:shader:step", include_str!("../../shaders/step.wgsl"))?;
@@ -360,7 +368,11 @@ impl SphPipelines {
             },
             bin_count: kernel(ctx, &bin, "sph:pipeline:bin-count", "count_voxels")?,
             bin_sort: kernel(ctx, &bin_sort, "sph:pipeline:bin-sort", "sort_buckets")?,
-            scatter: kernel(ctx, &scatter, "sph:pipeline:scatter", "scatter")?,
+            sort: SortKernels {
+                bucket_args: kernel(ctx, &sort, "sph:pipeline:sort-bucket-args", "write_bucket_args")?,
+                clear: kernel(ctx, &sort, "sph:pipeline:sort-clear", "clear_buckets")?,
+                scatter: kernel(ctx, &sort, "sph:pipeline:sort-scatter", "scatter")?,
+            },
             merge_heads: kernel(ctx, &merge, "sph:pipeline:merge-heads", "mark_heads")?,
             merge_runs: kernel(ctx, &merge, "sph:pipeline:merge-runs", "merge_runs")?,
             copy: kernel(ctx, &copy, "sph:pipeline:copy", "copy_particles")?,
@@ -378,7 +390,6 @@ impl SphPipelines {
                 reduce_levels: g("sph:pipeline:grid-reduce-levels", "reduce_levels")?,
                 setup_grid: g("sph:pipeline:grid-setup", "setup_grid")?,
                 count_cells: g("sph:pipeline:grid-count", "count_cells")?,
-                write_cell_args: g("sph:pipeline:grid-cell-args", "write_cell_args")?,
                 sort_cells: g("sph:pipeline:grid-sort-cells", "sort_cells")?,
             },
             // One shader, specialised into the two gathers by the `FORCES` override.
@@ -411,7 +422,9 @@ impl SphPipelines {
             &self.scan.args,
             &self.bin_count,
             &self.bin_sort,
-            &self.scatter,
+            &self.sort.bucket_args,
+            &self.sort.clear,
+            &self.sort.scatter,
             &self.merge_heads,
             &self.merge_runs,
             &self.copy,
@@ -426,7 +439,6 @@ impl SphPipelines {
             &g.reduce_levels,
             &g.setup_grid,
             &g.count_cells,
-            &g.write_cell_args,
             &g.sort_cells,
             &self.interact_density,
             &self.interact_forces,
@@ -516,10 +528,10 @@ mod tests {
         let live = ctx.storage("sph:buffer:test-live", 16, wgpu::BufferUsages::empty());
         let args = ctx.storage("sph:buffer:test-args", 12, wgpu::BufferUsages::INDIRECT);
         assert!(kernel.bind(&ctx, 0, &[("live", &live), ("args", &args), ("unused", &live)]).is_ok());
-        let err = kernel.bind(&ctx, 0, &[("live", &live)]).unwrap_err();
+        let err = kernel.bind(&ctx, 0, &[("live", &live)]).unwrap_err().to_string();
         assert!(err.contains("sph:pipeline:particle-args") && err.contains("`args`") && err.contains("@binding(1)"), "{err}");
         let uniform = ctx.uniform("sph:buffer:test-uniform", &[0u32; 4]);
-        let err = kernel.bind(&ctx, 0, &[("live", &uniform), ("args", &args)]).unwrap_err();
+        let err = kernel.bind(&ctx, 0, &[("live", &uniform), ("args", &args)]).unwrap_err().to_string();
         assert!(err.contains("`live`") && err.contains("ReadOnly"), "{err}");
     }
 }

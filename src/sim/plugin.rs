@@ -49,6 +49,29 @@ pub enum SphSystems {
     Render,
 }
 
+/// System sets of the plugins in bevy's **render world**, in frame order. [`AdaptiveSphPlugin`]
+/// configures them (in its `finish`); [`FluidRenderPlugin`](crate::render::FluidRenderPlugin)
+/// puts its systems into them, so neither names the other's systems.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub enum SphRenderSystems {
+    /// `Render` schedule, in `RenderSystems::Prepare`: takes in the pipeline set, applies new
+    /// scenes, parameter changes, emitters and buffer growth (it may replace the simulation and
+    /// its buffers).
+    Prepare,
+    /// `Render`, in `RenderSystems::Prepare`, after [`SphRenderSystems::Prepare`]: the render grid
+    /// rebinds to the simulation's buffers, which `Prepare` may have replaced.
+    PrepareRenderGrid,
+    /// `RenderGraph` schedule, in `RenderGraphSystems::Render`, before the cameras: this frame's
+    /// steps (and the statistics copy), so the material of this frame sees this frame's particles.
+    Steps,
+    /// `RenderGraph`, in `RenderGraphSystems::Render`, after [`SphRenderSystems::Steps`] and before
+    /// the cameras: the render grid from the surface list of the frame's last step.
+    RenderGrid,
+    /// `RenderGraph`, in `RenderGraphSystems::Finish`: maps the statistics readbacks, which can
+    /// only be mapped once the frame's commands are submitted.
+    Readback,
+}
+
 /// Diagnostics the plugin records from each statistics readback (see `bevy::diagnostic`).
 pub mod diagnostics {
     use bevy::diagnostic::DiagnosticPath;
@@ -241,13 +264,29 @@ impl Plugin for AdaptiveSphPlugin {
         }
         render_app
             .insert_resource(sph)
-            // New scenes, parameter changes and buffer growth are applied before anything renders.
-            .add_systems(Render, prepare_simulation.in_set(RenderSystems::Prepare))
-            // The step is recorded into the frame's command encoder ahead of the cameras, so the
-            // metaball material of this frame sees this frame's particles.
-            .add_systems(RenderGraph, run_simulation.in_set(RenderGraphSystems::Render).before(bevy::core_pipeline::schedule::camera_driver))
-            // Readback buffers can only be mapped once the frame's commands are submitted.
-            .add_systems(RenderGraph, finish_readback.in_set(RenderGraphSystems::Finish));
+            .configure_sets(
+                Render,
+                // New scenes, parameter changes and buffer growth are applied before anything
+                // renders; the render grid then binds the buffers they leave.
+                (SphRenderSystems::Prepare, SphRenderSystems::PrepareRenderGrid).chain().in_set(RenderSystems::Prepare),
+            )
+            .configure_sets(
+                RenderGraph,
+                (
+                    // The steps are recorded into the frame's command encoder ahead of the cameras,
+                    // so the metaball material of this frame sees this frame's particles, and the
+                    // render grid is built from their surface list.
+                    (SphRenderSystems::Steps, SphRenderSystems::RenderGrid)
+                        .chain()
+                        .in_set(RenderGraphSystems::Render)
+                        .before(bevy::core_pipeline::schedule::camera_driver),
+                    // Readback buffers can only be mapped once the frame's commands are submitted.
+                    SphRenderSystems::Readback.in_set(RenderGraphSystems::Finish),
+                ),
+            )
+            .add_systems(Render, prepare_simulation.in_set(SphRenderSystems::Prepare))
+            .add_systems(RenderGraph, run_simulation.in_set(SphRenderSystems::Steps))
+            .add_systems(RenderGraph, finish_readback.in_set(SphRenderSystems::Readback));
     }
 }
 
@@ -298,11 +337,17 @@ fn validate_params(
             active.sph = sph.clone();
             active.adaptive = adaptive.clone();
             active.generation += 1;
-            rejection.simulation = None;
+            // Both are valid now (AdaptiveParams is checked against these SphParams).
+            rejection.sph = None;
+            rejection.adaptive = None;
         }
         Err(e) => {
             warn!("AdaptiveSphPlugin: parameter change refused, previous value kept: {e}");
-            rejection.simulation = Some(e.to_string());
+            // The slot of the resource the error names (its `resource` field).
+            match e.resource {
+                "SphParams" => rejection.sph = Some(e.to_string()),
+                _ => rejection.adaptive = Some(e.to_string()),
+            }
             if active.generation == 0 {
                 // Invalid from the start: fall back to the defaults.
                 active.sph = SphParams::default();

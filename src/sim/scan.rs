@@ -9,6 +9,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::error::{BindingError, GpuSimError};
 use super::pipelines::ScanKernels;
 
 const BLOCK: u32 = 256;
@@ -50,8 +51,8 @@ pub struct ScanBindings {
 
 impl GpuScan {
     /// Pipelines and scratch space for scanning up to `max_len` `u32`s.
-    pub fn new(ctx: &GpuContext, label: &str, max_len: u32, length: ScanLength) -> Result<Self, String> {
-        let kernels = ctx.pipelines().map_err(|e| e.to_string())?.scan.clone();
+    pub fn new(ctx: &GpuContext, label: &str, max_len: u32, length: ScanLength) -> Result<Self, GpuSimError> {
+        let kernels = ctx.pipelines()?.scan.clone();
         // Sizes of A_1 .. A_L; the last has one element (the total).
         let mut sizes = Vec::new();
         let mut n = max_len.max(1);
@@ -94,7 +95,7 @@ impl GpuScan {
 
     /// Bind groups scanning `data` in place; `length` holds the dynamic length (ignored for a
     /// static length).
-    pub fn bind(&self, ctx: &GpuContext, data: &wgpu::Buffer, length: Option<&wgpu::Buffer>) -> Result<ScanBindings, String> {
+    pub fn bind(&self, ctx: &GpuContext, data: &wgpu::Buffer, length: Option<&wgpu::Buffer>) -> Result<ScanBindings, BindingError> {
         let length = length.unwrap_or(&self.dummy_length);
         let args = self.kernels.args.bind(ctx, 0, &[("params", &self.args_params), ("length", length), ("args", &self.args)])?;
         let levels = (0..self.levels())
@@ -103,7 +104,7 @@ impl GpuScan {
                 // The block scan and the add share this layout (scan.wgsl's bindings 0-3).
                 self.kernels.scan.bind(ctx, 0, &[("params", &self.params[k]), ("data", src), ("sums", &self.sums[k]), ("length", length)])
             })
-            .collect::<Result<_, String>>()?;
+            .collect::<Result<_, BindingError>>()?;
         Ok(ScanBindings { args, levels })
     }
 

@@ -99,7 +99,7 @@ mod tests {
         let common = |name, src: &str| (name, with_common(src));
         vec![
             common("bin", include_str!("../../shaders/bin.wgsl")),
-            common("bin_scatter", include_str!("../../shaders/bin_scatter.wgsl")),
+            common("sort", include_str!("../../shaders/sort.wgsl")),
             common("bin_sort", include_str!("../../shaders/bin_sort.wgsl")),
             common("copy", include_str!("../../shaders/copy.wgsl")),
             common("emit", include_str!("../../shaders/emit.wgsl")),
@@ -148,6 +148,7 @@ mod tests {
         assert_eq!(struct_size(common, "Interaction"), size_of::<crate::particle::Interaction>());
         assert_eq!(struct_size(common, "GridBounds"), size_of::<super::super::grid::GpuGridBounds>());
         assert_eq!(struct_size(module("step"), "StepBounds"), size_of::<super::super::step::GpuStepBounds>());
+        assert_eq!(struct_size(module("sort"), "SortParams"), size_of::<super::super::sort::GpuSortParams>());
         assert_eq!(struct_size(module("render_grid"), "RenderGrid"), size_of::<crate::render::grid::GpuRenderGrid>());
         assert_eq!(struct_size(module("merge"), "MergeParams"), size_of::<super::super::merge::GpuMergeParams>());
         assert_eq!(struct_size(module("emit"), "Emitter"), size_of::<super::super::emit::GpuEmitter>());

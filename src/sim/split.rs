@@ -3,8 +3,9 @@
 //! the new live count.
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
-use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::compact::GpuCompaction;
 
 /// Pipelines and buffers of the split pass from one particle buffer into another.
 pub struct GpuSplit {
@@ -14,8 +15,7 @@ pub struct GpuSplit {
     mark_group: wgpu::BindGroup,
     write_group: wgpu::BindGroup,
     finish_group: wgpu::BindGroup,
-    scan: GpuScan,
-    scan_bindings: ScanBindings,
+    compaction: GpuCompaction,
 }
 
 impl GpuSplit {
@@ -30,19 +30,17 @@ impl GpuSplit {
         interactions: &wgpu::Buffer,
         particles_out: &wgpu::Buffer,
         capacity: u32,
-    ) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
-        let split_rank = ctx.storage("sph:buffer:split-rank", capacity as u64 * 4, wgpu::BufferUsages::empty());
-        let scan = GpuScan::new(ctx, "split", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &split_rank, Some(state))?;
-        let total = scan.total_buffer();
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
+        let compaction = GpuCompaction::new(ctx, "split", capacity, state)?;
+        let (split_rank, total) = (&compaction.slots, compaction.total());
         let buffers = [
             ("params", params),
             ("adaptive", adaptive),
             ("state", state),
             ("particles_in", particles_in),
             ("interactions", interactions),
-            ("split_rank", &split_rank),
+            ("split_rank", split_rank),
             ("particles_out", particles_out),
             ("split_total", total),
         ];
@@ -50,13 +48,13 @@ impl GpuSplit {
         let write_group = pipes.split_write.bind(ctx, 0, &buffers)?;
         let finish_group = pipes.split_finish.bind(ctx, 0, &buffers)?;
         let (mark, write, finish) = (pipes.split_mark.pipeline().clone(), pipes.split_write.pipeline().clone(), pipes.split_finish.pipeline().clone());
-        Ok(Self { mark, write, finish, mark_group, write_group, finish_group, scan, scan_bindings })
+        Ok(Self { mark, write, finish, mark_group, write_group, finish_group, compaction })
     }
 
     /// Records the split.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         GpuContext::pass(encoder, "sph:pass:split-mark", &self.mark, &self.mark_group, Some(&dispatch.args));
-        self.scan.encode(encoder, &self.scan_bindings);
+        self.compaction.encode_scan(encoder);
         GpuContext::pass(encoder, "sph:pass:split-write", &self.write, &self.write_group, Some(&dispatch.args));
         GpuContext::pass(encoder, "sph:pass:split-finish", &self.finish, &self.finish_group, None);
     }

@@ -5,6 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use crate::stats::FluidStats;
 
@@ -87,8 +88,8 @@ pub struct GpuStats {
 
 impl GpuStats {
     /// Statistics of `particles` (capacity `capacity`).
-    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(256).max(1) as u64 * 48, wgpu::BufferUsages::empty());
         let buffer = ctx.storage("sph:buffer:stats", std::mem::size_of::<GpuFluidStats>() as u64, wgpu::BufferUsages::empty());
         let buffers = [("state", state), ("particles", particles), ("partials", &partials), ("stats", &buffer)];

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use super::pipelines::SphPipelines;
 
@@ -41,11 +42,11 @@ struct StepGroups {
 impl GpuStepControl {
     /// Step control over `particles` and the step `state`; `bin_table` is the binning table's
     /// room (a power of two), whose size in use this pass sets each step for the live count.
-    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, bin_table: u32) -> Result<Self, String> {
+    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, bin_table: u32) -> Result<Self, GpuSimError> {
         if !bin_table.is_power_of_two() {
-            return Err(format!("the binning table needs a power-of-two size, not {bin_table}"));
+            return Err(GpuSimError::TableSize { what: "binning", size: bin_table });
         }
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+        let pipes = ctx.pipelines()?;
         let k = &pipes.step;
         let bounds = ctx.uniform("sph:buffer:step-bounds", &GpuStepBounds { bin_table, _pad: [0; 3] });
         let buffers = [("params", params), ("bounds", &bounds), ("particles", particles), ("state", state)];

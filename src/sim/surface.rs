@@ -4,8 +4,9 @@
 //! [`ReferenceSolver::surface_indices`](crate::reference::ReferenceSolver::surface_indices).
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
-use super::scan::{GpuScan, ScanBindings, ScanLength};
+use super::compact::GpuCompaction;
 
 /// Pipelines and buffers of the surface list.
 pub struct GpuSurface {
@@ -13,8 +14,7 @@ pub struct GpuSurface {
     write: wgpu::ComputePipeline,
     finish: wgpu::ComputePipeline,
     groups: [wgpu::BindGroup; 3],
-    scan: GpuScan,
-    scan_bindings: ScanBindings,
+    compaction: GpuCompaction,
     /// The render buffer: `vec4(position, h)` per surface particle; the count is the step state's
     /// `surface` word.
     pub list: wgpu::Buffer,
@@ -22,22 +22,20 @@ pub struct GpuSurface {
 
 impl GpuSurface {
     /// The surface list of `particles`.
-    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
-        let rank = ctx.storage("sph:buffer:surface-rank", capacity as u64 * 4, wgpu::BufferUsages::empty());
+    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let list = ctx.storage("sph:buffer:surface-list", capacity as u64 * 16, wgpu::BufferUsages::empty());
-        let scan = GpuScan::new(ctx, "surface", capacity, ScanLength::Dynamic(0))?;
-        let scan_bindings = scan.bind(ctx, &rank, Some(state))?;
-        let buffers = [("state", state), ("particles", particles), ("surface_rank", &rank), ("surface", &list), ("surface_total", scan.total_buffer())];
+        let compaction = GpuCompaction::new(ctx, "surface", capacity, state)?;
+        let buffers = [("state", state), ("particles", particles), ("surface_rank", &compaction.slots), ("surface", &list), ("surface_total", compaction.total())];
         let groups = [pipes.surface_mark.bind(ctx, 0, &buffers)?, pipes.surface_write.bind(ctx, 0, &buffers)?, pipes.surface_finish.bind(ctx, 0, &buffers)?];
         let (mark, write, finish) = (pipes.surface_mark.pipeline().clone(), pipes.surface_write.pipeline().clone(), pipes.surface_finish.pipeline().clone());
-        Ok(Self { mark, write, finish, groups, scan, scan_bindings, list })
+        Ok(Self { mark, write, finish, groups, compaction, list })
     }
 
     /// Records the pass (after the split, on the step's final particles).
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         GpuContext::pass(encoder, "sph:pass:surface-mark", &self.mark, &self.groups[0], Some(&dispatch.args));
-        self.scan.encode(encoder, &self.scan_bindings);
+        self.compaction.encode_scan(encoder);
         GpuContext::pass(encoder, "sph:pass:surface-write", &self.write, &self.groups[1], Some(&dispatch.args));
         GpuContext::pass(encoder, "sph:pass:surface-finish", &self.finish, &self.groups[2], None);
     }

@@ -3,6 +3,7 @@
 //! walls and classification.
 
 use super::context::GpuContext;
+use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 
 /// The two update kernels.
@@ -23,8 +24,8 @@ impl GpuUpdate {
         particles: &wgpu::Buffer,
         interactions: &wgpu::Buffer,
         pressure_terms: &wgpu::Buffer,
-    ) -> Result<Self, String> {
-        let pipes = ctx.pipelines().map_err(|e| e.to_string())?;
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
         let buffers = [
             ("params", params),
             ("adaptive", adaptive),

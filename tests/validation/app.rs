@@ -70,7 +70,8 @@ fn plugin_simulates_in_a_headless_app() {
     app.world_mut().resource_mut::<SphParams>().speed_of_sound = -5.0;
     app.update();
     assert_eq!(app.world().resource::<SphParams>().speed_of_sound, scene.sph.speed_of_sound);
-    assert!(app.world().resource::<ParamRejection>().simulation.as_ref().is_some_and(|m| m.contains("speed_of_sound")));
+    assert!(app.world().resource::<ParamRejection>().sph.as_ref().is_some_and(|m| m.contains("speed_of_sound")));
+    assert_eq!(app.world().resource::<ParamRejection>().adaptive, None, "the SphParams error is not AdaptiveParams'");
     // Each validated resource keeps its own rejection: an accepted metaball change leaves the
     // refused simulation change on show, and a refused metaball change joins it.
     app.world_mut().resource_mut::<MetaballParams>().c1 = 2.0;
@@ -79,9 +80,16 @@ fn plugin_simulates_in_a_headless_app() {
     app.world_mut().resource_mut::<MetaballParams>().c2 = 1.5;
     app.update();
     let rejection = app.world().resource::<ParamRejection>().clone();
-    assert!(rejection.simulation.as_ref().is_some_and(|m| m.contains("speed_of_sound")), "{rejection:?}");
+    assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("speed_of_sound")), "{rejection:?}");
     let message = rejection.message().unwrap_or_default();
     assert!(message.contains("speed_of_sound") && message.contains("c2"), "{message}");
+    // An invalid AdaptiveParams change goes to its own slot; the SphParams one stays.
+    app.world_mut().resource_mut::<AdaptiveParams>().split_distance = f32::NAN;
+    app.update();
+    assert!(!app.world().resource::<AdaptiveParams>().split_distance.is_nan(), "the old value is kept");
+    let rejection = app.world().resource::<ParamRejection>().clone();
+    assert!(rejection.adaptive.as_ref().is_some_and(|m| m.contains("split_distance")), "{rejection:?}");
+    assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("speed_of_sound")), "{rejection:?}");
 
     // Reset: back to the scene's particle count at step 0.
     {

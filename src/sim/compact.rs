@@ -9,7 +9,8 @@ use super::context::GpuContext;
 use super::error::GpuSimError;
 use super::scan::{GpuScan, ScanBindings, ScanLength};
 
-/// Slots and scan of one compaction over up to `capacity` particles.
+/// Slots and scan of one compaction over up to `capacity` particles (clones share the buffers).
+#[derive(Clone)]
 pub struct GpuCompaction {
     scan: GpuScan,
     bindings: ScanBindings,

@@ -203,12 +203,18 @@ impl GpuSimulation {
         let copy = pipes.copy.pipeline().clone();
         let copy_group = pipes.copy.bind(ctx, 0, &[("state", &state), ("particles_in", &a), ("particles_out", &b)])?;
         let step_control = GpuStepControl::new(ctx, &params_buffer, &state, &b, bucket.table)?;
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, capacity, table)?;
+        // The neighbour grid's counting sort shares the binning's buffers: the binning's order is
+        // dead once the merge has run, before the grid is built.
+        let cells = bin.sort.sharing(ctx, "cells", super::grid::STATE_CELLS, &state)?;
+        debug_assert_eq!(cells.table(), table);
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, cells)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
-        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, capacity)?;
+        // The merge's, the split's and the surface's compactions run one after the other: one
+        // block serves them all.
+        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, merge.compaction.clone())?;
         let stats = GpuStats::new(ctx, &state, &a, capacity)?;
-        let surface = GpuSurface::new(ctx, &state, &a, capacity)?;
+        let surface = GpuSurface::new(ctx, &state, &a, capacity, merge.compaction.clone())?;
         Ok(Self {
             capacity,
             m_min,

@@ -41,12 +41,12 @@ pub struct GpuGrid {
 }
 
 impl GpuGrid {
-    /// A grid over `particles` (at most `capacity`) with room for a table of `table` buckets (a
-    /// power of two: [`crate::neighbours::table_size`] of the capacity).
-    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32, table: u32) -> Result<Self, GpuSimError> {
+    /// A grid over `particles` whose table is sorted by `sort` (its table in use read from
+    /// `state[STATE_CELLS]`; room: [`crate::neighbours::table_size`] of the capacity).
+    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, sort: GpuCountingSort) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let k = &pipes.grid;
-        let sort = GpuCountingSort::new(ctx, "cells", table, STATE_CELLS, capacity, state)?;
+        let table = sort.table();
         let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
         let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
         // grid.wgsl's names: it counts into the sort's offsets; `sort_cells` orders each bucket

@@ -50,7 +50,7 @@ impl GpuMerge {
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let params = ctx.uniform("sph:buffer:merge-params", &GpuMergeParams { sigma, max_ordered_run: MAX_ORDERED_RUN, _pad: [0; 2] });
-        let compaction = GpuCompaction::new(ctx, "merge", capacity, live)?;
+        let compaction = GpuCompaction::new(ctx, "compaction", capacity, live)?;
         let buffers = [
             ("params", &params),
             ("live", live),

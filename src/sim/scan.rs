@@ -34,6 +34,7 @@ pub enum ScanLength {
 }
 
 /// The pipelines and scratch buffers of a scan of at most `max_len` elements.
+#[derive(Clone)]
 pub struct GpuScan {
     kernels: ScanKernels,
     params: Vec<wgpu::Buffer>,
@@ -44,6 +45,7 @@ pub struct GpuScan {
 }
 
 /// Bind groups of a [`GpuScan`] over one data buffer.
+#[derive(Clone)]
 pub struct ScanBindings {
     args: wgpu::BindGroup,
     levels: Vec<wgpu::BindGroup>,

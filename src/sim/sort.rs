@@ -32,6 +32,7 @@ pub(crate) struct GpuSortParams {
 /// The buffers and bind groups of one counting sort of up to `capacity` particles into a table.
 pub struct GpuCountingSort {
     pipes: Arc<SphPipelines>,
+    table: u32,
     args_group: wgpu::BindGroup,
     clear_group: wgpu::BindGroup,
     scatter_group: wgpu::BindGroup,
@@ -57,7 +58,6 @@ impl GpuCountingSort {
         if !table.is_power_of_two() {
             return Err(GpuSimError::TableSize { what: "counting-sort", size: table });
         }
-        let pipes = ctx.pipelines()?;
         let per_particle = capacity as u64 * 4;
         let storage = |what: &str, bytes: u64, extra| ctx.storage(&format!("sph:buffer:{label}-{what}"), bytes, extra);
         let offsets = storage("offsets", table as u64 * 4, wgpu::BufferUsages::empty());
@@ -65,6 +65,26 @@ impl GpuCountingSort {
         let rank = storage("rank", per_particle, wgpu::BufferUsages::empty());
         let sorted = storage("sorted", per_particle, wgpu::BufferUsages::empty());
         let bucket_args = storage("bucket-args", 12, wgpu::BufferUsages::INDIRECT);
+        Self::assemble(ctx, label, table, table_word, state, [offsets, bucket, rank, sorted, bucket_args])
+    }
+
+    /// Another sort over the same buffers, for a table whose size in use is `state[table_word]`
+    /// (at most this one's room): for passes whose sorts are never live at the same time (the
+    /// binning's ends with the merge, before the neighbour grid is built), which so share their
+    /// per-particle memory.
+    pub fn sharing(&self, ctx: &GpuContext, label: &str, table_word: u32, state: &wgpu::Buffer) -> Result<Self, GpuSimError> {
+        let buffers = [self.offsets.clone(), self.bucket.clone(), self.rank.clone(), self.sorted.clone(), self.bucket_args.clone()];
+        Self::assemble(ctx, label, self.table, table_word, state, buffers)
+    }
+
+    /// The room of the table (buckets).
+    pub fn table(&self) -> u32 {
+        self.table
+    }
+
+    fn assemble(ctx: &GpuContext, label: &str, table: u32, table_word: u32, state: &wgpu::Buffer, buffers: [wgpu::Buffer; 5]) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
+        let [offsets, bucket, rank, sorted, bucket_args] = buffers;
         let params = ctx.uniform(&format!("sph:buffer:{label}-sort-params"), &GpuSortParams { table_word, _pad: [0; 3] });
         let buffers = [
             ("sort", &params),
@@ -83,6 +103,7 @@ impl GpuCountingSort {
             clear_group: k.clear.bind(ctx, 0, &buffers)?,
             scatter_group: k.scatter.bind(ctx, 0, &buffers)?,
             pipes: pipes.clone(),
+            table,
             scan,
             scan_bindings,
             offsets,

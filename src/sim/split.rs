@@ -29,10 +29,9 @@ impl GpuSplit {
         particles_in: &wgpu::Buffer,
         interactions: &wgpu::Buffer,
         particles_out: &wgpu::Buffer,
-        capacity: u32,
+        compaction: GpuCompaction,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let compaction = GpuCompaction::new(ctx, "split", capacity, state)?;
         let (split_rank, total) = (&compaction.slots, compaction.total());
         let buffers = [
             ("params", params),

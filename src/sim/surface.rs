@@ -22,10 +22,11 @@ pub struct GpuSurface {
 
 impl GpuSurface {
     /// The surface list of `particles`.
-    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, GpuSimError> {
+    /// The list has room for `capacity` particles; `compaction` (over the same capacity) may be
+    /// shared with passes that do not run at the same time.
+    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32, compaction: GpuCompaction) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let list = ctx.storage("sph:buffer:surface-list", capacity as u64 * 16, wgpu::BufferUsages::empty());
-        let compaction = GpuCompaction::new(ctx, "surface", capacity, state)?;
         let buffers = [("state", state), ("particles", particles), ("surface_rank", &compaction.slots), ("surface", &list), ("surface_total", compaction.total())];
         let groups = [pipes.surface_mark.bind(ctx, 0, &buffers)?, pipes.surface_write.bind(ctx, 0, &buffers)?, pipes.surface_finish.bind(ctx, 0, &buffers)?];
         let (mark, write, finish) = (pipes.surface_mark.pipeline().clone(), pipes.surface_write.pipeline().clone(), pipes.surface_finish.pipeline().clone());

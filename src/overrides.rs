@@ -1,7 +1,9 @@
 //! Setting parameter fields by name (`--set key=value` in the headless runner), through `Reflect`.
 //!
 //! Keys are `sph.<field>`, `adaptive.<field>` or `metaball.<field>`, or a bare field name when it
-//! belongs to exactly one of the three resources. Values: numbers, `true`/`false`, `x,y,z` for
+//! belongs to exactly one of the three resources. `stiffness` (or `sph.stiffness`) sets the
+//! Tait constant `B` in Pa through `speed_of_sound` ([`SphParams::set_stiffness`], with the
+//! `rest_density` and `gamma` in effect at that point of the command line). Values: numbers, `true`/`false`, `x,y,z` for
 //! vectors, `none` for optional values. The result is validated by the caller.
 
 use bevy::math::Vec3;
@@ -27,6 +29,14 @@ impl ParamSet<'_> {
             Some((p, f)) => (Some(p), f),
             None => (None, key),
         };
+        if field == "stiffness" && prefix.is_none_or(|p| p == "sph") {
+            let b = parse_f32(value).map_err(|e| format!("--set {key}={value}: {e}"))?;
+            if !(b.is_finite() && b > 0.0) {
+                return Err(format!("--set {key}={value}: the stiffness (Tait B, Pa) must be a positive number"));
+            }
+            self.sph.set_stiffness(b);
+            return Ok(());
+        }
         let mut targets: Vec<(&str, &mut dyn Struct)> = vec![
             ("sph", &mut *self.sph as &mut dyn Struct),
             ("adaptive", &mut *self.adaptive as &mut dyn Struct),
@@ -112,5 +122,28 @@ mod tests {
         assert_eq!(adaptive.epsilon_m, Some(0.002));
         assert_eq!(adaptive.particle_capacity, 5000);
         assert_eq!(metaball.c2, 0.8);
+    }
+
+    #[test]
+    fn the_stiffness_is_set_by_name_through_the_speed_of_sound() {
+        let (mut sph, mut adaptive, mut metaball) = Default::default();
+        let mut set = ParamSet { sph: &mut sph, adaptive: &mut adaptive, metaball: &mut metaball };
+        // The default: c_s = 20 m/s, rho0 = 1000, gamma = 7 -> B = 57,142.86 Pa.
+        assert!((set.sph.stiffness() - 1000.0 * 400.0 / 7.0).abs() < 0.1);
+        set.set("stiffness", "200000").unwrap();
+        assert!((set.sph.speed_of_sound - (7.0f32 * 200_000.0 / 1000.0).sqrt()).abs() < 1e-4);
+        assert!((set.sph.stiffness() - 200_000.0).abs() < 1.0, "{}", set.sph.stiffness());
+        set.set("sph.stiffness", "57142.857").unwrap();
+        assert!((set.sph.speed_of_sound - 20.0).abs() < 1e-4);
+        for bad in ["0", "-5", "nan", "inf"] {
+            let err = set.set("stiffness", bad).unwrap_err();
+            assert!(err.contains("stiffness"), "{err}");
+        }
+        assert!((set.sph.speed_of_sound - 20.0).abs() < 1e-4, "a refused stiffness leaves the speed of sound");
+        assert!(set.set("adaptive.stiffness", "1").unwrap_err().contains("unknown parameter"));
+        // Through the setter, a bad stiffness is refused by validation, naming the field it sets.
+        let mut p = SphParams::default();
+        p.set_stiffness(-1.0);
+        assert!(p.validate().unwrap_err().to_string().contains("speed_of_sound"));
     }
 }

@@ -18,9 +18,11 @@ use crate::kernel;
 pub struct SphParams {
     /// Rest density `rho0` of Eq 5, in kg/m^3, in (0, 1e5]. Default: 1000 (water).
     pub rest_density: f32,
-    /// Numerical speed of sound `c_s`, in m/s; sets the Tait constant `B = rho0 c_s^2 / gamma` (Eq 5).
-    /// About ten times the fastest flow speed keeps density variations near 1%. Larger is stiffer
-    /// but needs smaller time steps (CFL). In (0, 1e4]. Default: 20.
+    /// Numerical speed of sound `c_s`, in m/s; sets the solver's **stiffness**, the Tait constant
+    /// `B = rho0 c_s^2 / gamma` of Eq 5 (in Pa; [`SphParams::stiffness`], settable as such with
+    /// [`SphParams::set_stiffness`], `--set stiffness=B` and the panel). About ten times the
+    /// fastest flow speed keeps density variations near 1%. Larger is stiffer but needs smaller
+    /// time steps (CFL). In (0, 1e4]. Default: 20 (stiffness 57,143 Pa for water).
     pub speed_of_sound: f32,
     /// Tait exponent `gamma` of Eq 5 (dimensionless). Default: 7 (the paper's value).
     pub gamma: f32,
@@ -465,6 +467,19 @@ impl SphParams {
     /// The Tait constant `B` of Eq 5, in Pa.
     pub fn tait_b(&self) -> f32 {
         kernel::tait_b(self.rest_density, self.speed_of_sound, self.gamma)
+    }
+
+    /// The weakly compressible solver's stiffness: the Tait constant `B = rho0 c_s^2 / gamma` of
+    /// Eq 5, in Pa (the same as [`SphParams::tait_b`]).
+    pub fn stiffness(&self) -> f32 {
+        self.tait_b()
+    }
+
+    /// Sets the stiffness `B` (Pa) through the speed of sound, `c_s = sqrt(gamma B / rho0)`, with
+    /// the current `rest_density` and `gamma`. A non-positive or non-finite `B` gives a speed of
+    /// sound that [`SphParams::validate`] refuses (naming `speed_of_sound`).
+    pub fn set_stiffness(&mut self, stiffness: f32) {
+        self.speed_of_sound = if stiffness > 0.0 { (self.gamma * stiffness / self.rest_density).sqrt() } else { f32::NAN };
     }
 
     /// The CFL bound at rest for smoothing length `h_min` (m): `courant h_min / c_s`, in s.

@@ -191,6 +191,22 @@ fn panel(
                         }
                         ui.end_row();
                     }
+                    if group == Group::Sph {
+                        // The weakly compressible solver's stiffness, by the name users look for:
+                        // editing it sets the speed of sound (Eq 5, B = rho0 c_s^2 / gamma).
+                        let mut b = draft.sph.stiffness();
+                        ui.label("stiffness B [Pa]").on_hover_text(
+                            "Tait constant B = rho0 c_s^2 / gamma of Eq 5: the weakly compressible solver's stiffness. \
+                             Editing it sets speed_of_sound = sqrt(gamma B / rho0).",
+                        );
+                        let speed = b as f64 * 0.005;
+                        if b.is_finite() && ui.add(egui::DragValue::new(&mut b).speed(speed).range(1.0..=1.0e9)).changed() {
+                            draft.sph.set_stiffness(b);
+                            edited = true;
+                        }
+                        ui.label("");
+                        ui.end_row();
+                    }
                 });
             });
         }

@@ -32,6 +32,7 @@ pub mod dispatch;
 pub mod emit;
 pub mod engine;
 pub mod error;
+pub mod extract;
 pub mod grid;
 pub mod interact;
 pub mod merge;

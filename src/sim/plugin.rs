@@ -2,18 +2,17 @@
 //! resources, [`SimulationControl`] and the scene entities; each frame they are validated and
 //! extracted to the render world, where [`super::render`] runs the GPU step before the cameras.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use bevy::diagnostic::{Diagnostic, Diagnostics, RegisterDiagnostic};
 use bevy::prelude::*;
-use bevy::render::extract_resource::{ExtractResource, ExtractResourcePlugin};
+use bevy::render::extract_resource::ExtractResourcePlugin;
 use bevy::render::renderer::{RenderAdapter, RenderAdapterInfo, RenderDevice, RenderGraph, RenderGraphSystems, RenderQueue};
 use bevy::render::{Render, RenderApp, RenderSystems};
 
 use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
 use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
-use crate::particle::Particle;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
 
@@ -102,79 +101,7 @@ pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 /// Storage buffers per compute stage the widest passes bind (merge runs, force gather, split write).
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 6;
 
-/// The particle set to (re)start from, extracted to the render world when `generation` changes.
-#[derive(Resource, Clone, Default, ExtractResource)]
-pub struct SphUpload {
-    /// Incremented on every new upload.
-    pub generation: u64,
-    /// The scene.
-    pub domain: Option<FluidDomain>,
-    /// The particles.
-    pub particles: Arc<Vec<Particle>>,
-}
-
-/// The last valid parameters, extracted to the render world when `generation` changes.
-#[derive(Resource, Clone, Default, ExtractResource)]
-pub struct ActiveParams {
-    /// Incremented on every accepted change.
-    pub generation: u64,
-    /// SPH parameters.
-    pub sph: SphParams,
-    /// Adaptive parameters.
-    pub adaptive: AdaptiveParams,
-}
-
-/// The valid [`FluidEmitter`]s, extracted to the render world when `generation` changes.
-#[derive(Resource, Clone, Default, ExtractResource)]
-pub struct SphEmitters {
-    /// Incremented on every change.
-    pub generation: u64,
-    /// The emitters.
-    pub list: Vec<FluidEmitter>,
-}
-
-/// This frame's work for the render world.
-#[derive(Resource, Clone, Default, ExtractResource)]
-pub struct SphFrame {
-    /// Steps to take.
-    pub steps: u32,
-    /// Copy statistics back this frame.
-    pub read_stats: bool,
-    /// Buffer capacity limit.
-    pub max_capacity: u32,
-    /// Initial buffer capacity (0: automatic).
-    pub initial_capacity: u32,
-    /// Frames since the start.
-    pub frame: u64,
-}
-
-/// What the render world hands back: the latest statistics and any GPU error.
-#[derive(Default)]
-pub struct Feedback {
-    /// Latest statistics.
-    pub stats: Option<FluidStats>,
-    /// A GPU error, if one happened.
-    pub error: Option<String>,
-    /// The render world's `FluidRenderBuffers` generation (the material rebinds when it changes).
-    pub render_generation: u64,
-    /// The pipeline set's compilation, once it ended (an error names the pipeline).
-    pub pipelines: Option<Result<PipelineReport, String>>,
-}
-
-/// A compiled pipeline set, as reported to the main world.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PipelineReport {
-    /// Pipelines in the set.
-    pub pipelines: usize,
-    /// Pipelines the compilation created (equal to `pipelines`: each is compiled once).
-    pub created: u64,
-    /// Wall-clock seconds it took.
-    pub seconds: f64,
-}
-
-/// Shared between the worlds (the render world writes, the main world takes).
-#[derive(Resource, Clone, Default)]
-pub struct SphFeedback(pub Arc<Mutex<Feedback>>);
+pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
 
 impl Plugin for AdaptiveSphPlugin {
     fn build(&self, app: &mut App) {

@@ -11,7 +11,7 @@ use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, Ren
 use super::context::GpuContext;
 use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
-use super::plugin::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
+use super::extract::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
 use crate::scene::FluidDomain;

@@ -1,0 +1,88 @@
+//! The resources that carry the main world's state to the render world (extracted each frame they
+//! change) and the render world's feedback back: shared by [`super::plugin`] (main world) and
+//! [`super::render`] (render world), so that neither imports the other's internals.
+
+use std::sync::{Arc, Mutex};
+
+use bevy::prelude::*;
+use bevy::render::extract_resource::ExtractResource;
+
+use crate::params::{AdaptiveParams, SphParams};
+use crate::particle::Particle;
+use crate::scene::{FluidDomain, FluidEmitter};
+use crate::stats::FluidStats;
+
+/// The particle set to (re)start from, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphUpload {
+    /// Incremented on every new upload.
+    pub generation: u64,
+    /// The scene.
+    pub domain: Option<FluidDomain>,
+    /// The particles.
+    pub particles: Arc<Vec<Particle>>,
+}
+
+/// The last valid parameters, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct ActiveParams {
+    /// Incremented on every accepted change.
+    pub generation: u64,
+    /// SPH parameters.
+    pub sph: SphParams,
+    /// Adaptive parameters.
+    pub adaptive: AdaptiveParams,
+}
+
+/// The valid [`FluidEmitter`]s, extracted to the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphEmitters {
+    /// Incremented on every change.
+    pub generation: u64,
+    /// The emitters.
+    pub list: Vec<FluidEmitter>,
+}
+
+/// This frame's work for the render world.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphFrame {
+    /// Steps to take.
+    pub steps: u32,
+    /// Copy statistics back this frame.
+    pub read_stats: bool,
+    /// Buffer capacity limit.
+    pub max_capacity: u32,
+    /// Initial buffer capacity (0: automatic).
+    pub initial_capacity: u32,
+    /// Frames since the start.
+    pub frame: u64,
+}
+
+/// What the render world hands back: the latest statistics and any GPU error.
+#[derive(Default)]
+pub struct Feedback {
+    /// Latest statistics.
+    pub stats: Option<FluidStats>,
+    /// A GPU error, if one happened.
+    pub error: Option<String>,
+    /// The render world's `FluidRenderBuffers` generation (the material rebinds when it changes).
+    pub render_generation: u64,
+    /// The pipeline set's compilation, once it ended (an error names the pipeline).
+    pub pipelines: Option<Result<PipelineReport, String>>,
+}
+
+/// A compiled pipeline set, as reported to the main world.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineReport {
+    /// Pipelines in the set.
+    pub pipelines: usize,
+    /// Pipelines the compilation created (equal to `pipelines`: each is compiled once).
+    pub created: u64,
+    /// Wall-clock seconds it took.
+    pub seconds: f64,
+}
+
+/// Shared between the worlds (the render world writes, the main world takes).
+#[derive(Resource, Clone, Default)]
+pub struct SphFeedback(pub Arc<Mutex<Feedback>>);
+

@@ -213,11 +213,16 @@ impl GpuContext {
 
     /// A bind group layout of compute-stage buffers, in binding order `0..`.
     pub fn buffer_layout(&self, label: &str, kinds: &[BufferKind]) -> wgpu::BindGroupLayout {
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = kinds
+        let entries: Vec<(u32, BufferKind)> = kinds.iter().enumerate().map(|(i, &kind)| (i as u32, kind)).collect();
+        self.layout_of(label, &entries)
+    }
+
+    /// A bind group layout of compute-stage buffers at the given bindings.
+    pub fn layout_of(&self, label: &str, bindings: &[(u32, BufferKind)]) -> wgpu::BindGroupLayout {
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
-            .enumerate()
-            .map(|(i, kind)| wgpu::BindGroupLayoutEntry {
-                binding: i as u32,
+            .map(|&(binding, kind)| wgpu::BindGroupLayoutEntry {
+                binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
                     ty: match kind {

@@ -192,24 +192,8 @@ fn sharing_layout(ctx: &GpuContext, module: &Module, kernels: &[(&'static str, &
         }
     }
     shared.sort_by_key(|b| b.binding);
-    let entries: Vec<wgpu::BindGroupLayoutEntry> = shared
-        .iter()
-        .map(|b| wgpu::BindGroupLayoutEntry {
-            binding: b.binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: match b.kind {
-                    BufferKind::Uniform => wgpu::BufferBindingType::Uniform,
-                    BufferKind::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
-                    BufferKind::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
-                },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        })
-        .collect();
-    let layout = ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(module.label), entries: &entries });
+    let entries: Vec<(u32, BufferKind)> = shared.iter().map(|b| (b.binding, b.kind)).collect();
+    let layout = ctx.layout_of(module.label, &entries);
     kernels
         .iter()
         .map(|&(label, entry)| {

@@ -122,10 +122,10 @@ impl GpuBin {
     /// Records the pass; `dispatch` must have been encoded for the current live count, and the
     /// table in use (`STATE_BIN_TABLE`) set.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
-        self.sort.encode_clear(encoder, "bin");
+        self.sort.encode_clear(encoder);
         self.pipes.bin_count.pass(encoder, "sph:pass:bin-count", &[&self.count_group], Some(&dispatch.args));
-        self.sort.encode_scatter(encoder, dispatch, "bin");
-        self.sort.encode_order(encoder, &self.pipes.bin_sort, &[&self.order_group], "bin");
+        self.sort.encode_scatter(encoder, dispatch);
+        self.sort.encode_order(encoder, &self.pipes.bin_sort, &[&self.order_group]);
     }
 }
 

@@ -82,9 +82,9 @@ impl GpuGrid {
         k.reduce_levels.pass(encoder, "sph:pass:grid-reduce-levels", &[&self.reduce_levels], Some(&dispatch.args));
         // Sets the table in use (STATE_CELLS) the sort then works over.
         k.setup_grid.pass(encoder, "sph:pass:grid-setup", &[&self.setup], None);
-        self.sort.encode_clear(encoder, "cells");
+        self.sort.encode_clear(encoder);
         k.count_cells.pass(encoder, "sph:pass:grid-count", &[&self.count], Some(&dispatch.args));
-        self.sort.encode_scatter(encoder, dispatch, "cells");
-        self.sort.encode_order(encoder, &k.sort_cells, &[&self.order[0], &self.order[1]], "cells");
+        self.sort.encode_scatter(encoder, dispatch);
+        self.sort.encode_order(encoder, &k.sort_cells, &[&self.order[0], &self.order[1]]);
     }
 }

@@ -113,9 +113,9 @@ impl RenderSph {
     }
 
     /// Takes the compiled set in once its thread is done (or, with `wait`, waits for it) and tells
-    /// the main world. Returns whether the set is in.
-    fn poll_pipelines(&mut self, wait: bool) -> bool {
-        let Some(ctx) = &self.ctx else { return false };
+    /// the main world.
+    fn poll_pipelines(&mut self, wait: bool) {
+        let Some(ctx) = &self.ctx else { return };
         if let Some(handle) = self.compiling.take_if(|h| wait || h.is_finished()) {
             let (set, created, took) = handle.join().unwrap_or_else(|_| {
                 (Err(PipelineError { label: "sph:pipelines".into(), message: "the compiling thread panicked".into() }), 0, Default::default())
@@ -127,7 +127,6 @@ impl RenderSph {
             ctx.install_pipelines(set.map(Arc::new), created);
             self.feedback.0.lock().expect("feedback lock").pipelines = Some(report);
         }
-        self.compiling.is_none()
     }
 
     /// The device context (once the first frame was prepared).

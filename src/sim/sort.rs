@@ -33,6 +33,8 @@ pub(crate) struct GpuSortParams {
 pub struct GpuCountingSort {
     pipes: Arc<SphPipelines>,
     table: u32,
+    /// `sph:pass:<label>-bucket-args`, `-clear`, `-scatter`, `-order` (made once, not per step).
+    pass_labels: [String; 4],
     args_group: wgpu::BindGroup,
     clear_group: wgpu::BindGroup,
     scatter_group: wgpu::BindGroup,
@@ -104,6 +106,7 @@ impl GpuCountingSort {
             scatter_group: k.scatter.bind(ctx, 0, &buffers)?,
             pipes: pipes.clone(),
             table,
+            pass_labels: ["bucket-args", "clear", "scatter", "order"].map(|what| format!("sph:pass:{label}-{what}")),
             scan,
             scan_bindings,
             offsets,
@@ -116,20 +119,20 @@ impl GpuCountingSort {
 
     /// Before the pass's count: the per-bucket arguments and zeroed counts for the table in use
     /// (which must be set in the state by then).
-    pub fn encode_clear(&self, encoder: &mut wgpu::CommandEncoder, label: &str) {
+    pub fn encode_clear(&self, encoder: &mut wgpu::CommandEncoder) {
         let k = &self.pipes.sort;
-        k.bucket_args.pass(encoder, &format!("sph:pass:{label}-bucket-args"), &[&self.args_group], None);
-        k.clear.pass(encoder, &format!("sph:pass:{label}-clear"), &[&self.clear_group], Some(&self.bucket_args));
+        k.bucket_args.pass(encoder, &self.pass_labels[0], &[&self.args_group], None);
+        k.clear.pass(encoder, &self.pass_labels[1], &[&self.clear_group], Some(&self.bucket_args));
     }
 
     /// After the pass's count: counts to offsets, then the indices into their buckets.
-    pub fn encode_scatter(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch, label: &str) {
+    pub fn encode_scatter(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         self.scan.encode(encoder, &self.scan_bindings);
-        self.pipes.sort.scatter.pass(encoder, &format!("sph:pass:{label}-scatter"), &[&self.scatter_group], Some(&dispatch.args));
+        self.pipes.sort.scatter.pass(encoder, &self.pass_labels[2], &[&self.scatter_group], Some(&dispatch.args));
     }
 
     /// Records the pass's per-bucket order (`kernel`, one thread per bucket in use).
-    pub fn encode_order(&self, encoder: &mut wgpu::CommandEncoder, kernel: &Kernel, groups: &[&wgpu::BindGroup], label: &str) {
-        kernel.pass(encoder, &format!("sph:pass:{label}-order"), groups, Some(&self.bucket_args));
+    pub fn encode_order(&self, encoder: &mut wgpu::CommandEncoder, kernel: &Kernel, groups: &[&wgpu::BindGroup]) {
+        kernel.pass(encoder, &self.pass_labels[3], groups, Some(&self.bucket_args));
     }
 }

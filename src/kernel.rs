@@ -55,6 +55,25 @@ pub fn kernel_derivative_sym(r: f32, h_a: f32, h_b: f32) -> f32 {
     0.5 * (kernel_derivative(r, h_a) + kernel_derivative(r, h_b))
 }
 
+/// The kernel sum of a cubic lattice, `dx^3 sum_j W(|x_j|, sigma dx)` over the lattice points
+/// (the particle itself included), for a smoothing length of `sigma` spacings (dimensionless,
+/// independent of `dx`). A summed density `m sum W` of a lattice sampled at `m = rho0 dx^3` is
+/// `rho0` times this: about 1.009 at `sigma = 1.3` with this kernel. The divergence-free solver
+/// divides its summed densities by it, so that a lattice at rest density is at rest.
+pub fn lattice_sum(sigma: f32) -> f32 {
+    let reach = (SUPPORT * sigma).ceil() as i32;
+    let mut sum = 0.0f64;
+    for k in -reach..=reach {
+        for j in -reach..=reach {
+            for i in -reach..=reach {
+                let r = ((i * i + j * j + k * k) as f32).sqrt();
+                sum += kernel(r, sigma) as f64;
+            }
+        }
+    }
+    sum as f32
+}
+
 /// Tait pressure constant `B = rho0 c_s^2 / gamma` (Eq 5 with the paper's `gamma = 7`). Unit: Pa.
 #[inline]
 pub fn tait_b(rest_density: f32, speed_of_sound: f32, gamma: f32) -> f32 {

@@ -5,14 +5,17 @@ use std::io::{self, Write};
 use crate::particle::Particle;
 use crate::stats::FluidStats;
 
-/// Header line of `stats.csv` (the columns of [`write_stats_row`]).
-pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms";
+/// Header line of `stats.csv` (the columns of [`write_stats_row`]). The last three, added with
+/// the DFSPH solver: `real_time_factor` (simulated over wall-clock seconds since the run started),
+/// `solver_iterations` (the constant-density solve's iterations of the step; 0 under WCSPH) and
+/// `density_error` ([`FluidStats::density_error`]).
+pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms,real_time_factor,solver_iterations,density_error";
 
 /// Writes one `stats.csv` row.
 pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
     writeln!(
         out,
-        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3}",
+        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.6},{},{:.3e}",
         s.step,
         s.time,
         s.particles,
@@ -30,7 +33,10 @@ pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
         s.momentum.y,
         s.momentum.z,
         s.kinetic_energy,
-        s.wall_ms
+        s.wall_ms,
+        s.real_time_factor,
+        s.solver_iterations,
+        s.density_error
     )
 }
 

@@ -10,7 +10,7 @@ use bevy::math::Vec3;
 use bevy::reflect::PartialReflect;
 use bevy::reflect::structs::Struct;
 
-use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
 
 /// The three parameter resources, borrowed for editing.
 pub struct ParamSet<'a> {
@@ -85,6 +85,8 @@ fn set_value(slot: &mut dyn PartialReflect, value: &str) -> Result<(), String> {
             "none" | "None" | "auto" => None,
             s => Some(parse_f32(s)?),
         };
+    } else if let Some(v) = slot.try_downcast_mut::<PressureSolver>() {
+        *v = value.parse()?;
     } else if let Some(v) = slot.try_downcast_mut::<Vec3>() {
         let parts: Vec<&str> = value.split(',').collect();
         if parts.len() != 3 {
@@ -111,6 +113,9 @@ mod tests {
         set.set("epsilon_m", "0.002").unwrap();
         set.set("particle_capacity", "5000").unwrap();
         set.set("metaball.c2", "0.8").unwrap();
+        set.set("solver", "dfsph").unwrap();
+        set.set("sph.solver_tolerance", "0.002").unwrap();
+        assert!(set.set("solver", "pcisph").unwrap_err().contains("wcsph or dfsph"));
         assert!(set.set("nonsense", "1").unwrap_err().contains("unknown parameter"));
         assert!(set.set("sph.c2", "1").is_err());
         assert!(set.set("foo.c2", "1").unwrap_err().contains("group"));
@@ -122,6 +127,7 @@ mod tests {
         assert_eq!(adaptive.epsilon_m, Some(0.002));
         assert_eq!(adaptive.particle_capacity, 5000);
         assert_eq!(metaball.c2, 0.8);
+        assert_eq!((sph.solver, sph.solver_tolerance), (PressureSolver::Dfsph, 0.002));
     }
 
     #[test]

@@ -35,10 +35,11 @@ pub struct SphParams {
     /// Gravitational acceleration `g`, in m/s^2. Default: (0, -9.81, 0).
     pub gravity: Vec3,
     /// Largest time step, in s, in (0, 1]. Each step uses `min(time_step, CFL bound)` (see
-    /// `courant`). Default: 0.001.
+    /// `courant`); under DFSPH this bound is what limits a slow or resting fluid. Default: 0.001.
     pub time_step: f32,
     /// Courant number `C` of the CFL bound `dt <= C h_min / (c_s + v_max)` (dimensionless, in
-    /// (0, 1]). Default: 0.4.
+    /// (0, 1]); DFSPH has no speed of sound and uses `dt <= C h_min / v_max` (with the force bound
+    /// `0.25 sqrt(h_min / |g|)`). Default: 0.4.
     pub courant: f32,
     /// Fraction of the normal velocity kept (reversed) when a particle hits a domain wall, in [0, 1].
     /// Default: 0 (inelastic; the wall's mirror particles do the pushing).
@@ -46,6 +47,70 @@ pub struct SphParams {
     /// Fraction of the tangential velocity removed when a particle hits a domain wall, in [0, 1].
     /// Default: 0 (free slip).
     pub wall_friction: f32,
+    /// The pressure solver (see [`PressureSolver`]): the paper's weakly compressible Tait model,
+    /// or the divergence-free solver (DFSPH) for steps some ten times larger. Default:
+    /// [`PressureSolver::Wcsph`] (the GPU path runs only it so far; see the enum).
+    pub solver: PressureSolver,
+    /// DFSPH: the constant-density solve iterates until the mean density error
+    /// `mean(max(rho* - rho0, 0)) / rho0` is below this (dimensionless), in (0, 0.1]. Default:
+    /// 0.001 (0.1%).
+    pub solver_tolerance: f32,
+    /// DFSPH: the divergence solve iterates until the mean compression rate times the time step,
+    /// `mean(max(d rho / dt, 0)) dt / rho0`, is below this (dimensionless), in (0, 0.1]. Default:
+    /// 0.001.
+    pub divergence_tolerance: f32,
+    /// DFSPH: the most iterations of each solve, in [1, 10000]; a solve that reaches it without
+    /// converging is counted (`FluidStats::unconverged_solves`) and warned about, never turned into
+    /// a blow-up. Default: 100.
+    pub solver_max_iterations: u32,
+}
+
+/// Which pressure solver a simulation uses ([`SphParams::solver`]).
+///
+/// - `Wcsph`: the paper's weakly compressible SPH: density by the continuity equation (Eq 4),
+///   pressure from the Tait equation (Eq 5) with the stiffness `B = rho0 c_s^2 / gamma`; the time
+///   step is bound by the speed of sound (`courant h_min / (c_s + v_max)`), about 0.1 ms at 5 mm.
+/// - `Dfsph`: divergence-free SPH (Bender & Koschier 2015/2017): density by summation, a
+///   divergence solve and a constant-density solve, both warm-started, iterated to
+///   `solver_tolerance` / `divergence_tolerance`; the time step follows the flow
+///   (`courant h_min / v_max`, under `time_step`). Runs in the CPU reference
+///   (`ReferenceSolver`, `--backend cpu`); the GPU path refuses it with a clear error until its
+///   kernels land.
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[reflect(Default, Debug)]
+pub enum PressureSolver {
+    /// Weakly compressible SPH with the Tait equation (the paper's model).
+    #[default]
+    Wcsph,
+    /// Divergence-free SPH.
+    Dfsph,
+}
+
+impl PressureSolver {
+    /// The name used on the command line and in scene files (`wcsph`, `dfsph`).
+    pub fn name(self) -> &'static str {
+        match self {
+            PressureSolver::Wcsph => "wcsph",
+            PressureSolver::Dfsph => "dfsph",
+        }
+    }
+}
+
+impl fmt::Display for PressureSolver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for PressureSolver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "wcsph" => Ok(PressureSolver::Wcsph),
+            "dfsph" => Ok(PressureSolver::Dfsph),
+            other => Err(format!("the pressure solver must be wcsph or dfsph, got '{other}'")),
+        }
+    }
 }
 
 impl Default for SphParams {
@@ -61,6 +126,10 @@ impl Default for SphParams {
             courant: 0.4,
             wall_restitution: 0.0,
             wall_friction: 0.0,
+            solver: PressureSolver::Wcsph,
+            solver_tolerance: 1.0e-3,
+            divergence_tolerance: 1.0e-3,
+            solver_max_iterations: 100,
         }
     }
 }
@@ -461,6 +530,9 @@ impl SphParams {
         c.range("courant", self.courant, Allowed::UNIT_OPEN_LOW)?;
         c.range("wall_restitution", self.wall_restitution, Allowed::UNIT)?;
         c.range("wall_friction", self.wall_friction, Allowed::UNIT)?;
+        c.range("solver_tolerance", self.solver_tolerance, open_closed(0.1))?;
+        c.range("divergence_tolerance", self.divergence_tolerance, open_closed(0.1))?;
+        c.range("solver_max_iterations", self.solver_max_iterations as f32, Allowed::closed(1.0, 10_000.0))?;
         Ok(())
     }
 
@@ -487,8 +559,12 @@ impl SphParams {
         kernel::cfl_time_step(self.courant, h_min, self.speed_of_sound, 0.0, 0.0)
     }
 
-    /// A warning when `time_step` exceeds the CFL bound for the smallest smoothing length `h_min`.
+    /// A warning when `time_step` exceeds the CFL bound for the smallest smoothing length `h_min`
+    /// (the acoustic bound of the weakly compressible solver; DFSPH has none).
     pub fn time_step_warning(&self, h_min: f32) -> Option<ParamWarning> {
+        if self.solver == PressureSolver::Dfsph {
+            return None;
+        }
         let bound = self.cfl_bound(h_min);
         (self.time_step > bound).then_some(ParamWarning::TimeStepAboveCfl { time_step: self.time_step, bound, h_min })
     }

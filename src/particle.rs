@@ -21,8 +21,11 @@ pub struct Particle {
     pub h: f32,
     /// Bit set of [`ParticleFlags`].
     pub flags: u32,
-    /// Padding to the 16-byte alignment of the WGSL struct.
-    pub _pad: [u32; 2],
+    /// The pressure solver's warm start (WGSL `pad0`, `pad1`): DFSPH's stiffness values `kappa`
+    /// of the last constant-density solve (`[0]`, m^2/s^2: the pressure over the density,
+    /// `P = kappa rho`) and of the last divergence solve (`[1]`, m^2/s); carried by split children,
+    /// mass-weighted by merges; zero under WCSPH (the GPU path writes zero).
+    pub warm_start: [f32; 2],
 }
 
 /// Bits of [`Particle::flags`].
@@ -43,7 +46,7 @@ impl ParticleFlags {
 impl Particle {
     /// A particle at rest-state quantities.
     pub fn new(position: Vec3, velocity: Vec3, mass: f32, density: f32, h: f32) -> Self {
-        Self { position, mass, velocity, density, h, flags: 0, _pad: [0; 2] }
+        Self { position, mass, velocity, density, h, flags: 0, warm_start: [0.0; 2] }
     }
 
     /// Whether the particle was classified as surface.

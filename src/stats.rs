@@ -56,11 +56,32 @@ pub struct FluidStats {
     /// Steps per second of wall-clock time, measured between readbacks (plugin).
     pub steps_per_second: f64,
     /// The real-time factor: simulated seconds per wall-clock second, measured between readbacks
-    /// (plugin). 1 means the water moves at real speed; 0.1 is slow motion at a tenth.
+    /// (plugin; the runner measures it since the start of its run). 1 means the water moves at
+    /// real speed; 0.1 is slow motion at a tenth.
     pub real_time_factor: f64,
+    /// DFSPH: iterations of the last step's constant-density solve (0 under WCSPH).
+    pub solver_iterations: u32,
+    /// DFSPH: iterations of the last step's divergence solve (0 under WCSPH).
+    pub divergence_iterations: u32,
+    /// The mean compression `mean(max(rho - rho0, 0)) / rho0` (dimensionless): under DFSPH the
+    /// constant-density solve's last measured error (of the predicted density); under WCSPH
+    /// measured over the particles' densities (CPU reference; 0 from the GPU path).
+    pub density_error: f32,
+    /// DFSPH solves that reached `SphParams::solver_max_iterations` without converging, since the
+    /// start.
+    pub unconverged_solves: u64,
 }
 
 impl FluidStats {
+    /// The mean compression `mean(max(rho - rho0, 0)) / rho0` of a particle set.
+    pub fn compression(particles: &[Particle], rest_density: f32) -> f32 {
+        if particles.is_empty() {
+            return 0.0;
+        }
+        let sum: f64 = particles.iter().map(|p| (p.density - rest_density).max(0.0) as f64).sum();
+        (sum / particles.len() as f64 / rest_density as f64) as f32
+    }
+
     /// Measures the particle-set quantities (counts, density range, mass, momentum, energy); the
     /// step counters are left at zero.
     pub fn measure(particles: &[Particle]) -> Self {

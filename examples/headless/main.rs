@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release --example headless -- --scene <name|file.ron> --backend <gpu|cpu>
-//!     --particles N --adaptive <on|off> (--time SECONDS | --steps N) --out DIR
+//!     [--solver wcsph|dfsph] --particles N --adaptive <on|off> (--time SECONDS | --steps N) --out DIR
 //!     [--snapshot-every K] [--stats-every K] [--set key=value ...]
 //!     [--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]
 //! ```
@@ -17,7 +17,8 @@
 //! one-line reason; a failed run with exit code 1. `--backend gpu` (the default) runs the GPU
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
 //! headless Bevy app with `AdaptiveSphPlugins` (one frame per step); `--backend cpu` the reference
-//! solver.
+//! solver. `--solver` picks the pressure solver (`SphParams::solver`; default: the crate's
+//! default, `wcsph`); `dfsph` runs on `--backend cpu` only so far (the GPU backend refuses it).
 
 mod app;
 
@@ -34,7 +35,7 @@ use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::{GpuSimulation, GpuStepState};
 
-const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--particles N] [--adaptive on|off] \
+const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--solver wcsph|dfsph] [--particles N] [--adaptive on|off] \
 (--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...] \
 [--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]";
 
@@ -54,6 +55,7 @@ enum Duration {
 struct Args {
     scene: String,
     backend: Backend,
+    solver: Option<PressureSolver>,
     particles: Option<u32>,
     adaptive: Option<bool>,
     duration: Duration,
@@ -78,6 +80,7 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
     let mut args = Args {
         scene: "dam_break".into(),
         backend: Backend::Gpu,
+        solver: None,
         particles: None,
         adaptive: None,
         duration: Duration::Steps(100),
@@ -103,6 +106,10 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
                     "cpu" => Backend::Cpu,
                     other => return Err(format!("--backend must be gpu or cpu, got '{other}'")),
                 }
+            }
+            "--solver" => {
+                let v = value()?;
+                args.solver = Some(v.parse::<PressureSolver>().map_err(|e| format!("--solver: {e}"))?);
             }
             "--particles" => {
                 let v = value()?;
@@ -208,6 +215,9 @@ fn build_scene(args: &Args) -> Result<(SceneDescription, MetaballParams), String
     if let Some(on) = args.adaptive {
         scene.adaptive.enabled = on;
     }
+    if let Some(solver) = args.solver {
+        scene.sph.solver = solver;
+    }
     let mut metaball = MetaballParams::default();
     let mut set = ParamSet { sph: &mut scene.sph, adaptive: &mut scene.adaptive, metaball: &mut metaball };
     for (k, v) in &args.sets {
@@ -218,6 +228,12 @@ fn build_scene(args: &Args) -> Result<(SceneDescription, MetaballParams), String
     }
     metaball.validate().map_err(|e| e.to_string())?;
     scene.validate().map_err(|e| e.to_string())?;
+    if scene.sph.solver != PressureSolver::Wcsph && (args.backend == Backend::Gpu || args.render.is_some()) {
+        return Err(format!(
+            "the {} solver runs on --backend cpu only so far (the GPU path runs wcsph); use --backend cpu or --solver wcsph",
+            scene.sph.solver
+        ));
+    }
     Ok((scene, metaball))
 }
 
@@ -413,10 +429,11 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     snapshot(&dir, 0, &sim.particles())?;
 
     eprintln!(
-        "running '{}' on {}: {} particles, adaptive {}, {}",
+        "running '{}' on {}: {} particles, solver {}, adaptive {}, {}",
         scene.name,
         sim.describe(),
         initial.particles,
+        scene.sph.solver,
         if scene.adaptive.enabled { "on" } else { "off" },
         match args.duration {
             Duration::Time(t) => format!("{t} s simulated"),
@@ -425,6 +442,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     );
     let start = Instant::now();
     let mut last_report = Instant::now();
+    let mut warned_unconverged = false;
     let (mut min_n, mut max_n) = (initial.particles, initial.particles);
     let (mut total_splits, mut total_merges, mut total_suppressed) = (0u64, 0u64, 0u64);
     let mut last: Option<StepReport> = None;
@@ -448,7 +466,16 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
             eprintln!("warning: {warning}");
         }
         if report.step % args.stats_every == 0 {
-            write_stats_row(&mut csv, &sim.stats(Some(&report))?).map_err(io)?;
+            let mut stats = sim.stats(Some(&report))?;
+            stats.real_time_factor = stats.time / start.elapsed().as_secs_f64().max(1e-9);
+            if stats.unconverged_solves > 0 && !warned_unconverged {
+                warned_unconverged = true;
+                eprintln!(
+                    "warning: a DFSPH solve reached SphParams.solver_max_iterations = {} without converging by step {}                      (density error {:.2e}); counted in FluidStats.unconverged_solves, the step was kept",
+                    scene.sph.solver_max_iterations, stats.step, stats.density_error
+                );
+            }
+            write_stats_row(&mut csv, &stats).map_err(io)?;
         }
         if args.snapshot_every > 0 && report.step % args.snapshot_every == 0 {
             snapshot(&dir, report.step, &sim.particles())?;
@@ -474,7 +501,8 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         }
         last = Some(report);
     }
-    let final_stats = sim.stats(last.as_ref())?;
+    let mut final_stats = sim.stats(last.as_ref())?;
+    final_stats.real_time_factor = final_stats.time / start.elapsed().as_secs_f64().max(1e-9);
     if final_stats.step % args.stats_every != 0 {
         write_stats_row(&mut csv, &final_stats).map_err(io)?;
     }
@@ -488,7 +516,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let frames = if args.render.is_some() { format!("; {frames} frames") } else { String::new() };
     println!(
         "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s, real time x {:.5}); particles {} -> {} (min {}, max {}); \
-         splits {}, merges {}, suppressed {}; mass drift {:.2e}{frames}; output in {}",
+         splits {}, merges {}, suppressed {}; mass drift {:.2e}{frames}; solver {}{}; output in {}",
         final_stats.step,
         final_stats.time,
         wall,
@@ -502,6 +530,13 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         total_merges,
         total_suppressed,
         drift,
+        scene.sph.solver,
+        if scene.sph.solver == PressureSolver::Dfsph {
+            format!(" (last step: {} density and {} divergence iterations, density error {:.2e}; {} unconverged solves)",
+                final_stats.solver_iterations, final_stats.divergence_iterations, final_stats.density_error, final_stats.unconverged_solves)
+        } else {
+            String::new()
+        },
         dir.display()
     );
     Ok(())

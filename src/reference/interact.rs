@@ -89,18 +89,20 @@ impl InteractionConstants {
 }
 
 
-/// Calls `f(j, x_b, v_b, r_vec, r2)` for every neighbour `b` of particle `i` (real particles and
-/// wall mirror images) with `0 < r < 2 max(h_a, h_b)`, in the order (level, mirror, z, y, x,
-/// index) that the GPU's `neighbours.wgsl` follows; returns the candidates (particles of the
-/// visited cells, tested by distance) and the table slots read.
+/// Calls `f(j, mirror, x_b, r_vec, r2)` for every neighbour `b` of particle `i` (real particles
+/// and wall mirror images: `x_b` is the image's position, `mirror` maps `b`'s vectors onto it)
+/// with `0 < r < 2 max(h_a, h_b)`, in the order (level, mirror, z, y, x, index) that the GPU's
+/// `neighbours.wgsl` follows; returns the candidates (particles of the visited cells, tested by
+/// distance) and the table slots read. Every gather of the reference (both WCSPH passes, the
+/// DFSPH neighbour lists) goes through it.
 #[inline]
-fn for_each_neighbour(
+pub(crate) fn for_each_neighbour(
     i: usize,
     particles: &[Particle],
     grid: &NeighbourGrid,
     boundary: &BoxBoundary,
     mirror_buf: &mut Vec<Mirror>,
-    mut f: impl FnMut(usize, Vec3, Vec3, Vec3, f32),
+    mut f: impl FnMut(usize, &Mirror, Vec3, Vec3, f32),
 ) -> (u32, u32) {
     let a = &particles[i];
     let (xa, ha) = (a.position, a.h);
@@ -126,7 +128,7 @@ fn for_each_neighbour(
                 if r2 >= support * support || r2 == 0.0 {
                     return;
                 }
-                f(j, xb, mirror.apply_velocity(b.velocity), r_vec, r2);
+                f(j, mirror, xb, r_vec, r2);
             });
         }
     }
@@ -145,8 +147,9 @@ pub fn interact_density(particles: &[Particle], grid: &NeighbourGrid, boundary: 
             let (xa, va, ha) = (a.position, a.velocity, a.h);
             let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
             let (mut drho, mut chi, mut msum, mut neighbours) = (0.0f32, Vec3::ZERO, 0.0f32, 0u32);
-            let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, xb, vb, r_vec, r2| {
+            let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, mirror, xb, r_vec, r2| {
                 let b = &particles[j];
+                let vb = mirror.apply_velocity(b.velocity);
                 neighbours += 1;
                 let r = r2.sqrt();
                 let mb = b.mass * dynamics_correction(k, ha, b.h, r);
@@ -189,8 +192,9 @@ pub fn interact_forces(
         let a = &particles[i];
         let (va, ha, pa) = (a.velocity, a.h, pressure_terms[i]);
         let mut acc = Vec3::ZERO;
-        for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, _xb, vb, r_vec, r2| {
+        for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, mirror, _xb, r_vec, r2| {
             let b = &particles[j];
+            let vb = mirror.apply_velocity(b.velocity);
             let r = r2.sqrt();
             let mb = b.mass * dynamics_correction(k, ha, b.h, r);
             let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r;
@@ -218,13 +222,13 @@ pub fn interact(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoun
 
 /// The pair factor of Eq 2 and Eq 4: 1, or `kappa` when the correction is applied to the dynamics.
 #[inline]
-fn dynamics_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
+pub(crate) fn dynamics_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
     if k.mass_correction_in_dynamics { kernel::mass_correction(ha, hb, r) } else { 1.0 }
 }
 
 /// The weight of neighbour `b` in `a`'s neighbourhood measures (Eq 8, delta).
 #[inline]
-fn neighbourhood_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
+pub(crate) fn neighbourhood_correction(k: &InteractionConstants, ha: f32, hb: f32, r: f32) -> f32 {
     if k.mass_correction { kernel::neighbourhood_mass_correction(ha, hb, r) } else { 1.0 }
 }
 

@@ -43,6 +43,7 @@ pub fn merge(particles: &[Particle], binning: &Binning, sigma: f32) -> (Vec<Part
             out.push(survivor);
         } else {
             let (mut m, mut mx, mut mv, mut mrho) = (0.0f64, DVec3::ZERO, DVec3::ZERO, 0.0f64);
+            let mut warm = [0.0f64; 2];
             for &i in run {
                 let p = &particles[i as usize];
                 let w = p.mass as f64;
@@ -50,6 +51,8 @@ pub fn merge(particles: &[Particle], binning: &Binning, sigma: f32) -> (Vec<Part
                 mx += w * p.position.as_dvec3();
                 mv += w * p.velocity.as_dvec3();
                 mrho += w * p.density as f64;
+                warm[0] += w * p.warm_start[0] as f64;
+                warm[1] += w * p.warm_start[1] as f64;
             }
             let mass = m as f32;
             let density = (mrho / m) as f32;
@@ -61,6 +64,7 @@ pub fn merge(particles: &[Particle], binning: &Binning, sigma: f32) -> (Vec<Part
                 kernel::smoothing_length(mass, density, sigma),
             );
             merged.flags = (survivor.flags & !ParticleFlags::SPLIT) | ParticleFlags::MERGED;
+            merged.warm_start = [(warm[0] / m) as f32, (warm[1] / m) as f32];
             out.push(merged);
             counts.groups += 1;
             counts.removed += run.len() as u32 - 1;

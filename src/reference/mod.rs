@@ -12,12 +12,14 @@
 //! | interact: density gather (Eq 4, 6-7, 8, delta), then force gather (Eq 2, 5) | [`interact`] | 3, 4.1, 5.3 step 3 |
 //! | update: density + Eq 3 (between the gathers); integrate, walls, classify | [`update`] | 5.3 step 4 |
 //! | split (tetrahedron, prefix-sum slots, capacity) | [`split`] | 4.1, 5.2 |
+//! | DFSPH: density by summation, divergence and constant-density solves (replaces interact + update under `SphParams::solver = Dfsph`) | [`dfsph`] | Bender & Koschier 2017 |
 //! | prefix sum | [`scan`] | |
 //!
 //! [`ReferenceSolver::step`] runs them in that order. The phase methods are public so that tests
 //! can check invariants between passes (for example conservation across merge and split).
 
 pub mod bin;
+pub mod dfsph;
 pub mod interact;
 pub mod merge;
 pub mod neighbors;
@@ -32,11 +34,12 @@ use bevy::math::Vec3;
 
 use crate::boundary::BoxBoundary;
 use crate::kernel;
-use crate::params::{AdaptiveParams, ParamError, ParamWarning, SphParams};
+use crate::params::{AdaptiveParams, ParamError, ParamWarning, PressureSolver, SphParams};
 use crate::particle::Particle;
 use crate::scene::{FluidDomain, SceneDescription, SceneError};
 use crate::stats::FluidStats;
 use bin::BucketGrid;
+use dfsph::{DfsphConstants, DfsphReport};
 use interact::{Interaction, InteractionConstants};
 use merge::MergeCounts;
 use neighbors::NeighbourGrid;
@@ -115,6 +118,8 @@ pub struct ReferenceSolver {
     pending: StepCounts,
     /// Splits and merges since the start.
     totals: (u64, u64),
+    /// DFSPH solves (divergence and density) that reached the iteration cap, since the start.
+    unconverged: u64,
     last_a_max: f32,
     /// The state before the current step, restored if the step diverges (reused, no allocation).
     backup: Vec<Particle>,
@@ -125,6 +130,8 @@ struct StepCounts {
     merge: MergeCounts,
     split: SplitCounts,
     dt: f32,
+    /// The DFSPH solves of the step (`None` under WCSPH).
+    solve: Option<DfsphReport>,
 }
 
 impl ReferenceSolver {
@@ -154,7 +161,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), last_a_max: 0.0, backup: Vec::new() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new() })
     }
 
     /// The particles.
@@ -286,6 +293,19 @@ impl ReferenceSolver {
         self.sph.time_step.min(kernel::cfl_time_step(self.sph.courant, h_min, self.sph.speed_of_sound, v_max, a_max))
     }
 
+    /// Phases 3-4a under [`PressureSolver::Dfsph`]: the divergence-free solver's step (see
+    /// [`dfsph`](mod@dfsph)) in place of the interaction and the update. Returns what the solves did.
+    pub fn dfsph_phase(&mut self) -> DfsphReport {
+        let grid = self.neighbour_grid();
+        let k = DfsphConstants::new(&self.sph, &self.adaptive);
+        let previous = if self.pending.dt > 0.0 { self.pending.dt } else { self.sph.time_step };
+        let boundary = self.boundary();
+        let report = dfsph::step(&mut self.particles, &grid, &boundary, &k, &self.adaptive, previous, &mut self.interactions);
+        self.pending.dt = report.dt;
+        self.pending.solve = Some(report);
+        report
+    }
+
     /// Phase 4a: integrate velocity and position with the forces of the interaction phase, walls,
     /// classify.
     pub fn update_phase(&mut self) {
@@ -325,8 +345,16 @@ impl ReferenceSolver {
         self.backup.clear();
         self.backup.extend_from_slice(&self.particles);
         self.merge_phase();
-        self.interact_phase();
-        self.update_phase();
+        match self.sph.solver {
+            PressureSolver::Wcsph => {
+                self.pending.solve = None;
+                self.interact_phase();
+                self.update_phase();
+            }
+            PressureSolver::Dfsph => {
+                self.dfsph_phase();
+            }
+        }
         self.split_phase();
         if self.particles.iter().any(|p| !p.is_finite()) {
             std::mem::swap(&mut self.particles, &mut self.backup);
@@ -336,6 +364,9 @@ impl ReferenceSolver {
         self.time += self.pending.dt as f64;
         self.totals.0 += self.pending.split.splits as u64;
         self.totals.1 += self.pending.merge.removed as u64;
+        if let Some(solve) = &self.pending.solve {
+            self.unconverged += !solve.divergence.converged as u64 + !solve.density.converged as u64;
+        }
         let mut stats = self.stats();
         stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(stats)
@@ -351,6 +382,15 @@ impl ReferenceSolver {
         s.suppressed_splits = self.pending.split.suppressed;
         s.merges = self.pending.merge.removed;
         (s.total_splits, s.total_merges) = self.totals;
+        s.unconverged_solves = self.unconverged;
+        match &self.pending.solve {
+            Some(solve) => {
+                s.solver_iterations = solve.density.iterations;
+                s.divergence_iterations = solve.divergence.iterations;
+                s.density_error = solve.density.error;
+            }
+            None => s.density_error = FluidStats::compression(&self.particles, self.sph.rest_density),
+        }
         s
     }
 

@@ -103,6 +103,8 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, bound
             for (c, x) in xs.into_iter().enumerate() {
                 let mut child = Particle::new(boundary.contain(x), p.velocity, mass, p.density, h);
                 child.flags = ParticleFlags::SURFACE | ParticleFlags::SPLIT;
+                // The solver's stiffness is intensive (pressure over density): the children inherit it.
+                child.warm_start = p.warm_start;
                 out[(offset + c as u32) as usize] = child;
             }
         } else {

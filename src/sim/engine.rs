@@ -28,7 +28,7 @@ use super::stats::{GpuFluidStats, GpuStats};
 use super::step::GpuStepControl;
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;
-use crate::params::{AdaptiveParams, SphParams};
+use crate::params::{AdaptiveParams, PressureSolver, SphParams};
 use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
 use crate::scene::{FluidDomain, FluidEmitter};
@@ -135,6 +135,9 @@ impl GpuSimulation {
         particles: &[Particle],
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
+        if sph.solver != PressureSolver::Wcsph {
+            return Err(GpuSimError::Solver(sph.solver));
+        }
         let m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
         Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity)
     }

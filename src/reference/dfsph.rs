@@ -1,0 +1,589 @@
+//! The **divergence-free SPH** pressure solver (Bender & Koschier 2015, 2017), selected by
+//! [`SphParams::solver`] = [`PressureSolver::Dfsph`](crate::params::PressureSolver): the reference
+//! twin of the GPU passes to come, and the `--solver dfsph` of the CPU backend.
+//!
+//! One step, after the merge and before the split (paper's adaptive scheme unchanged around it):
+//!
+//! ```text
+//! neighbour lists   pairs (a, b) with r < 2 max(h_a, h_b), walls' mirror images included,
+//!                   grad W_ab = kappa_ab (dW/dr(r, h_a) + dW/dr(r, h_b)) / 2 (x_a - x_b) / r
+//! density           rho_a = (m_a W(0, h_a) + sum_b m_b kappa_ab (W(r, h_a) + W(r, h_b)) / 2) / lambda
+//!                   (lambda: the kernel sum of the cubic lattice, `kernel::lattice_sum(sigma)`, ~1.009)
+//! factor            alpha_a = rho_a / (|sum_b m_b grad W_ab|^2 + m_a sum_b m_b |grad W_ab|^2)
+//! divergence solve  v_a -= sum_b m_b (k'_a / rho_a + k'_b / rho_b) grad W_ab,
+//!                   k'_a += alpha_a D rho_a / Dt, D rho_a / Dt = sum_b m_b (v_a - v_b) . grad W_ab
+//!                   until mean(max(D rho / Dt, 0)) dt / rho0 < divergence_tolerance
+//! time step         dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max))
+//! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver)
+//! density solve     rho*_a = rho_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab,
+//!                   k_a += alpha_a (rho*_a - rho0) / dt^2,  v*_a -= dt sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab
+//!                   until mean(max(rho* - rho0, 0)) / rho0 < solver_tolerance
+//! positions         x += dt v*, walls (the boundary seam), classify (Eq 8, delta), h by Eq 3
+//! ```
+//!
+//! `kappa_ab` is the Eq 6-7 pair factor when `AdaptiveParams::mass_correction_in_dynamics` is
+//! set (1 otherwise, the default, as in the WCSPH solver); the mass centre and the delta sum that
+//! classify particles use the neighbourhood correction exactly as [`super::interact`] does.
+//!
+//! **Derivation of `alpha` with unequal masses.** A stiffness `k_a` moves `a` by
+//! `-dt k_a / rho_a sum_b m_b grad W_ab` and each neighbour `b` by `+dt m_a k_a / rho_a grad W_ab`;
+//! the predicted density of `a` then changes by `-dt^2 k_a / rho_a (|sum_b m_b grad W_ab|^2 + m_a
+//! sum_b m_b |grad W_ab|^2)`. Setting that to `-(rho*_a - rho0)` gives the factor above (with equal
+//! masses, Bender & Koschier's). The stiffness is the pressure over the density, `k = P / rho`.
+//!
+//! **Only compression.** Both solves are projected: a stiffness never drops below zero (no
+//! tension), but an iteration may lower it where it overshot; the errors count only compression.
+//! The free surface, where the summed density is deficient, gets no pressure, as in DFSPH.
+//! The divergence solve skips particles with fewer than [`SPARSE_NEIGHBOURS`] neighbours.
+//!
+//! **Warm start.** Each solve starts from half the stiffness of the last step
+//! ([`Particle::warm_start`]; [`DENSITY_WARM_START`], [`DIVERGENCE_WARM_START`], measured);
+//! split children inherit their parent's (it is intensive), merges take the mass-weighted mean,
+//! so a still tank keeps most of its hydrostatic pressure from step to step.
+//!
+//! **Relaxation.** The Jacobi increments are relaxed by [`RELAXATION`]: with this kernel's wide
+//! support the unrelaxed iteration diverges (see there).
+//!
+//! **Smoothing length.** `h = sigma (m / max(rho, rho0))^(1/3)`: Eq 3 with the summed density,
+//! which at the free surface lacks the missing neighbours; there the rest density is used so that
+//! surface particles keep the support of the fluid beneath.
+//!
+//! **Adaptivity.** The solve runs between the merge and the split on the particle set of that
+//! step: merged and split particles enter it with their own mass and `h`, the density is summed
+//! afresh each step (no state to repair), the stiffness warm start is carried as described. See
+//! `docs/architecture.md` ("Pressure solvers").
+
+use bevy::math::Vec3;
+use rayon::prelude::*;
+
+use super::interact::{dynamics_correction, for_each_neighbour, neighbourhood_correction, Interaction, InteractionConstants};
+use super::neighbors::NeighbourGrid;
+use crate::boundary::{BoxBoundary, Mirror};
+use crate::kernel;
+use crate::params::{AdaptiveParams, SphParams};
+use crate::particle::{Particle, ParticleFlags};
+
+/// Particles with fewer neighbours than this get no divergence correction (a sparse surface
+/// particle's velocity divergence is not that of a continuum; SPlisHSPlasH uses 20 in 3-D).
+pub const SPARSE_NEIGHBOURS: u32 = 20;
+
+/// The fewest iterations of the constant-density solve (Bender & Koschier: 2).
+pub const MIN_DENSITY_ITERATIONS: u32 = 2;
+
+/// The fewest iterations of the divergence solve.
+pub const MIN_DIVERGENCE_ITERATIONS: u32 = 1;
+
+/// The relaxation of the Jacobi increments. With the ~70 neighbours of `sigma = 1.3` the largest
+/// eigenvalue of the diagonally scaled operator is about 3.7 (test
+/// `the_relaxation_keeps_the_jacobi_iteration_stable`), so the unrelaxed iteration (and 0.5,
+/// IISPH's choice for its narrower kernels) diverges; `0.35 * 3.7 = 1.3 < 2`.
+pub const RELAXATION: f32 = 0.35;
+
+/// The share of the last constant-density solve's stiffness that starts the next one. Measured
+/// on the `hydrostatic` tank (2,000 particles, 1.2 s, CPU reference): with the whole stiffness the
+/// tank keeps a kinetic energy of 6.3e-4 J (v_max 0.05-0.1 m/s), with half of it 2.7e-5 J (v_max
+/// 0.02-0.03 m/s, the weakly compressible solver's 3.8e-5 J and 0.019 m/s); SPlisHSPlasH also
+/// starts from half.
+pub const DENSITY_WARM_START: f32 = 0.5;
+
+/// The share of the last divergence solve's stiffness that starts the next one (0 and 0.5 measure
+/// alike on the tank; with the density solve's full warm start 0 is worse, 4.5e-3 J).
+pub const DIVERGENCE_WARM_START: f32 = 0.5;
+
+/// One neighbour of a particle, kept for the solver's iterations.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    /// The neighbour's index.
+    j: u32,
+    /// Bit `a` set: the neighbour is seen through a mirror in axis `a` (its vectors' component
+    /// `a` is reversed).
+    flip: u32,
+    /// `m_b grad W_ab` (with the pair factor), kg/m^4.
+    mgrad: Vec3,
+    /// `x_a - x_b` (m), the image's position for a mirrored neighbour.
+    r_vec: Vec3,
+}
+
+#[inline]
+fn flip(v: Vec3, bits: u32) -> Vec3 {
+    Vec3::new(
+        if bits & 1 != 0 { -v.x } else { v.x },
+        if bits & 2 != 0 { -v.y } else { v.y },
+        if bits & 4 != 0 { -v.z } else { v.z },
+    )
+}
+
+#[inline]
+fn flip_bits(m: &Mirror) -> u32 {
+    (m.sign.x < 0.0) as u32 | ((m.sign.y < 0.0) as u32) << 1 | ((m.sign.z < 0.0) as u32) << 2
+}
+
+/// How one solve ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveReport {
+    /// Iterations run.
+    pub iterations: u32,
+    /// The last measured mean error (dimensionless, see the module docs).
+    pub error: f32,
+    /// Whether the error reached the tolerance within the iteration cap.
+    pub converged: bool,
+}
+
+/// What a DFSPH step did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DfsphReport {
+    /// The time step taken (s).
+    pub dt: f32,
+    /// The divergence solve.
+    pub divergence: SolveReport,
+    /// The constant-density solve.
+    pub density: SolveReport,
+}
+
+/// The per-particle quantities of one solve.
+struct Fields {
+    /// Neighbour lists.
+    pairs: Vec<Vec<Pair>>,
+    /// Summed density (kg/m^3).
+    rho: Vec<f32>,
+    /// `alpha` of the module docs (kg^-1 m^5... see there); 0 for a particle without neighbours.
+    alpha: Vec<f32>,
+    /// Neighbour counts.
+    neighbours: Vec<u32>,
+}
+
+/// The constants of a DFSPH step.
+#[derive(Clone, Copy, Debug)]
+pub struct DfsphConstants {
+    /// The gathers' constants (rest density, viscosity, speed of sound, mass correction).
+    pub interaction: InteractionConstants,
+    /// Gravity (m/s^2).
+    pub gravity: Vec3,
+    /// `SphParams::sigma`.
+    pub sigma: f32,
+    /// `SphParams::time_step`: the largest step (s).
+    pub max_time_step: f32,
+    /// `SphParams::courant`.
+    pub courant: f32,
+    /// `SphParams::solver_tolerance`.
+    pub tolerance: f32,
+    /// `SphParams::divergence_tolerance`.
+    pub divergence_tolerance: f32,
+    /// `SphParams::solver_max_iterations`.
+    pub max_iterations: u32,
+}
+
+impl DfsphConstants {
+    /// From the parameters.
+    pub fn new(sph: &SphParams, adaptive: &AdaptiveParams) -> Self {
+        Self {
+            interaction: InteractionConstants::new(sph, adaptive),
+            gravity: sph.gravity,
+            sigma: sph.sigma,
+            max_time_step: sph.time_step,
+            courant: sph.courant,
+            tolerance: sph.solver_tolerance,
+            divergence_tolerance: sph.divergence_tolerance,
+            max_iterations: sph.solver_max_iterations,
+        }
+    }
+}
+
+/// The neighbour lists, summed densities, factors and classification measures of a particle set
+/// (`grid` built over the same positions and `h`). Fills `interactions` (acceleration zero).
+fn gather(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, k: &InteractionConstants, sigma: f32, interactions: &mut Vec<Interaction>) -> Fields {
+    // The summation's bias on the cubic lattice the scenes are sampled on (see `lattice_sum`).
+    let k_norm = 1.0 / kernel::lattice_sum(sigma);
+    let rows: Vec<(Vec<Pair>, f32, f32, Interaction)> = (0..particles.len())
+        .into_par_iter()
+        .with_min_len(128)
+        .map_init(Vec::new, |mirror_buf, i| {
+            let a = &particles[i];
+            let (xa, ha) = (a.position, a.h);
+            let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
+            let mut pairs = Vec::with_capacity(96);
+            let (mut rho, mut sum_grad, mut sum_grad2) = (a.mass * kernel::kernel(0.0, ha) * k_norm, Vec3::ZERO, 0.0f32);
+            let (mut chi, mut msum) = (Vec3::ZERO, 0.0f32);
+            let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, mirror, xb, r_vec, r2| {
+                let b = &particles[j];
+                let r = r2.sqrt();
+                let mb = b.mass * dynamics_correction(k, ha, b.h, r);
+                rho += mb * 0.5 * (kernel::kernel(r, ha) + kernel::kernel(r, b.h)) * k_norm;
+                let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r * r_vec;
+                let mgrad = mb * grad;
+                sum_grad += mgrad;
+                sum_grad2 += mgrad.dot(grad);
+                pairs.push(Pair { j: j as u32, flip: flip_bits(mirror), mgrad, r_vec });
+                if r2 < support_a2 {
+                    let mc = b.mass * neighbourhood_correction(k, ha, b.h, r);
+                    chi += mc * (xb - xa);
+                    msum += mc;
+                }
+            });
+            // The particle's own mirror images (near a wall, up to seven in a corner) move with it,
+            // reflected: their pairs respond to its stiffness twice (see the module docs).
+            let mut own = Vec3::ZERO;
+            for p in pairs.iter().filter(|p| p.j as usize == i) {
+                own += p.mgrad;
+                sum_grad2 -= p.mgrad.dot(p.mgrad) / a.mass;
+            }
+            let push = sum_grad + own;
+            let mut denominator = push.dot(sum_grad) + a.mass * sum_grad2;
+            for p in pairs.iter().filter(|p| p.j as usize == i) {
+                denominator -= flip(push, p.flip).dot(p.mgrad);
+            }
+            let alpha = if denominator > 0.0 && denominator.is_finite() { rho / denominator } else { 0.0 };
+            let inter = Interaction {
+                acceleration: Vec3::ZERO,
+                density_rate: 0.0,
+                centre_offset: if msum > 0.0 { -chi / msum } else { Vec3::ZERO },
+                neighbour_mass: msum / a.mass,
+                neighbours: pairs.len() as u32,
+                candidates,
+                slots,
+                _pad: 0,
+            };
+            (pairs, rho, alpha, inter)
+        })
+        .collect();
+    let n = rows.len();
+    let mut fields = Fields { pairs: Vec::with_capacity(n), rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n), neighbours: Vec::with_capacity(n) };
+    interactions.clear();
+    for (pairs, rho, alpha, inter) in rows {
+        fields.neighbours.push(pairs.len() as u32);
+        fields.pairs.push(pairs);
+        fields.rho.push(rho);
+        fields.alpha.push(alpha);
+        interactions.push(inter);
+    }
+    fields
+}
+
+/// `sum_b m_b (v_a - v_b) . grad W_ab` for every particle (the velocity divergence's density rate).
+fn density_rates(fields: &Fields, v: &[Vec3], out: &mut [f32]) {
+    out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, rate)| {
+        let va = v[i];
+        *rate = fields.pairs[i].iter().map(|p| (va - flip(v[p.j as usize], p.flip)).dot(p.mgrad)).sum();
+    });
+}
+
+/// `v_a -= scale sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab`.
+fn apply_stiffness(fields: &Fields, dk: &[f32], scale: f32, v: &mut [Vec3]) {
+    v.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, va)| {
+        let ka = dk[i] / fields.rho[i];
+        let mut dv = Vec3::ZERO;
+        for p in &fields.pairs[i] {
+            let j = p.j as usize;
+            dv += (ka + dk[j] / fields.rho[j]) * p.mgrad;
+        }
+        *va -= scale * dv;
+    });
+}
+
+/// A projected Jacobi solve: `residual(rates) -> per-particle target increments`. Shared by both
+/// solves; see the module docs. `stiffness` holds the warm start on entry and the result on exit.
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    fields: &Fields,
+    v: &mut [Vec3],
+    stiffness: &mut [f32],
+    scale: f32,
+    min_iterations: u32,
+    max_iterations: u32,
+    tolerance: f32,
+    step: impl Fn(usize, f32) -> (f32, f32) + Sync,
+) -> SolveReport {
+    let n = v.len();
+    // The warm start acts first.
+    apply_stiffness(fields, stiffness, scale, v);
+    let mut rates = vec![0.0f32; n];
+    let mut dk = vec![0.0f32; n];
+    let mut report = SolveReport::default();
+    while report.iterations < max_iterations {
+        density_rates(fields, v, &mut rates);
+        // (increment, error) per particle from its rate.
+        let error_sum: f64 = dk
+            .par_iter_mut()
+            .zip(stiffness.par_iter_mut())
+            .enumerate()
+            .with_min_len(512)
+            .map(|(i, (d, k))| {
+                let (target, error) = step(i, rates[i]);
+                let next = (*k + RELAXATION * target).max(0.0);
+                *d = next - *k;
+                *k = next;
+                error as f64
+            })
+            .sum();
+        report.error = if n > 0 { (error_sum / n as f64) as f32 } else { 0.0 };
+        if report.error <= tolerance && report.iterations >= min_iterations {
+            report.converged = true;
+            break;
+        }
+        apply_stiffness(fields, &dk, scale, v);
+        report.iterations += 1;
+    }
+    // An error measured before the last correction is the solve's figure; if it was never below
+    // the tolerance, the solve did not converge.
+    report
+}
+
+/// One DFSPH step over `particles` (see the module docs): the velocities, positions, densities,
+/// `h`, flags and warm starts are advanced; `interactions` gets the classification measures (and
+/// the neighbour counts) that the split reads. `previous_dt` scales the divergence tolerance.
+pub fn step(
+    particles: &mut [Particle],
+    grid: &NeighbourGrid,
+    boundary: &BoxBoundary,
+    k: &DfsphConstants,
+    adaptive: &AdaptiveParams,
+    previous_dt: f32,
+    interactions: &mut Vec<Interaction>,
+) -> DfsphReport {
+    let rho0 = k.interaction.rest_density;
+    let fields = gather(particles, grid, boundary, &k.interaction, k.sigma, interactions);
+    let n = particles.len();
+    let mut v: Vec<Vec3> = particles.iter().map(|p| p.velocity).collect();
+    let mut report = DfsphReport::default();
+
+    // Divergence solve: k' in m^2/s, v -= sum m (k'_a/rho_a + k'_b/rho_b) grad W (no dt).
+    let mut kv: Vec<f32> = particles.iter().map(|p| DIVERGENCE_WARM_START * p.warm_start[1].max(0.0)).collect();
+    for (i, count) in fields.neighbours.iter().enumerate() {
+        if *count < SPARSE_NEIGHBOURS {
+            kv[i] = 0.0;
+        }
+    }
+    let dt_estimate = previous_dt.clamp(1e-7, k.max_time_step);
+    report.divergence = solve(&fields, &mut v, &mut kv, 1.0, MIN_DIVERGENCE_ITERATIONS, k.max_iterations, k.divergence_tolerance, |i, rate| {
+        if fields.neighbours[i] < SPARSE_NEIGHBOURS {
+            // No correction; the projection takes the stiffness to zero.
+            return (f32::NEG_INFINITY, 0.0);
+        }
+        (fields.alpha[i] * rate, rate.max(0.0) * dt_estimate / rho0)
+    });
+
+    // Non-pressure accelerations: Monaghan's viscosity, as in the WCSPH force pass.
+    let ki = &k.interaction;
+    let accel: Vec<Vec3> = (0..n)
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|i| {
+            let (va, ha, rho_a) = (v[i], particles[i].h, fields.rho[i]);
+            let mut acc = Vec3::ZERO;
+            for p in &fields.pairs[i] {
+                let j = p.j as usize;
+                let b = &particles[j];
+                let vr = (va - flip(v[j], p.flip)).dot(p.r_vec);
+                if vr < 0.0 {
+                    let h_ab = 0.5 * (ha + b.h);
+                    let mu = h_ab * vr / (p.r_vec.length_squared() + 0.01 * h_ab * h_ab);
+                    let pi = -ki.viscosity * ki.speed_of_sound * mu / (0.5 * (rho_a + fields.rho[j]));
+                    acc -= pi * p.mgrad;
+                }
+            }
+            acc
+        })
+        .collect();
+
+    // The time step from the flow, not the speed of sound.
+    let (mut h_min, mut v_max, mut a_max) = (f32::INFINITY, 0.0f32, k.gravity.length());
+    for i in 0..n {
+        h_min = h_min.min(particles[i].h);
+        v_max = v_max.max(v[i].length());
+        a_max = a_max.max((accel[i] + k.gravity).length());
+    }
+    let mut dt = k.max_time_step;
+    if h_min.is_finite() {
+        if v_max > 0.0 {
+            dt = dt.min(k.courant * h_min / v_max);
+        }
+        if a_max > 0.0 {
+            dt = dt.min(0.25 * (h_min / a_max).sqrt());
+        }
+    }
+    report.dt = dt;
+    for i in 0..n {
+        v[i] += dt * (accel[i] + k.gravity);
+    }
+
+    // Constant-density solve: k in m^2/s^2 (P / rho), v -= dt sum m (dk_a/rho_a + dk_b/rho_b) grad W.
+    let mut kd: Vec<f32> = particles.iter().map(|p| DENSITY_WARM_START * p.warm_start[0].max(0.0)).collect();
+    let inv_dt2 = 1.0 / (dt * dt);
+    report.density = solve(&fields, &mut v, &mut kd, dt, MIN_DENSITY_ITERATIONS, k.max_iterations, k.tolerance, |i, rate| {
+        let predicted = fields.rho[i] + dt * rate;
+        (fields.alpha[i] * (predicted - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
+    });
+
+    // Positions, walls, classification, density and h.
+    let (rho_lo, rho_hi) = (0.5 * rho0, 2.0 * rho0);
+    particles.par_iter_mut().enumerate().with_min_len(512).for_each(|(i, p)| {
+        let inter = &interactions[i];
+        let class = super::update::classify(p, inter, adaptive);
+        let mut vel = v[i];
+        let mut x = p.position + dt * vel;
+        boundary.resolve(&mut x, &mut vel);
+        p.position = x;
+        p.velocity = vel;
+        p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
+        p.density = fields.rho[i].clamp(rho_lo, rho_hi);
+        p.h = kernel::smoothing_length(p.mass, p.density.max(rho0), k.sigma);
+        p.warm_start = [kd[i], kv[i]];
+    });
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::FluidDomain;
+
+    /// A cube of particles on a lattice at rest density, with mirror walls at its faces.
+    fn block(n: u32, dx: f32) -> (FluidDomain, Vec<Particle>) {
+        let l = n as f32 * dx;
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::splat(l), cell_size: dx / 4.0 };
+        let m = 1000.0 * dx * dx * dx;
+        let mut ps = Vec::new();
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    let x = (Vec3::new(i as f32, j as f32, k as f32) + 0.5) * dx;
+                    ps.push(Particle::new(x, Vec3::ZERO, m, 1000.0, kernel::smoothing_length(m, 1000.0, 1.3)));
+                }
+            }
+        }
+        (domain, ps)
+    }
+
+    fn constants(sph: &SphParams) -> DfsphConstants {
+        DfsphConstants::new(sph, &AdaptiveParams { enabled: false, ..Default::default() })
+    }
+
+    #[test]
+    fn a_compressing_flow_is_stopped_and_an_expanding_one_left_alone() {
+        // A free cube (no wall within reach), squeezed towards its centre: the solves must remove
+        // the compression the velocity would cause; pulled apart, no tension appears.
+        let dx = 0.01;
+        let (small, mut ps) = block(12, dx);
+        let centre = small.max * 0.5;
+        let domain = FluidDomain { min: Vec3::splat(-1.0), max: Vec3::splat(1.0), cell_size: dx / 4.0 };
+        for p in &mut ps {
+            p.velocity = -(p.position - centre) * 2.0; // 2 /s convergence: 6 rho0 / s of compression
+        }
+        let sph = SphParams { gravity: Vec3::ZERO, viscosity: 0.0, solver_tolerance: 1e-4, time_step: 1e-3, ..Default::default() };
+        let boundary = BoxBoundary::new(&domain, &sph);
+        let grid = NeighbourGrid::build(&ps, &domain);
+        let mut inter = Vec::new();
+        let mut squeezed = ps.clone();
+        let report = step(&mut squeezed, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut inter);
+        assert!(report.density.converged && report.divergence.converged, "{report:?}");
+        // The velocity field left is (nearly) divergence free: the mean speed of the interior
+        // (full neighbourhoods, more than two supports from the free surface) drops.
+        let inner: Vec<usize> = (0..ps.len()).filter(|&i| (ps[i].position - centre).abs().max_element() < 3.0 * dx).collect();
+        let speed = |ps: &[Particle]| inner.iter().map(|&i| ps[i].velocity.length()).sum::<f32>() / inner.len() as f32;
+        assert!(speed(&squeezed) < 0.25 * speed(&ps), "squeezing survived the solve: {} -> {}", speed(&ps), speed(&squeezed));
+        assert!(squeezed.iter().all(|p| p.warm_start[0] >= 0.0 && p.warm_start[1] >= 0.0));
+        // Pulled apart: nothing pulls back.
+        let mut pulled: Vec<Particle> = ps.iter().map(|p| Particle { velocity: -p.velocity, ..*p }).collect();
+        let before = pulled.clone();
+        step(&mut pulled, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut inter);
+        let kept = pulled.iter().zip(&before).map(|(a, b)| a.velocity.dot(b.velocity) / b.velocity.length_squared().max(1e-12)).sum::<f32>() / ps.len() as f32;
+        assert!(kept > 0.99, "an expanding flow was braked (kept {kept} of its velocity)");
+    }
+
+    #[test]
+    fn the_factor_predicts_one_particles_correction_exactly_with_unequal_masses() {
+        // alpha is exact for a single stiffness acting alone: moving a's neighbours by its
+        // stiffness alone cancels a's predicted density error to first order.
+        let dx = 0.01;
+        let (domain, mut ps) = block(8, dx);
+        for (n, p) in ps.iter_mut().enumerate() {
+            if n % 3 == 0 {
+                p.mass *= 2.0;
+                p.h = kernel::smoothing_length(p.mass, 1000.0, 1.3);
+            }
+        }
+        let sph = SphParams::default();
+        let boundary = BoxBoundary::new(&domain, &sph);
+        let grid = NeighbourGrid::build(&ps, &domain);
+        let mut inter = Vec::new();
+        let fields = gather(&ps, &grid, &boundary, &constants(&sph).interaction, 1.3, &mut inter);
+        let a = 4 * 64 + 4 * 8 + 4; // an interior particle
+        let dt = 1e-3;
+        let error = 5.0; // rho* - rho0, kg/m^3
+        let mut dk = vec![0.0f32; ps.len()];
+        dk[a] = fields.alpha[a] * error / (dt * dt);
+        let mut v = vec![Vec3::ZERO; ps.len()];
+        apply_stiffness(&fields, &dk, dt, &mut v);
+        let mut rates = vec![0.0; ps.len()];
+        density_rates(&fields, &v, &mut rates);
+        let change = dt * rates[a];
+        assert!((change + error).abs() < 1e-3 * error, "predicted change {change} for an error {error}");
+    }
+
+    #[test]
+    fn a_resting_block_on_the_floor_keeps_its_hydrostatic_stiffness() {
+        // A 1-step check of the warm start: a settled column's stiffness reproduces P = rho g depth
+        // within the discretisation, and the step leaves it nearly at rest.
+        let dx = 0.01;
+        let (mut domain, ps) = block(10, dx);
+        domain.max.y = 0.3; // room above the water
+        let sph = SphParams { viscosity: 0.05, time_step: 2e-3, ..Default::default() };
+        let boundary = BoxBoundary::new(&domain, &sph);
+        let adaptive = AdaptiveParams { enabled: false, ..Default::default() };
+        let k = DfsphConstants::new(&sph, &adaptive);
+        let mut ps = ps;
+        let mut inter = Vec::new();
+        let mut last = DfsphReport::default();
+        for _ in 0..200 {
+            let grid = NeighbourGrid::build(&ps, &domain);
+            last = step(&mut ps, &grid, &boundary, &k, &adaptive, last.dt.max(1e-4), &mut inter);
+        }
+        let v_max = ps.iter().map(|p| p.velocity.length()).fold(0.0, f32::max);
+        assert!(v_max < 0.05, "the block still moves at {v_max} m/s after 200 steps ({last:?})");
+        assert!(last.density.iterations <= 10, "a resting block should need few iterations: {last:?}");
+        // Bottom layer: P = kappa rho against rho0 g H (H = 0.1 m).
+        let bottom: Vec<f32> = ps.iter().filter(|p| p.position.y < 0.02).map(|p| p.warm_start[0] * p.density).collect();
+        let mean = bottom.iter().sum::<f32>() / bottom.len() as f32;
+        let expected = 1000.0 * 9.81 * 0.1 * 0.9; // the bottom layer's mean depth is ~0.9 H
+        assert!((mean - expected).abs() < 0.15 * expected, "bottom pressure {mean} Pa vs {expected} Pa");
+    }
+    #[test]
+    fn the_relaxation_keeps_the_jacobi_iteration_stable() {
+        // Power iteration for the largest eigenvalue of D^-1 A (A: stiffness -> density change,
+        // D its diagonal, the factor's denominator) on the interior of a lattice block.
+        let dx = 0.01;
+        let n = 14;
+        let domain = FluidDomain { min: Vec3::splat(-1.0), max: Vec3::splat(1.0), cell_size: dx / 4.0 };
+        let m = 1000.0 * dx * dx * dx;
+        let mut ps = Vec::new();
+        for k in 0..n { for j in 0..n { for i in 0..n {
+            let x = Vec3::new(i as f32, j as f32, k as f32) * dx;
+            ps.push(Particle::new(x, Vec3::ZERO, m, 1000.0, kernel::smoothing_length(m, 1000.0, 1.3)));
+        }}}
+        let sph = SphParams::default();
+        let boundary = BoxBoundary::new(&domain, &sph);
+        let grid = NeighbourGrid::build(&ps, &domain);
+        let mut inter = Vec::new();
+        let f = gather(&ps, &grid, &boundary, &InteractionConstants::new(&sph, &AdaptiveParams::default()), 1.3, &mut inter);
+        // power iteration on D^-1 A restricted to interior: A k = -(rate change)/dt^2*... use dt=1
+        let np = ps.len();
+        let interior = |i: usize| { let p = ps[i].position / dx; p.min_element() > 3.5 && p.max_element() < (n as f32 - 4.5) };
+        let mut k: Vec<f32> = (0..np).map(|i| if interior(i) { ((i * 7919) % 13) as f32 - 6.0 } else { 0.0 }).collect();
+        let mut lambda = 0.0;
+        for _ in 0..200 {
+            let mut v = vec![Vec3::ZERO; np];
+            apply_stiffness(&f, &k, 1.0, &mut v);
+            let mut rates = vec![0.0; np];
+            density_rates(&f, &v, &mut rates);
+            // (D^-1 A k)_i = -rate_i * alpha_i
+            let next: Vec<f32> = (0..np).map(|i| if interior(i) { -rates[i] * f.alpha[i] } else { 0.0 }).collect();
+            let nk: f32 = k.iter().map(|x| x * x).sum::<f32>().sqrt();
+            let nn: f32 = next.iter().map(|x| x * x).sum::<f32>().sqrt();
+            lambda = nn / nk;
+            k = next.iter().map(|x| x / nn).collect();
+        }
+        println!("largest eigenvalue of D^-1 A: {lambda}");
+        assert!(lambda > 2.0, "the unrelaxed iteration would be stable ({lambda}): the relaxation costs iterations for nothing");
+        assert!(RELAXATION * lambda < 1.9, "the relaxed iteration is not stable: {RELAXATION} * {lambda}");
+    }
+}

@@ -692,6 +692,10 @@ mod tests {
             ("courant", Box::new(|p| p.courant = 0.0)),
             ("wall_restitution", Box::new(|p| p.wall_restitution = 2.0)),
             ("wall_friction", Box::new(|p| p.wall_friction = -1.0)),
+            ("solver_tolerance", Box::new(|p| p.solver_tolerance = f32::NAN)),
+            ("solver_tolerance", Box::new(|p| p.solver_tolerance = 0.0)),
+            ("divergence_tolerance", Box::new(|p| p.divergence_tolerance = -1e-3)),
+            ("solver_max_iterations", Box::new(|p| p.solver_max_iterations = 0)),
         ];
         for (field, mutate) in cases {
             let mut p = SphParams::default();

@@ -7,6 +7,7 @@ mod validation {
     pub mod common;
     mod conservation;
     pub mod dam_break;
+    mod dfsph;
     mod gpu;
     mod gpu_physics;
     mod headless_cli;

@@ -58,6 +58,8 @@ pub enum Widget {
     Color,
     /// `Option<f32>`: "automatic" or a drag value.
     Optional(f64),
+    /// The pressure solver ([`crate::params::PressureSolver`]): a choice of its variants.
+    Solver,
 }
 
 /// One field of the panel.
@@ -98,6 +100,10 @@ pub const FIELDS: &[FieldSpec] = &[
     slider(Group::Sph, "courant", "-", 0.05, 1.0),
     slider(Group::Sph, "wall_restitution", "-", 0.0, 1.0),
     slider(Group::Sph, "wall_friction", "-", 0.0, 1.0),
+    spec(Group::Sph, "solver", "-", Widget::Solver),
+    log_slider(Group::Sph, "solver_tolerance", "-", 1e-5, 0.1),
+    log_slider(Group::Sph, "divergence_tolerance", "-", 1e-5, 0.1),
+    spec(Group::Sph, "solver_max_iterations", "iterations", Widget::Drag(1.0)),
     spec(Group::Adaptive, "enabled", "-", Widget::Toggle),
     slider(Group::Adaptive, "surface_threshold", "h", 0.0, 2.0),
     slider(Group::Adaptive, "inner_threshold", "h", 0.0, 2.0),

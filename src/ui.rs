@@ -12,7 +12,7 @@ use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
 
 use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
 use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
-use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
 use crate::stats::FluidStats;
 
@@ -88,6 +88,18 @@ fn field_widget(ui: &mut egui::Ui, spec: &FieldSpec, value: &mut dyn PartialRefl
             None => value.try_downcast_mut::<f32>().is_some_and(|v| ui.add(egui::DragValue::new(v).speed(speed)).changed()),
         },
         Widget::Toggle => value.try_downcast_mut::<bool>().is_some_and(|v| ui.checkbox(v, "").changed()),
+        Widget::Solver => match value.try_downcast_mut::<PressureSolver>() {
+            Some(v) => {
+                let before = *v;
+                egui::ComboBox::from_id_salt("sph:solver").selected_text(v.name()).show_ui(ui, |ui| {
+                    for s in [PressureSolver::Wcsph, PressureSolver::Dfsph] {
+                        ui.selectable_value(v, s, s.name());
+                    }
+                });
+                *v != before
+            }
+            None => false,
+        },
         Widget::Vector(speed) => match value.try_downcast_mut::<Vec3>() {
             Some(v) => {
                 let mut changed = false;

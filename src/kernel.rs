@@ -49,6 +49,20 @@ pub fn kernel_derivative(r: f32, h: f32) -> f32 {
     -105.0 / (16.0 * PI * h * h * h * h) * q * t * t * t
 }
 
+/// [`kernel`] and [`kernel_derivative`] at once (one division, shared powers): `(W, dW/dr)`.
+#[inline]
+pub fn kernel_and_derivative(r: f32, h: f32) -> (f32, f32) {
+    let inv_h = 1.0 / h;
+    let q = r * inv_h;
+    if q >= SUPPORT {
+        return (0.0, 0.0);
+    }
+    let t = 1.0 - 0.5 * q;
+    let t3 = t * t * t;
+    let c = 21.0 / (16.0 * PI) * inv_h * inv_h * inv_h;
+    (c * t3 * t * (2.0 * q + 1.0), -5.0 * c * inv_h * q * t3)
+}
+
 /// Symmetrised kernel derivative `(dW/dr(r, h_a) + dW/dr(r, h_b)) / 2`; bitwise symmetric in `h_a, h_b`.
 #[inline]
 pub fn kernel_derivative_sym(r: f32, h_a: f32, h_b: f32) -> f32 {
@@ -263,6 +277,18 @@ pub fn metaball_iso(c2: f32, height: f32, sigma: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fused_kernel_matches_its_parts() {
+        for &h in &[0.004f32, 0.0123, 0.05] {
+            for k in 0..=45 {
+                let r = k as f32 * 0.05 * h;
+                let (w, d) = kernel_and_derivative(r, h);
+                assert!((w - kernel(r, h)).abs() <= 1e-5 * kernel(0.0, h), "W at r = {r}, h = {h}");
+                assert!((d - kernel_derivative(r, h)).abs() <= 1e-5 * kernel_derivative(h, h).abs(), "dW/dr at r = {r}, h = {h}");
+            }
+        }
+    }
 
     /// Integrate a radial function over a ball with the midpoint rule in double precision.
     fn radial_integral(f: impl Fn(f32) -> f32, r_max: f32) -> f64 {

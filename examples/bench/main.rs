@@ -16,6 +16,12 @@
 //! Phase times come from GPU timestamp queries around each phase where the device supports them
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
 //! alone (which includes submission overhead); the output says which.
+//!
+//! Every configuration runs with each pressure solver (`SphParams::solver`): `wcsph` on the GPU
+//! and the CPU, `dfsph` on the CPU (the GPU path refuses it so far: its GPU columns are `-` in
+//! the table and `null` in the JSON). Each JSON entry names its `solver` and gives `dt_ms`, the
+//! mean time step of the GPU run, and `cpu_dt_ms`, that of the CPU run (both simulated
+//! milliseconds per step: the real-time factor over steps/s).
 
 mod render;
 
@@ -64,6 +70,7 @@ const CONFIGS: [Config; 11] = [
 
 struct Row {
     name: String,
+    solver: PressureSolver,
     adaptive: bool,
     initial: u32,
     avg: f64,
@@ -212,8 +219,10 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures
 }
 
 /// steps/s and the real-time factor of the CPU reference.
-fn bench_cpu(config: &Config, steps: u32) -> Result<(f64, f64), String> {
-    let mut solver = ReferenceSolver::new(&scene(config)).map_err(|e| e.to_string())?;
+fn bench_cpu(config: &Config, solver_kind: PressureSolver, steps: u32) -> Result<(f64, f64), String> {
+    let mut scene = scene(config);
+    scene.sph.solver = solver_kind;
+    let mut solver = ReferenceSolver::new(&scene).map_err(|e| e.to_string())?;
     for _ in 0..3 {
         solver.step().map_err(|e| e.to_string())?;
     }
@@ -302,7 +311,7 @@ fn main() -> ExitCode {
         let cpu = if no_cpu || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
             None
         } else {
-            match bench_cpu(config, cpu_steps) {
+            match bench_cpu(config, PressureSolver::Wcsph, cpu_steps) {
                 Ok(s) => Some(s),
                 Err(e) => {
                     eprintln!("error: {} on the CPU: {e}", config.name);
@@ -311,8 +320,13 @@ fn main() -> ExitCode {
             }
         };
         timestamped = gpu.timestamped;
+        let domain_volume = {
+            let e = scene(config).domain.extent();
+            e.x as f64 * e.y as f64 * e.z as f64
+        };
         rows.push(Row {
             name: config.name.to_string(),
+            solver: PressureSolver::Wcsph,
             adaptive: config.adaptive,
             initial: config.particles,
             avg: gpu.avg_particles,
@@ -326,40 +340,67 @@ fn main() -> ExitCode {
             bytes_per_particle: gpu.bytes_per_particle,
             gpu_bytes: gpu.gpu_bytes,
             dispatches_per_step: gpu.dispatches_per_step,
-            domain_volume: {
-                let e = scene(config).domain.extent();
-                e.x as f64 * e.y as f64 * e.z as f64
-            },
+            domain_volume,
         });
+        // The same configuration with the divergence-free solver, on the CPU only.
+        if cpu.is_some() {
+            match bench_cpu(config, PressureSolver::Dfsph, cpu_steps) {
+                Ok(c) => rows.push(Row {
+                    name: config.name.to_string(),
+                    solver: PressureSolver::Dfsph,
+                    adaptive: config.adaptive,
+                    initial: config.particles,
+                    avg: f64::NAN,
+                    steps_per_s: f64::NAN,
+                    cpu_steps_per_s: Some(c.0),
+                    real_time_factor: f64::NAN,
+                    cpu_real_time_factor: Some(c.1),
+                    paper: config.paper,
+                    candidates_per_neighbour: f64::NAN,
+                    phases_ms: [f64::NAN; 4],
+                    bytes_per_particle: f64::NAN,
+                    gpu_bytes: 0,
+                    dispatches_per_step: 0,
+                    domain_volume,
+                }),
+                Err(e) => {
+                    eprintln!("error: {} on the CPU with dfsph: {e}", config.name);
+                    return ExitCode::from(1);
+                }
+            }
+        }
     }
     println!();
     println!(
         "phase times: {}",
         if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
     );
-    println!("| configuration | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | domain m^3 |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| configuration | solver | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | domain m^3 |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    // A figure the row does not have (the GPU columns of a dfsph row): `-`.
+    let cell = |v: f64, digits: usize| if v.is_nan() { "-".to_string() } else { format!("{v:.digits$}") };
     for r in &rows {
         let cpu = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{c:.2}"));
-        let ratio = r.cpu_steps_per_s.map_or("-".to_string(), |c| format!("{:.2}", r.steps_per_s / c));
+        let ratio = r.cpu_steps_per_s.map_or("-".to_string(), |c| cell(r.steps_per_s / c, 2));
         let paper = r.paper.map_or("-".to_string(), |p| format!("{p:.2}"));
         let cpu_rtf = r.cpu_real_time_factor.map_or("-".to_string(), |c| format!("{c:.5}"));
+        let gpu_mib = if r.gpu_bytes > 0 { format!("{:.1}", r.gpu_bytes as f64 / (1 << 20) as f64) } else { "-".to_string() };
+        let dispatches = if r.dispatches_per_step > 0 { r.dispatches_per_step.to_string() } else { "-".to_string() };
         println!(
-            "| {} | {} | {} | {:.0} | {:.2} | {cpu} | {ratio} | {paper} | {:.5} | {cpu_rtf} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} | {:.1} | {:.0} | {} | {:.4} |",
+            "| {} | {} | {} | {} | {} | {} | {cpu} | {ratio} | {paper} | {} | {cpu_rtf} | {} | {} / {} / {} / {} | {gpu_mib} | {} | {dispatches} | {:.4} |",
             r.name,
+            r.solver,
             if r.adaptive { "yes" } else { "no" },
             r.initial,
-            r.avg,
-            r.steps_per_s,
-            r.real_time_factor,
-            r.candidates_per_neighbour,
-            r.phases_ms[0],
-            r.phases_ms[1],
-            r.phases_ms[2],
-            r.phases_ms[3],
-            r.gpu_bytes as f64 / (1 << 20) as f64,
-            r.bytes_per_particle,
-            r.dispatches_per_step,
+            cell(r.avg, 0),
+            cell(r.steps_per_s, 2),
+            cell(r.real_time_factor, 5),
+            cell(r.candidates_per_neighbour, 2),
+            cell(r.phases_ms[0], 2),
+            cell(r.phases_ms[1], 2),
+            cell(r.phases_ms[2], 2),
+            cell(r.phases_ms[3], 2),
+            cell(r.bytes_per_particle, 0),
             r.domain_volume
         );
     }
@@ -367,20 +408,29 @@ fn main() -> ExitCode {
         let entries: Vec<String> = rows
             .iter()
             .map(|r| {
+                // null for what the row does not have (the GPU figures of a dfsph row).
+                let num = |v: f64, digits: usize| if v.is_nan() { "null".to_string() } else { format!("{v:.digits$}") };
+                let dt_ms = |rtf: f64, steps: f64| num(1e3 * rtf / steps, 5);
                 format!(
-                    "  {{\"name\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {:.1}, \"steps_per_s\": {:.4}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {:.3}, \"real_time_factor\": {:.6}, \"cpu_real_time_factor\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {:.1}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"domain_volume\": {:.6}}}",
+                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"domain_volume\": {:.6}}}",
                     r.name,
+                    r.solver,
                     r.adaptive,
                     r.initial,
-                    r.avg,
-                    r.steps_per_s,
+                    num(r.avg, 1),
+                    num(r.steps_per_s, 4),
                     r.cpu_steps_per_s.map_or("null".to_string(), |c| format!("{c:.4}")),
                     device.replace('"', "'"),
                     r.paper.map_or("null".to_string(), |p| format!("{p}")),
-                    r.candidates_per_neighbour,
-                    r.real_time_factor,
+                    num(r.candidates_per_neighbour, 3),
+                    num(r.real_time_factor, 6),
                     r.cpu_real_time_factor.map_or("null".to_string(), |c| format!("{c:.6}")),
-                    r.bytes_per_particle,
+                    dt_ms(r.real_time_factor, r.steps_per_s),
+                    match (r.cpu_real_time_factor, r.cpu_steps_per_s) {
+                        (Some(rtf), Some(steps)) => dt_ms(rtf, steps),
+                        _ => "null".to_string(),
+                    },
+                    num(r.bytes_per_particle, 1),
                     r.gpu_bytes,
                     r.dispatches_per_step,
                     r.domain_volume

@@ -14,7 +14,8 @@
 //!                   k'_a += alpha_a D rho_a / Dt, D rho_a / Dt = sum_b m_b (v_a - v_b) . grad W_ab
 //!                   until mean(max(D rho / Dt, 0)) dt / rho0 < divergence_tolerance
 //! time step         dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max))
-//! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver)
+//! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver,
+//!                                                       on the step's starting velocities, in the gather)
 //! density solve     rho*_a = rho_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab,
 //!                   k_a += alpha_a (rho*_a - rho0) / dt^2,  v*_a -= dt sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab
 //!                   until mean(max(rho* - rho0, 0)) / rho0 < solver_tolerance
@@ -44,9 +45,10 @@
 //! **Relaxation.** The Jacobi increments are relaxed by [`RELAXATION`]: with this kernel's wide
 //! support the unrelaxed iteration diverges (see there).
 //!
-//! **Smoothing length.** `h = sigma (m / max(rho, rho0))^(1/3)`: Eq 3 with the summed density,
-//! which at the free surface lacks the missing neighbours; there the rest density is used so that
-//! surface particles keep the support of the fluid beneath.
+//! **Smoothing length.** `h = sigma (m / rho0)^(1/3)`: Eq 3 at the rest density, which the solve
+//! holds to its tolerance. Eq 3 with the summed density would feed a compression back into the
+//! sum (a smaller `h` raises the particle's own `m W(0, h)`), and at the free surface, where the
+//! sum lacks the missing neighbours, it would swell the support.
 //!
 //! **Adaptivity.** The solve runs between the merge and the split on the particle set of that
 //! step: merged and split particles enter it with their own mass and `h`, the density is summed
@@ -93,15 +95,23 @@ pub const DIVERGENCE_WARM_START: f32 = 0.5;
 /// One neighbour of a particle, kept for the solver's iterations.
 #[derive(Clone, Copy, Debug)]
 struct Pair {
-    /// The neighbour's index.
-    j: u32,
-    /// Bit `a` set: the neighbour is seen through a mirror in axis `a` (its vectors' component
-    /// `a` is reversed).
-    flip: u32,
+    /// The neighbour's index (bits 3..) and, in bits 0-2, the mirror it is seen through: bit `a`
+    /// set reverses its vectors' component `a` (16 bytes a pair: the iterations stream them).
+    jf: u32,
     /// `m_b grad W_ab` (with the pair factor), kg/m^4.
     mgrad: Vec3,
-    /// `x_a - x_b` (m), the image's position for a mirrored neighbour.
-    r_vec: Vec3,
+}
+
+impl Pair {
+    #[inline]
+    fn j(&self) -> usize {
+        (self.jf >> 3) as usize
+    }
+
+    #[inline]
+    fn flip(&self) -> u32 {
+        self.jf & 7
+    }
 }
 
 #[inline]
@@ -190,30 +200,53 @@ impl DfsphConstants {
 }
 
 /// The neighbour lists, summed densities, factors and classification measures of a particle set
-/// (`grid` built over the same positions and `h`). Fills `interactions` (acceleration zero).
-fn gather(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, k: &InteractionConstants, sigma: f32, interactions: &mut Vec<Interaction>) -> Fields {
+/// (`grid` built over the same positions and `h`). Fills `interactions`, whose `acceleration` is
+/// the viscous one (Monaghan's `Pi_ab` on the step's starting velocities).
+fn gather(
+    particles: &[Particle],
+    grid: &NeighbourGrid,
+    boundary: &BoxBoundary,
+    k: &InteractionConstants,
+    sigma: f32,
+    scratch: &mut DfsphScratch,
+    interactions: &mut Vec<Interaction>,
+) -> Fields {
     // The summation's bias on the cubic lattice the scenes are sampled on (see `lattice_sum`).
     let k_norm = 1.0 / kernel::lattice_sum(sigma);
-    let rows: Vec<(Vec<Pair>, f32, f32, Interaction)> = (0..particles.len())
-        .into_par_iter()
+    // The lists of the last step keep their allocations.
+    let mut lists = std::mem::take(&mut scratch.pairs);
+    lists.resize_with(particles.len(), Vec::new);
+    let rows: Vec<(f32, f32, Interaction)> = lists
+        .par_iter_mut()
+        .enumerate()
         .with_min_len(128)
-        .map_init(Vec::new, |mirror_buf, i| {
+        .map_init(Vec::new, |mirror_buf, (i, pairs)| {
             let a = &particles[i];
             let (xa, ha) = (a.position, a.h);
             let support_a2 = (kernel::SUPPORT * ha) * (kernel::SUPPORT * ha);
-            let mut pairs = Vec::with_capacity(96);
+            pairs.clear();
             let (mut rho, mut sum_grad, mut sum_grad2) = (a.mass * kernel::kernel(0.0, ha) * k_norm, Vec3::ZERO, 0.0f32);
-            let (mut chi, mut msum) = (Vec3::ZERO, 0.0f32);
+            let (mut chi, mut msum, mut viscous) = (Vec3::ZERO, 0.0f32, Vec3::ZERO);
             let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, mirror, xb, r_vec, r2| {
                 let b = &particles[j];
                 let r = r2.sqrt();
                 let mb = b.mass * dynamics_correction(k, ha, b.h, r);
-                rho += mb * 0.5 * (kernel::kernel(r, ha) + kernel::kernel(r, b.h)) * k_norm;
-                let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r * r_vec;
+                let (wa, da) = kernel::kernel_and_derivative(r, ha);
+                let (wb, db) = kernel::kernel_and_derivative(r, b.h);
+                rho += mb * 0.5 * (wa + wb) * k_norm;
+                let grad = (0.5 * (da + db) / r) * r_vec;
                 let mgrad = mb * grad;
                 sum_grad += mgrad;
                 sum_grad2 += mgrad.dot(grad);
-                pairs.push(Pair { j: j as u32, flip: flip_bits(mirror), mgrad, r_vec });
+                pairs.push(Pair { jf: (j as u32) << 3 | flip_bits(mirror), mgrad });
+                // Monaghan's viscosity on the step's starting velocities, as in the WCSPH force pass.
+                let vr = (a.velocity - mirror.apply_velocity(b.velocity)).dot(r_vec);
+                if vr < 0.0 {
+                    let h_ab = 0.5 * (ha + b.h);
+                    let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+                    let pi = -k.viscosity * k.speed_of_sound * mu / (0.5 * (a.density + b.density));
+                    viscous -= pi * mgrad;
+                }
                 if r2 < support_a2 {
                     let mc = b.mass * neighbourhood_correction(k, ha, b.h, r);
                     chi += mc * (xb - xa);
@@ -223,18 +256,18 @@ fn gather(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, 
             // The particle's own mirror images (near a wall, up to seven in a corner) move with it,
             // reflected: their pairs respond to its stiffness twice (see the module docs).
             let mut own = Vec3::ZERO;
-            for p in pairs.iter().filter(|p| p.j as usize == i) {
+            for p in pairs.iter().filter(|p| p.j() == i) {
                 own += p.mgrad;
                 sum_grad2 -= p.mgrad.dot(p.mgrad) / a.mass;
             }
             let push = sum_grad + own;
             let mut denominator = push.dot(sum_grad) + a.mass * sum_grad2;
-            for p in pairs.iter().filter(|p| p.j as usize == i) {
-                denominator -= flip(push, p.flip).dot(p.mgrad);
+            for p in pairs.iter().filter(|p| p.j() == i) {
+                denominator -= flip(push, p.flip()).dot(p.mgrad);
             }
             let alpha = if denominator > 0.0 && denominator.is_finite() { rho / denominator } else { 0.0 };
             let inter = Interaction {
-                acceleration: Vec3::ZERO,
+                acceleration: viscous,
                 density_rate: 0.0,
                 centre_offset: if msum > 0.0 { -chi / msum } else { Vec3::ZERO },
                 neighbour_mass: msum / a.mass,
@@ -243,15 +276,14 @@ fn gather(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, 
                 slots,
                 _pad: 0,
             };
-            (pairs, rho, alpha, inter)
+            (rho, alpha, inter)
         })
         .collect();
     let n = rows.len();
-    let mut fields = Fields { pairs: Vec::with_capacity(n), rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n), neighbours: Vec::with_capacity(n) };
+    let mut fields = Fields { pairs: lists, rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n), neighbours: Vec::with_capacity(n) };
     interactions.clear();
-    for (pairs, rho, alpha, inter) in rows {
-        fields.neighbours.push(pairs.len() as u32);
-        fields.pairs.push(pairs);
+    for (rho, alpha, inter) in rows {
+        fields.neighbours.push(inter.neighbours);
         fields.rho.push(rho);
         fields.alpha.push(alpha);
         interactions.push(inter);
@@ -259,11 +291,17 @@ fn gather(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoundary, 
     fields
 }
 
+/// Storage a solver keeps between DFSPH steps (the neighbour lists' allocations).
+#[derive(Clone, Debug, Default)]
+pub struct DfsphScratch {
+    pairs: Vec<Vec<Pair>>,
+}
+
 /// `sum_b m_b (v_a - v_b) . grad W_ab` for every particle (the velocity divergence's density rate).
 fn density_rates(fields: &Fields, v: &[Vec3], out: &mut [f32]) {
     out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, rate)| {
         let va = v[i];
-        *rate = fields.pairs[i].iter().map(|p| (va - flip(v[p.j as usize], p.flip)).dot(p.mgrad)).sum();
+        *rate = fields.pairs[i].iter().map(|p| (va - flip(v[p.j()], p.flip())).dot(p.mgrad)).sum();
     });
 }
 
@@ -273,7 +311,7 @@ fn apply_stiffness(fields: &Fields, dk: &[f32], scale: f32, v: &mut [Vec3]) {
         let ka = dk[i] / fields.rho[i];
         let mut dv = Vec3::ZERO;
         for p in &fields.pairs[i] {
-            let j = p.j as usize;
+            let j = p.j();
             dv += (ka + dk[j] / fields.rho[j]) * p.mgrad;
         }
         *va -= scale * dv;
@@ -338,10 +376,11 @@ pub fn step(
     k: &DfsphConstants,
     adaptive: &AdaptiveParams,
     previous_dt: f32,
+    scratch: &mut DfsphScratch,
     interactions: &mut Vec<Interaction>,
 ) -> DfsphReport {
     let rho0 = k.interaction.rest_density;
-    let fields = gather(particles, grid, boundary, &k.interaction, k.sigma, interactions);
+    let fields = gather(particles, grid, boundary, &k.interaction, k.sigma, scratch, interactions);
     let n = particles.len();
     let mut v: Vec<Vec3> = particles.iter().map(|p| p.velocity).collect();
     let mut report = DfsphReport::default();
@@ -362,28 +401,8 @@ pub fn step(
         (fields.alpha[i] * rate, rate.max(0.0) * dt_estimate / rho0)
     });
 
-    // Non-pressure accelerations: Monaghan's viscosity, as in the WCSPH force pass.
-    let ki = &k.interaction;
-    let accel: Vec<Vec3> = (0..n)
-        .into_par_iter()
-        .with_min_len(256)
-        .map(|i| {
-            let (va, ha, rho_a) = (v[i], particles[i].h, fields.rho[i]);
-            let mut acc = Vec3::ZERO;
-            for p in &fields.pairs[i] {
-                let j = p.j as usize;
-                let b = &particles[j];
-                let vr = (va - flip(v[j], p.flip)).dot(p.r_vec);
-                if vr < 0.0 {
-                    let h_ab = 0.5 * (ha + b.h);
-                    let mu = h_ab * vr / (p.r_vec.length_squared() + 0.01 * h_ab * h_ab);
-                    let pi = -ki.viscosity * ki.speed_of_sound * mu / (0.5 * (rho_a + fields.rho[j]));
-                    acc -= pi * p.mgrad;
-                }
-            }
-            acc
-        })
-        .collect();
+    // Non-pressure accelerations: gravity and the viscosity of the gather.
+    let accel: Vec<Vec3> = interactions.iter().map(|inter| inter.acceleration).collect();
 
     // The time step from the flow, not the speed of sound.
     let (mut h_min, mut v_max, mut a_max) = (f32::INFINITY, 0.0f32, k.gravity.length());
@@ -426,9 +445,10 @@ pub fn step(
         p.velocity = vel;
         p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
         p.density = fields.rho[i].clamp(rho_lo, rho_hi);
-        p.h = kernel::smoothing_length(p.mass, p.density.max(rho0), k.sigma);
+        p.h = kernel::smoothing_length(p.mass, rho0, k.sigma);
         p.warm_start = [kd[i], kv[i]];
     });
+    scratch.pairs = fields.pairs;
     report
 }
 
@@ -474,7 +494,7 @@ mod tests {
         let grid = NeighbourGrid::build(&ps, &domain);
         let mut inter = Vec::new();
         let mut squeezed = ps.clone();
-        let report = step(&mut squeezed, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut inter);
+        let report = step(&mut squeezed, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut DfsphScratch::default(), &mut inter);
         assert!(report.density.converged && report.divergence.converged, "{report:?}");
         // The velocity field left is (nearly) divergence free: the mean speed of the interior
         // (full neighbourhoods, more than two supports from the free surface) drops.
@@ -485,7 +505,7 @@ mod tests {
         // Pulled apart: nothing pulls back.
         let mut pulled: Vec<Particle> = ps.iter().map(|p| Particle { velocity: -p.velocity, ..*p }).collect();
         let before = pulled.clone();
-        step(&mut pulled, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut inter);
+        step(&mut pulled, &grid, &boundary, &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut DfsphScratch::default(), &mut inter);
         let kept = pulled.iter().zip(&before).map(|(a, b)| a.velocity.dot(b.velocity) / b.velocity.length_squared().max(1e-12)).sum::<f32>() / ps.len() as f32;
         assert!(kept > 0.99, "an expanding flow was braked (kept {kept} of its velocity)");
     }
@@ -506,7 +526,7 @@ mod tests {
         let boundary = BoxBoundary::new(&domain, &sph);
         let grid = NeighbourGrid::build(&ps, &domain);
         let mut inter = Vec::new();
-        let fields = gather(&ps, &grid, &boundary, &constants(&sph).interaction, 1.3, &mut inter);
+        let fields = gather(&ps, &grid, &boundary, &constants(&sph).interaction, 1.3, &mut DfsphScratch::default(), &mut inter);
         let a = 4 * 64 + 4 * 8 + 4; // an interior particle
         let dt = 1e-3;
         let error = 5.0; // rho* - rho0, kg/m^3
@@ -536,7 +556,7 @@ mod tests {
         let mut last = DfsphReport::default();
         for _ in 0..200 {
             let grid = NeighbourGrid::build(&ps, &domain);
-            last = step(&mut ps, &grid, &boundary, &k, &adaptive, last.dt.max(1e-4), &mut inter);
+            last = step(&mut ps, &grid, &boundary, &k, &adaptive, last.dt.max(1e-4), &mut DfsphScratch::default(), &mut inter);
         }
         let v_max = ps.iter().map(|p| p.velocity.length()).fold(0.0, f32::max);
         assert!(v_max < 0.05, "the block still moves at {v_max} m/s after 200 steps ({last:?})");
@@ -564,7 +584,7 @@ mod tests {
         let boundary = BoxBoundary::new(&domain, &sph);
         let grid = NeighbourGrid::build(&ps, &domain);
         let mut inter = Vec::new();
-        let f = gather(&ps, &grid, &boundary, &InteractionConstants::new(&sph, &AdaptiveParams::default()), 1.3, &mut inter);
+        let f = gather(&ps, &grid, &boundary, &InteractionConstants::new(&sph, &AdaptiveParams::default()), 1.3, &mut DfsphScratch::default(), &mut inter);
         // power iteration on D^-1 A restricted to interior: A k = -(rate change)/dt^2*... use dt=1
         let np = ps.len();
         let interior = |i: usize| { let p = ps[i].position / dx; p.min_element() > 3.5 && p.max_element() < (n as f32 - 4.5) };

@@ -123,6 +123,8 @@ pub struct ReferenceSolver {
     last_a_max: f32,
     /// The state before the current step, restored if the step diverges (reused, no allocation).
     backup: Vec<Particle>,
+    /// The DFSPH neighbour lists' allocations, kept between steps.
+    dfsph_scratch: dfsph::DfsphScratch,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -161,7 +163,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default() })
     }
 
     /// The particles.
@@ -300,7 +302,7 @@ impl ReferenceSolver {
         let k = DfsphConstants::new(&self.sph, &self.adaptive);
         let previous = if self.pending.dt > 0.0 { self.pending.dt } else { self.sph.time_step };
         let boundary = self.boundary();
-        let report = dfsph::step(&mut self.particles, &grid, &boundary, &k, &self.adaptive, previous, &mut self.interactions);
+        let report = dfsph::step(&mut self.particles, &grid, &boundary, &k, &self.adaptive, previous, &mut self.dfsph_scratch, &mut self.interactions);
         self.pending.dt = report.dt;
         self.pending.solve = Some(report);
         report

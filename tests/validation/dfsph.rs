@@ -74,7 +74,7 @@ fn dfsph_tank_settles_to_rest_with_the_hydrostatic_profile() {
 }
 
 #[test]
-#[ignore = "known gap (issue 12 open): with adaptivity on, DFSPH stirs the still tank (v_max 0.34 m/s, inner density 0.30% off rho0 at 1.2 s; the fixed tank: 0.031 m/s, 0.10%); run with --ignored"]
+#[ignore = "known gap (issue 12 open): with adaptivity on, DFSPH stirs the still tank (v_max 0.36 m/s at 1.2 s, inner density 0.17% off rho0; the fixed tank: 0.020 m/s, 0.10%): each merge or split changes the summed density of the particles it makes by 1-8% at once and the next solve removes it in one step; run with --ignored"]
 fn dfsph_tank_settles_with_adaptivity_on() {
     let (mut scene, height) = tank();
     scene.adaptive.enabled = true;

@@ -369,6 +369,9 @@ fn solve(
 /// One DFSPH step over `particles` (see the module docs): the velocities, positions, densities,
 /// `h`, flags and warm starts are advanced; `interactions` gets the classification measures (and
 /// the neighbour counts) that the split reads. `previous_dt` scales the divergence tolerance.
+// The solver's state (particles, scratch, the interactions the split reads) and its inputs: one
+// call per step from `ReferenceSolver::dfsph_phase`, the twin of the pass sequence.
+#[allow(clippy::too_many_arguments)]
 pub fn step(
     particles: &mut [Particle],
     grid: &NeighbourGrid,

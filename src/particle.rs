@@ -21,10 +21,12 @@ pub struct Particle {
     pub h: f32,
     /// Bit set of [`ParticleFlags`].
     pub flags: u32,
-    /// The pressure solver's warm start (WGSL `pad0`, `pad1`): DFSPH's stiffness values `kappa`
+    /// The pressure solver's state between steps (WGSL `pad0`, `pad1`): DFSPH's stiffness `kappa`
     /// of the last constant-density solve (`[0]`, m^2/s^2: the pressure over the density,
-    /// `P = kappa rho`) and of the last divergence solve (`[1]`, m^2/s); carried by split children,
-    /// mass-weighted by merges; zero under WCSPH (the GPU path writes zero).
+    /// `P = kappa rho`, its warm start) and the density excess it tolerates after a merge or a
+    /// split (`[1]`, kg/m^3, released over a few steps: `reference::dfsph::JUMP_THRESHOLD`);
+    /// carried by split children, mass-weighted by merges; zero under WCSPH (the GPU path writes
+    /// zero).
     pub warm_start: [f32; 2],
 }
 

@@ -38,7 +38,8 @@
 //! The divergence solve skips particles with fewer than [`SPARSE_NEIGHBOURS`] neighbours.
 //!
 //! **Warm start.** Each solve starts from half the stiffness of the last step
-//! ([`Particle::warm_start`]; [`DENSITY_WARM_START`], [`DIVERGENCE_WARM_START`], measured);
+//! ([`Particle::warm_start`]`[0]`; [`DENSITY_WARM_START`], measured); the divergence solve starts
+//! cold;
 //! split children inherit their parent's (it is intensive), merges take the mass-weighted mean,
 //! so a still tank keeps most of its hydrostatic pressure from step to step.
 //!
@@ -88,9 +89,15 @@ pub const RELAXATION: f32 = 0.35;
 /// starts from half.
 pub const DENSITY_WARM_START: f32 = 0.5;
 
-/// The share of the last divergence solve's stiffness that starts the next one (0 and 0.5 measure
-/// alike on the tank; with the density solve's full warm start 0 is worse, 4.5e-3 J).
-pub const DIVERGENCE_WARM_START: f32 = 0.5;
+/// A summed density that rose by more than this share of `rho0` since the particle's last step
+/// (a merge or split made it: their products' sums jump by 1-8%, a moving particle's by far less
+/// than the solve's tolerance) is not removed at once: the excess is tolerated and released over
+/// the following steps ([`JUMP_RELEASE`]). Removing it within one 1 ms step kicked the products
+/// at 0.1-0.5 m/s and stirred the adaptive still tank.
+pub const JUMP_THRESHOLD: f32 = 0.003;
+
+/// The share of a tolerated density excess released (left for the solve to remove) each step.
+pub const JUMP_RELEASE: f32 = 0.2;
 
 /// One neighbour of a particle, kept for the solver's iterations.
 #[derive(Clone, Copy, Debug)]
@@ -332,8 +339,10 @@ fn solve(
     step: impl Fn(usize, f32) -> (f32, f32) + Sync,
 ) -> SolveReport {
     let n = v.len();
-    // The warm start acts first.
-    apply_stiffness(fields, stiffness, scale, v);
+    // The warm start acts first (a cold start has nothing to apply).
+    if stiffness.iter().any(|k| *k != 0.0) {
+        apply_stiffness(fields, stiffness, scale, v);
+    }
     let mut rates = vec![0.0f32; n];
     let mut dk = vec![0.0f32; n];
     let mut report = SolveReport::default();
@@ -389,12 +398,18 @@ pub fn step(
     let mut report = DfsphReport::default();
 
     // Divergence solve: k' in m^2/s, v -= sum m (k'_a/rho_a + k'_b/rho_b) grad W (no dt).
-    let mut kv: Vec<f32> = particles.iter().map(|p| DIVERGENCE_WARM_START * p.warm_start[1].max(0.0)).collect();
-    for (i, count) in fields.neighbours.iter().enumerate() {
-        if *count < SPARSE_NEIGHBOURS {
-            kv[i] = 0.0;
-        }
-    }
+    // The divergence solve starts cold (its warm start measured alike at 0 and 0.5).
+    let mut kv = vec![0.0f32; n];
+    // The tolerated density excess (see JUMP_THRESHOLD): the last step's, less its release, or the
+    // jump of this step's sum above the threshold; never more than the particle's compression.
+    let tolerated: Vec<f32> = particles
+        .iter()
+        .zip(&fields.rho)
+        .map(|(p, &rho)| {
+            let jump = rho - p.density - JUMP_THRESHOLD * rho0;
+            (p.warm_start[1] * (1.0 - JUMP_RELEASE)).max(jump).min(rho - rho0).max(0.0)
+        })
+        .collect();
     let dt_estimate = previous_dt.clamp(1e-7, k.max_time_step);
     report.divergence = solve(&fields, &mut v, &mut kv, 1.0, MIN_DIVERGENCE_ITERATIONS, k.max_iterations, k.divergence_tolerance, |i, rate| {
         if fields.neighbours[i] < SPARSE_NEIGHBOURS {
@@ -432,7 +447,7 @@ pub fn step(
     let mut kd: Vec<f32> = particles.iter().map(|p| DENSITY_WARM_START * p.warm_start[0].max(0.0)).collect();
     let inv_dt2 = 1.0 / (dt * dt);
     report.density = solve(&fields, &mut v, &mut kd, dt, MIN_DENSITY_ITERATIONS, k.max_iterations, k.tolerance, |i, rate| {
-        let predicted = fields.rho[i] + dt * rate;
+        let predicted = fields.rho[i] - tolerated[i] + dt * rate;
         (fields.alpha[i] * (predicted - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
     });
 
@@ -449,7 +464,7 @@ pub fn step(
         p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
         p.density = fields.rho[i].clamp(rho_lo, rho_hi);
         p.h = kernel::smoothing_length(p.mass, rho0, k.sigma);
-        p.warm_start = [kd[i], kv[i]];
+        p.warm_start = [kd[i], tolerated[i]];
     });
     scratch.pairs = fields.pairs;
     report

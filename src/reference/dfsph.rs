@@ -497,6 +497,52 @@ mod tests {
     }
 
     #[test]
+    fn a_free_cloud_keeps_its_momentum() {
+        // No wall within reach, no gravity: the pressure and viscous impulses come in equal and
+        // opposite pairs, so the total momentum of a squeezed, sheared cloud of mixed masses is
+        // kept to round-off while its velocities change.
+        let dx = 0.01;
+        let (small, mut ps) = block(10, dx);
+        let centre = small.max * 0.5;
+        for (n, p) in ps.iter_mut().enumerate() {
+            if n % 4 == 0 {
+                p.mass *= 2.0;
+                p.h = kernel::smoothing_length(p.mass, 1000.0, 1.3);
+            }
+            p.velocity = -(p.position - centre) * 3.0 + Vec3::new(0.2 * (p.position.y - centre.y) / dx, 0.1, 0.0);
+        }
+        let domain = FluidDomain { min: Vec3::splat(-1.0), max: Vec3::splat(1.0), cell_size: dx / 4.0 };
+        let sph = SphParams { gravity: Vec3::ZERO, viscosity: 0.2, ..Default::default() };
+        let momentum = |ps: &[Particle]| ps.iter().map(|p| (p.mass * p.velocity).as_dvec3()).sum::<bevy::math::DVec3>();
+        let scale: f64 = ps.iter().map(|p| (p.mass * p.velocity.length()) as f64).sum();
+        let before = momentum(&ps);
+        let original = ps.clone();
+        let grid = NeighbourGrid::build(&ps, &domain);
+        let report = step(&mut ps, &grid, &BoxBoundary::new(&domain, &sph), &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut DfsphScratch::default(), &mut Vec::new());
+        let changed: f64 = ps.iter().zip(&original).map(|(a, b)| (a.mass * (a.velocity - b.velocity).length()) as f64).sum();
+        assert!(changed > 0.05 * scale, "the solve should act: {changed} of {scale} ({report:?})");
+        let drift = (momentum(&ps) - before).length();
+        assert!(drift < 1e-5 * scale, "momentum changed by {drift} (scale {scale})");
+    }
+
+    #[test]
+    fn a_solve_cut_off_by_the_iteration_cap_is_reported_and_stays_finite() {
+        let dx = 0.01;
+        let (small, mut ps) = block(10, dx);
+        let centre = small.max * 0.5;
+        for p in &mut ps {
+            p.velocity = -(p.position - centre) * 20.0;
+        }
+        let domain = FluidDomain { min: Vec3::splat(-1.0), max: Vec3::splat(1.0), cell_size: dx / 4.0 };
+        let sph = SphParams { gravity: Vec3::ZERO, solver_max_iterations: 1, solver_tolerance: 1e-6, divergence_tolerance: 1e-6, ..Default::default() };
+        let grid = NeighbourGrid::build(&ps, &domain);
+        let report = step(&mut ps, &grid, &BoxBoundary::new(&domain, &sph), &constants(&sph), &AdaptiveParams::default(), 1e-3, &mut DfsphScratch::default(), &mut Vec::new());
+        assert!(!report.density.converged && report.density.iterations == 1, "{report:?}");
+        assert!(report.density.error > 1e-6 && report.density.error.is_finite(), "{report:?}");
+        assert!(ps.iter().all(|p| p.is_finite()), "a cut-off solve must not produce NaN");
+    }
+
+    #[test]
     fn a_compressing_flow_is_stopped_and_an_expanding_one_left_alone() {
         // A free cube (no wall within reach), squeezed towards its centre: the solves must remove
         // the compression the velocity would cause; pulled apart, no tension appears.

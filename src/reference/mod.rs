@@ -207,6 +207,18 @@ impl ReferenceSolver {
     pub fn set_params(&mut self, sph: SphParams, adaptive: AdaptiveParams) -> Result<Vec<ParamWarning>, ParamError> {
         sph.validate()?;
         adaptive.validate(&sph, self.domain.cell_size)?;
+        if sph.solver != self.sph.solver {
+            // The solvers keep different densities: WCSPH integrates one (rho0 at a free surface),
+            // DFSPH sums it (short of rho0 there). Switching starts the new solver from a state
+            // it reads correctly: no stale warm start, and no surface deficit turned into tension.
+            for p in &mut self.particles {
+                p.warm_start = [0.0; 2];
+                if sph.solver == PressureSolver::Wcsph {
+                    p.density = p.density.max(sph.rest_density);
+                    p.h = kernel::smoothing_length(p.mass, p.density, sph.sigma);
+                }
+            }
+        }
         self.sph = sph;
         self.adaptive = adaptive;
         Ok(self.warnings())

@@ -90,6 +90,14 @@ fn plugin_simulates_in_a_headless_app() {
     let rejection = app.world().resource::<ParamRejection>().clone();
     assert!(rejection.adaptive.as_ref().is_some_and(|m| m.contains("split_distance")), "{rejection:?}");
     assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("speed_of_sound")), "{rejection:?}");
+    // The GPU path does not run DFSPH yet: choosing it is refused with the way out named, and
+    // the simulation goes on with the weakly compressible solver.
+    app.world_mut().resource_mut::<SphParams>().solver = PressureSolver::Dfsph;
+    app.update();
+    assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Wcsph, "the old solver is kept");
+    let rejection = app.world().resource::<ParamRejection>().clone();
+    assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("dfsph") && m.contains("--backend cpu")), "{rejection:?}");
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
 
     // Reset: back to the scene's particle count at step 0.
     {

@@ -139,3 +139,32 @@ fn dfsph_is_refused_by_the_gpu_path_with_the_reason() {
     assert_eq!(err, GpuSimError::Solver(PressureSolver::Dfsph));
     assert!(err.to_string().contains("--backend cpu"), "{err}");
 }
+
+#[test]
+fn switching_solvers_mid_run_starts_the_new_one_from_a_state_it_reads() {
+    let scene = dfsph(SceneDescription::dam_break(Some(1000)));
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    for _ in 0..20 {
+        solver.step().unwrap();
+    }
+    // DFSPH's summed densities fall short of rho0 at the free surface; WCSPH would read that as
+    // tension.
+    let rho0 = scene.sph.rest_density;
+    assert!(solver.particles().iter().any(|p| p.density < 0.95 * rho0), "a free surface is expected");
+    let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
+    solver.set_params(wcsph, scene.adaptive.clone()).unwrap();
+    assert!(solver.particles().iter().all(|p| p.density >= rho0 && p.warm_start == [0.0; 2]));
+    let mass = solver.stats().mass;
+    for _ in 0..20 {
+        solver.step().unwrap();
+    }
+    let stats = solver.stats();
+    assert!(stats.rho_min >= 0.99 * rho0 && stats.v_max < 2.0, "{stats:?}");
+    assert!(((stats.mass - mass) / mass).abs() < 1e-6);
+    // And back.
+    solver.set_params(scene.sph.clone(), scene.adaptive.clone()).unwrap();
+    for _ in 0..20 {
+        solver.step().unwrap();
+    }
+    assert_eq!(solver.stats().unconverged_solves, 0);
+}

@@ -16,7 +16,7 @@
 //! time step         dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max))
 //! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver,
 //!                                                       on the step's starting velocities, in the gather)
-//! density solve     rho*_a = rho_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab,
+//! density solve     rho*_a = rho_a - t_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab   (t_a: tolerated jump, below)
 //!                   k_a += alpha_a (rho*_a - rho0) / dt^2,  v*_a -= dt sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab
 //!                   until mean(max(rho* - rho0, 0)) / rho0 < solver_tolerance
 //! positions         x += dt v*, walls (the boundary seam), classify (Eq 8, delta), h by Eq 3
@@ -37,11 +37,10 @@
 //! The free surface, where the summed density is deficient, gets no pressure, as in DFSPH.
 //! The divergence solve skips particles with fewer than [`SPARSE_NEIGHBOURS`] neighbours.
 //!
-//! **Warm start.** Each solve starts from half the stiffness of the last step
-//! ([`Particle::warm_start`]`[0]`; [`DENSITY_WARM_START`], measured); the divergence solve starts
-//! cold;
-//! split children inherit their parent's (it is intensive), merges take the mass-weighted mean,
-//! so a still tank keeps most of its hydrostatic pressure from step to step.
+//! **Warm start.** The constant-density solve starts from half the stiffness of the last step
+//! ([`Particle::warm_start`]`[0]`; [`DENSITY_WARM_START`], measured); split children inherit
+//! their parent's (it is intensive), merges take the mass-weighted mean, so a still tank keeps
+//! most of its hydrostatic pressure from step to step. The divergence solve starts cold.
 //!
 //! **Relaxation.** The Jacobi increments are relaxed by [`RELAXATION`]: with this kernel's wide
 //! support the unrelaxed iteration diverges (see there).
@@ -53,8 +52,10 @@
 //!
 //! **Adaptivity.** The solve runs between the merge and the split on the particle set of that
 //! step: merged and split particles enter it with their own mass and `h`, the density is summed
-//! afresh each step (no state to repair), the stiffness warm start is carried as described. See
-//! `docs/architecture.md` ("Pressure solvers").
+//! afresh each step, the stiffness warm start is carried as described. A merge or split changes
+//! its products' summed density at once; a rise of more than [`JUMP_THRESHOLD`] of `rho0` in one
+//! step is tolerated (`t_a`, [`Particle::warm_start`]`[1]`) and released by [`JUMP_RELEASE`] a
+//! step, so the products are not kicked. See `docs/architecture.md` ("Pressure solvers").
 
 use bevy::math::Vec3;
 use rayon::prelude::*;

@@ -60,7 +60,7 @@
 use bevy::math::Vec3;
 use rayon::prelude::*;
 
-use super::interact::{dynamics_correction, for_each_neighbour, neighbourhood_correction, Interaction, InteractionConstants};
+use super::interact::{dynamics_correction, for_each_neighbour, monaghan_pi, neighbourhood_correction, Interaction, InteractionConstants};
 use super::neighbors::NeighbourGrid;
 use crate::boundary::{BoxBoundary, Mirror};
 use crate::kernel;
@@ -164,10 +164,8 @@ struct Fields {
     pairs: Vec<Vec<Pair>>,
     /// Summed density (kg/m^3).
     rho: Vec<f32>,
-    /// `alpha` of the module docs (kg^-1 m^5... see there); 0 for a particle without neighbours.
+    /// `alpha` of the module docs; 0 for a particle without neighbours.
     alpha: Vec<f32>,
-    /// Neighbour counts.
-    neighbours: Vec<u32>,
 }
 
 /// The constants of a DFSPH step.
@@ -249,12 +247,7 @@ fn gather(
                 pairs.push(Pair { jf: (j as u32) << 3 | flip_bits(mirror), mgrad });
                 // Monaghan's viscosity on the step's starting velocities, as in the WCSPH force pass.
                 let vr = (a.velocity - mirror.apply_velocity(b.velocity)).dot(r_vec);
-                if vr < 0.0 {
-                    let h_ab = 0.5 * (ha + b.h);
-                    let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-                    let pi = -k.viscosity * k.speed_of_sound * mu / (0.5 * (a.density + b.density));
-                    viscous -= pi * mgrad;
-                }
+                viscous -= monaghan_pi(k, vr, r2, ha, b.h, a.density, b.density) * mgrad;
                 if r2 < support_a2 {
                     let mc = b.mass * neighbourhood_correction(k, ha, b.h, r);
                     chi += mc * (xb - xa);
@@ -288,10 +281,9 @@ fn gather(
         })
         .collect();
     let n = rows.len();
-    let mut fields = Fields { pairs: lists, rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n), neighbours: Vec::with_capacity(n) };
+    let mut fields = Fields { pairs: lists, rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n) };
     interactions.clear();
     for (rho, alpha, inter) in rows {
-        fields.neighbours.push(inter.neighbours);
         fields.rho.push(rho);
         fields.alpha.push(alpha);
         interactions.push(inter);
@@ -413,7 +405,7 @@ pub fn step(
         .collect();
     let dt_estimate = previous_dt.clamp(1e-7, k.max_time_step);
     report.divergence = solve(&fields, &mut v, &mut kv, 1.0, MIN_DIVERGENCE_ITERATIONS, k.max_iterations, k.divergence_tolerance, |i, rate| {
-        if fields.neighbours[i] < SPARSE_NEIGHBOURS {
+        if interactions[i].neighbours < SPARSE_NEIGHBOURS {
             // No correction; the projection takes the stiffness to zero.
             return (f32::NEG_INFINITY, 0.0);
         }
@@ -421,14 +413,14 @@ pub fn step(
     });
 
     // Non-pressure accelerations: gravity and the viscosity of the gather.
-    let accel: Vec<Vec3> = interactions.iter().map(|inter| inter.acceleration).collect();
+    let accel = |i: usize| interactions[i].acceleration;
 
     // The time step from the flow, not the speed of sound.
     let (mut h_min, mut v_max, mut a_max) = (f32::INFINITY, 0.0f32, k.gravity.length());
     for i in 0..n {
         h_min = h_min.min(particles[i].h);
         v_max = v_max.max(v[i].length());
-        a_max = a_max.max((accel[i] + k.gravity).length());
+        a_max = a_max.max((accel(i) + k.gravity).length());
     }
     let mut dt = k.max_time_step;
     if h_min.is_finite() {
@@ -440,8 +432,8 @@ pub fn step(
         }
     }
     report.dt = dt;
-    for i in 0..n {
-        v[i] += dt * (accel[i] + k.gravity);
+    for (vi, inter) in v.iter_mut().zip(interactions.iter()) {
+        *vi += dt * (inter.acceleration + k.gravity);
     }
 
     // Constant-density solve: k in m^2/s^2 (P / rho), v -= dt sum m (dk_a/rho_a + dk_b/rho_b) grad W.

@@ -199,13 +199,7 @@ pub fn interact_forces(
             let mb = b.mass * dynamics_correction(k, ha, b.h, r);
             let grad = kernel::kernel_derivative_sym(r, ha, b.h) / r;
             let vr = (va - vb).dot(r_vec);
-            let pi = if vr < 0.0 {
-                let h_ab = 0.5 * (ha + b.h);
-                let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-                -k.viscosity * k.speed_of_sound * mu / (0.5 * (a.density + b.density))
-            } else {
-                0.0
-            };
+            let pi = monaghan_pi(k, vr, r2, ha, b.h, a.density, b.density);
             acc -= mb * (pa + pressure_terms[j] + pi) * grad * r_vec;
         });
         out.acceleration = acc;
@@ -218,6 +212,19 @@ pub fn interact(particles: &[Particle], grid: &NeighbourGrid, boundary: &BoxBoun
     let mut out = interact_density(particles, grid, boundary, k);
     interact_forces(particles, grid, boundary, k, &mut out);
     out
+}
+
+/// Monaghan's artificial viscosity `Pi_ab` (module docs) for `vr = v_ab . x_ab`; 0 for a
+/// receding pair. Shared by the WCSPH force pass and the DFSPH gather.
+#[inline]
+pub(crate) fn monaghan_pi(k: &InteractionConstants, vr: f32, r2: f32, ha: f32, hb: f32, rho_a: f32, rho_b: f32) -> f32 {
+    if vr < 0.0 {
+        let h_ab = 0.5 * (ha + hb);
+        let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+        -k.viscosity * k.speed_of_sound * mu / (0.5 * (rho_a + rho_b))
+    } else {
+        0.0
+    }
 }
 
 /// The pair factor of Eq 2 and Eq 4: 1, or `kappa` when the correction is applied to the dynamics.

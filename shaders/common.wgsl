@@ -11,8 +11,9 @@ struct Particle {
     density: f32,
     h: f32,
     flags: u32,
-    pad0: u32,
-    pad1: u32,
+    // The pressure solver's state between steps (Particle::warm_start): DFSPH's stiffness and
+    // tolerated density jump; zero under WCSPH.
+    warm_start: vec2<f32>,
 }
 
 // Bits of Particle.flags: FLAG_* in the prelude (ParticleFlags).
@@ -162,6 +163,11 @@ struct SphParams {
     tait_b: f32,
     // Bits MASS_CORRECTION_NEIGHBOURHOOD | MASS_CORRECTION_DYNAMICS.
     mass_correction: u32,
+    solver_tolerance: f32,
+    divergence_tolerance: f32,
+    // 1 / kernel::lattice_sum(sigma): the summed density's normalisation (DFSPH).
+    lattice_norm: f32,
+    solver_max_iterations: u32,
 }
 
 // SphParams.mass_correction bits (prelude): Eq 6-7 in the neighbourhood measures (Eq 8, delta;
@@ -177,6 +183,21 @@ struct Interaction {
     candidates: u32,
     slots: u32,
     pad0: u32,
+}
+
+// Mirror of `GpuDfsphField` (src/sim/dfsph.rs): a particle's quantities during a DFSPH step.
+struct DfsphField {
+    // The solve's velocity (starts as the particle's; written back by dfsph_finish).
+    velocity: vec3<f32>,
+    // Summed density (kg/m^3).
+    density: f32,
+    // The factor alpha (dfsph module docs).
+    alpha: f32,
+    // The stiffness of the running solve and its last increment.
+    stiffness: f32,
+    increment: f32,
+    // The tolerated density excess (kg/m^3).
+    tolerated: f32,
 }
 
 const PI: f32 = 3.14159265358979;
@@ -200,6 +221,29 @@ fn kernel_dw(r: f32, h: f32) -> f32 {
     }
     let t = 1.0 - 0.5 * q;
     return -105.0 / (16.0 * PI * h * h * h * h) * q * t * t * t;
+}
+
+// (W, dW/dr) in one evaluation (kernel::kernel_and_derivative, same arithmetic).
+fn kernel_w_dw(r: f32, h: f32) -> vec2<f32> {
+    let inv_h = 1.0 / h;
+    let q = r * inv_h;
+    if q >= SUPPORT {
+        return vec2<f32>(0.0);
+    }
+    let t = 1.0 - 0.5 * q;
+    let t3 = t * t * t;
+    let c = 21.0 / (16.0 * PI) * inv_h * inv_h * inv_h;
+    return vec2<f32>(c * t3 * t * (2.0 * q + 1.0), -5.0 * c * inv_h * q * t3);
+}
+
+// Monaghan's artificial viscosity Pi_ab (interact::monaghan_pi): zero for a receding pair.
+fn monaghan_pi(sp: SphParams, vr: f32, r2: f32, ha: f32, hb: f32, rho_a: f32, rho_b: f32) -> f32 {
+    if vr < 0.0 {
+        let h_ab = 0.5 * (ha + hb);
+        let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
+        return -sp.viscosity * sp.speed_of_sound * mu / (0.5 * (rho_a + rho_b));
+    }
+    return 0.0;
 }
 
 fn kernel_dw_sym(r: f32, ha: f32, hb: f32) -> f32 {
@@ -280,4 +324,17 @@ struct AdaptiveParams {
     merge_cap: f32,
     capacity: u32,
     enabled: u32,
+}
+
+// Surface / inner classification (update::classify): Eq 8's mass-centre offset and the delta
+// criterion.
+fn classify(p: Particle, inter: Interaction, ad: AdaptiveParams) -> u32 {
+    let off = length(inter.centre_offset);
+    if off > ad.surface_threshold * p.h || inter.neighbour_mass < ad.delta {
+        return FLAG_SURFACE;
+    }
+    if off < ad.inner_threshold * p.h {
+        return FLAG_INNER;
+    }
+    return 0u;
 }

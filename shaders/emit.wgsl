@@ -75,8 +75,7 @@ fn emit_layer(@builtin(local_invocation_index) lid: u32) {
         p.density = emitter.density;
         p.h = emitter.h;
         p.flags = 0u;
-        p.pad0 = 0u;
-        p.pad1 = 0u;
+        p.warm_start = vec2<f32>(0.0);
         particles[base + k] = p;
     }
 }

@@ -54,12 +54,7 @@ fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
     let vr = dot(a.velocity - nb.vb, r_vec);
     if FORCES {
         // Eq 2 with Eq 5 and Monaghan's Pi_ab.
-        var pi = 0.0;
-        if vr < 0.0 {
-            let h_ab = 0.5 * (a.h + b.h);
-            let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-            pi = -params.viscosity * params.speed_of_sound * mu / (0.5 * (a.density + b.density));
-        }
+        let pi = monaghan_pi(params, vr, r2, a.h, b.h, a.density, b.density);
         (*g).acc -= mb * ((*g).pa + pressure_terms[nb.j] + pi) * grad * r_vec;
     } else {
         // Eq 4, and Eq 8 with the delta sum over p's own neighbourhood.

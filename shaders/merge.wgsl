@@ -64,6 +64,7 @@ fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     var mx = vec3<f32>(0.0);
     var mv = vec3<f32>(0.0);
     var mrho = 0.0;
+    var mwarm = vec2<f32>(0.0);
     var last = 0u;
     var survivor = 0u;
     let len = end - s;
@@ -88,12 +89,15 @@ fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         mx += p.mass * p.position;
         mv += p.mass * p.velocity;
         mrho += p.mass * p.density;
+        mwarm += p.mass * p.warm_start;
     }
     var out = particles_in[survivor];
     out.mass = m;
     out.position = mx / m;
     out.velocity = mv / m;
     out.density = mrho / m;
+    // The pressure solver's warm start, mass-weighted (merge::merge).
+    out.warm_start = mwarm / m;
     out.h = params.sigma * pow(m / out.density, 1.0 / 3.0);
     out.flags = (out.flags & ~FLAG_SPLIT) | FLAG_MERGED;
     particles_out[dst] = out;

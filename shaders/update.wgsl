@@ -27,18 +27,6 @@ fn advance_density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
     pressure_terms[i] = tait_pressure(p.density, params) / (p.density * p.density);
 }
 
-// Surface / inner classification (update::classify).
-fn classify(p: Particle, inter: Interaction) -> u32 {
-    let off = length(inter.centre_offset);
-    if off > adaptive.surface_threshold * p.h || inter.neighbour_mass < adaptive.delta {
-        return FLAG_SURFACE;
-    }
-    if off < adaptive.inner_threshold * p.h {
-        return FLAG_INNER;
-    }
-    return 0u;
-}
-
 @compute @workgroup_size(256)
 fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
@@ -49,7 +37,7 @@ fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
     var p = particles[i];
     let inter = interactions[i];
-    let kind = classify(p, inter);
+    let kind = classify(p, inter, adaptive);
     let a = inter.acceleration + params.gravity;
     atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(a)));
     var v = p.velocity + dt * a;

@@ -18,7 +18,7 @@
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
 //! headless Bevy app with `AdaptiveSphPlugins` (one frame per step); `--backend cpu` the reference
 //! solver. `--solver` picks the pressure solver (`SphParams::solver`; default: the crate's
-//! default, `wcsph`); `dfsph` runs on `--backend cpu` only so far (the GPU backend refuses it).
+//! default, `wcsph`) on either backend.
 
 mod app;
 
@@ -228,13 +228,14 @@ fn build_scene(args: &Args) -> Result<(SceneDescription, MetaballParams), String
     }
     metaball.validate().map_err(|e| e.to_string())?;
     scene.validate().map_err(|e| e.to_string())?;
-    if scene.sph.solver != PressureSolver::Wcsph && (args.backend == Backend::Gpu || args.render.is_some()) {
-        return Err(format!(
-            "the {} solver runs on --backend cpu only so far (the GPU path runs wcsph); use --backend cpu or --solver wcsph",
-            scene.sph.solver
-        ));
-    }
     Ok((scene, metaball))
+}
+
+/// The GPU's statistics reduction and the step state's solver counters.
+fn gpu_stats(ctx: &GpuContext, sim: &GpuSimulation) -> FluidStats {
+    let mut stats = sim.read_stats(ctx).to_fluid_stats();
+    sim.read_state(ctx).write_solver_stats(&mut stats);
+    stats
 }
 
 fn main() -> ExitCode {
@@ -375,8 +376,8 @@ impl Simulation {
     fn stats(&self, report: Option<&StepReport>) -> Result<FluidStats, String> {
         let mut stats = match self {
             Simulation::Cpu(s) => s.stats(),
-            Simulation::Gpu { ctx, sim, .. } => sim.read_stats(ctx).to_fluid_stats(),
-            Simulation::App { app, .. } => app.with_sim(|ctx, sim| sim.read_stats(ctx).to_fluid_stats())?,
+            Simulation::Gpu { ctx, sim, .. } => gpu_stats(ctx, sim),
+            Simulation::App { app, .. } => app.with_sim(gpu_stats)?,
         };
         if !(stats.rho_min.is_finite() && stats.rho_max.is_finite() && stats.v_max.is_finite()) {
             return Err(format!("step {} produced a non-finite value", self.step_count()));

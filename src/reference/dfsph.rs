@@ -100,6 +100,18 @@ pub const JUMP_THRESHOLD: f32 = 0.003;
 /// The share of a tolerated density excess released (left for the solve to remove) each step.
 pub const JUMP_RELEASE: f32 = 0.2;
 
+/// The fixed point of the solves' error sums: a particle's error (dimensionless, at most 1) counts
+/// `round(error * ERROR_SCALE)`; the sum of these integers is exact in any order, which the GPU,
+/// summing with atomics, needs (`SOLVER_ERROR_*` words). The resolution of the mean is far below any
+/// tolerance (1e-6 per particle).
+pub const ERROR_SCALE: f32 = 1_048_576.0;
+
+/// A particle's error in the fixed point of [`ERROR_SCALE`] (errors above 1 count as 1).
+#[inline]
+fn quantised_error(error: f32) -> u64 {
+    (error.min(1.0) * ERROR_SCALE).round() as u64
+}
+
 /// One neighbour of a particle, kept for the solver's iterations.
 #[derive(Clone, Copy, Debug)]
 struct Pair {
@@ -233,6 +245,7 @@ fn gather(
             pairs.clear();
             let (mut rho, mut sum_grad, mut sum_grad2) = (a.mass * kernel::kernel(0.0, ha) * k_norm, Vec3::ZERO, 0.0f32);
             let (mut chi, mut msum, mut viscous) = (Vec3::ZERO, 0.0f32, Vec3::ZERO);
+            let (mut own, mut own_grad2, mut own_flipped) = (Vec3::ZERO, 0.0f32, Vec3::ZERO);
             let (candidates, slots) = for_each_neighbour(i, particles, grid, boundary, mirror_buf, |j, mirror, xb, r_vec, r2| {
                 let b = &particles[j];
                 let r = r2.sqrt();
@@ -245,6 +258,14 @@ fn gather(
                 sum_grad += mgrad;
                 sum_grad2 += mgrad.dot(grad);
                 pairs.push(Pair { jf: (j as u32) << 3 | flip_bits(mirror), mgrad });
+                if j == i {
+                    // One of the particle's own mirror images (near a wall, up to seven in a
+                    // corner): it moves with the particle, reflected, so its pair responds to the
+                    // particle's stiffness twice (see the module docs).
+                    own += mgrad;
+                    own_grad2 += mgrad.dot(mgrad) / a.mass;
+                    own_flipped += flip(mgrad, flip_bits(mirror));
+                }
                 // Monaghan's viscosity on the step's starting velocities, as in the WCSPH force pass.
                 let vr = (a.velocity - mirror.apply_velocity(b.velocity)).dot(r_vec);
                 viscous -= monaghan_pi(k, vr, r2, ha, b.h, a.density, b.density) * mgrad;
@@ -254,18 +275,11 @@ fn gather(
                     msum += mc;
                 }
             });
-            // The particle's own mirror images (near a wall, up to seven in a corner) move with it,
-            // reflected: their pairs respond to its stiffness twice (see the module docs).
-            let mut own = Vec3::ZERO;
-            for p in pairs.iter().filter(|p| p.j() == i) {
-                own += p.mgrad;
-                sum_grad2 -= p.mgrad.dot(p.mgrad) / a.mass;
-            }
+            // push = the particle's own displacement per unit stiffness, counted for its images;
+            // flip(push) . m grad W = push . flip(m grad W) (a reflection is symmetric).
             let push = sum_grad + own;
-            let mut denominator = push.dot(sum_grad) + a.mass * sum_grad2;
-            for p in pairs.iter().filter(|p| p.j() == i) {
-                denominator -= flip(push, p.flip()).dot(p.mgrad);
-            }
+            let sum_grad2 = sum_grad2 - own_grad2;
+            let denominator = push.dot(sum_grad) + a.mass * sum_grad2 - push.dot(own_flipped);
             let alpha = if denominator > 0.0 && denominator.is_finite() { rho / denominator } else { 0.0 };
             let inter = Interaction {
                 acceleration: viscous,
@@ -342,7 +356,7 @@ fn solve(
     while report.iterations < max_iterations {
         density_rates(fields, v, &mut rates);
         // (increment, error) per particle from its rate.
-        let error_sum: f64 = dk
+        let error_sum: u64 = dk
             .par_iter_mut()
             .zip(stiffness.par_iter_mut())
             .enumerate()
@@ -352,10 +366,11 @@ fn solve(
                 let next = (*k + RELAXATION * target).max(0.0);
                 *d = next - *k;
                 *k = next;
-                error as f64
+                quantised_error(error)
             })
             .sum();
-        report.error = if n > 0 { (error_sum / n as f64) as f32 } else { 0.0 };
+        // As the GPU's dfsph_check: the fixed-point sum, then the mean in f32.
+        report.error = if n > 0 { error_sum as f32 / ERROR_SCALE / n as f32 } else { 0.0 };
         if report.error <= tolerance && report.iterations >= min_iterations {
             report.converged = true;
             break;

@@ -17,6 +17,7 @@ use bytemuck::{Pod, Zeroable};
 use super::bin::{GpuBin, GpuBucketGrid};
 use super::context::GpuContext;
 pub use super::error::GpuSimError;
+use super::dfsph::GpuDfsph;
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
 use super::grid::GpuGrid;
@@ -79,12 +80,34 @@ pub struct GpuStepState {
     pub total_merged: u32,
     /// Buckets of the binning table in use in the last step (follows the live count).
     pub bin_table: u32,
+    /// DFSPH: iterations of the last constant-density solve (0 under WCSPH).
+    pub solver_iterations: u32,
+    /// DFSPH: iterations of the last divergence solve.
+    pub divergence_iterations: u32,
+    /// DFSPH: the last constant-density solve's mean error (bits of f32).
+    pub density_error: u32,
+    /// DFSPH: solves that hit the iteration cap since the start.
+    pub unconverged_solves: u32,
 }
 
 impl GpuStepState {
     /// The time step of the last step (s).
     pub fn dt(&self) -> f32 {
         f32::from_bits(self.dt)
+    }
+
+    /// The last constant-density solve's mean error (DFSPH; 0 under WCSPH).
+    pub fn density_error(&self) -> f32 {
+        f32::from_bits(self.density_error)
+    }
+
+    /// Writes the pressure solver's counters of this state into `stats` (`solver_iterations`,
+    /// `divergence_iterations`, `density_error`, `unconverged_solves`; zero under WCSPH).
+    pub fn write_solver_stats(&self, stats: &mut crate::stats::FluidStats) {
+        stats.solver_iterations = self.solver_iterations;
+        stats.divergence_iterations = self.divergence_iterations;
+        stats.density_error = self.density_error();
+        stats.unconverged_solves = self.unconverged_solves as u64;
     }
 
     /// Simulated time (s).
@@ -117,6 +140,8 @@ pub struct GpuSimulation {
     grid: GpuGrid,
     interact: GpuInteract,
     update: GpuUpdate,
+    dfsph: GpuDfsph,
+    solver: PressureSolver,
     split: GpuSplit,
     stats: GpuStats,
     surface: GpuSurface,
@@ -135,9 +160,6 @@ impl GpuSimulation {
         particles: &[Particle],
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
-        if sph.solver != PressureSolver::Wcsph {
-            return Err(GpuSimError::Solver(sph.solver));
-        }
         let m_min = particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
         Self::build(ctx, domain, sph, adaptive, particles, m_min, capacity)
     }
@@ -213,6 +235,7 @@ impl GpuSimulation {
         let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, cells)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
+        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, capacity, sph.solver_max_iterations)?;
         // The merge's, the split's and the surface's compactions run one after the other: one
         // block serves them all.
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, merge.compaction.clone())?;
@@ -236,6 +259,8 @@ impl GpuSimulation {
             grid,
             interact,
             update,
+            dfsph,
+            solver: sph.solver,
             split,
             stats,
             surface,
@@ -270,6 +295,19 @@ impl GpuSimulation {
         self.bin.set_merge_rule(ctx, &MergeRule::new(adaptive, sph, domain));
         self.merge.set_sigma(ctx, sph.sigma);
         self.adaptive_enabled = adaptive.enabled;
+        if self.solver == PressureSolver::Dfsph && sph.solver == PressureSolver::Wcsph {
+            let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:solver-switch") });
+            self.dispatch.encode(&mut encoder);
+            self.dfsph.encode_leave(&mut encoder, &self.dispatch);
+            ctx.queue.submit([encoder.finish()]);
+        }
+        self.solver = sph.solver;
+        self.dfsph.max_iterations = sph.solver_max_iterations;
+    }
+
+    /// The pressure solver the steps run.
+    pub fn solver(&self) -> PressureSolver {
+        self.solver
     }
 
     /// Compute dispatches one step records (fixed or adaptive as configured), counted by recording
@@ -311,8 +349,16 @@ impl GpuSimulation {
         }
     }
 
-    /// Phase 3: time step, density gather, density update, force gather (on `particles[1]`).
+    /// Phase 3: time step, density gather, density update, force gather (on `particles[1]`);
+    /// under DFSPH the divergence-free solver's step instead (phases 3-4a, [`GpuDfsph`]).
     pub fn encode_interact_phase(&self, encoder: &mut wgpu::CommandEncoder) {
+        if self.solver == PressureSolver::Dfsph {
+            // h is Eq 3 at rho0 (it changes only with merges and splits): one grid serves the step.
+            self.step_control.encode_reduce(encoder, &self.dispatch);
+            self.grid.encode_build(encoder, &self.dispatch);
+            self.dfsph.encode(encoder, &self.dispatch);
+            return;
+        }
         self.step_control.encode_reduce(encoder, &self.dispatch);
         self.step_control.encode_choose_dt(encoder);
         self.grid.encode_build(encoder, &self.dispatch);
@@ -323,9 +369,11 @@ impl GpuSimulation {
         self.interact.encode_forces(encoder, &self.dispatch);
     }
 
-    /// Phase 4a: integrate, walls, classify (on `particles[1]`).
+    /// Phase 4a: integrate, walls, classify (on `particles[1]`; DFSPH did it in phase 3).
     pub fn encode_update_phase(&self, encoder: &mut wgpu::CommandEncoder) {
-        self.update.encode_integrate(encoder, &self.dispatch);
+        if self.solver == PressureSolver::Wcsph {
+            self.update.encode_integrate(encoder, &self.dispatch);
+        }
     }
 
     /// Phase 4b: split `particles[1]` into `particles[0]`.
@@ -388,6 +436,11 @@ impl GpuSimulation {
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;
         ctx.read_back(&self.particles[buffer], n)
+    }
+
+    /// The DFSPH passes (their fields and solver words, for tests and tools).
+    pub fn dfsph(&self) -> &GpuDfsph {
+        &self.dfsph
     }
 
     /// Reads the interaction results of the live particles back (tests only).

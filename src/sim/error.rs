@@ -3,14 +3,6 @@
 
 use super::context::BufferKind;
 use super::pipelines::PipelineError;
-use crate::params::PressureSolver;
-
-/// Why the GPU path refuses `solver` (the same words for the engine and the plugin).
-pub fn gpu_solver_message(solver: PressureSolver) -> String {
-    format!(
-        "SphParams.solver = {solver}: the GPU simulation runs the wcsph solver only so far; {solver} runs in the CPU reference          (ReferenceSolver, the headless runner's --backend cpu)"
-    )
-}
 
 /// Why a binding could not be made by name ([`super::pipelines::Kernel::bind`]).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -84,8 +76,6 @@ pub enum GpuSimError {
     Pipeline(PipelineError),
     /// A buffer could not be bound.
     Binding(BindingError),
-    /// A pressure solver the GPU path does not run yet (it runs [`PressureSolver::Wcsph`]).
-    Solver(PressureSolver),
     /// An emitter's nozzle holds no particle or more than one pass can emit.
     EmitterLayer {
         /// Particles in one layer.
@@ -116,7 +106,6 @@ impl std::fmt::Display for GpuSimError {
             GpuSimError::TableSize { what, size } => write!(f, "the {what} table needs a power-of-two size, not {size}"),
             GpuSimError::Pipeline(e) => write!(f, "GPU pipeline failed: {e}"),
             GpuSimError::Binding(e) => write!(f, "GPU binding failed: {e}"),
-            GpuSimError::Solver(s) => write!(f, "{}", gpu_solver_message(*s)),
             GpuSimError::EmitterLayer { particles, max } => write!(f, "FluidEmitter: a layer of {particles} particles (allowed 1..={max})"),
             GpuSimError::EmitterTooLight { mass, spacing, lightest } => write!(
                 f,

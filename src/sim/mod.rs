@@ -14,6 +14,7 @@
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
+//! | DFSPH (under `SphParams::solver = Dfsph`, in place of interact and update): gather, divergence and constant-density solves decided on the GPU | `dfsph.wgsl`, `dfsph_control.wgsl` | [`dfsph`] | [`crate::reference::dfsph`] |
 //!
 //! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | |
 //! | surface list (render buffer of the surface particles) | `surface.wgsl` | [`surface`] | [`crate::reference::ReferenceSolver::surface_indices`] |
@@ -28,6 +29,7 @@
 pub mod bin;
 pub mod compact;
 pub mod context;
+pub mod dfsph;
 pub mod dispatch;
 pub mod emit;
 pub mod engine;

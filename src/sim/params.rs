@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::params::{AdaptiveParams, SphParams};
 use crate::scene::FluidDomain;
 
-/// Mirror of the WGSL `SphParams` (80 bytes).
+/// Mirror of the WGSL `SphParams` (96 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuSphParams {
@@ -41,6 +41,14 @@ pub struct GpuSphParams {
     /// `AdaptiveParams::mass_correction`, bit 1 (`MASS_CORRECTION_DYNAMICS`) =
     /// `AdaptiveParams::mass_correction_in_dynamics`.
     pub mass_correction: u32,
+    /// `SphParams::solver_tolerance`.
+    pub solver_tolerance: f32,
+    /// `SphParams::divergence_tolerance`.
+    pub divergence_tolerance: f32,
+    /// `1 / kernel::lattice_sum(sigma)`: the DFSPH summed density's normalisation.
+    pub lattice_norm: f32,
+    /// `SphParams::solver_max_iterations`.
+    pub solver_max_iterations: u32,
 }
 
 /// [`GpuSphParams::mass_correction`] bit: Eq 6-7 in the neighbourhood measures (Eq 8, delta).
@@ -67,6 +75,10 @@ impl GpuSphParams {
             tait_b: sph.tait_b(),
             mass_correction: if adaptive.mass_correction { MASS_CORRECTION_NEIGHBOURHOOD } else { 0 }
                 | if adaptive.mass_correction_in_dynamics { MASS_CORRECTION_DYNAMICS } else { 0 },
+            solver_tolerance: sph.solver_tolerance,
+            divergence_tolerance: sph.divergence_tolerance,
+            lattice_norm: 1.0 / crate::kernel::lattice_sum(sph.sigma),
+            solver_max_iterations: sph.solver_max_iterations,
         }
     }
 }
@@ -115,7 +127,7 @@ mod tests {
 
     #[test]
     fn sizes_match_wgsl() {
-        assert_eq!(std::mem::size_of::<GpuSphParams>(), 80);
+        assert_eq!(std::mem::size_of::<GpuSphParams>(), 96);
         assert_eq!(std::mem::size_of::<GpuAdaptiveParams>(), 32);
         assert_eq!(std::mem::size_of::<crate::sim::bin::GpuBucketGrid>(), 64);
         assert_eq!(std::mem::size_of::<crate::reference::interact::Interaction>(), 48);

@@ -269,6 +269,66 @@ pub struct SphPipelines {
     pub render_count: Kernel,
     /// `render_grid.wgsl`: entries into their cells.
     pub render_scatter: Kernel,
+    /// `dfsph.wgsl` and `dfsph_control.wgsl`: the divergence-free solver.
+    pub dfsph: DfsphKernels,
+}
+
+/// The kernels of the DFSPH solver: the gathers of `dfsph.wgsl` (one entry point specialised by
+/// `MODE` and `DENSITY_SOLVE`) and the control kernels of `dfsph_control.wgsl`.
+#[derive(Clone, Debug)]
+pub struct DfsphKernels {
+    /// Summed density, alpha, viscosity, classification measures.
+    pub gather: Kernel,
+    /// The divergence solve's rates and increments.
+    pub divergence_rates: Kernel,
+    /// The divergence solve's velocity update.
+    pub divergence_apply: Kernel,
+    /// The constant-density solve's rates and increments.
+    pub density_rates: Kernel,
+    /// The constant-density solve's velocity update.
+    pub density_apply: Kernel,
+    /// Starts the divergence solve.
+    pub begin_divergence: Kernel,
+    /// Starts the constant-density solve.
+    pub begin_density: Kernel,
+    /// Convergence of the divergence solve.
+    pub check_divergence: Kernel,
+    /// Convergence of the constant-density solve.
+    pub check_density: Kernel,
+    /// v_max and a_max of the flow.
+    pub reduce_flow: Kernel,
+    /// The CFL time step.
+    pub choose_dt: Kernel,
+    /// Non-pressure accelerations and the warm start.
+    pub predict: Kernel,
+    /// Positions, walls, classification, h, warm start.
+    pub finish: Kernel,
+    /// The density solve's report.
+    pub report: Kernel,
+    /// The switch to the weakly compressible solver.
+    pub leave: Kernel,
+}
+
+impl DfsphKernels {
+    fn all(&self) -> [&Kernel; 15] {
+        [
+            &self.gather,
+            &self.divergence_rates,
+            &self.divergence_apply,
+            &self.density_rates,
+            &self.density_apply,
+            &self.begin_divergence,
+            &self.begin_density,
+            &self.check_divergence,
+            &self.check_density,
+            &self.reduce_flow,
+            &self.choose_dt,
+            &self.predict,
+            &self.finish,
+            &self.report,
+            &self.leave,
+        ]
+    }
 }
 
 /// The kernels of `sort.wgsl`: the counting sort's shared steps.
@@ -336,6 +396,8 @@ impl SphPipelines {
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
         let render = common("sph:shader:render-grid", include_str!("../../shaders/render_grid.wgsl"))?;
+        let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl")))?;
+        let dfsph_control = common("sph:shader:dfsph-control", include_str!("../../shaders/dfsph_control.wgsl"))?;
 
         let [scan_blocks, scan_add]: [Kernel; 2] =
             sharing_layout(ctx, &scan, &[("sph:pipeline:scan-blocks", "scan_blocks"), ("sph:pipeline:scan-add", "add_block_sums")])?
@@ -393,13 +455,36 @@ impl SphPipelines {
             render_collect: kernel(ctx, &render, "sph:pipeline:render-collect", "collect_items")?,
             render_count: kernel(ctx, &render, "sph:pipeline:render-count", "count_items")?,
             render_scatter: kernel(ctx, &render, "sph:pipeline:render-scatter", "scatter_items")?,
+            dfsph: {
+                // MODE: 0 gather, 1 rates, 2 apply (dfsph.wgsl).
+                let gather = |label, mode: f64, density: f64| specialised(ctx, &dfsph, label, "dfsph_gather", &[("MODE", mode), ("DENSITY_SOLVE", density)]);
+                let control = |label, entry| kernel(ctx, &dfsph_control, label, entry);
+                let solve = |label, entry, density: f64| specialised(ctx, &dfsph_control, label, entry, &[("DENSITY_SOLVE", density)]);
+                DfsphKernels {
+                    gather: gather("sph:pipeline:dfsph-gather", 0.0, 0.0)?,
+                    divergence_rates: gather("sph:pipeline:dfsph-divergence-rates", 1.0, 0.0)?,
+                    divergence_apply: gather("sph:pipeline:dfsph-divergence-apply", 2.0, 0.0)?,
+                    density_rates: gather("sph:pipeline:dfsph-density-rates", 1.0, 1.0)?,
+                    density_apply: gather("sph:pipeline:dfsph-density-apply", 2.0, 1.0)?,
+                    begin_divergence: solve("sph:pipeline:dfsph-begin-divergence", "dfsph_begin", 0.0)?,
+                    begin_density: solve("sph:pipeline:dfsph-begin-density", "dfsph_begin", 1.0)?,
+                    check_divergence: solve("sph:pipeline:dfsph-check-divergence", "dfsph_check", 0.0)?,
+                    check_density: solve("sph:pipeline:dfsph-check-density", "dfsph_check", 1.0)?,
+                    reduce_flow: control("sph:pipeline:dfsph-reduce-flow", "dfsph_reduce_flow")?,
+                    choose_dt: control("sph:pipeline:dfsph-choose-dt", "dfsph_choose_dt")?,
+                    predict: control("sph:pipeline:dfsph-predict", "dfsph_predict")?,
+                    finish: control("sph:pipeline:dfsph-finish", "dfsph_finish")?,
+                    report: control("sph:pipeline:dfsph-report", "dfsph_report")?,
+                    leave: control("sph:pipeline:dfsph-leave", "dfsph_leave")?,
+                }
+            },
         })
     }
 
     /// Every kernel of the set.
     pub fn kernels(&self) -> Vec<&Kernel> {
         let (st, g) = (&self.step, &self.grid);
-        vec![
+        let mut all = vec![
             &self.particle_args,
             &self.scan.scan,
             &self.scan.add,
@@ -440,7 +525,9 @@ impl SphPipelines {
             &self.render_collect,
             &self.render_count,
             &self.render_scatter,
-        ]
+        ];
+        all.extend(self.dfsph.all());
+        all
     }
 }
 

@@ -12,8 +12,7 @@ use bevy::render::{Render, RenderApp, RenderSystems};
 
 use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
 use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
-use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
-use super::error::gpu_solver_message;
+use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
 
@@ -260,18 +259,6 @@ fn validate_params(
         return;
     }
     let cell = domains.iter().next().map(|d| d.cell_size).unwrap_or(0.01);
-    if sph.solver != PressureSolver::Wcsph {
-        let message = gpu_solver_message(sph.solver);
-        warn!("AdaptiveSphPlugin: parameter change refused, previous value kept: {message}");
-        rejection.sph = Some(message);
-        if active.generation == 0 {
-            active.sph = SphParams { solver: PressureSolver::Wcsph, ..sph.clone() };
-            active.adaptive = adaptive.clone();
-            active.generation = 1;
-        }
-        *sph.bypass_change_detection() = active.sph.clone();
-        return;
-    }
     match sph.validate().and_then(|_| adaptive.validate(&sph, cell)) {
         Ok(()) => {
             active.sph = sph.clone();

@@ -308,6 +308,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         let mut fluid = stats.to_fluid_stats();
         fluid.step = state.step as u64;
         fluid.time = state.time();
+        state.write_solver_stats(&mut fluid);
         if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
             sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
             sph.sim = None;

@@ -15,7 +15,7 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub const BOUNDARY: &str = include_str!("../../shaders/boundary.wgsl");
 
 /// The step-state words by WGSL name, from [`GpuStepState`]'s field offsets.
-pub fn state_words() -> [(&'static str, u32); 22] {
+pub fn state_words() -> [(&'static str, u32); 26] {
     let w = |offset: usize| (offset / 4) as u32;
     [
         ("STATE_LIVE", w(offset_of!(GpuStepState, live))),
@@ -39,6 +39,10 @@ pub fn state_words() -> [(&'static str, u32); 22] {
         ("STATE_TOTAL_SPLITS", w(offset_of!(GpuStepState, total_splits))),
         ("STATE_TOTAL_MERGED", w(offset_of!(GpuStepState, total_merged))),
         ("STATE_BIN_TABLE", w(offset_of!(GpuStepState, bin_table))),
+        ("STATE_SOLVER_ITERATIONS", w(offset_of!(GpuStepState, solver_iterations))),
+        ("STATE_DIVERGENCE_ITERATIONS", w(offset_of!(GpuStepState, divergence_iterations))),
+        ("STATE_DENSITY_ERROR", w(offset_of!(GpuStepState, density_error))),
+        ("STATE_UNCONVERGED_SOLVES", w(offset_of!(GpuStepState, unconverged_solves))),
         ("STATE_WORDS", w(size_of::<GpuStepState>())),
     ]
 }
@@ -63,6 +67,15 @@ pub fn prelude() -> &'static str {
         for (name, word) in state_words() {
             u(name, word);
         }
+        for (name, word) in super::dfsph::solver_words() {
+            u(name, word);
+        }
+        {
+            use crate::reference::dfsph as d;
+            u("DFSPH_SPARSE_NEIGHBOURS", d::SPARSE_NEIGHBOURS);
+            u("DFSPH_MIN_DENSITY_ITERATIONS", d::MIN_DENSITY_ITERATIONS);
+            u("DFSPH_MIN_DIVERGENCE_ITERATIONS", d::MIN_DIVERGENCE_ITERATIONS);
+        }
         // `{:?}` prints an f32 so that it reads back as the same f32, always with a point or an
         // exponent (a WGSL float literal).
         let mut f = |name: &str, v: f32| writeln!(s, "const {name}: f32 = {v:?};").expect("write to a String");
@@ -72,6 +85,14 @@ pub fn prelude() -> &'static str {
         f("SUPPORT", crate::kernel::SUPPORT);
         f("MASS_CORRECTION_TOLERANCE", crate::kernel::MASS_CORRECTION_TOLERANCE);
         f("WALL_MARGIN", crate::scene::WALL_MARGIN);
+        {
+            use crate::reference::dfsph as d;
+            f("DFSPH_RELAXATION", d::RELAXATION);
+            f("DFSPH_WARM_START", d::DENSITY_WARM_START);
+            f("DFSPH_JUMP_THRESHOLD", d::JUMP_THRESHOLD);
+            f("DFSPH_JUMP_RELEASE", d::JUMP_RELEASE);
+            f("DFSPH_ERROR_SCALE", d::ERROR_SCALE);
+        }
         s
     })
 }
@@ -111,6 +132,8 @@ mod tests {
             common("stats", include_str!("../../shaders/stats.wgsl")),
             common("surface", include_str!("../../shaders/surface.wgsl")),
             common("update", include_str!("../../shaders/update.wgsl")),
+            common("dfsph_control", include_str!("../../shaders/dfsph_control.wgsl")),
+            ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"))),
             ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"))),
             ("scan", include_str!("../../shaders/scan.wgsl").to_string()),
             ("dispatch", include_str!("../../shaders/dispatch.wgsl").to_string()),
@@ -146,6 +169,7 @@ mod tests {
         assert_eq!(struct_size(common, "SphParams"), size_of::<super::super::params::GpuSphParams>());
         assert_eq!(struct_size(common, "AdaptiveParams"), size_of::<super::super::params::GpuAdaptiveParams>());
         assert_eq!(struct_size(common, "Interaction"), size_of::<crate::particle::Interaction>());
+        assert_eq!(struct_size(common, "DfsphField"), size_of::<super::super::dfsph::GpuDfsphField>());
         assert_eq!(struct_size(common, "GridBounds"), size_of::<super::super::grid::GpuGridBounds>());
         assert_eq!(struct_size(module("step"), "StepBounds"), size_of::<super::super::step::GpuStepBounds>());
         assert_eq!(struct_size(module("sort"), "SortParams"), size_of::<super::super::sort::GpuSortParams>());

@@ -90,14 +90,23 @@ fn plugin_simulates_in_a_headless_app() {
     let rejection = app.world().resource::<ParamRejection>().clone();
     assert!(rejection.adaptive.as_ref().is_some_and(|m| m.contains("split_distance")), "{rejection:?}");
     assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("speed_of_sound")), "{rejection:?}");
-    // The GPU path does not run DFSPH yet: choosing it is refused with the way out named, and
-    // the simulation goes on with the weakly compressible solver.
+    // The divergence-free solver, chosen live, runs on the GPU: its iterations reach FluidStats.
+    app.world_mut().resource_mut::<SphParams>().speed_of_sound = scene.sph.speed_of_sound;
     app.world_mut().resource_mut::<SphParams>().solver = PressureSolver::Dfsph;
-    app.update();
-    assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Wcsph, "the old solver is kept");
-    let rejection = app.world().resource::<ParamRejection>().clone();
-    assert!(rejection.sph.as_ref().is_some_and(|m| m.contains("dfsph") && m.contains("--backend cpu")), "{rejection:?}");
+    app.world_mut().resource_mut::<SimulationControl>().paused = false;
+    let mut iterations = 0;
+    for _ in 0..12 {
+        app.update();
+        iterations = app.world().resource::<FluidStats>().solver_iterations;
+        if iterations > 0 {
+            break;
+        }
+    }
+    assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Dfsph, "the solver change is applied");
+    assert!(app.world().resource::<ParamRejection>().sph.is_none(), "{:?}", app.world().resource::<ParamRejection>());
+    assert!(iterations >= 2, "DFSPH iterations reach FluidStats: {iterations}");
     assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+    app.world_mut().resource_mut::<SimulationControl>().paused = true;
 
     // Reset: back to the scene's particle count at step 0.
     {

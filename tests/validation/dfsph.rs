@@ -4,8 +4,6 @@
 //! adaptive run; and its refusal on the GPU path.
 
 use bevy_adaptive_sph::prelude::*;
-use bevy_adaptive_sph::sim::context::GpuContext;
-use bevy_adaptive_sph::sim::engine::{GpuSimError, GpuSimulation};
 
 use super::common::run_until;
 use super::dam_break::{check_front, column, front_of, time_scale};
@@ -128,16 +126,6 @@ fn dfsph_long_adaptive_run_stays_finite_inside_and_keeps_its_mass() {
         "adaptive dam break, DFSPH: {} steps to 0.6 s, {splits} splits, {merges} merges, mass drift {drift:.1e}, {} unconverged solves",
         stats.step, stats.unconverged_solves
     );
-}
-
-#[test]
-fn dfsph_is_refused_by_the_gpu_path_with_the_reason() {
-    let ctx = GpuContext::new().expect("no wgpu adapter: install mesa-vulkan-drivers (lavapipe)");
-    let scene = dfsph(SceneDescription::dam_break(Some(500)));
-    let particles = scene.spawn_particles().unwrap();
-    let err = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).err().expect("refused");
-    assert_eq!(err, GpuSimError::Solver(PressureSolver::Dfsph));
-    assert!(err.to_string().contains("--backend cpu"), "{err}");
 }
 
 #[test]

@@ -56,28 +56,32 @@ fn short_cpu_run_writes_stats_and_snapshots() {
 }
 
 #[test]
-fn a_dfsph_run_reports_its_solver_columns() {
-    let out = temp_dir("dfsph");
-    let status = headless()
-        .args(["--scene", "dam_break", "--backend", "cpu", "--solver", "dfsph", "--particles", "1000", "--steps", "6", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
-    let stdout = String::from_utf8_lossy(&status.stdout);
-    assert!(stdout.contains("solver dfsph (last step:"), "{stdout}");
-    let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
-    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    // The new columns come after the existing ones, which keep their names and order.
-    assert_eq!(header[..18].join(","), "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms");
-    assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error"]);
-    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
-    assert!(last[18] > 0.0 && last[18].is_finite(), "real_time_factor {}", last[18]);
-    assert!(last[19] >= 2.0, "the density solve runs at least two iterations: {}", last[19]);
-    assert!((0.0..0.01).contains(&last[20]), "density error {}", last[20]);
-    let scene = std::fs::read_to_string(out.join("scene.ron")).unwrap();
-    assert!(scene.contains("solver: Dfsph"), "the solver is recorded in scene.ron");
-    let _ = std::fs::remove_dir_all(&out);
+fn a_dfsph_run_reports_its_solver_columns_on_both_backends() {
+    for backend in ["cpu", "gpu"] {
+        let out = temp_dir(&format!("dfsph-{backend}"));
+        let status = headless()
+            .args(["--scene", "dam_break", "--backend", backend, "--solver", "dfsph", "--particles", "1000", "--steps", "6", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "{backend}: {}", String::from_utf8_lossy(&status.stderr));
+        let stdout = String::from_utf8_lossy(&status.stdout);
+        assert!(stdout.contains("solver dfsph (last step:"), "{backend}: {stdout}");
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        // The new columns come after the existing ones, which keep their names and order.
+        assert_eq!(header[..18].join(","), "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms");
+        assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error"]);
+        let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+        assert!(last[18] > 0.0 && last[18].is_finite(), "{backend}: real_time_factor {}", last[18]);
+        assert!(last[19] >= 2.0, "{backend}: the density solve runs at least two iterations: {}", last[19]);
+        assert!((0.0..0.01).contains(&last[20]), "{backend}: density error {}", last[20]);
+        // A DFSPH step is far longer than the weakly compressible one (0.08-0.13 ms here).
+        assert!(last[1] / last[0] > 5e-4, "{backend}: mean dt {} s", last[1] / last[0]);
+        let scene = std::fs::read_to_string(out.join("scene.ron")).unwrap();
+        assert!(scene.contains("solver: Dfsph"), "the solver is recorded in scene.ron");
+        let _ = std::fs::remove_dir_all(&out);
+    }
 }
 
 #[test]
@@ -128,12 +132,11 @@ fn an_interrupted_run_keeps_its_rows_and_whole_snapshots() {
 
 #[test]
 fn bad_arguments_exit_non_zero_with_one_line() {
-    let cases: [&[&str]; 18] = [
+    let cases: [&[&str]; 17] = [
         &["--solver", "pcisph"],
-        &["--solver", "dfsph"],
-        &["--solver", "dfsph", "--backend", "gpu"],
         &["--backend", "cpu", "--solver", "dfsph", "--set", "solver_tolerance=0"],
         &["--backend", "cpu", "--solver", "dfsph", "--set", "solver_max_iterations=0"],
+        &["--solver", "dfsph", "--set", "divergence_tolerance=nan"],
         &["--debug-view"],
         &["--render-every", "0"],
         &["--render-every", "5", "--size", "10x10"],

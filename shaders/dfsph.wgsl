@@ -1,0 +1,218 @@
+// DFSPH gathers (Bender & Koschier 2017; CPU twin: src/reference/dfsph.rs; driver:
+// src/sim/dfsph.rs; the control kernels around them: dfsph_control.wgsl). One visitor over the
+// neighbour iteration of neighbours.wgsl, specialised by MODE:
+//
+//   MODE 0, gather: summed density rho_a / lambda, the factor alpha_a (unequal masses, own mirror
+//           images), Monaghan's viscosity on the starting velocities, Eq 8 and delta measures,
+//           the tolerated density jump; the solve's velocity starts as the particle's.
+//   MODE 1, rates: D rho_a / Dt = sum_b m_b (v_a - v_b) . grad W_ab with the solve's velocities,
+//           the Jacobi increment of the stiffness (projected, relaxed) and the error, summed in
+//           fixed point (exact, order-independent) into `solver`.
+//   MODE 2, apply: v_a -= scale sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab.
+//
+// DENSITY_SOLVE picks the solve (false: divergence, scale 1; true: constant density, scale dt).
+// The pair's m_b grad W_ab is recomputed in every mode with the same arithmetic (no pair lists:
+// memory follows the particles, ~70 neighbours x 16 bytes would not).
+
+@group(0) @binding(0) var<uniform> params: SphParams;
+@group(0) @binding(1) var<storage, read> state: array<u32>;
+@group(0) @binding(2) var<storage, read> particles: array<Particle>;
+@group(0) @binding(5) var<storage, read_write> interactions: array<Interaction>;
+@group(0) @binding(6) var<storage, read_write> fields: array<DfsphField>;
+@group(0) @binding(8) var<storage, read_write> solver: array<atomic<u32>>;
+
+override MODE: u32 = 0u;
+override DENSITY_SOLVE: bool = false;
+
+// The per-workgroup error sum (fixed point) of the rates pass.
+var<workgroup> workgroup_error: atomic<u32>;
+
+struct NeighbourAcc {
+    i: u32,
+    a: Particle,
+    // rates: the solve's velocity of a; apply: dk_a / rho_a.
+    va: vec3<f32>,
+    ka: f32,
+    rho: f32,
+    sum_grad: vec3<f32>,
+    sum_grad2: f32,
+    // Over a's own mirror images: sum of m grad W, of |m grad W|^2 / m_a, of the reflected m grad W.
+    own: vec3<f32>,
+    own_grad2: f32,
+    own_flipped: vec3<f32>,
+    viscous: vec3<f32>,
+    chi: vec3<f32>,
+    msum: f32,
+    neighbours: u32,
+    rate: f32,
+    dv: vec3<f32>,
+}
+
+fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_DYNAMICS) != 0u {
+        return mass_correction(ha, hb, r);
+    }
+    return 1.0;
+}
+
+fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_NEIGHBOURHOOD) != 0u {
+        return neighbourhood_mass_correction(ha, hb, r);
+    }
+    return 1.0;
+}
+
+fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
+    let a = (*g).a;
+    let b = nb.b;
+    let r = sqrt(nb.r2);
+    let mb = b.mass * dynamics_correction(a.h, b.h, r);
+    let wa = kernel_w_dw(r, a.h);
+    let wb = kernel_w_dw(r, b.h);
+    let grad = (0.5 * (wa.y + wb.y) / r) * nb.r_vec;
+    let mgrad = mb * grad;
+    if MODE == 0u {
+        (*g).rho += mb * 0.5 * (wa.x + wb.x) * params.lattice_norm;
+        (*g).sum_grad += mgrad;
+        (*g).sum_grad2 += dot(mgrad, grad);
+        (*g).neighbours++;
+        if nb.j == (*g).i {
+            // One of a's own mirror images: it moves with a, reflected (dfsph::gather).
+            (*g).own += mgrad;
+            (*g).own_grad2 += dot(mgrad, mgrad) / a.mass;
+            (*g).own_flipped += nb.sign * mgrad;
+        }
+        let vr = dot(a.velocity - nb.vb, nb.r_vec);
+        (*g).viscous -= monaghan_pi(params, vr, nb.r2, a.h, b.h, a.density, b.density) * mgrad;
+        let support_a = SUPPORT * a.h;
+        if nb.r2 < support_a * support_a {
+            let mc = b.mass * neighbourhood_correction(a.h, b.h, r);
+            (*g).chi += mc * (nb.xb - a.position);
+            (*g).msum += mc;
+        }
+    } else if MODE == 1u {
+        (*g).rate += dot((*g).va - nb.sign * fields[nb.j].velocity, mgrad);
+    } else {
+        (*g).dv += ((*g).ka + fields[nb.j].increment / fields[nb.j].density) * mgrad;
+    }
+}
+
+// The gather's results (MODE 0).
+fn finish_gather(i: u32, g: NeighbourAcc, counts: vec2<u32>) {
+    let a = g.a;
+    let push = g.sum_grad + g.own;
+    let sum_grad2 = g.sum_grad2 - g.own_grad2;
+    let denominator = dot(push, g.sum_grad) + a.mass * sum_grad2 - dot(push, g.own_flipped);
+    var alpha = 0.0;
+    if denominator > 0.0 && denominator < 3.4e38 {
+        alpha = g.rho / denominator;
+    }
+    // The tolerated density excess (dfsph::JUMP_THRESHOLD): the last step's less its release, or
+    // this step's jump above the threshold; never more than the compression.
+    let rho0 = params.rest_density;
+    let jump = g.rho - a.density - DFSPH_JUMP_THRESHOLD * rho0;
+    let tolerated = max(min(max(a.warm_start.y * (1.0 - DFSPH_JUMP_RELEASE), jump), g.rho - rho0), 0.0);
+    fields[i] = DfsphField(a.velocity, g.rho, alpha, 0.0, 0.0, tolerated);
+    var out: Interaction;
+    out.acceleration = g.viscous;
+    out.density_rate = 0.0;
+    out.centre_offset = vec3<f32>(0.0);
+    if g.msum > 0.0 {
+        out.centre_offset = -g.chi / g.msum;
+    }
+    out.neighbour_mass = g.msum / a.mass;
+    out.neighbours = g.neighbours;
+    out.candidates = counts.x;
+    out.slots = counts.y;
+    interactions[i] = out;
+}
+
+// The Jacobi update of one particle (MODE 1): returns its error in fixed point.
+fn finish_rates(i: u32, rate: f32) -> u32 {
+    let f = fields[i];
+    let rho0 = params.rest_density;
+    var target_increment: f32;
+    var error: f32;
+    if DENSITY_SOLVE {
+        let dt = bitcast<f32>(state[STATE_DT]);
+        let predicted = f.density - f.tolerated + dt * rate;
+        target_increment = f.alpha * (predicted - rho0) * (1.0 / (dt * dt));
+        error = max(predicted - rho0, 0.0) / rho0;
+    } else if interactions[i].neighbours < DFSPH_SPARSE_NEIGHBOURS {
+        // No correction for a sparse particle: the projection takes its stiffness to zero.
+        target_increment = -3.4e38;
+        error = 0.0;
+    } else {
+        target_increment = f.alpha * rate;
+        error = max(rate, 0.0) * divergence_dt() / rho0;
+    }
+    let next = max(f.stiffness + DFSPH_RELAXATION * target_increment, 0.0);
+    fields[i].increment = next - f.stiffness;
+    fields[i].stiffness = next;
+    return u32(round(min(error, 1.0) * DFSPH_ERROR_SCALE));
+}
+
+// The divergence solve's time scale: the previous step's dt (ReferenceSolver::dfsph_phase).
+fn divergence_dt() -> f32 {
+    let previous = bitcast<f32>(state[STATE_DT]);
+    if previous > 0.0 {
+        return clamp(previous, 1e-7, params.time_step);
+    }
+    return params.time_step;
+}
+
+@compute @workgroup_size(256)
+fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let in_range = i < state[STATE_LIVE];
+    var quantised = 0u;
+    if in_range {
+        var g: NeighbourAcc;
+        g.i = i;
+        g.a = particles[i];
+        g.va = vec3<f32>(0.0);
+        g.ka = 0.0;
+        g.rho = g.a.mass * kernel_w(0.0, g.a.h) * params.lattice_norm;
+        g.sum_grad = vec3<f32>(0.0);
+        g.sum_grad2 = 0.0;
+        g.own = vec3<f32>(0.0);
+        g.own_grad2 = 0.0;
+        g.own_flipped = vec3<f32>(0.0);
+        g.viscous = vec3<f32>(0.0);
+        g.chi = vec3<f32>(0.0);
+        g.msum = 0.0;
+        g.neighbours = 0u;
+        g.rate = 0.0;
+        g.dv = vec3<f32>(0.0);
+        if MODE == 1u {
+            g.va = fields[i].velocity;
+        } else if MODE == 2u {
+            g.ka = fields[i].increment / fields[i].density;
+        }
+        let counts = for_each_neighbour(i, g.a, &g);
+        if MODE == 0u {
+            finish_gather(i, g, counts);
+        } else if MODE == 1u {
+            quantised = finish_rates(i, g.rate);
+        } else {
+            var scale = 1.0;
+            if DENSITY_SOLVE {
+                scale = bitcast<f32>(state[STATE_DT]);
+            }
+            fields[i].velocity = fields[i].velocity - scale * g.dv;
+        }
+    }
+    if MODE == 1u {
+        // The workgroup's errors, then one 64-bit add (carry into the high word).
+        atomicAdd(&workgroup_error, quantised);
+        workgroupBarrier();
+        if lid == 0u {
+            let sum = atomicLoad(&workgroup_error);
+            let old = atomicAdd(&solver[SOLVER_ERROR_LO], sum);
+            if old + sum < old {
+                atomicAdd(&solver[SOLVER_ERROR_HI], 1u);
+            }
+        }
+    }
+}

@@ -1,0 +1,191 @@
+// DFSPH control and per-particle kernels (CPU twin: src/reference/dfsph.rs `step` and `solve`;
+// driver: src/sim/dfsph.rs; the gathers: dfsph.wgsl). The order of one step:
+//
+//   dfsph_begin (divergence)   clear the solve's words, arm its indirect arguments
+//   N x [rates, dfsph_check, apply]   (N = solver_max_iterations; once converged the check zeroes
+//                                      the arguments, so the remaining passes dispatch nothing)
+//   dfsph_reduce_flow          v_max, a_max of the divergence-free velocities
+//   dfsph_choose_dt            dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max));
+//                              the divergence solve's report into the step state
+//   dfsph_begin (density), dfsph_predict (v* = v + dt (g + viscosity), warm start), apply
+//   N x [rates, dfsph_check, apply]
+//   dfsph_finish               positions, walls, classification, density, h, warm start
+//   dfsph_report               the density solve's report into the step state
+//
+// The decision to stop is the GPU's: nothing is read back inside a step.
+
+@group(0) @binding(0) var<uniform> params: SphParams;
+@group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
+@group(0) @binding(2) var<storage, read_write> state: array<atomic<u32>>;
+@group(0) @binding(3) var<storage, read_write> particles: array<Particle>;
+@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(5) var<storage, read_write> fields: array<DfsphField>;
+@group(0) @binding(6) var<storage, read_write> solver: array<u32>;
+@group(0) @binding(7) var<storage, read> particle_args: array<u32>;
+@group(0) @binding(8) var<storage, read_write> solver_args: array<u32>;
+
+override DENSITY_SOLVE: bool = false;
+
+// The first word of the running solve's report (iterations, error bits, converged).
+fn report_base() -> u32 {
+    if DENSITY_SOLVE {
+        return SOLVER_DENSITY;
+    }
+    return SOLVER_DIVERGENCE;
+}
+
+// Starts a solve: its counters cleared, its passes dispatched over the live particles. Before the
+// divergence solve, also clears the flow reductions of dfsph_reduce_flow.
+@compute @workgroup_size(1)
+fn dfsph_begin() {
+    let base = report_base();
+    solver[SOLVER_ERROR_LO] = 0u;
+    solver[SOLVER_ERROR_HI] = 0u;
+    solver[base] = 0u;
+    solver[base + 1u] = 0u;
+    solver[base + 2u] = 0u;
+    solver_args[0] = particle_args[0];
+    solver_args[1] = particle_args[1];
+    solver_args[2] = particle_args[2];
+    if !DENSITY_SOLVE {
+        atomicStore(&state[STATE_V_MAX], 0u);
+        atomicStore(&state[STATE_A_MAX], 0u);
+    }
+}
+
+// After a rates pass (dfsph::solve): the mean error; converged once it is within the tolerance
+// after the fewest iterations, which zeroes the arguments of the remaining passes; otherwise the
+// coming apply pass counts as an iteration.
+@compute @workgroup_size(1)
+fn dfsph_check() {
+    let base = report_base();
+    if solver[base + 2u] != 0u {
+        return;
+    }
+    let live = atomicLoad(&state[STATE_LIVE]);
+    let sum = f32(solver[SOLVER_ERROR_HI]) * 4294967296.0 + f32(solver[SOLVER_ERROR_LO]);
+    solver[SOLVER_ERROR_LO] = 0u;
+    solver[SOLVER_ERROR_HI] = 0u;
+    var error = 0.0;
+    if live > 0u {
+        error = sum / DFSPH_ERROR_SCALE / f32(live);
+    }
+    solver[base + 1u] = bitcast<u32>(error);
+    var tolerance = params.divergence_tolerance;
+    var fewest = DFSPH_MIN_DIVERGENCE_ITERATIONS;
+    if DENSITY_SOLVE {
+        tolerance = params.solver_tolerance;
+        fewest = DFSPH_MIN_DENSITY_ITERATIONS;
+    }
+    if error <= tolerance && solver[base] >= fewest {
+        solver[base + 2u] = 1u;
+        solver_args[0] = 0u;
+        solver_args[1] = 0u;
+        solver_args[2] = 0u;
+        return;
+    }
+    solver[base] += 1u;
+}
+
+// The flow's v_max and a_max = max |g + viscosity| (at least |g|) for the time step.
+@compute @workgroup_size(256)
+fn dfsph_reduce_flow(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(fields[i].velocity)));
+    atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(interactions[i].acceleration + params.gravity)));
+}
+
+// The time step from the flow, not the speed of sound (dfsph::step), and the divergence solve's
+// report into the step state.
+@compute @workgroup_size(1)
+fn dfsph_choose_dt() {
+    let h_min = bitcast<f32>(atomicLoad(&state[STATE_H_MIN]));
+    let v_max = bitcast<f32>(atomicLoad(&state[STATE_V_MAX]));
+    let a_max = max(bitcast<f32>(atomicLoad(&state[STATE_A_MAX])), length(params.gravity));
+    var dt = params.time_step;
+    if h_min < 3.0e38 {
+        if v_max > 0.0 {
+            dt = min(dt, params.courant * h_min / v_max);
+        }
+        if a_max > 0.0 {
+            dt = min(dt, 0.25 * sqrt(h_min / a_max));
+        }
+    }
+    atomicStore(&state[STATE_DT], bitcast<u32>(dt));
+    atomicStore(&state[STATE_DIVERGENCE_ITERATIONS], solver[SOLVER_DIVERGENCE]);
+    if solver[SOLVER_DIVERGENCE + 2u] == 0u {
+        atomicAdd(&state[STATE_UNCONVERGED_SOLVES], 1u);
+    }
+}
+
+// v* = v + dt (g + viscosity); the constant-density solve's warm start as its first increment.
+@compute @workgroup_size(256)
+fn dfsph_predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    let k = DFSPH_WARM_START * max(particles[i].warm_start.x, 0.0);
+    fields[i].velocity = fields[i].velocity + dt * (interactions[i].acceleration + params.gravity);
+    fields[i].stiffness = k;
+    fields[i].increment = k;
+}
+
+// Positions, walls, classification, the summed density, h = sigma (m / rho0)^(1/3) and the warm
+// start for the next step.
+@compute @workgroup_size(256)
+fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    var p = particles[i];
+    let f = fields[i];
+    let kind = classify(p, interactions[i], adaptive);
+    var v = f.velocity;
+    var x = p.position + dt * v;
+    boundary_resolve(domain_boundary(params), &x, &v);
+    let rho0 = params.rest_density;
+    p.position = x;
+    p.velocity = v;
+    p.flags = (p.flags & ~(FLAG_SURFACE | FLAG_INNER)) | kind;
+    p.density = clamp(f.density, 0.5 * rho0, 2.0 * rho0);
+    p.h = params.sigma * pow(p.mass / rho0, 1.0 / 3.0);
+    p.warm_start = vec2<f32>(f.stiffness, f.tolerated);
+    particles[i] = p;
+}
+
+// The constant-density solve's report into the step state.
+@compute @workgroup_size(1)
+fn dfsph_report() {
+    atomicStore(&state[STATE_SOLVER_ITERATIONS], solver[SOLVER_DENSITY]);
+    atomicStore(&state[STATE_DENSITY_ERROR], solver[SOLVER_DENSITY + 1u]);
+    if solver[SOLVER_DENSITY + 2u] == 0u {
+        atomicAdd(&state[STATE_UNCONVERGED_SOLVES], 1u);
+    }
+}
+
+// Leaving DFSPH for the weakly compressible solver (ReferenceSolver::set_params): the summed
+// densities of the surface are lifted to rho0 (the continuity equation would read a deficit as
+// tension), the warm starts cleared.
+@compute @workgroup_size(256)
+fn dfsph_leave(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    if i >= atomicLoad(&state[STATE_LIVE]) {
+        return;
+    }
+    var p = particles[i];
+    p.density = max(p.density, params.rest_density);
+    p.h = params.sigma * pow(p.mass / p.density, 1.0 / 3.0);
+    p.warm_start = vec2<f32>(0.0);
+    particles[i] = p;
+}

@@ -1,0 +1,344 @@
+//! Phases 3-4a under [`PressureSolver::Dfsph`](crate::params::PressureSolver) on the GPU: the
+//! divergence-free solver (`shaders/dfsph.wgsl` gathers, `shaders/dfsph_control.wgsl` control),
+//! the twin of [`crate::reference::dfsph`], pass for pass:
+//!
+//! ```text
+//! gather                         summed density, alpha, viscosity, Eq 8 / delta, tolerated jump
+//! begin(divergence), N x [rates, check, apply]
+//! reduce_flow, choose_dt         the CFL step of the divergence-free velocities
+//! begin(density), predict, apply (warm start), N x [rates, check, apply]
+//! finish, report                 positions, walls, classification, h, warm start; counters
+//! ```
+//!
+//! `N` is [`SphParams::solver_max_iterations`](crate::params::SphParams): every iteration is
+//! recorded, and the check kernel zeroes the indirect arguments of the remaining passes once the
+//! mean error is within the tolerance, so the GPU decides when to stop and nothing is read back.
+//! The error is summed in fixed point ([`ERROR_SCALE`] per unit, a 64-bit sum in two words), so
+//! the sum is exact and independent of the order the workgroups finish in; the CPU twin quantises
+//! the same way.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::context::GpuContext;
+use super::dispatch::ParticleDispatch;
+use super::error::GpuSimError;
+use super::grid::GpuGrid;
+use super::pipelines::Kernel;
+
+pub use crate::reference::dfsph::ERROR_SCALE;
+
+/// Mirror of the WGSL `DfsphField`: one particle's quantities during a DFSPH step (32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuDfsphField {
+    /// The solve's velocity (m/s).
+    pub velocity: [f32; 3],
+    /// Summed density (kg/m^3).
+    pub density: f32,
+    /// The factor `alpha` (see [`crate::reference::dfsph`]).
+    pub alpha: f32,
+    /// The running solve's stiffness.
+    pub stiffness: f32,
+    /// Its last increment.
+    pub increment: f32,
+    /// The tolerated density excess (kg/m^3).
+    pub tolerated: f32,
+}
+
+/// The solver's words (`SOLVER_*` in the generated prelude).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSolverState {
+    /// The running error sum in fixed point, low word ...
+    pub error_lo: u32,
+    /// ... and high word.
+    pub error_hi: u32,
+    /// The divergence solve: iterations ...
+    pub divergence_iterations: u32,
+    /// ... last mean error (bits of f32) ...
+    pub divergence_error: u32,
+    /// ... and whether it converged (0 or 1).
+    pub divergence_converged: u32,
+    /// The constant-density solve: iterations ...
+    pub density_iterations: u32,
+    /// ... last mean error (bits of f32) ...
+    pub density_error: u32,
+    /// ... and whether it converged (0 or 1).
+    pub density_converged: u32,
+}
+
+/// The solver's words by WGSL name, from [`GpuSolverState`]'s field offsets.
+pub fn solver_words() -> [(&'static str, u32); 4] {
+    use std::mem::offset_of;
+    let w = |offset: usize| (offset / 4) as u32;
+    [
+        ("SOLVER_ERROR_LO", w(offset_of!(GpuSolverState, error_lo))),
+        ("SOLVER_ERROR_HI", w(offset_of!(GpuSolverState, error_hi))),
+        ("SOLVER_DIVERGENCE", w(offset_of!(GpuSolverState, divergence_iterations))),
+        ("SOLVER_DENSITY", w(offset_of!(GpuSolverState, density_iterations))),
+    ]
+}
+
+/// A kernel with its bind group (auto-derived layouts belong to one pipeline each).
+struct Bound {
+    kernel: Kernel,
+    group: wgpu::BindGroup,
+}
+
+impl Bound {
+    fn new(ctx: &GpuContext, kernel: &Kernel, buffers: &[(&str, &wgpu::Buffer)]) -> Result<Self, GpuSimError> {
+        Ok(Self { kernel: kernel.clone(), group: kernel.bind(ctx, 0, buffers)? })
+    }
+
+    fn pass(&self, encoder: &mut wgpu::CommandEncoder, label: &str, args: Option<&wgpu::Buffer>) {
+        self.kernel.pass(encoder, label, &[&self.group], args);
+    }
+}
+
+/// The bind groups and buffers of the DFSPH passes (kernels: `SphPipelines::dfsph`).
+pub struct GpuDfsph {
+    gather: Bound,
+    divergence_rates: Bound,
+    divergence_apply: Bound,
+    density_rates: Bound,
+    density_apply: Bound,
+    begin_divergence: Bound,
+    begin_density: Bound,
+    check_divergence: Bound,
+    check_density: Bound,
+    reduce_flow: Bound,
+    choose_dt: Bound,
+    predict: Bound,
+    finish: Bound,
+    report: Bound,
+    leave: Bound,
+    /// Per-particle fields (`GpuDfsphField`, same order as the particles of the step).
+    pub fields: wgpu::Buffer,
+    /// The solver's words (`GpuSolverState`).
+    pub solver: wgpu::Buffer,
+    /// Indirect arguments of the solves' passes (zeroed once converged).
+    pub args: wgpu::Buffer,
+    /// Iterations recorded per solve (`SphParams::solver_max_iterations`).
+    pub max_iterations: u32,
+}
+
+impl GpuDfsph {
+    /// The passes over `particles` (the step's buffer, updated in place) with the neighbour grid
+    /// `grid`, for `capacity` particles; `resting` is the buffer a step starts and ends in (the
+    /// solver switch works on it).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ctx: &GpuContext,
+        params: &wgpu::Buffer,
+        adaptive: &wgpu::Buffer,
+        state: &wgpu::Buffer,
+        particles: &wgpu::Buffer,
+        grid: &GpuGrid,
+        interactions: &wgpu::Buffer,
+        dispatch: &ParticleDispatch,
+        resting: &wgpu::Buffer,
+        capacity: u32,
+        max_iterations: u32,
+    ) -> Result<Self, GpuSimError> {
+        let pipes = ctx.pipelines()?;
+        let fields = ctx.storage("sph:buffer:dfsph-fields", capacity as u64 * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
+        let solver = ctx.storage("sph:buffer:dfsph-solver", std::mem::size_of::<GpuSolverState>() as u64, wgpu::BufferUsages::empty());
+        let args = ctx.storage("sph:buffer:dfsph-args", 12, wgpu::BufferUsages::INDIRECT);
+        let buffers = [
+            ("params", params),
+            ("adaptive", adaptive),
+            ("state", state),
+            ("particles", particles),
+            ("cell_offsets", &grid.sort.offsets),
+            ("cell_sorted", &grid.sort.sorted),
+            ("neighbour_levels", &grid.levels),
+            ("interactions", interactions),
+            ("fields", &fields),
+            ("solver", &solver),
+            ("particle_args", &dispatch.args),
+            ("solver_args", &args),
+        ];
+        let k = &pipes.dfsph;
+        let b = |kernel: &Kernel| Bound::new(ctx, kernel, &buffers);
+        Ok(Self {
+            gather: b(&k.gather)?,
+            divergence_rates: b(&k.divergence_rates)?,
+            divergence_apply: b(&k.divergence_apply)?,
+            density_rates: b(&k.density_rates)?,
+            density_apply: b(&k.density_apply)?,
+            begin_divergence: b(&k.begin_divergence)?,
+            begin_density: b(&k.begin_density)?,
+            check_divergence: b(&k.check_divergence)?,
+            check_density: b(&k.check_density)?,
+            reduce_flow: b(&k.reduce_flow)?,
+            choose_dt: b(&k.choose_dt)?,
+            predict: b(&k.predict)?,
+            finish: b(&k.finish)?,
+            report: b(&k.report)?,
+            leave: {
+                let mut at_rest = buffers;
+                at_rest[3] = ("particles", resting);
+                Bound::new(ctx, &k.leave, &at_rest)?
+            },
+            fields,
+            solver,
+            args,
+            max_iterations,
+        })
+    }
+
+    /// Records phases 3-4a (after the reduction of `h` and the neighbour grid build).
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
+        let particles = Some(&dispatch.args);
+        let solve = Some(&self.args);
+        self.gather.pass(encoder, "sph:pass:dfsph-gather", particles);
+        // Divergence solve (cold start).
+        self.begin_divergence.pass(encoder, "sph:pass:dfsph-begin-divergence", None);
+        for _ in 0..self.max_iterations {
+            self.divergence_rates.pass(encoder, "sph:pass:dfsph-divergence-rates", solve);
+            self.check_divergence.pass(encoder, "sph:pass:dfsph-check-divergence", None);
+            self.divergence_apply.pass(encoder, "sph:pass:dfsph-divergence-apply", solve);
+        }
+        self.reduce_flow.pass(encoder, "sph:pass:dfsph-reduce-flow", particles);
+        self.choose_dt.pass(encoder, "sph:pass:dfsph-choose-dt", None);
+        // Constant-density solve, warm-started.
+        self.begin_density.pass(encoder, "sph:pass:dfsph-begin-density", None);
+        self.predict.pass(encoder, "sph:pass:dfsph-predict", particles);
+        self.density_apply.pass(encoder, "sph:pass:dfsph-density-apply", solve);
+        for _ in 0..self.max_iterations {
+            self.density_rates.pass(encoder, "sph:pass:dfsph-density-rates", solve);
+            self.check_density.pass(encoder, "sph:pass:dfsph-check-density", None);
+            self.density_apply.pass(encoder, "sph:pass:dfsph-density-apply", solve);
+        }
+        self.finish.pass(encoder, "sph:pass:dfsph-finish", particles);
+        self.report.pass(encoder, "sph:pass:dfsph-report", None);
+    }
+
+    /// Records the switch to the weakly compressible solver: surface densities lifted to `rho0`,
+    /// warm starts cleared (the twin of `ReferenceSolver::set_params`).
+    pub fn encode_leave(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
+        self.leave.pass(encoder, "sph:pass:dfsph-leave", Some(&dispatch.args));
+    }
+
+    /// Reads the solver's words back (tests and tools only).
+    pub fn read_solver(&self, ctx: &GpuContext) -> GpuSolverState {
+        ctx.read_back::<GpuSolverState>(&self.solver, 1)[0]
+    }
+
+    /// Reads the fields of the first `n` particles back (tests only).
+    pub fn read_fields(&self, ctx: &GpuContext, n: usize) -> Vec<GpuDfsphField> {
+        ctx.read_back(&self.fields, n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{AdaptiveParams, PressureSolver, SphParams};
+    use crate::reference::ReferenceSolver;
+    use crate::scene::SceneDescription;
+    use crate::sim::engine::GpuSimulation;
+
+    fn context() -> GpuContext {
+        GpuContext::new().unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn dfsph(mut scene: SceneDescription) -> SceneDescription {
+        scene.sph.solver = PressureSolver::Dfsph;
+        scene
+    }
+
+    fn relative(a: f32, b: f32, scale: f32) -> f32 {
+        (a - b).abs() / scale.max(1e-30)
+    }
+
+    /// Steps `cpu` and `gpu` (the same state) `steps` times, checking each step against the
+    /// reference; returns the worst (position / h, velocity / v_max, stiffness) differences and the
+    /// (divergence, density) iterations summed.
+    fn track(ctx: &GpuContext, cpu: &mut ReferenceSolver, gpu: &GpuSimulation, steps: u32) -> ([f32; 3], (u32, u32)) {
+        let mut worst = [0.0f32; 3];
+        let mut iterations = (0u32, 0u32);
+        for step in 1..=steps {
+            let stats = cpu.step().unwrap();
+            gpu.step(ctx, 1);
+            let state = gpu.read_state(ctx);
+            let solver = gpu.dfsph().read_solver(ctx);
+            assert_eq!(state.live, stats.particles, "step {step}: particle count");
+            assert_eq!((state.splits, state.merged), (stats.splits, stats.merges), "step {step}: splits, merges");
+            assert!(relative(state.dt(), stats.dt, stats.dt) < 1e-4, "step {step}: dt {} vs {}", state.dt(), stats.dt);
+            assert_eq!(
+                (state.divergence_iterations, state.solver_iterations),
+                (stats.divergence_iterations, stats.solver_iterations),
+                "step {step}: iterations (divergence, density); errors GPU {} / CPU {}",
+                state.density_error(),
+                stats.density_error
+            );
+            assert!((state.density_error() - stats.density_error).abs() < 1e-5, "step {step}: error {} vs {}", state.density_error(), stats.density_error);
+            assert_eq!(solver.density_converged, 1, "step {step}: {solver:?}");
+            iterations.0 += state.divergence_iterations;
+            iterations.1 += state.solver_iterations;
+            let v_scale = stats.v_max.max(1e-3);
+            for (k, (g, c)) in gpu.read_particles(ctx, 0).iter().zip(cpu.particles()).enumerate() {
+                worst[0] = worst[0].max((g.position - c.position).length() / c.h);
+                worst[1] = worst[1].max((g.velocity - c.velocity).length() / v_scale);
+                worst[2] = worst[2].max((g.warm_start[0] - c.warm_start[0]).abs() / c.warm_start[0].abs().max(1.0));
+                assert_eq!(g.flags, c.flags, "step {step}, particle {k}: flags");
+                assert!(relative(g.density, c.density, c.density) < 1e-4, "step {step}, particle {k}: {g:?} vs {c:?}");
+            }
+        }
+        (worst, iterations)
+    }
+
+    /// Whole DFSPH steps on the GPU against the reference, from the same start: the time step,
+    /// both solves' iteration counts and errors, the adaptive counts and the particles; first from
+    /// rest, then from a surge in motion (several iterations a step, warm starts in use).
+    #[test]
+    fn gpu_dfsph_steps_track_the_reference() {
+        let ctx = context();
+        let scene = dfsph(SceneDescription::dam_break(Some(2500)));
+        let mut cpu = ReferenceSolver::new(&scene).unwrap();
+        let gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 20_000).unwrap();
+        let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
+        println!("10 adaptive DFSPH steps from rest, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
+        assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+        // The surge at 0.1 s; both start again from its particles (no previous step).
+        while cpu.time() < 0.1 {
+            cpu.step().unwrap();
+        }
+        let mut cpu = ReferenceSolver::from_particles(*cpu.domain(), cpu.sph().clone(), cpu.adaptive().clone(), cpu.particles().to_vec()).unwrap();
+        let gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 20_000).unwrap();
+        let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
+        println!("10 adaptive DFSPH steps of the surge, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
+        assert!(iterations.1 > 2 * 10, "the surge needs more than the fewest density iterations: {iterations:?}");
+        assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+    }
+
+    /// A solve cut off by the iteration cap is counted and stays finite; switching to the weakly
+    /// compressible solver lifts the summed surface densities to rho0 and clears the warm starts.
+    #[test]
+    fn a_capped_solve_is_counted_and_a_switch_leaves_a_state_wcsph_reads() {
+        let ctx = context();
+        let mut scene = dfsph(SceneDescription::dam_break(Some(1000)));
+        scene.sph.solver_max_iterations = 1;
+        scene.sph.solver_tolerance = 1e-7;
+        let particles = scene.spawn_particles().unwrap();
+        let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
+        assert!(gpu.dispatches_per_step(&ctx) < 80, "one iteration per solve records few passes");
+        gpu.step(&ctx, 5);
+        let state = gpu.read_state(&ctx);
+        assert_eq!(state.solver_iterations, 1, "{state:?}");
+        assert!(state.unconverged_solves >= 5, "five density solves hit the cap: {state:?}");
+        assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite()));
+        let rho0 = scene.sph.rest_density;
+        assert!(gpu.read_particles(&ctx, 0).iter().any(|p| p.density < rho0 && p.warm_start[0] > 0.0 || p.density < rho0), "summed surface densities are below rho0");
+        let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
+        gpu.set_params(&ctx, &scene.domain, &wcsph, &AdaptiveParams { ..scene.adaptive.clone() });
+        let after = gpu.read_particles(&ctx, 0);
+        assert!(after.iter().all(|p| p.density >= rho0 && p.warm_start == [0.0; 2]), "the switch leaves no deficit and no warm start");
+        let before = gpu.read_state(&ctx).step;
+        gpu.step(&ctx, 3);
+        let state = gpu.read_state(&ctx);
+        assert_eq!(state.step, before + 3);
+        assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite() && p.warm_start == [0.0; 2]));
+    }
+}

@@ -237,11 +237,12 @@ fn kernel_w_dw(r: f32, h: f32) -> vec2<f32> {
 }
 
 // Monaghan's artificial viscosity Pi_ab (interact::monaghan_pi): zero for a receding pair.
-fn monaghan_pi(sp: SphParams, vr: f32, r2: f32, ha: f32, hb: f32, rho_a: f32, rho_b: f32) -> f32 {
+// `alpha_cs` = viscosity * speed of sound (a scalar: the gathers call this per neighbour).
+fn monaghan_pi(alpha_cs: f32, vr: f32, r2: f32, ha: f32, hb: f32, rho_a: f32, rho_b: f32) -> f32 {
     if vr < 0.0 {
         let h_ab = 0.5 * (ha + hb);
         let mu = h_ab * vr / (r2 + 0.01 * h_ab * h_ab);
-        return -sp.viscosity * sp.speed_of_sound * mu / (0.5 * (rho_a + rho_b));
+        return -alpha_cs * mu / (0.5 * (rho_a + rho_b));
     }
     return 0.0;
 }

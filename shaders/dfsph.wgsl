@@ -83,7 +83,7 @@ fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
             (*g).own_flipped += nb.sign * mgrad;
         }
         let vr = dot(a.velocity - nb.vb, nb.r_vec);
-        (*g).viscous -= monaghan_pi(params, vr, nb.r2, a.h, b.h, a.density, b.density) * mgrad;
+        (*g).viscous -= monaghan_pi(params.viscosity * params.speed_of_sound, vr, nb.r2, a.h, b.h, a.density, b.density) * mgrad;
         let support_a = SUPPORT * a.h;
         if nb.r2 < support_a * support_a {
             let mc = b.mass * neighbourhood_correction(a.h, b.h, r);

@@ -54,7 +54,7 @@ fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
     let vr = dot(a.velocity - nb.vb, r_vec);
     if FORCES {
         // Eq 2 with Eq 5 and Monaghan's Pi_ab.
-        let pi = monaghan_pi(params, vr, r2, a.h, b.h, a.density, b.density);
+        let pi = monaghan_pi(params.viscosity * params.speed_of_sound, vr, r2, a.h, b.h, a.density, b.density);
         (*g).acc -= mb * ((*g).pa + pressure_terms[nb.j] + pi) * grad * r_vec;
     } else {
         // Eq 4, and Eq 8 with the delta sum over p's own neighbourhood.

@@ -17,9 +17,8 @@
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
 //! alone (which includes submission overhead); the output says which.
 //!
-//! Every configuration runs with each pressure solver (`SphParams::solver`): `wcsph` on the GPU
-//! and the CPU, `dfsph` on the CPU (the GPU path refuses it so far: its GPU columns are `-` in
-//! the table and `null` in the JSON). Each JSON entry names its `solver` and gives `dt_ms`, the
+//! Every configuration runs with each pressure solver (`SphParams::solver`, `wcsph` and `dfsph`)
+//! on the GPU and the CPU. Each JSON entry names its `solver` and gives `dt_ms`, the
 //! mean time step of the GPU run, and `cpu_dt_ms`, that of the CPU run (both simulated
 //! milliseconds per step: the real-time factor over steps/s).
 
@@ -54,7 +53,7 @@ struct Config {
     paper: Option<f64>,
 }
 
-const CONFIGS: [Config; 11] = [
+const CONFIGS: [Config; 12] = [
     Config { name: "table1-3003", setup: Setup::Paper, adaptive: true, particles: 3_003, paper: Some(129.71) },
     Config { name: "table1-6992", setup: Setup::Paper, adaptive: true, particles: 6_992, paper: Some(75.61) },
     Config { name: "table1-19964", setup: Setup::Paper, adaptive: true, particles: 19_964, paper: Some(19.34) },
@@ -63,6 +62,7 @@ const CONFIGS: [Config; 11] = [
     Config { name: "table2-61336", setup: Setup::Paper, adaptive: false, particles: 61_336, paper: Some(43.16) },
     Config { name: "table2-127452", setup: Setup::Paper, adaptive: false, particles: 127_452, paper: Some(21.18) },
     Config { name: "dam-break-8000", setup: Setup::DamBreak(1.0), adaptive: true, particles: 8_000, paper: None },
+    Config { name: "dam-break-20000", setup: Setup::DamBreak(1.0), adaptive: true, particles: 20_000, paper: None },
     Config { name: "dam-break-8000-tank8x", setup: Setup::DamBreak(2.0), adaptive: true, particles: 8_000, paper: None },
     Config { name: "dam-break-8000-tank64x", setup: Setup::DamBreak(4.0), adaptive: true, particles: 8_000, paper: None },
     Config { name: "level-20x5x20-1m3", setup: Setup::Level, adaptive: true, particles: 125_000, paper: None },
@@ -127,8 +127,9 @@ struct GpuFigures {
     dispatches_per_step: u64,
 }
 
-fn bench_gpu(ctx: &GpuContext, config: &Config, steps: u32) -> Result<GpuFigures, String> {
-    let scene = scene(config);
+fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, steps: u32) -> Result<GpuFigures, String> {
+    let mut scene = scene(config);
+    scene.sph.solver = solver_kind;
     let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
     let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
     let allocated = ctx.bytes_allocated();
@@ -298,76 +299,51 @@ fn main() -> ExitCode {
         eprintln!("  {} ...", config.name);
         // The level's 125,000 particles take about a second per step on a software device.
         let steps = if matches!(config.setup, Setup::Level) { 10 } else { gpu_steps };
-        let gpu = match bench_gpu(&ctx, config, steps) {
-            Ok(r) => r,
-            Err(e) => {
-                eprintln!("error: {}: {e}", config.name);
-                return ExitCode::from(1);
-            }
-        };
-        if gpu.suppressed > 0 {
-            eprintln!("  note: {} splits suppressed by the capacity in {}", gpu.suppressed, config.name);
-        }
-        let cpu = if no_cpu || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
-            None
-        } else {
-            match bench_cpu(config, PressureSolver::Wcsph, cpu_steps) {
-                Ok(s) => Some(s),
-                Err(e) => {
-                    eprintln!("error: {} on the CPU: {e}", config.name);
-                    return ExitCode::from(1);
-                }
-            }
-        };
-        timestamped = gpu.timestamped;
         let domain_volume = {
             let e = scene(config).domain.extent();
             e.x as f64 * e.y as f64 * e.z as f64
         };
-        rows.push(Row {
-            name: config.name.to_string(),
-            solver: PressureSolver::Wcsph,
-            adaptive: config.adaptive,
-            initial: config.particles,
-            avg: gpu.avg_particles,
-            steps_per_s: gpu.steps_per_s,
-            cpu_steps_per_s: cpu.map(|c| c.0),
-            real_time_factor: gpu.real_time_factor,
-            cpu_real_time_factor: cpu.map(|c| c.1),
-            paper: config.paper,
-            candidates_per_neighbour: gpu.candidates_per_neighbour,
-            phases_ms: gpu.phases_ms,
-            bytes_per_particle: gpu.bytes_per_particle,
-            gpu_bytes: gpu.gpu_bytes,
-            dispatches_per_step: gpu.dispatches_per_step,
-            domain_volume,
-        });
-        // The same configuration with the divergence-free solver, on the CPU only.
-        if cpu.is_some() {
-            match bench_cpu(config, PressureSolver::Dfsph, cpu_steps) {
-                Ok(c) => rows.push(Row {
-                    name: config.name.to_string(),
-                    solver: PressureSolver::Dfsph,
-                    adaptive: config.adaptive,
-                    initial: config.particles,
-                    avg: f64::NAN,
-                    steps_per_s: f64::NAN,
-                    cpu_steps_per_s: Some(c.0),
-                    real_time_factor: f64::NAN,
-                    cpu_real_time_factor: Some(c.1),
-                    paper: config.paper,
-                    candidates_per_neighbour: f64::NAN,
-                    phases_ms: [f64::NAN; 4],
-                    bytes_per_particle: f64::NAN,
-                    gpu_bytes: 0,
-                    dispatches_per_step: 0,
-                    domain_volume,
-                }),
+        for solver in [PressureSolver::Wcsph, PressureSolver::Dfsph] {
+            let gpu = match bench_gpu(&ctx, config, solver, steps) {
+                Ok(r) => r,
                 Err(e) => {
-                    eprintln!("error: {} on the CPU with dfsph: {e}", config.name);
+                    eprintln!("error: {} with {solver}: {e}", config.name);
                     return ExitCode::from(1);
                 }
+            };
+            if gpu.suppressed > 0 {
+                eprintln!("  note: {} splits suppressed by the capacity in {} with {solver}", gpu.suppressed, config.name);
             }
+            let cpu = if no_cpu || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
+                None
+            } else {
+                match bench_cpu(config, solver, cpu_steps) {
+                    Ok(s) => Some(s),
+                    Err(e) => {
+                        eprintln!("error: {} on the CPU with {solver}: {e}", config.name);
+                        return ExitCode::from(1);
+                    }
+                }
+            };
+            timestamped = gpu.timestamped;
+            rows.push(Row {
+                name: config.name.to_string(),
+                solver,
+                adaptive: config.adaptive,
+                initial: config.particles,
+                avg: gpu.avg_particles,
+                steps_per_s: gpu.steps_per_s,
+                cpu_steps_per_s: cpu.map(|c| c.0),
+                real_time_factor: gpu.real_time_factor,
+                cpu_real_time_factor: cpu.map(|c| c.1),
+                paper: config.paper,
+                candidates_per_neighbour: gpu.candidates_per_neighbour,
+                phases_ms: gpu.phases_ms,
+                bytes_per_particle: gpu.bytes_per_particle,
+                gpu_bytes: gpu.gpu_bytes,
+                dispatches_per_step: gpu.dispatches_per_step,
+                domain_volume,
+            });
         }
     }
     println!();

@@ -12,7 +12,7 @@
 //
 // DENSITY_SOLVE picks the solve (false: divergence, scale 1; true: constant density, scale dt).
 // The pair's m_b grad W_ab is recomputed in every mode with the same arithmetic (no pair lists:
-// memory follows the particles, ~70 neighbours x 16 bytes would not).
+// pair lists hold indices only, 4 bytes a neighbour).
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<storage, read> state: array<u32>;
@@ -20,6 +20,10 @@
 @group(0) @binding(5) var<storage, read_write> interactions: array<Interaction>;
 @group(0) @binding(6) var<storage, read_write> fields: array<DfsphField>;
 @group(0) @binding(8) var<storage, read_write> solver: array<atomic<u32>>;
+// The gather's neighbours, `solver[SOLVER_LIST_SLOTS]` slots per particle (0: no lists), each
+// `j << 5 | mirror`, in the iteration's order: the solves' passes walk them instead of the grid.
+// A particle with more neighbours than slots walks the grid (same neighbours, same order).
+@group(0) @binding(9) var<storage, read_write> pair_lists: array<u32>;
 
 override MODE: u32 = 0u;
 override DENSITY_SOLVE: bool = false;
@@ -29,6 +33,7 @@ var<workgroup> workgroup_error: atomic<u32>;
 
 struct NeighbourAcc {
     i: u32,
+    list_slots: u32,
     a: Particle,
     // rates: the solve's velocity of a; apply: dk_a / rho_a.
     va: vec3<f32>,
@@ -75,6 +80,9 @@ fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
         (*g).rho += mb * 0.5 * (wa.x + wb.x) * params.lattice_norm;
         (*g).sum_grad += mgrad;
         (*g).sum_grad2 += dot(mgrad, grad);
+        if (*g).neighbours < (*g).list_slots {
+            pair_lists[(*g).i * (*g).list_slots + (*g).neighbours] = (nb.j << 5u) | nb.mirror;
+        }
         (*g).neighbours++;
         if nb.j == (*g).i {
             // One of a's own mirror images: it moves with a, reflected (dfsph::gather).
@@ -94,6 +102,25 @@ fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
         (*g).rate += dot((*g).va - nb.sign * fields[nb.j].velocity, mgrad);
     } else {
         (*g).dv += ((*g).ka + fields[nb.j].increment / fields[nb.j].density) * mgrad;
+    }
+}
+
+// The neighbours the gather listed for particle i (= a), as for_each_neighbour gives them.
+fn for_each_listed_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>, count: u32) {
+    let bd = domain_boundary(params);
+    let base = i * (*acc).list_slots;
+    for (var n = 0u; n < count; n++) {
+        let entry = pair_lists[base + n];
+        let j = entry >> 5u;
+        let mi = entry & 31u;
+        var sign: vec3<f32>;
+        var off: vec3<f32>;
+        // Listed by the gather, so within reach: only the reflection is wanted.
+        boundary_mirror(bd, mi, a.position, 3.4e38, &sign, &off);
+        let b = particles[j];
+        let xb = sign * b.position + off;
+        let r_vec = a.position - xb;
+        visit_neighbour(acc, Neighbour(j, b, xb, sign * b.velocity, r_vec, dot(r_vec, r_vec), sign, mi));
     }
 }
 
@@ -185,12 +212,18 @@ fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         g.neighbours = 0u;
         g.rate = 0.0;
         g.dv = vec3<f32>(0.0);
+        g.list_slots = atomicLoad(&solver[SOLVER_LIST_SLOTS]);
         if MODE == 1u {
             g.va = fields[i].velocity;
         } else if MODE == 2u {
             g.ka = fields[i].increment / fields[i].density;
         }
-        let counts = for_each_neighbour(i, g.a, &g);
+        var counts = vec2<u32>(0u);
+        if MODE != 0u && interactions[i].neighbours <= g.list_slots {
+            for_each_listed_neighbour(i, g.a, &g, interactions[i].neighbours);
+        } else {
+            counts = for_each_neighbour(i, g.a, &g);
+        }
         if MODE == 0u {
             finish_gather(i, g, counts);
         } else if MODE == 1u {

@@ -27,6 +27,8 @@ struct Neighbour {
     r2: f32,
     // The mirror's reflection (+-1 per axis; all +1 for b itself): vb = sign * v_b.
     sign: vec3<f32>,
+    // The mirror's number for boundary_mirror (0: b itself).
+    mirror: u32,
 }
 
 // NeighbourLevels::level_of with the thresholds of levels 1..3 (increasing): how many h reaches.
@@ -133,7 +135,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         if r2 >= support * support || r2 == 0.0 {
                             continue;
                         }
-                        visit_neighbour(acc, Neighbour(j, b, xb, sign * b.velocity, r_vec, r2, sign));
+                        visit_neighbour(acc, Neighbour(j, b, xb, sign * b.velocity, r_vec, r2, sign, mi));
                     }
                 }
             }

@@ -65,10 +65,18 @@ pub struct GpuSolverState {
     pub density_error: u32,
     /// ... and whether it converged (0 or 1).
     pub density_converged: u32,
+    /// Pair-list slots per particle ([`PAIR_LIST_SLOTS`], or 0 without lists).
+    pub list_slots: u32,
 }
 
+/// Neighbours listed per particle by the gather for the solves' passes, which then walk the list
+/// instead of the grid (a particle with more walks the grid: same neighbours, same order). 4
+/// bytes a slot; the bulk has about 75 neighbours at `sigma = 1.3`, a wall particle its mirror
+/// images too. Measured on the adaptive dam break (lavapipe): see docs/architecture.md.
+pub const PAIR_LIST_SLOTS: u32 = 128;
+
 /// The solver's words by WGSL name, from [`GpuSolverState`]'s field offsets.
-pub fn solver_words() -> [(&'static str, u32); 4] {
+pub fn solver_words() -> [(&'static str, u32); 5] {
     use std::mem::offset_of;
     let w = |offset: usize| (offset / 4) as u32;
     [
@@ -76,6 +84,7 @@ pub fn solver_words() -> [(&'static str, u32); 4] {
         ("SOLVER_ERROR_HI", w(offset_of!(GpuSolverState, error_hi))),
         ("SOLVER_DIVERGENCE", w(offset_of!(GpuSolverState, divergence_iterations))),
         ("SOLVER_DENSITY", w(offset_of!(GpuSolverState, density_iterations))),
+        ("SOLVER_LIST_SLOTS", w(offset_of!(GpuSolverState, list_slots))),
     ]
 }
 
@@ -120,12 +129,18 @@ pub struct GpuDfsph {
     pub args: wgpu::Buffer,
     /// Iterations recorded per solve (`SphParams::solver_max_iterations`).
     pub max_iterations: u32,
+    /// The gather's pair lists (`PAIR_LIST_SLOTS` per particle), or a stub without lists.
+    pub pair_lists: wgpu::Buffer,
+    list_slots: u32,
 }
 
 impl GpuDfsph {
     /// The passes over `particles` (the step's buffer, updated in place) with the neighbour grid
     /// `grid`, for `capacity` particles; `resting` is the buffer a step starts and ends in (the
-    /// solver switch works on it).
+    /// solver switch works on it). With `list_slots` > 0 (the engine asks for
+    /// [`PAIR_LIST_SLOTS`]), the gather lists up to that many neighbours per particle for the
+    /// solves (4 bytes a slot); with 0, or when that buffer would exceed the device's binding
+    /// limit, every pass walks the grid.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
@@ -139,10 +154,14 @@ impl GpuDfsph {
         resting: &wgpu::Buffer,
         capacity: u32,
         max_iterations: u32,
+        list_slots: u32,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
+        let list_bytes = capacity as u64 * list_slots as u64 * 4;
+        let list_slots = if list_bytes <= ctx.device.limits().max_storage_buffer_binding_size { list_slots } else { 0 };
+        let pair_lists = ctx.storage("sph:buffer:dfsph-pair-lists", if list_slots > 0 { list_bytes } else { 16 }, wgpu::BufferUsages::empty());
         let fields = ctx.storage("sph:buffer:dfsph-fields", capacity as u64 * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
-        let solver = ctx.storage("sph:buffer:dfsph-solver", std::mem::size_of::<GpuSolverState>() as u64, wgpu::BufferUsages::empty());
+        let solver = ctx.storage_init("sph:buffer:dfsph-solver", &[GpuSolverState { list_slots, ..Default::default() }]);
         let args = ctx.storage("sph:buffer:dfsph-args", 12, wgpu::BufferUsages::INDIRECT);
         let buffers = [
             ("params", params),
@@ -157,6 +176,7 @@ impl GpuDfsph {
             ("solver", &solver),
             ("particle_args", &dispatch.args),
             ("solver_args", &args),
+            ("pair_lists", &pair_lists),
         ];
         let k = &pipes.dfsph;
         let b = |kernel: &Kernel| Bound::new(ctx, kernel, &buffers);
@@ -184,6 +204,8 @@ impl GpuDfsph {
             solver,
             args,
             max_iterations,
+            pair_lists,
+            list_slots,
         })
     }
 
@@ -218,6 +240,11 @@ impl GpuDfsph {
     /// warm starts cleared (the twin of `ReferenceSolver::set_params`).
     pub fn encode_leave(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         self.leave.pass(encoder, "sph:pass:dfsph-leave", Some(&dispatch.args));
+    }
+
+    /// Pair-list slots per particle (0: every pass walks the grid).
+    pub fn list_slots(&self) -> u32 {
+        self.list_slots
     }
 
     /// Reads the solver's words back (tests and tools only).
@@ -311,6 +338,39 @@ mod tests {
         println!("10 adaptive DFSPH steps of the surge, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
         assert!(iterations.1 > 2 * 10, "the surge needs more than the fewest density iterations: {iterations:?}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+    }
+
+    /// The solves' passes give the same steps walking the gather's pair lists, the grid, or a mix
+    /// (too few slots: the fuller neighbourhoods walk the grid).
+    #[test]
+    fn pair_lists_and_grid_walks_give_the_same_steps() {
+        let ctx = context();
+        let mut cpu = ReferenceSolver::new(&dfsph(SceneDescription::dam_break(Some(2000)))).unwrap();
+        while cpu.time() < 0.08 {
+            cpu.step().unwrap();
+        }
+        let run = |slots: u32| {
+            let mut gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 16_000).unwrap();
+            gpu.rebuild_dfsph(&ctx, cpu.sph().solver_max_iterations, slots).unwrap();
+            assert_eq!(gpu.dfsph().list_slots(), slots);
+            gpu.step(&ctx, 8);
+            let inter = gpu.read_interactions(&ctx);
+            let overflowing = inter.iter().filter(|i| i.neighbours > slots).count();
+            (gpu.read_particles(&ctx, 0), gpu.read_state(&ctx), overflowing, inter.len())
+        };
+        let (listed, listed_state, listed_over, n) = run(PAIR_LIST_SLOTS);
+        let (walked, walked_state, _, _) = run(0);
+        let (mixed, mixed_state, mixed_over, _) = run(60);
+        println!("pair lists: {listed_over} of {n} particles over {PAIR_LIST_SLOTS} slots, {mixed_over} over 60");
+        assert!(mixed_over > 0 && mixed_over < n, "the mixed run must take both paths: {mixed_over} of {n}");
+        for (state, what) in [(&walked_state, "walked"), (&mixed_state, "mixed")] {
+            assert_eq!((state.live, state.solver_iterations, state.divergence_iterations), (listed_state.live, listed_state.solver_iterations, listed_state.divergence_iterations), "{what}");
+        }
+        for other in [&walked, &mixed] {
+            for (a, b) in listed.iter().zip(other.iter()) {
+                assert!((a.position - b.position).length() < 1e-6 * a.h && (a.velocity - b.velocity).length() < 1e-5, "{a:?} vs {b:?}");
+            }
+        }
     }
 
     /// A solve cut off by the iteration cap is counted and stays finite; switching to the weakly

@@ -17,7 +17,7 @@ use bytemuck::{Pod, Zeroable};
 use super::bin::{GpuBin, GpuBucketGrid};
 use super::context::GpuContext;
 pub use super::error::GpuSimError;
-use super::dfsph::GpuDfsph;
+use super::dfsph::{GpuDfsph, PAIR_LIST_SLOTS};
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
 use super::grid::GpuGrid;
@@ -235,7 +235,7 @@ impl GpuSimulation {
         let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, cells)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
-        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, capacity, sph.solver_max_iterations)?;
+        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
         // The merge's, the split's and the surface's compactions run one after the other: one
         // block serves them all.
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, merge.compaction.clone())?;
@@ -301,8 +301,34 @@ impl GpuSimulation {
             self.dfsph.encode_leave(&mut encoder, &self.dispatch);
             ctx.queue.submit([encoder.finish()]);
         }
+        if sph.solver == PressureSolver::Dfsph && self.dfsph.list_slots() == 0 {
+            // Built for WCSPH: the pair lists are allocated now.
+            if let Err(e) = self.rebuild_dfsph(ctx, sph.solver_max_iterations, PAIR_LIST_SLOTS) {
+                bevy::log::warn!("DFSPH pair lists not allocated ({e}): the solves walk the neighbour grid");
+            }
+        }
         self.solver = sph.solver;
         self.dfsph.max_iterations = sph.solver_max_iterations;
+    }
+
+    /// Rebuilds the DFSPH passes with `list_slots` pair-list slots per particle (0: the solves walk
+    /// the grid); the state between steps is in the particles, so nothing is lost.
+    pub fn rebuild_dfsph(&mut self, ctx: &GpuContext, max_iterations: u32, list_slots: u32) -> Result<(), GpuSimError> {
+        self.dfsph = GpuDfsph::new(
+            ctx,
+            &self.params_buffer,
+            &self.adaptive_buffer,
+            &self.state,
+            &self.particles[1],
+            &self.grid,
+            &self.interactions,
+            &self.dispatch,
+            &self.particles[0],
+            self.capacity,
+            max_iterations,
+            list_slots,
+        )?;
+        Ok(())
     }
 
     /// The pressure solver the steps run.

@@ -1,6 +1,7 @@
 //! The runner's rendering backend: the scene in a headless Bevy app with `AdaptiveSphPlugins`
-//! (one step per frame), an offscreen camera that is switched on only for the frames written to
-//! `frame_<step>.png`, and the statistics read from the render world's simulation.
+//! (one step per frame), the tank (floor, walls) against a sky-blue backdrop, an offscreen camera
+//! that is switched on only for the frames written to `frame_<step>.png`, and the statistics read
+//! from the render world's simulation.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -46,13 +47,14 @@ impl AppBackend {
             app.world_mut().spawn(*block);
         }
         app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
-        spawn_floor(app.world_mut(), &scene.domain);
+        spawn_tank(app.world_mut(), &scene.domain);
         let (w, h) = options.size;
         let transform = match options.camera {
             Some((eye, target)) => Transform::from_translation(Vec3::from(eye)).looking_at(Vec3::from(target), Vec3::Y),
             None => framing_camera(&scene.domain, w as f32 / h as f32),
         };
-        let (camera, image) = spawn_offscreen_camera(app.world_mut(), UVec2::new(w, h), transform, Color::srgb(0.06, 0.07, 0.09));
+        // A sky-blue backdrop.
+        let (camera, image) = spawn_offscreen_camera(app.world_mut(), UVec2::new(w, h), transform, Color::srgb(0.56, 0.70, 0.84));
         app.world_mut().get_mut::<Camera>(camera).expect("camera").is_active = false;
         app.finish();
         app.cleanup();
@@ -143,17 +145,41 @@ impl AppBackend {
     }
 }
 
-/// A grey floor under the domain, a little larger than it, so the frames show where the tank is.
-fn spawn_floor(world: &mut World, domain: &FluidDomain) {
+/// The tank as a person would show it: a grey floor under the domain (a little larger than it),
+/// the back and far side walls opaque, the near side wall as faint glass (the camera looks in
+/// from the front, above the +x end), so the frames show where the water is held.
+fn spawn_tank(world: &mut World, domain: &FluidDomain) {
+    use std::f32::consts::FRAC_PI_2;
     let size = domain.max - domain.min;
-    let mesh = world.resource_mut::<Assets<Mesh>>().add(Plane3d::default().mesh().size(1.2 * size.x, 1.2 * size.z));
-    let material = world.resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial {
-        base_color: Color::srgb(0.35, 0.36, 0.38),
-        perceptual_roughness: 0.9,
+    let centre = 0.5 * (domain.min + domain.max);
+    let mut meshes = world.resource_mut::<Assets<Mesh>>();
+    let floor = meshes.add(Plane3d::default().mesh().size(1.2 * size.x, 1.2 * size.z));
+    let back = meshes.add(Plane3d::default().mesh().size(size.x, size.y));
+    let side = meshes.add(Plane3d::default().mesh().size(size.y, size.z));
+    let mut materials = world.resource_mut::<Assets<StandardMaterial>>();
+    let floor_material = materials.add(StandardMaterial { base_color: Color::srgb(0.35, 0.36, 0.38), perceptual_roughness: 0.9, ..default() });
+    let wall = materials.add(StandardMaterial { base_color: Color::srgb(0.48, 0.52, 0.56), perceptual_roughness: 0.8, ..default() });
+    let glass = materials.add(StandardMaterial {
+        base_color: Color::srgba(0.75, 0.85, 0.95, 0.18),
+        alpha_mode: AlphaMode::Blend,
+        cull_mode: None,
+        double_sided: true,
+        perceptual_roughness: 0.1,
         ..default()
     });
-    let centre = 0.5 * (domain.min + domain.max);
-    world.spawn((Mesh3d(mesh), MeshMaterial3d(material), Transform::from_xyz(centre.x, domain.min.y, centre.z)));
+    world.spawn((Mesh3d(floor), MeshMaterial3d(floor_material), Transform::from_xyz(centre.x, domain.min.y, centre.z)));
+    // Plane3d faces +y: turned to face +z (back wall), +x (far side) and -x (near side).
+    world.spawn((
+        Mesh3d(back),
+        MeshMaterial3d(wall.clone()),
+        Transform::from_xyz(centre.x, centre.y, domain.min.z).with_rotation(Quat::from_rotation_x(FRAC_PI_2)),
+    ));
+    world.spawn((
+        Mesh3d(side.clone()),
+        MeshMaterial3d(wall),
+        Transform::from_xyz(domain.min.x, centre.y, centre.z).with_rotation(Quat::from_rotation_z(-FRAC_PI_2)),
+    ));
+    world.spawn((Mesh3d(side), MeshMaterial3d(glass), Transform::from_xyz(domain.max.x, centre.y, centre.z).with_rotation(Quat::from_rotation_z(FRAC_PI_2))));
 }
 
 fn write_png(path: &Path, w: u32, h: u32, rgba: &[u8]) -> Result<(), String> {

@@ -390,7 +390,7 @@ mod tests {
         assert!(state.unconverged_solves >= 5, "five density solves hit the cap: {state:?}");
         assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite()));
         let rho0 = scene.sph.rest_density;
-        assert!(gpu.read_particles(&ctx, 0).iter().any(|p| p.density < rho0 && p.warm_start[0] > 0.0 || p.density < rho0), "summed surface densities are below rho0");
+        assert!(gpu.read_particles(&ctx, 0).iter().any(|p| p.density < rho0), "summed surface densities are below rho0");
         let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
         gpu.set_params(&ctx, &scene.domain, &wcsph, &AdaptiveParams { ..scene.adaptive.clone() });
         let after = gpu.read_particles(&ctx, 0);

@@ -1,9 +1,11 @@
 //! The divergence-free solver (`SphParams::solver = Dfsph`, CPU reference) held to the weakly
 //! compressible solver's tests (issue 12, item 3): a still tank at rest with the hydrostatic
 //! profile, the Martin & Moyce front, mass exact through split and merge, no NaN over a long
-//! adaptive run; and its refusal on the GPU path.
+//! adaptive run; the GPU path's adaptive tank.
 
 use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::sim::context::GpuContext;
+use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
 use super::common::run_until;
 use super::dam_break::{check_front, column, front_of, time_scale};
@@ -19,9 +21,13 @@ fn dfsph(mut scene: SceneDescription) -> SceneDescription {
 /// `P = kappa rho` (the solve's stiffness, `Particle::warm_start[0]`) against `rho0 g (H - y)` in
 /// the four layers below the surface layer.
 fn check_settled(solver: &ReferenceSolver, height: f32) -> String {
-    let (sph, stats) = (solver.sph(), solver.stats());
+    check_settled_state(solver.particles(), &solver.stats(), solver.sph(), height)
+}
+
+/// [`check_settled`] of a particle set and its statistics (either engine's).
+fn check_settled_state(particles: &[Particle], stats: &FluidStats, sph: &SphParams, height: f32) -> String {
     let (rho0, g) = (sph.rest_density, sph.gravity.length());
-    let inner: Vec<&Particle> = solver.particles().iter().filter(|p| !p.is_surface()).collect();
+    let inner: Vec<&Particle> = particles.iter().filter(|p| !p.is_surface()).collect();
     let rho = inner.iter().map(|p| p.density as f64).sum::<f64>() / inner.len() as f64;
     let density_error = ((rho - rho0 as f64) / rho0 as f64).abs();
     let scale = rho0 * g * height;
@@ -29,8 +35,7 @@ fn check_settled(solver: &ReferenceSolver, height: f32) -> String {
     for l in 1..5 {
         // The top layer holds the free surface (no pressure by construction); the others.
         let (lo, hi) = ((4 - l) as f32 * height / 5.0, (5 - l) as f32 * height / 5.0);
-        let sel: Vec<f32> = solver
-            .particles()
+        let sel: Vec<f32> = particles
             .iter()
             .filter(|p| (lo..hi).contains(&p.position.y))
             .map(|p| (p.warm_start[0] * p.density - rho0 * g * (height - p.position.y)) / scale)
@@ -83,6 +88,32 @@ fn dfsph_tank_settles_with_adaptivity_on() {
     let drift = (solver.stats().mass - mass).abs() / mass;
     assert!(drift < 1e-6, "mass drift {drift}");
     println!("hydrostatic, DFSPH, adaptive ({splits} splits; CPU reference) {}", check_settled(&solver, height));
+}
+
+#[test]
+fn gpu_dfsph_tank_settles_with_adaptivity_on() {
+    // The GPU path on its own over the whole settling time (the contract test compares it with the
+    // reference step by step over 20 steps): at rest, hydrostatic, mass exact, no NaN.
+    let (mut scene, height) = tank();
+    scene.adaptive.enabled = true;
+    let scene = dfsph(scene);
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 32_768).unwrap();
+    let mass = gpu.read_stats(&ctx).to_fluid_stats().mass;
+    while gpu.read_state(&ctx).time() < SETTLE_TIME {
+        gpu.step(&ctx, 50);
+    }
+    let state = gpu.read_state(&ctx);
+    let mut stats = gpu.read_stats(&ctx).to_fluid_stats();
+    state.write_solver_stats(&mut stats);
+    (stats.step, stats.time, stats.dt) = (state.step as u64, state.time(), state.dt());
+    assert!(state.total_splits > 0, "adaptivity must act: {state:?}");
+    let drift = (stats.mass - mass).abs() / mass;
+    assert!(drift < 1e-6, "mass drift {drift}");
+    let particles = gpu.read_particles(&ctx, 0);
+    assert!(particles.iter().all(|p| p.is_finite()));
+    println!("hydrostatic, DFSPH, adaptive ({} splits; GPU) {}", state.total_splits, check_settled_state(&particles, &stats, &scene.sph, height));
 }
 
 #[test]

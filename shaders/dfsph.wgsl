@@ -53,20 +53,6 @@ struct NeighbourAcc {
     dv: vec3<f32>,
 }
 
-fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
-    if (params.mass_correction & MASS_CORRECTION_DYNAMICS) != 0u {
-        return mass_correction(ha, hb, r);
-    }
-    return 1.0;
-}
-
-fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
-    if (params.mass_correction & MASS_CORRECTION_NEIGHBOURHOOD) != 0u {
-        return neighbourhood_mass_correction(ha, hb, r);
-    }
-    return 1.0;
-}
-
 fn visit_neighbour(g: ptr<function, NeighbourAcc>, nb: Neighbour) {
     let a = (*g).a;
     let b = nb.b;

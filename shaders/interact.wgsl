@@ -10,22 +10,6 @@
 @group(0) @binding(5) var<storage, read_write> interactions: array<Interaction>;
 @group(0) @binding(6) var<storage, read> pressure_terms: array<f32>;
 
-// The pair factor of Eq 2 and Eq 4 (interact::dynamics_correction).
-fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
-    if (params.mass_correction & MASS_CORRECTION_DYNAMICS) != 0u {
-        return mass_correction(ha, hb, r);
-    }
-    return 1.0;
-}
-
-// The weight of a neighbour in Eq 8 and the delta sum (interact::neighbourhood_correction).
-fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
-    if (params.mass_correction & MASS_CORRECTION_NEIGHBOURHOOD) != 0u {
-        return neighbourhood_mass_correction(ha, hb, r);
-    }
-    return 1.0;
-}
-
 // Specialised per pipeline: false = the density gather, true = the force gather. Both gathers
 // share the neighbour iteration (neighbours.wgsl) and this visitor; the other branch is compiled
 // away.

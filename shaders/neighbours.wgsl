@@ -17,6 +17,22 @@
 @group(0) @binding(4) var<storage, read> cell_sorted: array<u32>;
 @group(0) @binding(7) var<storage, read> neighbour_levels: array<NeighbourLevel>;
 
+// Every gather's pair factors, from the pass's `params`. The pair factor of Eq 2 and Eq 4 (interact::dynamics_correction).
+fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_DYNAMICS) != 0u {
+        return mass_correction(ha, hb, r);
+    }
+    return 1.0;
+}
+
+// The weight of a neighbour in Eq 8 and the delta sum (interact::neighbourhood_correction).
+fn neighbourhood_correction(ha: f32, hb: f32, r: f32) -> f32 {
+    if (params.mass_correction & MASS_CORRECTION_NEIGHBOURHOOD) != 0u {
+        return neighbourhood_mass_correction(ha, hb, r);
+    }
+    return 1.0;
+}
+
 struct Neighbour {
     j: u32,
     b: Particle,

@@ -79,6 +79,23 @@
 //!             bisect F = sum H exp(-(d/r_s)^2 / (2 sigma^2)) = C on [t_low, t_high] (Eq 10-14)
 //! ```
 //!
+//! ## Pressure solvers (docs/architecture.md, "Pressure solvers")
+//! `SphParams::solver` picks what steps 3-4 do. `Wcsph` (the default) is the paper's weakly
+//! compressible model above: the time step is bound by the speed of sound,
+//! `dt <= C h_min / (c_s + v_max)` (about 0.1 ms at 5 mm). `Dfsph` is divergence-free SPH
+//! (Bender & Koschier 2017), on the GPU and in the CPU reference, with `dt <= C h_min / v_max`
+//! (about 1 ms): measured 6-7x the simulated seconds per wall second on lavapipe, 7-15x on the
+//! CPU reference (README):
+//! ```text
+//! density    rho_a = (m_a W(0, h_a) + sum m_b W_ab) / lambda          (summed; lambda: lattice bias)
+//! factor     alpha_a = rho_a / (|sum m_b grad W_ab|^2 + m_a sum m_b |grad W_ab|^2)
+//! solves     k_a += alpha_a (D rho_a / Dt)           (divergence, until below divergence_tolerance)
+//!            k_a += alpha_a (rho*_a - rho0) / dt^2   (constant density, until below solver_tolerance)
+//!            v_a -= dt sum m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab   (projected Jacobi, no tension)
+//! ```
+//! Both solves stop on the GPU once converged (no readback); iterations and the error reach
+//! `FluidStats`.
+//!
 //! ## Feature flags
 //! The simulation and the material are always built (bevy features `bevy_render`,
 //! `bevy_core_pipeline`, `bevy_pbr`, `bevy_window`).

@@ -73,9 +73,8 @@ pub struct SphParams {
 /// - `Dfsph`: divergence-free SPH (Bender & Koschier 2015/2017): density by summation, a
 ///   divergence solve and a constant-density solve, both warm-started, iterated to
 ///   `solver_tolerance` / `divergence_tolerance`; the time step follows the flow
-///   (`courant h_min / v_max`, under `time_step`). Runs in the CPU reference
-///   (`ReferenceSolver`, `--backend cpu`); the GPU path refuses it with a clear error until its
-///   kernels land.
+///   (`courant h_min / v_max`, under `time_step`). Runs on the GPU (`sim::dfsph`, the plugin,
+///   `--backend gpu`) and in the CPU reference (`reference::dfsph`, `--backend cpu`).
 #[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[reflect(Default, Debug)]
 pub enum PressureSolver {

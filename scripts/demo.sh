@@ -4,8 +4,8 @@
 #   (`cargo run --release --features egui --example dam_break`).
 # - Without one: runs the same scene headless on the GPU engine (lavapipe when there is no GPU)
 #   with the divergence-free solver, through the metaball material, and writes frames (PNG) of the
-#   whole surge (1.2 s: it reaches the far wall and rises back), statistics (CSV) and particle
-#   snapshots (PLY) to out/dam_break/, saying so at the end (3,000 particles: about five minutes on
+#   whole surge (1.0 s: it reaches the far wall and rises back), statistics (CSV) and particle
+#   snapshots (PLY) to out/dam_break/, saying so at the end (2,000 particles: about eight minutes on
 #   two cores with software Vulkan).
 # Both branches build with `--features egui`, like scripts/test.sh, so the two commands share one
 # build. Extra arguments go to the example or the runner (later flags win).

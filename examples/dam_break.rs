@@ -30,7 +30,6 @@ fn main() {
         .add_plugins((AdaptiveSphPlugins, EguiPlugin::default(), SphEguiPlugin::default()))
         .insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
-        .insert_resource(SimulationControl { real_time: false, steps_per_frame: 4, ..default() })
         .insert_resource(ClearColor(Color::srgb(0.06, 0.07, 0.09)))
         .add_systems(Startup, move |commands: Commands, meshes: ResMut<Assets<Mesh>>, materials: ResMut<Assets<StandardMaterial>>| {
             setup(commands, meshes, materials, &scene)

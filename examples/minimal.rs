@@ -20,6 +20,8 @@ fn main() -> AppExit {
                     .disable::<bevy::winit::WinitPlugin>(),
             )
             .add_plugins(bevy::app::ScheduleRunnerPlugin::run_loop(std::time::Duration::ZERO))
+            // A headless run is a check: the same steps every time (windows pace to real time).
+            .insert_resource(SimulationControl::fixed(4))
             .add_systems(Last, move |mut n: Local<u32>, stats: Res<FluidStats>, status: Res<SimulationStatus>, mut exit: MessageWriter<AppExit>| {
                 *n += 1;
                 if *n >= frames {

@@ -2,6 +2,22 @@
 
 use bevy::prelude::*;
 
+/// How the steps of a frame are chosen (see [`SimulationControl`]).
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StepPacing {
+    /// Real time within a budget (the default): each frame takes the steps that keep simulated
+    /// time level with wall-clock time, as many as `frame_budget_ms` of GPU time allows (measured
+    /// with timestamp queries where the device has them; elsewhere as many as keep the frame rate
+    /// at or above `min_frame_rate`), at most `max_steps_per_frame`. The water moves at real
+    /// speed when the device can; when it cannot it moves in slow motion (`FluidStats::
+    /// real_time_factor` shows by how much) and the frame rate holds.
+    #[default]
+    RealTime,
+    /// Exactly `steps_per_frame` steps every frame, whatever they cost or however long the frame
+    /// (reproducible runs, tests, offline rendering).
+    Fixed,
+}
+
 /// How the simulation advances, read every frame by the plugin.
 #[derive(Resource, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Resource, Default, Debug)]
@@ -10,12 +26,19 @@ pub struct SimulationControl {
     pub paused: bool,
     /// Take exactly one step on the next frame, even when paused; cleared by the plugin.
     pub single_step: bool,
-    /// Steps per rendered frame when `real_time` is off. Default: 4.
+    /// How the steps of a frame are chosen. Default: [`StepPacing::RealTime`].
+    pub pacing: StepPacing,
+    /// Steps per frame under [`StepPacing::Fixed`]. Default: 4.
     pub steps_per_frame: u32,
-    /// Pace the simulation to the wall clock: `frame time / dt` steps per frame (dt from the last
-    /// statistics), at most `max_steps_per_frame`. Default: false.
-    pub real_time: bool,
-    /// Cap of steps per frame under real-time pacing. Default: 32.
+    /// GPU time per frame the simulation may take under [`StepPacing::RealTime`] (ms), measured
+    /// with timestamp queries around the frame's steps (`FluidStats::gpu_ms_per_step`). Default:
+    /// 4 ms (a quarter of a 60 Hz frame).
+    pub frame_budget_ms: f32,
+    /// Under [`StepPacing::RealTime`] on a device without timestamp queries: the frame rate (Hz)
+    /// below which the steps per frame are cut back (by a quarter per slow frame; one more per
+    /// fast frame). Default: 30 Hz.
+    pub min_frame_rate: f32,
+    /// Cap of steps per frame under [`StepPacing::RealTime`]. Default: 128.
     pub max_steps_per_frame: u32,
     /// Restart from the scene (the `FluidDomain` and `FluidBlock` entities); cleared by the plugin.
     pub reset: bool,
@@ -37,15 +60,24 @@ impl Default for SimulationControl {
         Self {
             paused: false,
             single_step: false,
+            pacing: StepPacing::RealTime,
             steps_per_frame: 4,
-            real_time: false,
-            max_steps_per_frame: 32,
+            frame_budget_ms: 4.0,
+            min_frame_rate: 30.0,
+            max_steps_per_frame: 128,
             reset: false,
             stats: true,
             stats_interval: 4,
             max_capacity: 1 << 22,
             initial_capacity: 0,
         }
+    }
+}
+
+impl SimulationControl {
+    /// The defaults with [`StepPacing::Fixed`] at `steps` steps per frame.
+    pub fn fixed(steps: u32) -> Self {
+        Self { pacing: StepPacing::Fixed, steps_per_frame: steps, ..Self::default() }
     }
 }
 

@@ -34,7 +34,8 @@
 //! The simulation runs entirely on the GPU: the particle count, the dispatch sizes and the time
 //! step live in GPU buffers; [`FluidStats`](stats::FluidStats) arrives asynchronously from a small
 //! statistics buffer. [`SimulationControl`](control::SimulationControl) pauses, steps, paces and
-//! resets; an invalid parameter change is refused (the previous value kept), logged, and reported
+//! resets: by default each frame takes the steps that keep the water at real speed, within a GPU
+//! time budget per frame measured with timestamp queries ([`StepPacing`](control::StepPacing)); an invalid parameter change is refused (the previous value kept), logged, and reported
 //! in [`ParamRejection`](control::ParamRejection).
 //!
 //! The fluid is drawn automatically in any app that renders 3-D (see [`render`]): a box around
@@ -131,7 +132,7 @@ pub mod prelude {
     pub use crate::particle::{Particle, ParticleFlags};
     pub use crate::reference::{ReferenceSolver, SolverError};
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};
-    pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
+    pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};

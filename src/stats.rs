@@ -70,6 +70,10 @@ pub struct FluidStats {
     /// DFSPH solves that reached `SphParams::solver_max_iterations` without converging, since the
     /// start.
     pub unconverged_solves: u64,
+    /// GPU time of one step (ms), measured with timestamp queries around a frame's steps and
+    /// smoothed over readbacks (plugin, on devices with timestamp queries; 0 elsewhere). What
+    /// `SimulationControl::frame_budget_ms` is spent against.
+    pub gpu_ms_per_step: f32,
 }
 
 impl FluidStats {

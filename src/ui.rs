@@ -10,7 +10,7 @@ use bevy::prelude::*;
 use bevy::reflect::{PartialReflect, TypeInfo, Typed};
 use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
 
-use crate::control::{ParamRejection, SimulationControl, SimulationStatus};
+use crate::control::{ParamRejection, SimulationControl, SimulationStatus, StepPacing};
 use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
 use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
@@ -178,6 +178,7 @@ fn panel(
             }
             ui.label(format!("{:?}", *status));
         });
+        pacing(ui, &mut control, &stats);
         ui.horizontal(|ui| {
             edited |= ui.checkbox(&mut draft.adaptive.enabled, "adaptive sampling").changed();
             edited |= ui.checkbox(&mut draft.metaball.debug_view, "debug view (Fig. 9)").changed();
@@ -288,6 +289,29 @@ fn apply_scene(
     }
     for block in &scene.blocks {
         commands.spawn(*block);
+    }
+}
+
+/// The step pacing: real time within a GPU budget, or a fixed count per frame.
+fn pacing(ui: &mut egui::Ui, control: &mut SimulationControl, stats: &FluidStats) {
+    ui.horizontal(|ui| {
+        ui.radio_value(&mut control.pacing, StepPacing::RealTime, "real time")
+            .on_hover_text("as many steps as keep simulated time level with the wall clock, within the GPU budget");
+        ui.radio_value(&mut control.pacing, StepPacing::Fixed, "fixed").on_hover_text("the same steps every frame, whatever they cost");
+        match control.pacing {
+            StepPacing::RealTime => {
+                ui.label("budget");
+                ui.add(egui::DragValue::new(&mut control.frame_budget_ms).speed(0.1).range(0.1..=1000.0).suffix(" ms"))
+                    .on_hover_text("GPU time per frame the simulation may take");
+            }
+            StepPacing::Fixed => {
+                ui.label("steps/frame");
+                ui.add(egui::DragValue::new(&mut control.steps_per_frame).range(1..=1000));
+            }
+        }
+    });
+    if stats.gpu_ms_per_step > 0.0 {
+        ui.label(format!("GPU {:.3} ms/step (timestamp queries)", stats.gpu_ms_per_step));
     }
 }
 

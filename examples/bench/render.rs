@@ -39,7 +39,7 @@ impl Bench {
         app.insert_resource(scene.sph.clone())
             .insert_resource(scene.adaptive.clone())
             .insert_resource(metaball)
-            .insert_resource(SimulationControl { steps_per_frame: 10, stats_interval: 1, ..default() });
+            .insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(10) });
         app.world_mut().spawn(scene.domain);
         for block in &scene.blocks {
             app.world_mut().spawn(*block);

@@ -38,6 +38,7 @@ pub mod extract;
 pub mod grid;
 pub mod interact;
 pub mod merge;
+pub mod pacing;
 pub mod params;
 pub mod pipelines;
 pub mod plugin;

@@ -11,7 +11,8 @@ use bevy::render::renderer::{RenderAdapter, RenderAdapterInfo, RenderDevice, Ren
 use bevy::render::{Render, RenderApp, RenderSystems};
 
 use super::render::{finish_readback, prepare_simulation, run_simulation, RenderSph};
-use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus};
+use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
+use super::pacing::Pacer;
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
@@ -89,9 +90,11 @@ pub mod diagnostics {
     pub const MERGES: DiagnosticPath = DiagnosticPath::const_new("sph/merges");
     /// Time step (ms).
     pub const TIME_STEP_MS: DiagnosticPath = DiagnosticPath::const_new("sph/time_step_ms");
+    /// GPU time of one step (ms; timestamp queries, where the device has them).
+    pub const GPU_MS_PER_STEP: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_ms_per_step");
 
     /// All of them.
-    pub const ALL: [DiagnosticPath; 7] = [PARTICLES, SURFACE, STEPS_PER_SECOND, REAL_TIME_FACTOR, SPLITS, MERGES, TIME_STEP_MS];
+    pub const ALL: [DiagnosticPath; 8] = [PARTICLES, SURFACE, STEPS_PER_SECOND, REAL_TIME_FACTOR, SPLITS, MERGES, TIME_STEP_MS, GPU_MS_PER_STEP];
 }
 
 /// Smallest storage-buffer binding the passes need: the particle buffer of the smallest
@@ -112,6 +115,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<AdaptiveParams>()
             .register_type::<MetaballParams>()
             .register_type::<SimulationControl>()
+            .register_type::<StepPacing>()
             .register_type::<FluidStats>()
             .register_type::<FluidDomain>()
             .register_type::<FluidBlock>()
@@ -426,6 +430,9 @@ fn receive_feedback(
         diagnostics.add_measurement(&diagnostics::SPLITS, || new.splits as f64);
         diagnostics.add_measurement(&diagnostics::MERGES, || new.merges as f64);
         diagnostics.add_measurement(&diagnostics::TIME_STEP_MS, || new.dt as f64 * 1e3);
+        if new.gpu_ms_per_step > 0.0 {
+            diagnostics.add_measurement(&diagnostics::GPU_MS_PER_STEP, || new.gpu_ms_per_step as f64);
+        }
         if let Some(warning) = monitor.observe(&new, &adaptive) {
             warn!("AdaptiveSphPlugin: {warning}");
         }
@@ -433,8 +440,15 @@ fn receive_feedback(
     }
 }
 
-/// Decides this frame's steps from [`SimulationControl`].
-fn plan_frame(mut control: ResMut<SimulationControl>, stats: Res<FluidStats>, status: Res<SimulationStatus>, time: Res<Time<Real>>, mut frame: ResMut<SphFrame>) {
+/// Decides this frame's steps from [`SimulationControl`] (its pacing: see [`Pacer`]).
+fn plan_frame(
+    mut control: ResMut<SimulationControl>,
+    stats: Res<FluidStats>,
+    status: Res<SimulationStatus>,
+    time: Res<Time<Real>>,
+    mut frame: ResMut<SphFrame>,
+    mut pacer: Local<Pacer>,
+) {
     frame.frame += 1;
     let steps = if *status != SimulationStatus::Running {
         0
@@ -442,10 +456,8 @@ fn plan_frame(mut control: ResMut<SimulationControl>, stats: Res<FluidStats>, st
         1
     } else if control.paused {
         0
-    } else if control.real_time && stats.dt > 0.0 {
-        ((time.delta_secs() / stats.dt).ceil() as u32).clamp(1, control.max_steps_per_frame.max(1))
     } else {
-        control.steps_per_frame
+        pacer.plan(&control, stats.dt, time.delta_secs(), stats.gpu_ms_per_step)
     };
     if control.single_step {
         control.single_step = false;

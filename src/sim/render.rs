@@ -18,10 +18,41 @@ use crate::scene::FluidDomain;
 
 const STATS_BYTES: u64 = std::mem::size_of::<GpuFluidStats>() as u64;
 const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
+/// Two timestamps (u64 ticks) around a frame's steps.
+const TIMER_BYTES: u64 = 16;
 const STAGING_BUFFERS: usize = 3;
+
+/// Timestamp queries around a frame's steps, on devices that allow them inside an encoder: the
+/// GPU time per step that frame-budget pacing spends against.
+struct StepTimer {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    /// Milliseconds per timestamp tick.
+    ms_per_tick: f64,
+}
+
+impl StepTimer {
+    /// The timer, or `None` where the device has no timestamp queries inside encoders.
+    fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Option<Self> {
+        let needed = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        if !device.features().contains(needed) {
+            return None;
+        }
+        let queries = device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:frame-steps"), ty: wgpu::QueryType::Timestamp, count: 2 });
+        let resolve = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("sph:buffer:frame-steps-timestamps"),
+            size: TIMER_BYTES,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        Some(Self { queries, resolve, ms_per_tick: queue.get_timestamp_period() as f64 * 1e-6 })
+    }
+}
 
 struct Staging {
     buffer: wgpu::Buffer,
+    /// Steps between the timestamps copied with the statistics (0: not timed).
+    timed_steps: u32,
     /// Copied into this frame; to be mapped after submission.
     copied: bool,
     /// `map_async` requested.
@@ -49,6 +80,10 @@ pub struct RenderSph {
     emitters_applied: (u64, u64),
     /// The pipeline set compiling on its own thread (see [`RenderSph::start`]).
     compiling: Option<std::thread::JoinHandle<Compiled>>,
+    /// Timestamps around the steps (devices with timestamp queries).
+    timer: Option<StepTimer>,
+    /// Measured GPU ms per step, smoothed over readbacks (0: not measured).
+    gpu_ms_per_step: f32,
 }
 
 /// What the compiling thread hands back: the set (or the failed pipeline), the pipelines it
@@ -70,6 +105,8 @@ impl RenderSph {
             generation: 0,
             emitters_applied: (0, 0),
             compiling: None,
+            timer: None,
+            gpu_ms_per_step: 0.0,
         }
     }
 
@@ -89,15 +126,17 @@ impl RenderSph {
             .map(|_| Staging {
                 buffer: wgpu_device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("sph:buffer:stats-staging"),
-                    size: STATS_BYTES + STATE_BYTES,
+                    size: STATS_BYTES + STATE_BYTES + TIMER_BYTES,
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
+                timed_steps: 0,
                 copied: false,
                 mapping: false,
                 ready: Arc::new(AtomicBool::new(false)),
             })
             .collect();
+        self.timer = StepTimer::new(&wgpu_device, &wgpu_queue);
         let compiler = GpuContext::from_device(wgpu_device.clone(), wgpu_queue.clone(), adapter.clone());
         self.ctx = Some(GpuContext::from_device(wgpu_device, wgpu_queue, adapter));
         let spawned = std::thread::Builder::new().name("sph:pipelines".into()).spawn(move || {
@@ -258,15 +297,29 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let sph = &mut *sph;
     let Some(sim) = &sph.sim else { return };
     let encoder = render_context.command_encoder();
+    // The statistics (and, where the device has them, timestamps around the steps) go to a free
+    // staging buffer on readback frames.
+    let staging = if frame.read_stats { sph.staging.iter_mut().find(|s| !s.copied && !s.mapping) } else { None };
+    let timer = sph.timer.as_ref().filter(|_| staging.is_some() && frame.steps > 0);
+    if let Some(timer) = timer {
+        encoder.write_timestamp(&timer.queries, 0);
+    }
     for _ in 0..frame.steps {
         sim.encode_step(encoder);
     }
-    if frame.read_stats
-        && let Some(staging) = sph.staging.iter_mut().find(|s| !s.copied && !s.mapping)
-    {
+    if let Some(timer) = timer {
+        encoder.write_timestamp(&timer.queries, 1);
+        encoder.resolve_query_set(&timer.queries, 0..2, &timer.resolve, 0);
+    }
+    if let Some(staging) = staging {
         sim.encode_stats(encoder);
         encoder.copy_buffer_to_buffer(sim.stats_buffer(), 0, &staging.buffer, 0, STATS_BYTES);
         encoder.copy_buffer_to_buffer(&sim.state, 0, &staging.buffer, STATS_BYTES, STATE_BYTES);
+        staging.timed_steps = 0;
+        if let Some(timer) = timer {
+            encoder.copy_buffer_to_buffer(&timer.resolve, 0, &staging.buffer, STATS_BYTES + STATE_BYTES, TIMER_BYTES);
+            staging.timed_steps = frame.steps;
+        }
         staging.copied = true;
     }
 }
@@ -290,14 +343,25 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
     }
     let _ = ctx.device.poll(wgpu::PollType::Poll);
     let mut latest: Option<(GpuFluidStats, GpuStepState)> = None;
+    let ms_per_tick = sph.timer.as_ref().map_or(0.0, |t| t.ms_per_tick);
     for staging in &mut sph.staging {
         if staging.mapping && staging.ready.swap(false, Ordering::Acquire) {
             {
                 let data = staging.buffer.slice(..).get_mapped_range();
                 let stats: GpuFluidStats = bytemuck::pod_read_unaligned(&data[..STATS_BYTES as usize]);
-                let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..]);
+                let state_end = (STATS_BYTES + STATE_BYTES) as usize;
+                let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..state_end]);
                 if latest.is_none_or(|(_, s)| state.step >= s.step) {
                     latest = Some((stats, state));
+                }
+                if staging.timed_steps > 0 {
+                    let ticks: [u64; 2] = bytemuck::pod_read_unaligned(&data[state_end..state_end + TIMER_BYTES as usize]);
+                    let ms = ticks[1].saturating_sub(ticks[0]) as f64 * ms_per_tick / staging.timed_steps as f64;
+                    if ms > 0.0 && ms.is_finite() {
+                        // Smoothed: one frame's timing is noisy, the pacing should not jitter.
+                        let ms = ms as f32;
+                        sph.gpu_ms_per_step = if sph.gpu_ms_per_step > 0.0 { 0.5 * (sph.gpu_ms_per_step + ms) } else { ms };
+                    }
                 }
             }
             staging.buffer.unmap();
@@ -309,6 +373,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         fluid.step = state.step as u64;
         fluid.time = state.time();
         state.write_solver_stats(&mut fluid);
+        fluid.gpu_ms_per_step = sph.gpu_ms_per_step;
         if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
             sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
             sph.sim = None;

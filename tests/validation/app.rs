@@ -16,7 +16,7 @@ pub fn headless_app() -> App {
 /// statistics every frame; returns the scene and the domain entity.
 fn dam_break_app(particles: u32, steps_per_frame: u32) -> (App, SceneDescription, Entity) {
     let mut app = headless_app();
-    app.insert_resource(SimulationControl { steps_per_frame, stats_interval: 1, ..default() });
+    app.insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(steps_per_frame) });
     let scene = SceneDescription::dam_break(Some(particles));
     app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
     let domain = app.world_mut().spawn(scene.domain).id();
@@ -122,6 +122,67 @@ fn plugin_simulates_in_a_headless_app() {
 }
 
 #[test]
+fn real_time_pacing_spends_the_frame_budget_measured_on_the_gpu() {
+    use bevy_adaptive_sph::sim::extract::SphFrame;
+    let (mut app, _, _) = dam_break_app(1500, 4);
+    // Fixed pacing first: warm up, then the wall time per step of 8 frames of 4 steps.
+    for _ in 0..6 {
+        app.update();
+    }
+    let start = std::time::Instant::now();
+    for _ in 0..8 {
+        app.update();
+    }
+    let wall_ms_per_step = start.elapsed().as_secs_f64() * 1e3 / 32.0;
+    let gpu_ms = app.world().resource::<FluidStats>().gpu_ms_per_step as f64;
+    let features = app.world().resource::<bevy::render::renderer::RenderDevice>().features();
+    let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+    println!("pacing: wall {wall_ms_per_step:.2} ms/step, GPU (timestamps) {gpu_ms:.2} ms/step, timestamp queries: {}", features.contains(timestamps));
+    if !features.contains(timestamps) {
+        // Without timestamp queries nothing is measured (the pacing falls back to the frame rate).
+        assert_eq!(gpu_ms, 0.0);
+        return;
+    }
+    // On lavapipe the GPU is the CPU: the timestamps around the steps account for most of the frame.
+    assert!(gpu_ms > 0.2 * wall_ms_per_step && gpu_ms < 1.5 * wall_ms_per_step, "GPU {gpu_ms} ms/step against {wall_ms_per_step} ms/step of wall time");
+
+    // Real time within a budget of 2.5 steps: the device cannot keep up (it would need hundreds of
+    // steps a frame), so the budget decides: 1-4 steps a frame as the smoothed timing moves.
+    {
+        let mut control = app.world_mut().resource_mut::<SimulationControl>();
+        control.pacing = StepPacing::RealTime;
+        control.frame_budget_ms = (2.5 * gpu_ms) as f32;
+        control.max_steps_per_frame = 64;
+    }
+    let mut planned = Vec::new();
+    for _ in 0..10 {
+        app.update();
+        planned.push(app.world().resource::<SphFrame>().steps);
+    }
+    println!("pacing: steps per frame within a budget of {:.2} ms: {planned:?}", 2.5 * gpu_ms);
+    assert!(planned.iter().all(|&n| (1..=4).contains(&n)), "a budget of 2.5 steps planned {planned:?}");
+    // An unbounded budget: the cap decides (the real-time need is far above it).
+    {
+        let mut control = app.world_mut().resource_mut::<SimulationControl>();
+        control.frame_budget_ms = 1e6;
+        control.max_steps_per_frame = 6;
+    }
+    let step = app.world().resource::<FluidStats>().step;
+    let mut planned = Vec::new();
+    for _ in 0..6 {
+        app.update();
+        planned.push(app.world().resource::<SphFrame>().steps);
+    }
+    assert_eq!(planned, vec![6; 6], "an unbounded budget under a cap of 6");
+    for _ in 0..3 {
+        app.update();
+    }
+    let stats = *app.world().resource::<FluidStats>();
+    assert!(stats.step > step + 24, "the planned steps were not taken: step {step} -> {}", stats.step);
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+}
+
+#[test]
 fn despawning_the_domain_stops_the_simulation_and_frees_it() {
     use bevy::render::RenderApp;
     use bevy_adaptive_sph::sim::render::RenderSph;
@@ -220,7 +281,7 @@ fn the_plugin_grows_the_buffers_when_splits_are_suppressed() {
     // Start with room for only 100 more particles: the first splits are suppressed, then the
     // buffers double until they hold every split.
     let scene = SceneDescription::dam_break(Some(1500));
-    app.insert_resource(SimulationControl { steps_per_frame: 2, stats_interval: 1, initial_capacity: 1600, max_capacity: 100_000, ..default() });
+    app.insert_resource(SimulationControl { stats_interval: 1, initial_capacity: 1600, max_capacity: 100_000, ..SimulationControl::fixed(2) });
     app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
     app.world_mut().spawn(scene.domain);
     app.world_mut().spawn(scene.blocks[0]);

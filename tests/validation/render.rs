@@ -93,7 +93,7 @@ pub fn dam_break_scene(particles: u32, metaball: MetaballParams) -> Scene {
     app.insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
         .insert_resource(metaball)
-        .insert_resource(SimulationControl { steps_per_frame: 5, stats_interval: 1, ..default() });
+        .insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(5) });
     app.world_mut().spawn(scene.domain);
     app.world_mut().spawn(scene.blocks[0]);
     app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));

@@ -1,7 +1,7 @@
 //! The divergence-free solver (`SphParams::solver = Dfsph`, CPU reference) held to the weakly
 //! compressible solver's tests (issue 12, item 3): a still tank at rest with the hydrostatic
 //! profile, the Martin & Moyce front, mass exact through split and merge, no NaN over a long
-//! adaptive run; the GPU path's adaptive tank.
+//! adaptive run; the GPU path's adaptive tank and Martin & Moyce front.
 
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
@@ -136,6 +136,43 @@ fn dfsph_surge_front_follows_martin_and_moyce() {
         "dam break, DFSPH (CPU reference, {} particles, {steps} steps, {:.1} density iterations per step): {}",
         solver.particles().len(),
         iterations as f64 / steps as f64,
+        check_front(&front)
+    );
+}
+
+#[test]
+fn gpu_dfsph_surge_front_follows_martin_and_moyce() {
+    // The GPU path on its own (the column of `dfsph_surge_front_follows_martin_and_moyce`, 8,000
+    // particles, fixed sampling), the front read every 5 steps (about 5 ms).
+    let scene = dfsph(column());
+    let (dx, t_scale) = (scene.min_spacing(), time_scale(&scene));
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_384).unwrap();
+    let mut front: Vec<(f32, f32)> = vec![(0.0, 1.0)];
+    let (mut iterations, mut steps) = (0u64, 0u64);
+    loop {
+        for _ in 0..5 {
+            gpu.step(&ctx, 1);
+            iterations += gpu.read_state(&ctx).solver_iterations as u64;
+            steps += 1;
+        }
+        let state = gpu.read_state(&ctx);
+        let t = state.time() as f32 * t_scale;
+        front.push((t, front_of(&gpu.read_particles(&ctx, 0), dx)));
+        if t > 3.2 {
+            break;
+        }
+    }
+    let state = gpu.read_state(&ctx);
+    let particles = gpu.read_particles(&ctx, 0);
+    assert!(particles.iter().all(|p| p.is_finite()), "a non-finite particle");
+    println!(
+        "dam break, DFSPH (GPU, {}, {} particles, {steps} steps, {:.1} density iterations per step, {} unconverged solves): {}",
+        ctx.adapter.name,
+        particles.len(),
+        iterations as f64 / steps as f64,
+        state.unconverged_solves,
         check_front(&front)
     );
 }

@@ -17,11 +17,11 @@ use bevy_egui::EguiPlugin;
 
 fn main() {
     let particles = std::env::args().skip_while(|a| a != "--particles").nth(1).and_then(|n| n.parse().ok()).unwrap_or(8_000);
-    let mut scene = SceneDescription::dam_break(Some(particles));
-    // The divergence-free solver: its ~1 ms steps show the surge at several times the speed of the
-    // weakly compressible solver's ~0.1 ms ones for the same steps per frame (README, "pressure
-    // solvers"); the panel switches back to `wcsph` live.
-    scene.sph.solver = PressureSolver::Dfsph;
+    // The crate's default solver, DFSPH: its ~1 ms steps move the surge several times faster than
+    // the weakly compressible solver's ~0.1 ms ones in the same GPU time (README, "pressure
+    // solvers"); the panel switches to `wcsph` live. The default pacing keeps it at real speed
+    // within a 4 ms GPU budget per frame, or in slow motion where the device cannot.
+    let scene = SceneDescription::dam_break(Some(particles));
     App::new()
         .add_plugins(DefaultPlugins.set(WindowPlugin {
             primary_window: Some(Window { title: "bevy_adaptive_sph: dam break".into(), resolution: (1280, 720).into(), ..default() }),

@@ -81,12 +81,12 @@
 //! ```
 //!
 //! ## Pressure solvers (docs/architecture.md, "Pressure solvers")
-//! `SphParams::solver` picks what steps 3-4 do. `Wcsph` (the default) is the paper's weakly
-//! compressible model above: the time step is bound by the speed of sound,
-//! `dt <= C h_min / (c_s + v_max)` (about 0.1 ms at 5 mm). `Dfsph` is divergence-free SPH
-//! (Bender & Koschier 2017), on the GPU and in the CPU reference, with `dt <= C h_min / v_max`
-//! (about 1 ms): measured 6-7x the simulated seconds per wall second on lavapipe, 7-15x on the
-//! CPU reference (README):
+//! `SphParams::solver` picks what steps 3-4 do. `Wcsph` is the paper's weakly compressible model
+//! above: the time step is bound by the speed of sound, `dt <= C h_min / (c_s + v_max)` (about
+//! 0.1 ms at 5 mm). `Dfsph` (the default) is divergence-free SPH (Bender & Koschier 2017), on the
+//! GPU and in the CPU reference, with `dt <= C h_min / v_max` (about 1 ms): at the same accuracy
+//! it measured 6-7x the simulated seconds per wall second on lavapipe, 7-15x on the CPU reference
+//! (README):
 //! ```text
 //! density    rho_a = (m_a W(0, h_a) + sum m_b W_ab) / lambda          (summed; lambda: lattice bias)
 //! factor     alpha_a = rho_a / (|sum m_b grad W_ab|^2 + m_a sum m_b |grad W_ab|^2)

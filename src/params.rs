@@ -49,7 +49,9 @@ pub struct SphParams {
     pub wall_friction: f32,
     /// The pressure solver (see [`PressureSolver`]): the paper's weakly compressible Tait model,
     /// or the divergence-free solver (DFSPH) for steps some ten times larger. Default:
-    /// [`PressureSolver::Wcsph`] (the GPU path runs only it so far; see the enum).
+    /// [`PressureSolver::Dfsph`]: at the same accuracy (the still tank, the Martin & Moyce front,
+    /// mass through split and merge) it moves the water 6-7x faster in simulated seconds per wall
+    /// second on the GPU path and 10-15x on the CPU reference (the README's figures).
     pub solver: PressureSolver,
     /// DFSPH: the constant-density solve iterates until the mean density error
     /// `mean(max(rho* - rho0, 0)) / rho0` is below this (dimensionless), in (0, 0.1]. Default:
@@ -79,9 +81,9 @@ pub struct SphParams {
 #[reflect(Default, Debug)]
 pub enum PressureSolver {
     /// Weakly compressible SPH with the Tait equation (the paper's model).
-    #[default]
     Wcsph,
-    /// Divergence-free SPH.
+    /// Divergence-free SPH (the default).
+    #[default]
     Dfsph,
 }
 
@@ -125,7 +127,7 @@ impl Default for SphParams {
             courant: 0.4,
             wall_restitution: 0.0,
             wall_friction: 0.0,
-            solver: PressureSolver::Wcsph,
+            solver: PressureSolver::Dfsph,
             solver_tolerance: 1.0e-3,
             divergence_tolerance: 1.0e-3,
             solver_max_iterations: 100,
@@ -780,12 +782,14 @@ mod tests {
 
     #[test]
     fn time_step_warning_names_the_bound() {
-        let sph = SphParams { time_step: 1e-3, ..default() };
+        // The weakly compressible solver's acoustic bound; DFSPH has none.
+        assert!(SphParams { time_step: 1e-3, ..default() }.time_step_warning(0.005).is_none(), "the default DFSPH has no acoustic bound");
+        let sph = SphParams { time_step: 1e-3, solver: PressureSolver::Wcsph, ..default() };
         let w = sph.time_step_warning(0.005).expect("1 ms is above the bound for h = 5 mm");
         let ParamWarning::TimeStepAboveCfl { bound, .. } = w.clone() else { panic!("{w:?}") };
         assert!((bound - 0.4 * 0.005 / 20.0).abs() < 1e-9);
         assert!(w.to_string().contains("CFL bound"));
-        assert!(SphParams { time_step: 1e-5, ..default() }.time_step_warning(0.005).is_none());
+        assert!(SphParams { time_step: 1e-5, solver: PressureSolver::Wcsph, ..default() }.time_step_warning(0.005).is_none());
     }
 
     #[test]

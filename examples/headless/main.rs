@@ -18,7 +18,7 @@
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
 //! headless Bevy app with `AdaptiveSphPlugins` (one frame per step); `--backend cpu` the reference
 //! solver. `--solver` picks the pressure solver (`SphParams::solver`; default: the crate's
-//! default, `wcsph`) on either backend.
+//! default, `dfsph`) on either backend.
 
 mod app;
 

@@ -3,6 +3,7 @@
 
 use bevy::prelude::*;
 use bevy_adaptive_sph::prelude::*;
+use super::common::wcsph;
 
 pub fn headless_app() -> App {
     // Fails with the fix, not deep inside bevy's renderer, when there is no adapter.
@@ -17,7 +18,7 @@ pub fn headless_app() -> App {
 fn dam_break_app(particles: u32, steps_per_frame: u32) -> (App, SceneDescription, Entity) {
     let mut app = headless_app();
     app.insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(steps_per_frame) });
-    let scene = SceneDescription::dam_break(Some(particles));
+    let scene = wcsph(SceneDescription::dam_break(Some(particles)));
     app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
     let domain = app.world_mut().spawn(scene.domain).id();
     app.world_mut().spawn(scene.blocks[0]);
@@ -259,7 +260,7 @@ fn pipelines_compile_in_the_background_before_the_first_scene() {
 #[test]
 fn an_invalid_scene_is_refused_with_a_status() {
     let mut app = headless_app();
-    let mut scene = SceneDescription::dam_break(Some(1500));
+    let mut scene = wcsph(SceneDescription::dam_break(Some(1500)));
     scene.blocks[0].max.x = 10.0; // outside the domain
     app.world_mut().spawn(scene.domain);
     app.world_mut().spawn(scene.blocks[0]);
@@ -280,7 +281,7 @@ fn the_plugin_grows_the_buffers_when_splits_are_suppressed() {
     let mut app = headless_app();
     // Start with room for only 100 more particles: the first splits are suppressed, then the
     // buffers double until they hold every split.
-    let scene = SceneDescription::dam_break(Some(1500));
+    let scene = wcsph(SceneDescription::dam_break(Some(1500)));
     app.insert_resource(SimulationControl { stats_interval: 1, initial_capacity: 1600, max_capacity: 100_000, ..SimulationControl::fixed(2) });
     app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
     app.world_mut().spawn(scene.domain);

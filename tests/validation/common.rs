@@ -9,3 +9,10 @@ pub fn run_until(solver: &mut ReferenceSolver, t_end: f64, mut each: impl FnMut(
         each(solver, &stats);
     }
 }
+
+/// The scene with the paper's weakly compressible solver (the tests written for it pin it: the
+/// crate's default is DFSPH, which has its own tests in `dfsph`).
+pub fn wcsph(mut scene: SceneDescription) -> SceneDescription {
+    scene.sph.solver = PressureSolver::Wcsph;
+    scene
+}

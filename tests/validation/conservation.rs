@@ -3,10 +3,11 @@
 
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::reference::merge::{mass_and_momentum, momentum_scale};
+use super::common::wcsph;
 
 #[test]
 fn split_and_merge_conserve_mass_and_momentum() {
-    let scene = SceneDescription::dam_break(Some(3000));
+    let scene = wcsph(SceneDescription::dam_break(Some(3000)));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     let (mut splits, mut merges) = (0u64, 0u64);
     let (mut worst_mass, mut worst_momentum) = (0.0f64, 0.0f64);
@@ -43,7 +44,7 @@ fn split_and_merge_conserve_mass_and_momentum() {
 
 #[test]
 fn capacity_suppresses_splits_without_losing_particles() {
-    let mut scene = SceneDescription::dam_break(Some(2000));
+    let mut scene = wcsph(SceneDescription::dam_break(Some(2000)));
     scene.adaptive.particle_capacity = 2300;
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     let (m0, _) = mass_and_momentum(solver.particles());

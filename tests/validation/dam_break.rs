@@ -9,7 +9,7 @@
 
 use bevy_adaptive_sph::prelude::*;
 
-use super::common::run_until;
+use super::common::{run_until, wcsph};
 
 /// Martin & Moyce (1952), n^2 = 2: (T, Z).
 const MARTIN_MOYCE: [(f32, f32); 15] = [
@@ -27,7 +27,7 @@ pub fn interpolate(curve: &[(f32, f32)], t: f32) -> Option<f32> {
 
 /// The dam-break scene of the test (fixed sampling, 8,000 particles).
 pub fn column() -> SceneDescription {
-    let mut scene = SceneDescription::dam_break(Some(8000));
+    let mut scene = wcsph(SceneDescription::dam_break(Some(8000)));
     scene.adaptive.enabled = false;
     scene
 }

@@ -5,6 +5,7 @@ use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::reference::merge::mass_and_momentum;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
+use super::common::wcsph;
 
 fn context() -> GpuContext {
     GpuContext::new().unwrap_or_else(|e| panic!("{e}"))
@@ -13,7 +14,7 @@ fn context() -> GpuContext {
 /// A dam break a few adaptive steps in, so that particles of several sizes, surface and inner
 /// flags, and merged and split particles are all present.
 fn evolved_solver(particles: u32, steps: u32) -> ReferenceSolver {
-    let scene = SceneDescription::dam_break(Some(particles));
+    let scene = wcsph(SceneDescription::dam_break(Some(particles)));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     for _ in 0..steps {
         solver.step().unwrap();
@@ -173,7 +174,7 @@ fn emitters_pour_layers_on_the_gpu_within_the_capacity() {
     use bevy::math::Vec3;
     use bevy_adaptive_sph::sim::emit::GpuEmitterPass;
     let ctx = context();
-    let mut scene = SceneDescription::dam_break(Some(1500));
+    let mut scene = wcsph(SceneDescription::dam_break(Some(1500)));
     scene.adaptive.enabled = false; // the count then changes by emission only
     let particles = scene.spawn_particles().unwrap();
     let n0 = particles.len() as u32;
@@ -225,7 +226,7 @@ fn the_domain_size_costs_no_memory() {
     let mut bytes = Vec::new();
     let mut counts = Vec::new();
     for scale in [1.0f32, 2.0, 4.0] {
-        let mut scene = SceneDescription::dam_break(Some(3000));
+        let mut scene = wcsph(SceneDescription::dam_break(Some(3000)));
         scene.domain.max = scene.domain.min + scene.domain.extent() * scale;
         let particles = scene.spawn_particles().unwrap();
         let before = ctx.bytes_allocated();
@@ -246,7 +247,7 @@ fn the_domain_size_costs_no_memory() {
 #[test]
 fn a_level_sized_box_is_accepted_and_steps() {
     let ctx = context();
-    let mut scene = SceneDescription::dam_break(None);
+    let mut scene = wcsph(SceneDescription::dam_break(None));
     scene.domain.max = bevy::math::Vec3::new(20.0, 5.0, 20.0);
     scene.domain.cell_size = 0.008;
     scene.blocks[0].min = bevy::math::Vec3::ZERO;

@@ -8,6 +8,7 @@ use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
 use super::dam_break::{check_front, column, front_of, time_scale};
 use super::hydrostatic::{check_settled, tank, SETTLE_TIME};
+use super::common::wcsph;
 
 fn context() -> GpuContext {
     GpuContext::new().unwrap_or_else(|e| panic!("{e}"))
@@ -21,7 +22,7 @@ fn gpu(ctx: &GpuContext, scene: &SceneDescription, capacity: u32) -> GpuSimulati
 #[test]
 fn gpu_split_and_merge_conserve_mass_and_momentum() {
     let ctx = context();
-    let scene = SceneDescription::dam_break(Some(3000));
+    let scene = wcsph(SceneDescription::dam_break(Some(3000)));
     let sim = gpu(&ctx, &scene, 40_000);
     let (mut splits, mut merges, mut worst) = (0u64, 0u64, 0.0f64);
     let mut check = |before: &[Particle], after: &[Particle]| {
@@ -91,7 +92,7 @@ fn gpu_surge_front_follows_martin_and_moyce() {
 #[test]
 fn gpu_and_reference_statistics_agree_over_a_long_run() {
     let ctx = context();
-    let scene = SceneDescription::dam_break(Some(2000));
+    let scene = wcsph(SceneDescription::dam_break(Some(2000)));
     let sim = gpu(&ctx, &scene, 32_768);
     let mut cpu = ReferenceSolver::new(&scene).unwrap();
     let steps = 600;

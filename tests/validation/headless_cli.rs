@@ -39,6 +39,8 @@ fn short_cpu_run_writes_stats_and_snapshots() {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no real-time factor in the summary: {stdout}"));
     assert!(rtf > 0.0 && rtf.is_finite(), "{stdout}");
+    // No --solver: the crate's default solver, DFSPH.
+    assert!(stdout.contains("solver dfsph"), "the default solver is not DFSPH: {stdout}");
     let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(lines.next(), Some(STATS_HEADER));

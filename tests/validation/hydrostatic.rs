@@ -3,7 +3,7 @@
 use bevy_adaptive_sph::kernel;
 use bevy_adaptive_sph::prelude::*;
 
-use super::common::run_until;
+use super::common::{run_until, wcsph};
 
 /// The still-tank scene of the test (fixed sampling, 2,000 particles) and its water height.
 ///
@@ -12,7 +12,7 @@ use super::common::run_until;
 /// slowly (about +-2% of rho0 g H in the bottom layer, over ~0.5 s), so a single snapshot's layer
 /// error depends on when it is taken; at 1.2 s and 0.1 it lies inside the tolerance.
 pub fn tank() -> (SceneDescription, f32) {
-    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    let mut scene = wcsph(SceneDescription::hydrostatic(Some(2000)));
     scene.sph.viscosity = 0.1;
     scene.adaptive.enabled = false;
     let height = scene.blocks[0].max.y - scene.blocks[0].min.y;

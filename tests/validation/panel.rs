@@ -5,6 +5,7 @@
 use bevy::reflect::structs::Struct;
 use bevy_adaptive_sph::panel::{list_presets, save_preset, FluidHistory, Group, ParamDraft, FIELDS};
 use bevy_adaptive_sph::prelude::*;
+use super::common::wcsph;
 
 #[test]
 fn the_panel_lists_every_parameter_with_a_widget() {
@@ -82,7 +83,7 @@ fn presets_round_trip_through_ron() {
     let dir = std::env::temp_dir().join(format!("sph-presets-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let scene = SceneDescription::dam_break(Some(2000));
+    let scene = wcsph(SceneDescription::dam_break(Some(2000)));
     let mut draft = ParamDraft::new(&scene.sph, &scene.adaptive, &MetaballParams::default());
     draft.sph.viscosity = 0.08;
     draft.adaptive.delta = 12.0;

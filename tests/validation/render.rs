@@ -10,6 +10,7 @@ use bevy_adaptive_sph::render::plugin::RenderFluid;
 use bevy_adaptive_sph::sim::render::RenderSph;
 
 use super::app::headless_app;
+use super::common::wcsph;
 
 const W: u32 = 320;
 const H: u32 = 180;
@@ -89,7 +90,7 @@ pub struct Scene {
 
 pub fn dam_break_scene(particles: u32, metaball: MetaballParams) -> Scene {
     let mut app = headless_app();
-    let scene = SceneDescription::dam_break(Some(particles));
+    let scene = wcsph(SceneDescription::dam_break(Some(particles)));
     app.insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
         .insert_resource(metaball)

@@ -2,11 +2,11 @@
 
 use bevy_adaptive_sph::prelude::*;
 
-use super::common::run_until;
+use super::common::{run_until, wcsph};
 
 #[test]
 fn long_adaptive_run_stays_finite_and_inside() {
-    let scene = SceneDescription::dam_break(Some(2000));
+    let scene = wcsph(SceneDescription::dam_break(Some(2000)));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     let domain = *solver.domain();
     let (mut splits, mut merges, mut max_particles) = (0u64, 0u64, 0u32);
@@ -30,7 +30,7 @@ fn long_adaptive_run_stays_finite_and_inside() {
 
 #[test]
 fn solver_is_deterministic() {
-    let scene = SceneDescription::dam_break(Some(1500));
+    let scene = wcsph(SceneDescription::dam_break(Some(1500)));
     let run = || {
         let mut solver = ReferenceSolver::new(&scene).unwrap();
         for _ in 0..60 {
@@ -45,7 +45,7 @@ fn solver_is_deterministic() {
 
 #[test]
 fn invalid_parameters_are_refused_and_the_old_ones_kept() {
-    let scene = SceneDescription::dam_break(Some(1500));
+    let scene = wcsph(SceneDescription::dam_break(Some(1500)));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     let bad = SphParams { speed_of_sound: f32::NAN, ..solver.sph().clone() };
     let err = solver.set_params(bad, solver.adaptive().clone()).unwrap_err();

@@ -13,7 +13,7 @@ use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
-use super::common::run_until;
+use super::common::{run_until, wcsph};
 use super::dam_break::{check_front, front_of, interpolate, time_scale};
 use super::hydrostatic::check_settled;
 
@@ -22,7 +22,7 @@ const SETTLED_AFTER: f64 = 0.5;
 
 /// The adaptive still tank at about `particles` particles and its water height.
 fn adaptive_tank(particles: u32) -> (SceneDescription, f32) {
-    let scene = SceneDescription::hydrostatic(Some(particles));
+    let scene = wcsph(SceneDescription::hydrostatic(Some(particles)));
     assert!(scene.adaptive.enabled, "adaptivity is the default");
     let height = scene.blocks[0].max.y - scene.blocks[0].min.y;
     (scene, height)
@@ -146,7 +146,7 @@ fn adaptive_still_tank_stays_still_on_the_gpu() {
 #[test]
 fn adaptive_dam_break_keeps_the_kinetic_energy_of_the_fixed_one() {
     let energy_history = |adaptive: bool| {
-        let mut scene = SceneDescription::dam_break(Some(3000));
+        let mut scene = wcsph(SceneDescription::dam_break(Some(3000)));
         scene.adaptive.enabled = adaptive;
         let mut solver = ReferenceSolver::new(&scene).unwrap();
         let mut history = vec![(0.0f32, 0.0f32)];
@@ -197,7 +197,7 @@ fn adaptive_dam_break_keeps_the_kinetic_energy_of_the_fixed_one() {
 fn adaptive_surge_front_follows_martin_and_moyce() {
     // The fixed test's scene and tolerances (dam_break::surge_front_follows_martin_and_moyce) with
     // adaptivity on.
-    let scene = SceneDescription::dam_break(Some(8000));
+    let scene = wcsph(SceneDescription::dam_break(Some(8000)));
     assert!(scene.adaptive.enabled);
     let (dx, t_scale) = (scene.min_spacing(), time_scale(&scene));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
@@ -220,7 +220,7 @@ fn adaptive_surge_front_follows_martin_and_moyce() {
 fn thresholds_that_make_the_scheme_cycle_are_reported() {
     // An inner threshold just below the surface threshold: classification noise flips the same
     // particles between surface and inner, and they split and merge again and again.
-    let mut scene = SceneDescription::dam_break(Some(2000));
+    let mut scene = wcsph(SceneDescription::dam_break(Some(2000)));
     scene.adaptive.surface_threshold = 0.12;
     scene.adaptive.inner_threshold = 0.11;
     let mut solver = ReferenceSolver::new(&scene).unwrap();

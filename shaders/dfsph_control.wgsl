@@ -117,7 +117,8 @@ fn dfsph_choose_dt() {
     }
     atomicStore(&state[STATE_DT], bitcast<u32>(dt));
     atomicStore(&state[STATE_DIVERGENCE_ITERATIONS], solver[SOLVER_DIVERGENCE]);
-    if solver[SOLVER_DIVERGENCE + 2u] == 0u {
+    // Unconverged at the cap (below it the recording ran out: dfsph_report counts that).
+    if solver[SOLVER_DIVERGENCE + 2u] == 0u && solver[SOLVER_DIVERGENCE] >= params.solver_max_iterations {
         atomicAdd(&state[STATE_UNCONVERGED_SOLVES], 1u);
     }
 }
@@ -168,8 +169,18 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
 fn dfsph_report() {
     atomicStore(&state[STATE_SOLVER_ITERATIONS], solver[SOLVER_DENSITY]);
     atomicStore(&state[STATE_DENSITY_ERROR], solver[SOLVER_DENSITY + 1u]);
+    // An unconverged solve below the cap ran out of recorded iterations (GpuDfsph's recording);
+    // at the cap it did not converge.
+    var truncated = solver[SOLVER_DIVERGENCE + 2u] == 0u && solver[SOLVER_DIVERGENCE] < params.solver_max_iterations;
     if solver[SOLVER_DENSITY + 2u] == 0u {
-        atomicAdd(&state[STATE_UNCONVERGED_SOLVES], 1u);
+        if solver[SOLVER_DENSITY] < params.solver_max_iterations {
+            truncated = true;
+        } else {
+            atomicAdd(&state[STATE_UNCONVERGED_SOLVES], 1u);
+        }
+    }
+    if truncated {
+        atomicAdd(&state[STATE_TRUNCATED_SOLVES], 1u);
     }
 }
 

@@ -53,6 +53,12 @@ pub struct SimulationControl {
     /// initial particles. The buffers double (up to `max_capacity`) whenever splits were
     /// suppressed. Default: 0.
     pub initial_capacity: u32,
+    /// DFSPH: record about twice the iterations the solves took lately instead of
+    /// `SphParams::solver_max_iterations` per solve (less CPU recording and fewer empty GPU
+    /// dispatches per step; identical steps while no solve needs more, a solve that does is
+    /// counted in `FluidStats::truncated_solves` and the recording doubles). Off: every step
+    /// records the cap (bit-for-bit the engine's `GpuSimulation::step`). Default: true.
+    pub adaptive_recording: bool,
 }
 
 impl Default for SimulationControl {
@@ -70,6 +76,7 @@ impl Default for SimulationControl {
             stats_interval: 4,
             max_capacity: 1 << 22,
             initial_capacity: 0,
+            adaptive_recording: true,
         }
     }
 }

@@ -70,6 +70,11 @@ pub struct FluidStats {
     /// DFSPH solves that reached `SphParams::solver_max_iterations` without converging, since the
     /// start.
     pub unconverged_solves: u64,
+    /// DFSPH on the GPU: solves that stopped unconverged below the cap because fewer iterations
+    /// were recorded than they needed, since the start (the plugin records about twice the
+    /// iterations the solves took lately, and twice as many after a truncation; counted apart
+    /// from `unconverged_solves`).
+    pub truncated_solves: u64,
     /// GPU time of one step (ms), measured with timestamp queries around a frame's steps and
     /// smoothed over readbacks (plugin, on devices with timestamp queries; 0 elsewhere). What
     /// `SimulationControl::frame_budget_ms` is spent against.

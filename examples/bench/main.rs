@@ -85,6 +85,7 @@ struct Row {
     bytes_per_particle: f64,
     gpu_bytes: u64,
     dispatches_per_step: u64,
+    encode_ms: f64,
     domain_volume: f64,
 }
 
@@ -125,6 +126,8 @@ struct GpuFigures {
     gpu_bytes: u64,
     bytes_per_particle: f64,
     dispatches_per_step: u64,
+    /// CPU time to record one step into a command encoder (ms).
+    encode_ms: f64,
 }
 
 fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, steps: u32) -> Result<GpuFigures, String> {
@@ -136,6 +139,15 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
     let sim = GpuSimulation::new(ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).map_err(|e| e.to_string())?;
     let gpu_bytes = ctx.bytes_allocated() - allocated;
     let dispatches_per_step = sim.dispatches_per_step(ctx);
+    // The CPU cost of recording a step (wgpu's validation and tracking, the backend's command
+    // recording; not submitted): on a fast GPU it bounds the steps per frame too.
+    let encode_start = Instant::now();
+    for _ in 0..20 {
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:bench-encode") });
+        sim.encode_step(&mut encoder);
+        drop(encoder.finish());
+    }
+    let encode_ms = encode_start.elapsed().as_secs_f64() * 1e3 / 20.0;
     let wait = || ctx.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| e.to_string());
     // Warm up (pipelines, the first splits).
     sim.step(ctx, 10);
@@ -216,6 +228,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
         gpu_bytes,
         bytes_per_particle: gpu_bytes as f64 / sim.capacity as f64,
         dispatches_per_step,
+        encode_ms,
     })
 }
 
@@ -342,6 +355,7 @@ fn main() -> ExitCode {
                 bytes_per_particle: gpu.bytes_per_particle,
                 gpu_bytes: gpu.gpu_bytes,
                 dispatches_per_step: gpu.dispatches_per_step,
+                encode_ms: gpu.encode_ms,
                 domain_volume,
             });
         }
@@ -351,8 +365,8 @@ fn main() -> ExitCode {
         "phase times: {}",
         if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
     );
-    println!("| configuration | solver | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | domain m^3 |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| configuration | solver | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | record ms/step | domain m^3 |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // A figure the row does not have (the GPU columns of a dfsph row): `-`.
     let cell = |v: f64, digits: usize| if v.is_nan() { "-".to_string() } else { format!("{v:.digits$}") };
     for r in &rows {
@@ -363,7 +377,7 @@ fn main() -> ExitCode {
         let gpu_mib = if r.gpu_bytes > 0 { format!("{:.1}", r.gpu_bytes as f64 / (1 << 20) as f64) } else { "-".to_string() };
         let dispatches = if r.dispatches_per_step > 0 { r.dispatches_per_step.to_string() } else { "-".to_string() };
         println!(
-            "| {} | {} | {} | {} | {} | {} | {cpu} | {ratio} | {paper} | {} | {cpu_rtf} | {} | {} / {} / {} / {} | {gpu_mib} | {} | {dispatches} | {:.4} |",
+            "| {} | {} | {} | {} | {} | {} | {cpu} | {ratio} | {paper} | {} | {cpu_rtf} | {} | {} / {} / {} / {} | {gpu_mib} | {} | {dispatches} | {} | {:.4} |",
             r.name,
             r.solver,
             if r.adaptive { "yes" } else { "no" },
@@ -377,6 +391,7 @@ fn main() -> ExitCode {
             cell(r.phases_ms[2], 2),
             cell(r.phases_ms[3], 2),
             cell(r.bytes_per_particle, 0),
+            cell(r.encode_ms, 3),
             r.domain_volume
         );
     }
@@ -388,7 +403,7 @@ fn main() -> ExitCode {
                 let num = |v: f64, digits: usize| if v.is_nan() { "null".to_string() } else { format!("{v:.digits$}") };
                 let dt_ms = |rtf: f64, steps: f64| num(1e3 * rtf / steps, 5);
                 format!(
-                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"domain_volume\": {:.6}}}",
+                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"domain_volume\": {:.6}}}",
                     r.name,
                     r.solver,
                     r.adaptive,
@@ -409,6 +424,7 @@ fn main() -> ExitCode {
                     num(r.bytes_per_particle, 1),
                     r.gpu_bytes,
                     r.dispatches_per_step,
+                    num(r.encode_ms, 4),
                     r.domain_volume
                 )
             })

@@ -41,7 +41,7 @@ impl AppBackend {
         .insert_resource(scene.adaptive.clone())
         .insert_resource(metaball.clone())
         // Paused until the first statistics row (step 0) is written.
-        .insert_resource(SimulationControl { paused: true, stats: false, ..SimulationControl::fixed(1) });
+        .insert_resource(SimulationControl { paused: true, stats: false, adaptive_recording: false, ..SimulationControl::fixed(1) });
         app.world_mut().spawn(scene.domain);
         for block in &scene.blocks {
             app.world_mut().spawn(*block);

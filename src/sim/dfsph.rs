@@ -10,9 +10,13 @@
 //! finish, report                 positions, walls, classification, h, warm start; counters
 //! ```
 //!
-//! `N` is [`SphParams::solver_max_iterations`](crate::params::SphParams): every iteration is
-//! recorded, and the check kernel zeroes the indirect arguments of the remaining passes once the
-//! mean error is within the tolerance, so the GPU decides when to stop and nothing is read back.
+//! `N` is [`SphParams::solver_max_iterations`](crate::params::SphParams), or fewer where
+//! [`GpuDfsph::set_recorded_iterations`] says so: the iterations are recorded, and the check
+//! kernel zeroes the indirect arguments of the remaining passes once the mean error is within the
+//! tolerance, so the GPU decides when to stop and nothing is read back. A solve that is still
+//! unconverged at its last recorded iteration, below the cap, is counted as truncated
+//! (`GpuStepState::truncated_solves`), apart from the solves that reach the cap. Each solve's
+//! iterations share one compute pass (the same barriers, less recording).
 //! The error is summed in fixed point ([`ERROR_SCALE`] per unit, a 64-bit sum in two words), so
 //! the sum is exact and independent of the order the workgroups finish in; the CPU twin quantises
 //! the same way.
@@ -102,6 +106,10 @@ impl Bound {
     fn pass(&self, encoder: &mut wgpu::CommandEncoder, label: &str, args: Option<&wgpu::Buffer>) {
         self.kernel.pass(encoder, label, &[&self.group], args);
     }
+
+    fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, args: Option<&wgpu::Buffer>) {
+        self.kernel.dispatch(pass, &[&self.group], args);
+    }
 }
 
 /// The bind groups and buffers of the DFSPH passes (kernels: `SphPipelines::dfsph`).
@@ -127,8 +135,11 @@ pub struct GpuDfsph {
     pub solver: wgpu::Buffer,
     /// Indirect arguments of the solves' passes (zeroed once converged).
     pub args: wgpu::Buffer,
-    /// Iterations recorded per solve (`SphParams::solver_max_iterations`).
+    /// The iteration cap per solve (`SphParams::solver_max_iterations`).
     pub max_iterations: u32,
+    /// Iterations recorded per solve, at most `max_iterations` (see
+    /// [`GpuDfsph::set_recorded_iterations`]); atomic so that a shared simulation can be told.
+    recorded: std::sync::atomic::AtomicU32,
     /// The gather's pair lists (`PAIR_LIST_SLOTS` per particle), or a stub without lists.
     pub pair_lists: wgpu::Buffer,
     list_slots: u32,
@@ -204,6 +215,7 @@ impl GpuDfsph {
             solver,
             args,
             max_iterations,
+            recorded: std::sync::atomic::AtomicU32::new(u32::MAX),
             pair_lists,
             list_slots,
         })
@@ -213,24 +225,34 @@ impl GpuDfsph {
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         let particles = Some(&dispatch.args);
         let solve = Some(&self.args);
+        let iterations = self.recorded_iterations();
         self.gather.pass(encoder, "sph:pass:dfsph-gather", particles);
-        // Divergence solve (cold start).
-        self.begin_divergence.pass(encoder, "sph:pass:dfsph-begin-divergence", None);
-        for _ in 0..self.max_iterations {
-            self.divergence_rates.pass(encoder, "sph:pass:dfsph-divergence-rates", solve);
-            self.check_divergence.pass(encoder, "sph:pass:dfsph-check-divergence", None);
-            self.divergence_apply.pass(encoder, "sph:pass:dfsph-divergence-apply", solve);
+        // Each solve's iterations share one compute pass: the same dispatches and barriers as a
+        // pass each, at a fraction of the recording cost (the bench reports the CPU time to
+        // record a step).
+        {
+            // Divergence solve (cold start).
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:dfsph-divergence-solve"), timestamp_writes: None });
+            self.begin_divergence.dispatch(&mut pass, None);
+            for _ in 0..iterations {
+                self.divergence_rates.dispatch(&mut pass, solve);
+                self.check_divergence.dispatch(&mut pass, None);
+                self.divergence_apply.dispatch(&mut pass, solve);
+            }
         }
         self.reduce_flow.pass(encoder, "sph:pass:dfsph-reduce-flow", particles);
         self.choose_dt.pass(encoder, "sph:pass:dfsph-choose-dt", None);
-        // Constant-density solve, warm-started.
-        self.begin_density.pass(encoder, "sph:pass:dfsph-begin-density", None);
-        self.predict.pass(encoder, "sph:pass:dfsph-predict", particles);
-        self.density_apply.pass(encoder, "sph:pass:dfsph-density-apply", solve);
-        for _ in 0..self.max_iterations {
-            self.density_rates.pass(encoder, "sph:pass:dfsph-density-rates", solve);
-            self.check_density.pass(encoder, "sph:pass:dfsph-check-density", None);
-            self.density_apply.pass(encoder, "sph:pass:dfsph-density-apply", solve);
+        {
+            // Constant-density solve, warm-started.
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:dfsph-density-solve"), timestamp_writes: None });
+            self.begin_density.dispatch(&mut pass, None);
+            self.predict.dispatch(&mut pass, particles);
+            self.density_apply.dispatch(&mut pass, solve);
+            for _ in 0..iterations {
+                self.density_rates.dispatch(&mut pass, solve);
+                self.check_density.dispatch(&mut pass, None);
+                self.density_apply.dispatch(&mut pass, solve);
+            }
         }
         self.finish.pass(encoder, "sph:pass:dfsph-finish", particles);
         self.report.pass(encoder, "sph:pass:dfsph-report", None);
@@ -240,6 +262,20 @@ impl GpuDfsph {
     /// warm starts cleared (the twin of `ReferenceSolver::set_params`).
     pub fn encode_leave(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch) {
         self.leave.pass(encoder, "sph:pass:dfsph-leave", Some(&dispatch.args));
+    }
+
+    /// Records `iterations` iterations per solve from now on (clamped to [1, `max_iterations`];
+    /// `u32::MAX`, the default, records the cap). Fewer recorded iterations cost less to record
+    /// and to run (each is three dispatches, empty once converged, but still barriers); a solve
+    /// that needs more stops at the last recorded one and is counted in
+    /// `GpuStepState::truncated_solves`. The plugin records about twice what the solves took.
+    pub fn set_recorded_iterations(&self, iterations: u32) {
+        self.recorded.store(iterations.max(1), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Iterations recorded per solve (at most `max_iterations`).
+    pub fn recorded_iterations(&self) -> u32 {
+        self.recorded.load(std::sync::atomic::Ordering::Relaxed).min(self.max_iterations).max(1)
     }
 
     /// Pair-list slots per particle (0: every pass walks the grid).
@@ -388,11 +424,14 @@ mod tests {
         let state = gpu.read_state(&ctx);
         assert_eq!(state.solver_iterations, 1, "{state:?}");
         assert!(state.unconverged_solves >= 5, "five density solves hit the cap: {state:?}");
+        assert_eq!(state.truncated_solves, 0, "at the cap a solve is unconverged, not truncated: {state:?}");
         assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite()));
         let rho0 = scene.sph.rest_density;
         assert!(gpu.read_particles(&ctx, 0).iter().any(|p| p.density < rho0), "summed surface densities are below rho0");
         let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
+        assert_eq!(gpu.dfsph().list_slots(), PAIR_LIST_SLOTS, "DFSPH walks pair lists");
         gpu.set_params(&ctx, &scene.domain, &wcsph, &AdaptiveParams { ..scene.adaptive.clone() });
+        assert_eq!(gpu.dfsph().list_slots(), 0, "the pair lists are freed under WCSPH");
         let after = gpu.read_particles(&ctx, 0);
         assert!(after.iter().all(|p| p.density >= rho0 && p.warm_start == [0.0; 2]), "the switch leaves no deficit and no warm start");
         let before = gpu.read_state(&ctx).step;
@@ -400,5 +439,47 @@ mod tests {
         let state = gpu.read_state(&ctx);
         assert_eq!(state.step, before + 3);
         assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite() && p.warm_start == [0.0; 2]));
+        // And back: the lists are allocated again and the solves run.
+        gpu.set_params(&ctx, &scene.domain, &scene.sph, &scene.adaptive);
+        assert_eq!(gpu.dfsph().list_slots(), PAIR_LIST_SLOTS, "the pair lists are allocated again");
+        gpu.step(&ctx, 2);
+        let state = gpu.read_state(&ctx);
+        assert_eq!((state.step, state.solver_iterations), (before + 5, 1), "{state:?}");
+        assert!(gpu.read_particles(&ctx, 0).iter().all(|p| p.is_finite()));
+    }
+
+    /// Recording fewer iterations than the cap changes nothing while the solves converge within
+    /// them; a recording too short is counted as truncated (not as unconverged) and stays finite.
+    #[test]
+    fn a_shorter_recording_is_exact_or_counted_as_truncated() {
+        let ctx = context();
+        let scene = dfsph(SceneDescription::dam_break(Some(1000)));
+        let particles = scene.spawn_particles().unwrap();
+        let run = |recorded: Option<u32>| {
+            let gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
+            if let Some(k) = recorded {
+                gpu.dfsph().set_recorded_iterations(k);
+            }
+            let dispatches = gpu.dispatches_per_step(&ctx);
+            gpu.step(&ctx, 12);
+            (gpu.read_particles(&ctx, 0), gpu.read_state(&ctx), dispatches)
+        };
+        let (full, full_state, full_dispatches) = run(None);
+        let (short, short_state, short_dispatches) = run(Some(24));
+        let (cut, cut_state, _) = run(Some(1));
+        println!(
+            "recording: {full_dispatches} dispatches per step at the cap of {}, {short_dispatches} at 24; iterations {} / {}",
+            scene.sph.solver_max_iterations, full_state.solver_iterations, full_state.divergence_iterations
+        );
+        assert!(short_dispatches + 6 * (scene.sph.solver_max_iterations as u64 - 24) <= full_dispatches, "{short_dispatches} vs {full_dispatches}");
+        assert_eq!((full_state.truncated_solves, short_state.truncated_solves), (0, 0), "{full_state:?} / {short_state:?}");
+        assert_eq!(full.len(), short.len());
+        for (a, b) in full.iter().zip(&short) {
+            assert_eq!((a.position, a.velocity, a.density, a.warm_start), (b.position, b.velocity, b.density, b.warm_start), "a recording of 24 changed the step");
+        }
+        // One recorded iteration: the density solve needs at least two, so every step truncates.
+        assert_eq!(cut_state.truncated_solves, 12, "{cut_state:?}");
+        assert_eq!(cut_state.unconverged_solves, 0, "{cut_state:?}");
+        assert!(cut.iter().all(|p| p.is_finite()));
     }
 }

@@ -88,6 +88,9 @@ pub struct GpuStepState {
     pub density_error: u32,
     /// DFSPH: solves that hit the iteration cap since the start.
     pub unconverged_solves: u32,
+    /// DFSPH: solves that ended unconverged at the last recorded iteration, below the cap, since
+    /// the start (the recording was too short: see [`GpuDfsph::set_recorded_iterations`]).
+    pub truncated_solves: u32,
 }
 
 impl GpuStepState {
@@ -108,6 +111,7 @@ impl GpuStepState {
         stats.divergence_iterations = self.divergence_iterations;
         stats.density_error = self.density_error();
         stats.unconverged_solves = self.unconverged_solves as u64;
+        stats.truncated_solves = self.truncated_solves as u64;
     }
 
     /// Simulated time (s).
@@ -300,6 +304,13 @@ impl GpuSimulation {
             self.dispatch.encode(&mut encoder);
             self.dfsph.encode_leave(&mut encoder, &self.dispatch);
             ctx.queue.submit([encoder.finish()]);
+            // WCSPH walks no pair lists: give their memory back (a switch to DFSPH allocates
+            // them again, below).
+            if self.dfsph.list_slots() > 0
+                && let Err(e) = self.rebuild_dfsph(ctx, sph.solver_max_iterations, 0)
+            {
+                bevy::log::warn!("DFSPH pair lists not freed ({e})");
+            }
         }
         if sph.solver == PressureSolver::Dfsph && self.dfsph.list_slots() == 0 {
             // Built for WCSPH: the pair lists are allocated now.

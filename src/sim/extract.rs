@@ -54,6 +54,8 @@ pub struct SphFrame {
     pub max_capacity: u32,
     /// Initial buffer capacity (0: automatic).
     pub initial_capacity: u32,
+    /// `SimulationControl::adaptive_recording`.
+    pub adaptive_recording: bool,
     /// Frames since the start.
     pub frame: u64,
 }

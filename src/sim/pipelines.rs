@@ -110,6 +110,13 @@ impl Kernel {
     /// 0), or a single workgroup when `args` is `None`.
     pub fn pass(&self, encoder: &mut wgpu::CommandEncoder, label: &str, groups: &[&wgpu::BindGroup], args: Option<&wgpu::Buffer>) {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        self.dispatch(&mut pass, groups, args);
+    }
+
+    /// Records one dispatch of this kernel into an open compute pass (several kernels can share
+    /// one pass: wgpu orders each dispatch's storage writes before the next dispatch reads them,
+    /// a barrier per dispatch, as between passes, without a pass's recording cost).
+    pub fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, groups: &[&wgpu::BindGroup], args: Option<&wgpu::Buffer>) {
         pass.set_pipeline(&self.pipeline);
         for (i, group) in groups.iter().enumerate() {
             pass.set_bind_group(i as u32, *group, &[]);

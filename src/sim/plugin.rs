@@ -466,4 +466,5 @@ fn plan_frame(
     frame.read_stats = control.stats && frame.frame.is_multiple_of(control.stats_interval.max(1) as u64);
     frame.max_capacity = control.max_capacity;
     frame.initial_capacity = control.initial_capacity;
+    frame.adaptive_recording = control.adaptive_recording;
 }

@@ -14,6 +14,7 @@ use super::pipelines::{PipelineError, SphPipelines};
 use super::extract::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
+use crate::params::PressureSolver;
 use crate::scene::FluidDomain;
 
 const STATS_BYTES: u64 = std::mem::size_of::<GpuFluidStats>() as u64;
@@ -21,6 +22,8 @@ const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
 /// Two timestamps (u64 ticks) around a frame's steps.
 const TIMER_BYTES: u64 = 16;
 const STAGING_BUFFERS: usize = 3;
+/// Fewest DFSPH iterations per solve the plugin records (see `GpuDfsph::set_recorded_iterations`).
+const MIN_RECORDED: u32 = 8;
 
 /// Timestamp queries around a frame's steps, on devices that allow them inside an encoder: the
 /// GPU time per step that frame-budget pacing spends against.
@@ -84,6 +87,10 @@ pub struct RenderSph {
     timer: Option<StepTimer>,
     /// Measured GPU ms per step, smoothed over readbacks (0: not measured).
     gpu_ms_per_step: f32,
+    /// `GpuStepState::truncated_solves` at the last readback.
+    truncated_seen: u32,
+    /// `SimulationControl::adaptive_recording` of the last frame.
+    adaptive_recording: bool,
 }
 
 /// What the compiling thread hands back: the set (or the failed pipeline), the pipelines it
@@ -107,6 +114,8 @@ impl RenderSph {
             compiling: None,
             timer: None,
             gpu_ms_per_step: 0.0,
+            truncated_seen: 0,
+            adaptive_recording: true,
         }
     }
 
@@ -296,6 +305,10 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let Some(frame) = frame else { return };
     let sph = &mut *sph;
     let Some(sim) = &sph.sim else { return };
+    sph.adaptive_recording = frame.adaptive_recording;
+    if !frame.adaptive_recording {
+        sim.dfsph().set_recorded_iterations(u32::MAX);
+    }
     let encoder = render_context.command_encoder();
     // The statistics (and, where the device has them, timestamps around the steps) go to a free
     // staging buffer on readback frames.
@@ -369,6 +382,20 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         }
     }
     if let Some((stats, state)) = latest {
+        if let Some(sim) = &sph.sim
+            && sim.solver() == PressureSolver::Dfsph
+            && sph.adaptive_recording
+        {
+            // Record about twice the iterations the solves took (at least MIN_RECORDED), twice as
+            // many after a truncation, shrinking by at most a quarter per readback.
+            let dfsph = sim.dfsph();
+            let truncated = state.truncated_solves > sph.truncated_seen;
+            let current = dfsph.recorded_iterations();
+            let needed = 2 * state.solver_iterations.max(state.divergence_iterations) + 4;
+            let next = if truncated { current.saturating_mul(2) } else { needed.max(current - current / 4).max(MIN_RECORDED) };
+            dfsph.set_recorded_iterations(next);
+        }
+        sph.truncated_seen = state.truncated_solves;
         let mut fluid = stats.to_fluid_stats();
         fluid.step = state.step as u64;
         fluid.time = state.time();

@@ -15,7 +15,7 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub const BOUNDARY: &str = include_str!("../../shaders/boundary.wgsl");
 
 /// The step-state words by WGSL name, from [`GpuStepState`]'s field offsets.
-pub fn state_words() -> [(&'static str, u32); 26] {
+pub fn state_words() -> [(&'static str, u32); 27] {
     let w = |offset: usize| (offset / 4) as u32;
     [
         ("STATE_LIVE", w(offset_of!(GpuStepState, live))),
@@ -43,6 +43,7 @@ pub fn state_words() -> [(&'static str, u32); 26] {
         ("STATE_DIVERGENCE_ITERATIONS", w(offset_of!(GpuStepState, divergence_iterations))),
         ("STATE_DENSITY_ERROR", w(offset_of!(GpuStepState, density_error))),
         ("STATE_UNCONVERGED_SOLVES", w(offset_of!(GpuStepState, unconverged_solves))),
+        ("STATE_TRUNCATED_SOLVES", w(offset_of!(GpuStepState, truncated_solves))),
         ("STATE_WORDS", w(size_of::<GpuStepState>())),
     ]
 }

@@ -107,6 +107,21 @@ fn plugin_simulates_in_a_headless_app() {
     assert!(app.world().resource::<ParamRejection>().sph.is_none(), "{:?}", app.world().resource::<ParamRejection>());
     assert!(iterations >= 2, "DFSPH iterations reach FluidStats: {iterations}");
     assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+    // The plugin records fewer iterations than the cap once it has seen what the solves take
+    // (by a quarter per readback, towards twice that), and none of them were cut short.
+    for _ in 0..8 {
+        app.update();
+    }
+    let recorded = {
+        use bevy::render::RenderApp;
+        use bevy_adaptive_sph::sim::render::RenderSph;
+        let render = app.sub_app(RenderApp).world().resource::<RenderSph>();
+        render.simulation().expect("simulating").dfsph().recorded_iterations()
+    };
+    let stats = *app.world().resource::<FluidStats>();
+    println!("DFSPH in the plugin: {recorded} of {} iterations recorded, {} truncated solves, last {} / {}", scene.sph.solver_max_iterations, stats.truncated_solves, stats.solver_iterations, stats.divergence_iterations);
+    assert!(recorded < scene.sph.solver_max_iterations, "still recording the cap of {}: {recorded}", scene.sph.solver_max_iterations);
+    assert!(recorded >= stats.solver_iterations.max(stats.divergence_iterations), "{recorded} recorded, {stats:?}");
     app.world_mut().resource_mut::<SimulationControl>().paused = true;
 
     // Reset: back to the scene's particle count at step 0.

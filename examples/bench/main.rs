@@ -86,6 +86,7 @@ struct Row {
     gpu_bytes: u64,
     dispatches_per_step: u64,
     encode_ms: f64,
+    plugin: Option<PluginRecording>,
     domain_volume: f64,
 }
 
@@ -128,6 +129,17 @@ struct GpuFigures {
     dispatches_per_step: u64,
     /// CPU time to record one step into a command encoder (ms).
     encode_ms: f64,
+    /// DFSPH with the plugin's recording.
+    plugin: Option<PluginRecording>,
+}
+
+/// DFSPH steps recorded as the plugin records them (`GpuDfsph::set_recorded_iterations`).
+#[derive(Clone, Copy)]
+struct PluginRecording {
+    iterations: u32,
+    dispatches: u64,
+    steps_per_s: f64,
+    truncated: u32,
 }
 
 fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, steps: u32) -> Result<GpuFigures, String> {
@@ -217,7 +229,28 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
             }
         }
     }
+    // DFSPH as the plugin records it: about twice the iterations the solves take (at least 8)
+    // instead of the cap; the same number of steps again, timed the same way.
+    let plugin = if solver_kind == PressureSolver::Dfsph {
+        let state = sim.read_state(ctx);
+        let k = (2 * state.solver_iterations.max(state.divergence_iterations) + 4).max(8);
+        sim.dfsph().set_recorded_iterations(k);
+        let dispatches = sim.dispatches_per_step(ctx);
+        let truncated = state.truncated_solves;
+        let start = Instant::now();
+        let mut taken = 0;
+        while taken < steps {
+            sim.step(ctx, batch);
+            taken += batch;
+            let _ = sim.read_state(ctx); // waits for the batch
+        }
+        let steps_per_s = taken as f64 / start.elapsed().as_secs_f64();
+        Some(PluginRecording { iterations: k, dispatches, steps_per_s, truncated: sim.read_state(ctx).truncated_solves - truncated })
+    } else {
+        None
+    };
     Ok(GpuFigures {
+        plugin,
         steps_per_s: done as f64 / elapsed,
         real_time_factor,
         avg_particles: count_sum / samples as f64,
@@ -356,6 +389,7 @@ fn main() -> ExitCode {
                 gpu_bytes: gpu.gpu_bytes,
                 dispatches_per_step: gpu.dispatches_per_step,
                 encode_ms: gpu.encode_ms,
+                plugin: gpu.plugin,
                 domain_volume,
             });
         }
@@ -395,6 +429,14 @@ fn main() -> ExitCode {
             r.domain_volume
         );
     }
+    for r in &rows {
+        if let Some(p) = r.plugin {
+            println!(
+                "{} {}, recorded as the plugin does ({} iterations per solve instead of the cap): {} dispatches/step (cap: {}), {:.2} GPU steps/s (cap: {:.2}), {} truncated solves",
+                r.name, r.solver, p.iterations, p.dispatches, r.dispatches_per_step, p.steps_per_s, r.steps_per_s, p.truncated
+            );
+        }
+    }
     if let Some(path) = json {
         let entries: Vec<String> = rows
             .iter()
@@ -403,7 +445,7 @@ fn main() -> ExitCode {
                 let num = |v: f64, digits: usize| if v.is_nan() { "null".to_string() } else { format!("{v:.digits$}") };
                 let dt_ms = |rtf: f64, steps: f64| num(1e3 * rtf / steps, 5);
                 format!(
-                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"domain_volume\": {:.6}}}",
+                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"plugin_recorded_iterations\": {}, \"plugin_dispatches_per_step\": {}, \"plugin_steps_per_s\": {}, \"domain_volume\": {:.6}}}",
                     r.name,
                     r.solver,
                     r.adaptive,
@@ -425,6 +467,9 @@ fn main() -> ExitCode {
                     r.gpu_bytes,
                     r.dispatches_per_step,
                     num(r.encode_ms, 4),
+                    r.plugin.map_or("null".to_string(), |p| p.iterations.to_string()),
+                    r.plugin.map_or("null".to_string(), |p| p.dispatches.to_string()),
+                    r.plugin.map_or("null".to_string(), |p| format!("{:.4}", p.steps_per_s)),
                     r.domain_volume
                 )
             })

@@ -342,6 +342,16 @@ fn statistics(ui: &mut egui::Ui, stats: &FluidStats, history: &FluidHistory, rho
         ui.label("mass");
         ui.label(format!("{:.4} kg", stats.mass));
         ui.end_row();
+        if stats.solver_iterations > 0 || stats.divergence_iterations > 0 {
+            // DFSPH: the last step's solves.
+            ui.label("iterations").on_hover_text("DFSPH, last step: constant-density / divergence solve iterations");
+            ui.label(format!("{} / {}", stats.solver_iterations, stats.divergence_iterations));
+            ui.label("error").on_hover_text(
+                "DFSPH: the constant-density solve's mean density error; solves unconverged at the cap / cut short by the recording, since the start",
+            );
+            ui.label(format!("{:.2e} ({} / {})", stats.density_error, stats.unconverged_solves, stats.truncated_solves));
+            ui.end_row();
+        }
     });
     use egui_plot::{Legend, Line, Plot, PlotPoints};
     let line = |name: &str, value: &dyn Fn(&crate::panel::Sample) -> f64| Line::new(name.to_string(), PlotPoints::from(history.series(value)));

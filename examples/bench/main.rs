@@ -183,8 +183,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
     // submitted alone and waited for.
     let mut phases = [0.0f64; 4];
     let reps = 5;
-    let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-    let timestamped = ctx.device.features().contains(timestamps);
+    let timestamped = ctx.device.features().contains(bevy_adaptive_sph::sim::context::TIMESTAMP_FEATURES);
     if timestamped {
         let queries = ctx.device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:phases"), ty: wgpu::QueryType::Timestamp, count: 5 });
         let resolve = ctx.device.create_buffer(&wgpu::BufferDescriptor {
@@ -233,7 +232,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
     // instead of the cap; the same number of steps again, timed the same way.
     let plugin = if solver_kind == PressureSolver::Dfsph {
         let state = sim.read_state(ctx);
-        let k = (2 * state.solver_iterations.max(state.divergence_iterations) + 4).max(8);
+        let k = bevy_adaptive_sph::sim::dfsph::adapted_recording(0, state.solver_iterations.max(state.divergence_iterations), false);
         sim.dfsph().set_recorded_iterations(k);
         let dispatches = sim.dispatches_per_step(ctx);
         let truncated = state.truncated_solves;

@@ -72,6 +72,10 @@ impl std::fmt::Display for GpuError {
 
 impl std::error::Error for GpuError {}
 
+/// The features timestamps inside a command encoder need (the plugin's frame timing, the
+/// bench's phase times).
+pub const TIMESTAMP_FEATURES: wgpu::Features = wgpu::Features::TIMESTAMP_QUERY.union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS);
+
 impl GpuContext {
     /// Creates a device on the adapter chosen by the environment (see [`crate::gpu`]), with the
     /// adapter's own limits.
@@ -81,11 +85,10 @@ impl GpuContext {
         let adapter = bevy::tasks::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
             .map_err(|e| GpuError::NoAdapter(NoAdapter { reason: e.to_string() }))?;
         // Timestamp queries where the adapter has them (the bench times each pass with them).
-        let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let desc = wgpu::DeviceDescriptor {
             label: Some("sph:device"),
             required_limits: adapter.limits(),
-            required_features: adapter.features() & timestamps,
+            required_features: adapter.features() & TIMESTAMP_FEATURES,
             ..Default::default()
         };
         let (device, queue) = bevy::tasks::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device(e.to_string()))?;

@@ -92,6 +92,19 @@ pub fn solver_words() -> [(&'static str, u32); 5] {
     ]
 }
 
+/// Fewest iterations per solve an adapted recording keeps ([`adapted_recording`]).
+pub const MIN_RECORDED_ITERATIONS: u32 = 8;
+
+/// The recording that follows `current` when the last step's solves took `iterations` (the larger
+/// of the two solves): about twice that plus 4, at least [`MIN_RECORDED_ITERATIONS`], shrinking
+/// by at most a quarter at a time; twice `current` after a truncation.
+pub fn adapted_recording(current: u32, iterations: u32, truncated: bool) -> u32 {
+    if truncated {
+        return current.saturating_mul(2);
+    }
+    (2 * iterations + 4).max(current - current / 4).max(MIN_RECORDED_ITERATIONS)
+}
+
 /// A kernel with its bind group (auto-derived layouts belong to one pipeline each).
 struct Bound {
     kernel: Kernel,
@@ -271,6 +284,12 @@ impl GpuDfsph {
     /// `GpuStepState::truncated_solves`. The plugin records about twice what the solves took.
     pub fn set_recorded_iterations(&self, iterations: u32) {
         self.recorded.store(iterations.max(1), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Adapts the recording to the last step's solves (the plugin, at each readback): see
+    /// [`adapted_recording`].
+    pub fn adapt_recording(&self, iterations: u32, truncated: bool) {
+        self.set_recorded_iterations(adapted_recording(self.recorded_iterations(), iterations, truncated));
     }
 
     /// Iterations recorded per solve (at most `max_iterations`).

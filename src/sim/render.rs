@@ -8,7 +8,7 @@ use std::sync::Arc;
 use bevy::prelude::*;
 use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, RenderQueue};
 
-use super::context::GpuContext;
+use super::context::{GpuContext, TIMESTAMP_FEATURES};
 use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
 use super::extract::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
@@ -22,8 +22,6 @@ const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
 /// Two timestamps (u64 ticks) around a frame's steps.
 const TIMER_BYTES: u64 = 16;
 const STAGING_BUFFERS: usize = 3;
-/// Fewest DFSPH iterations per solve the plugin records (see `GpuDfsph::set_recorded_iterations`).
-const MIN_RECORDED: u32 = 8;
 
 /// Timestamp queries around a frame's steps, on devices that allow them inside an encoder: the
 /// GPU time per step that frame-budget pacing spends against.
@@ -37,8 +35,7 @@ struct StepTimer {
 impl StepTimer {
     /// The timer, or `None` where the device has no timestamp queries inside encoders.
     fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Option<Self> {
-        let needed = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-        if !device.features().contains(needed) {
+        if !device.features().contains(TIMESTAMP_FEATURES) {
             return None;
         }
         let queries = device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:frame-steps"), ty: wgpu::QueryType::Timestamp, count: 2 });
@@ -386,14 +383,9 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
             && sim.solver() == PressureSolver::Dfsph
             && sph.adaptive_recording
         {
-            // Record about twice the iterations the solves took (at least MIN_RECORDED), twice as
-            // many after a truncation, shrinking by at most a quarter per readback.
-            let dfsph = sim.dfsph();
+            // About twice the iterations the solves took; twice as many after a truncation.
             let truncated = state.truncated_solves > sph.truncated_seen;
-            let current = dfsph.recorded_iterations();
-            let needed = 2 * state.solver_iterations.max(state.divergence_iterations) + 4;
-            let next = if truncated { current.saturating_mul(2) } else { needed.max(current - current / 4).max(MIN_RECORDED) };
-            dfsph.set_recorded_iterations(next);
+            sim.dfsph().adapt_recording(state.solver_iterations.max(state.divergence_iterations), truncated);
         }
         sph.truncated_seen = state.truncated_solves;
         let mut fluid = stats.to_fluid_stats();

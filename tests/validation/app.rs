@@ -152,7 +152,7 @@ fn real_time_pacing_spends_the_frame_budget_measured_on_the_gpu() {
     let wall_ms_per_step = start.elapsed().as_secs_f64() * 1e3 / 32.0;
     let gpu_ms = app.world().resource::<FluidStats>().gpu_ms_per_step as f64;
     let features = app.world().resource::<bevy::render::renderer::RenderDevice>().features();
-    let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+    let timestamps = bevy_adaptive_sph::sim::context::TIMESTAMP_FEATURES;
     println!("pacing: wall {wall_ms_per_step:.2} ms/step, GPU (timestamps) {gpu_ms:.2} ms/step, timestamp queries: {}", features.contains(timestamps));
     if !features.contains(timestamps) {
         // Without timestamp queries nothing is measured (the pacing falls back to the frame rate).

@@ -148,8 +148,11 @@ fn finish_rates(i: u32, rate: f32) -> u32 {
     var error: f32;
     if DENSITY_SOLVE {
         let dt = bitcast<f32>(state[STATE_DT]);
-        let predicted = f.density - f.tolerated + dt * rate;
-        target_increment = f.alpha * (predicted - rho0) * (1.0 / (dt * dt));
+        let start = f.density - f.tolerated;
+        let predicted = start + dt * rate;
+        // Half the static compression a step (dfsph::STATIC_RELEASE), the error on all of it.
+        let aim = predicted - (1.0 - DFSPH_STATIC_RELEASE) * max(start - rho0, 0.0);
+        target_increment = f.alpha * (aim - rho0) * (1.0 / (dt * dt));
         error = max(predicted - rho0, 0.0) / rho0;
     } else if interactions[i].neighbours < DFSPH_SPARSE_NEIGHBOURS {
         // No correction for a sparse particle: the projection takes its stiffness to zero.

@@ -8,14 +8,16 @@ use crate::stats::FluidStats;
 /// Header line of `stats.csv` (the columns of [`write_stats_row`]). The last three, added with
 /// the DFSPH solver: `real_time_factor` (simulated over wall-clock seconds since the run started),
 /// `solver_iterations` (the constant-density solve's iterations of the step; 0 under WCSPH) and
-/// `density_error` ([`FluidStats::density_error`]).
-pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms,real_time_factor,solver_iterations,density_error";
+/// `density_error` ([`FluidStats::density_error`]). Then `divergence_iterations` (the divergence
+/// solve's iterations of the step; 0 under WCSPH) and `unconverged_solves` (the run's total, see
+/// [`FluidStats::unconverged_solves`]).
+pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms,real_time_factor,solver_iterations,density_error,divergence_iterations,unconverged_solves";
 
 /// Writes one `stats.csv` row.
 pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
     writeln!(
         out,
-        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.6},{},{:.3e}",
+        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.6},{},{:.3e},{},{}",
         s.step,
         s.time,
         s.particles,
@@ -36,7 +38,9 @@ pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
         s.wall_ms,
         s.real_time_factor,
         s.solver_iterations,
-        s.density_error
+        s.density_error,
+        s.divergence_iterations,
+        s.unconverged_solves
     )
 }
 

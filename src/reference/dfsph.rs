@@ -17,7 +17,8 @@
 //! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver,
 //!                                                       on the step's starting velocities, in the gather)
 //! density solve     rho*_a = rho_a - t_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab   (t_a: tolerated jump, below)
-//!                   k_a += alpha_a (rho*_a - rho0) / dt^2,  v*_a -= dt sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab
+//!                   k_a += alpha_a (rho*_a - (1 - g) max(rho_a - t_a - rho0, 0) - rho0) / dt^2   (g: STATIC_RELEASE)
+//!                   v*_a -= dt sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab
 //!                   until mean(max(rho* - rho0, 0)) / rho0 < solver_tolerance
 //! positions         x += dt v*, walls (the boundary seam), classify (Eq 8, delta), h by Eq 3
 //! ```
@@ -44,6 +45,17 @@
 //!
 //! **Relaxation.** The Jacobi increments are relaxed by [`RELAXATION`]: with this kernel's wide
 //! support the unrelaxed iteration diverges (see there).
+//!
+//! **Static compression, released by half a step.** The compression a particle already has at
+//! the start of the step (`rho_a - t_a - rho0`, the summed density above rest) is aimed at only by
+//! [`STATIC_RELEASE`] per step (Baumgarte-style, as the position correction of rigid-body contact
+//! solvers); the compression the step's velocities would add is aimed at in full, and the
+//! tolerance is checked on the whole predicted compression, so the mean density error stays below
+//! the tolerance. Removing the static compression within one step is what made the resting tank
+//! breathe: a few Jacobi iterations cannot rebuild the low-frequency (hydrostatic) part of the
+//! halved warm start, so the tank sank until its error met the tolerance, and the step that met it
+//! threw the whole tank up (`tests/validation/dfsph.rs`, the 3,456-particle tank: v_max 0.055-0.079
+//! m/s over 0.3-1.0 s before, at most 0.016 after).
 //!
 //! **Smoothing length.** `h = sigma (m / rho0)^(1/3)`: Eq 3 at the rest density, which the solve
 //! holds to its tolerance. Eq 3 with the summed density would feed a compression back into the
@@ -79,9 +91,20 @@ pub const MIN_DIVERGENCE_ITERATIONS: u32 = 1;
 
 /// The relaxation of the Jacobi increments. With the ~70 neighbours of `sigma = 1.3` the largest
 /// eigenvalue of the diagonally scaled operator is about 3.7 (test
-/// `the_relaxation_keeps_the_jacobi_iteration_stable`), so the unrelaxed iteration (and 0.5,
-/// IISPH's choice for its narrower kernels) diverges; `0.35 * 3.7 = 1.3 < 2`.
-pub const RELAXATION: f32 = 0.35;
+/// `the_relaxation_keeps_the_jacobi_iteration_stable`), so the unrelaxed iteration diverges (and
+/// so would 0.55: `0.55 * 3.7 > 2`); `0.45 * 3.7 = 1.67 < 2`. Measured on the `hydrostatic` tank (3,456 and 8,192
+/// particles, fixed, 1 s, CPU reference, with [`STATIC_RELEASE`]): 0.45 took 5.3 and 9.7
+/// iterations a step where 0.35 took 6.9 and 12.6, equally still after 0.3 s.
+pub const RELAXATION: f32 = 0.45;
+
+/// The share of a particle's static compression (its summed density above `rho0` at the start
+/// of the step, less the tolerated jump) that the constant-density solve aims to remove in one
+/// step (see the module docs). Measured on the `hydrostatic` tank (CPU reference, fixed
+/// sampling, largest v_max over 0.3-1.0 s): 0.5 keeps the 3,456- and 8,192-particle tanks at
+/// 0.016 and 0.022 m/s (kinetic energy at most 2.2e-5 and 2.8e-5 J, mean density of the inner
+/// particles 0.10% above `rho0`); 1 (the whole compression at once, with the relaxation then
+/// 0.35) let them breathe at 0.079 and 0.078 m/s (1.1e-3 and 1.9e-3 J).
+pub const STATIC_RELEASE: f32 = 0.5;
 
 /// The share of the last constant-density solve's stiffness that starts the next one. Measured
 /// on the `hydrostatic` tank (2,000 particles, 1.2 s, CPU reference): with the whole stiffness the
@@ -455,8 +478,10 @@ pub fn step(
     let mut kd: Vec<f32> = particles.iter().map(|p| DENSITY_WARM_START * p.warm_start[0].max(0.0)).collect();
     let inv_dt2 = 1.0 / (dt * dt);
     report.density = solve(&fields, &mut v, &mut kd, dt, MIN_DENSITY_ITERATIONS, k.max_iterations, k.tolerance, |i, rate| {
-        let predicted = fields.rho[i] - tolerated[i] + dt * rate;
-        (fields.alpha[i] * (predicted - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
+        let start = fields.rho[i] - tolerated[i];
+        let predicted = start + dt * rate;
+        let aim = predicted - (1.0 - STATIC_RELEASE) * (start - rho0).max(0.0);
+        (fields.alpha[i] * (aim - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
     });
 
     // Positions, walls, classification, density and h.

@@ -92,6 +92,7 @@ pub fn prelude() -> &'static str {
             f("DFSPH_WARM_START", d::DENSITY_WARM_START);
             f("DFSPH_JUMP_THRESHOLD", d::JUMP_THRESHOLD);
             f("DFSPH_JUMP_RELEASE", d::JUMP_RELEASE);
+            f("DFSPH_STATIC_RELEASE", d::STATIC_RELEASE);
             f("DFSPH_ERROR_SCALE", d::ERROR_SCALE);
         }
         s

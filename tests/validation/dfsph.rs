@@ -94,6 +94,46 @@ fn dfsph_tank_settles_with_adaptivity_on() {
     println!("hydrostatic, DFSPH, adaptive ({splits} splits; CPU reference) {}", check_settled(&solver, height));
 }
 
+/// The runner's `hydrostatic` tank at its default resolution (3,456 particles, dx 8.3 mm, the
+/// scene's viscosity 0.3), DFSPH at the default tolerances: still over the whole of 0.3-1.0 s,
+/// not only at the end (before `dfsph::STATIC_RELEASE` it breathed: v_max 0.055-0.079 m/s, kinetic
+/// energy up to 1.1e-3 J, the constant-density solve swinging between 2 and 18 iterations), with
+/// fixed sampling and with adaptivity on (whose split products may be kicked alone, so there the
+/// tank's kinetic energy is bounded, not the fastest particle).
+#[test]
+fn dfsph_tank_of_the_runner_stays_still() {
+    for adaptive in [false, true] {
+        let mut scene = SceneDescription::hydrostatic(None);
+        scene.adaptive.enabled = adaptive;
+        assert_eq!(scene.sph.solver, PressureSolver::Dfsph, "the crate's default solver");
+        let height = scene.blocks[0].max.y - scene.blocks[0].min.y;
+        let mut solver = ReferenceSolver::new(&scene).unwrap();
+        let (mut v_max, mut energy, mut iterations, mut steps) = (0.0f32, 0.0f64, 0u64, 0u64);
+        run_until(&mut solver, 1.0, |s, stats| {
+            if s.time() >= 0.3 {
+                v_max = v_max.max(stats.v_max);
+                energy = energy.max(stats.kinetic_energy);
+                iterations += stats.solver_iterations as u64;
+                steps += 1;
+            }
+        });
+        let stats = solver.stats();
+        let report = format!(
+            "adaptive {adaptive}, {} particles: over 0.3-1.0 s v_max at most {v_max:.4} m/s, kinetic energy at most {energy:.2e} J, \
+             {:.1} density iterations a step",
+            stats.particles,
+            iterations as f64 / steps as f64
+        );
+        println!("hydrostatic (runner's tank), DFSPH: {report}");
+        assert!(energy < 1e-4, "the tank moves; {report}");
+        if !adaptive {
+            assert!(v_max < 0.05, "the tank moves; {report}");
+            // The mean density of the inner particles, the pressure profile, convergence.
+            println!("  at 1.0 s: {}", check_settled(&solver, height));
+        }
+    }
+}
+
 #[test]
 fn gpu_dfsph_tank_settles_with_adaptivity_on() {
     // The GPU path on its own over the whole settling time (the contract test compares it with the

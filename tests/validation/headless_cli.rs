@@ -73,11 +73,13 @@ fn a_dfsph_run_reports_its_solver_columns_on_both_backends() {
         let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         // The new columns come after the existing ones, which keep their names and order.
         assert_eq!(header[..18].join(","), "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms");
-        assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error"]);
+        assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error", "divergence_iterations", "unconverged_solves"]);
         let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
         assert!(last[18] > 0.0 && last[18].is_finite(), "{backend}: real_time_factor {}", last[18]);
         assert!(last[19] >= 2.0, "{backend}: the density solve runs at least two iterations: {}", last[19]);
         assert!((0.0..0.01).contains(&last[20]), "{backend}: density error {}", last[20]);
+        assert!(last[21] >= 1.0, "{backend}: the divergence solve runs at least one iteration: {}", last[21]);
+        assert_eq!(last[22], 0.0, "{backend}: unconverged solves");
         // A DFSPH step is far longer than the weakly compressible one (0.08-0.13 ms here).
         assert!(last[1] / last[0] > 5e-4, "{backend}: mean dt {} s", last[1] / last[0]);
         let scene = std::fs::read_to_string(out.join("scene.ron")).unwrap();

@@ -63,6 +63,39 @@ pub fn kernel_and_derivative(r: f32, h: f32) -> (f32, f32) {
     (c * t3 * t * (2.0 * q + 1.0), -5.0 * c * inv_h * q * t3)
 }
 
+/// The share of a particle's kernel support beyond a plane at signed distance `d` (m) from it,
+/// `V(d, h) = integral of W(|y - x|, h) over the half-space beyond the plane` (dimensionless,
+/// `0` for `d >= 2h`, `1/2` on the plane, `1` for `d <= -2h`), and its derivative `dV/dd` (1/m).
+/// The volume boundary of colliders (`docs/architecture.md`, "Colliders") adds `rho0 V` to a
+/// particle's summed density.
+///
+/// With `s = r / h`, `a = |d| / h`, swapping the order of integration over the plane's parallel
+/// slices: `V(a) = 2 pi h^3 integral_a^2 W(s h, h) s (s - a) ds` and `dV/da = -2 pi h^3
+/// integral_a^2 W(s h, h) s ds`; the integrands are polynomials of degree 7 and 6, so the 4-point
+/// Gauss-Legendre rule on `[a, 2]` is exact (to round-off). For `d < 0`, `V = 1 - V(-d)`.
+pub fn boundary_volume(d: f32, h: f32) -> (f32, f32) {
+    // Gauss-Legendre nodes and weights on [-1, 1].
+    const NODES: [f32; 4] = [-0.861_136_3, -0.339_981_04, 0.339_981_04, 0.861_136_3];
+    const WEIGHTS: [f32; 4] = [0.347_854_85, 0.652_145_16, 0.652_145_16, 0.347_854_85];
+    let a = (d.abs() / h).min(SUPPORT);
+    let (mid, half) = (0.5 * (SUPPORT + a), 0.5 * (SUPPORT - a));
+    let (mut v, mut dv) = (0.0f32, 0.0f32);
+    for (x, w) in NODES.iter().zip(WEIGHTS) {
+        let s = mid + half * x;
+        let t = 1.0 - 0.5 * s;
+        // 2 pi h^3 W(s h, h) = 21/8 (1 - s/2)^4 (2 s + 1)
+        let f = 21.0 / 8.0 * t * t * t * t * (2.0 * s + 1.0) * s;
+        v += w * f * (s - a);
+        dv -= w * f;
+    }
+    let (v, dv) = (v * half, dv * half / h);
+    if d < 0.0 {
+        (1.0 - v, dv)
+    } else {
+        (v, dv)
+    }
+}
+
 /// Symmetrised kernel derivative `(dW/dr(r, h_a) + dW/dr(r, h_b)) / 2`; bitwise symmetric in `h_a, h_b`.
 #[inline]
 pub fn kernel_derivative_sym(r: f32, h_a: f32, h_b: f32) -> f32 {
@@ -277,6 +310,7 @@ pub fn metaball_iso(c2: f32, height: f32, sigma: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bevy::math::Vec3;
 
     #[test]
     fn the_fused_kernel_matches_its_parts() {
@@ -475,4 +509,37 @@ mod tests {
         assert!(cfl_time_step(0.4, 0.01, 20.0, 5.0, 0.0) < dt);
         assert!(cfl_time_step(0.4, 0.01, 20.0, 0.0, 1e6) < dt);
     }
+
+    #[test]
+    fn the_boundary_volume_is_the_kernel_beyond_the_plane() {
+        let h = 0.01;
+        let (v0, _) = boundary_volume(0.0, h);
+        assert!((v0 - 0.5).abs() < 1e-5, "on the plane: {v0}");
+        assert_eq!(boundary_volume(SUPPORT * h, h).0, 0.0);
+        assert!((boundary_volume(-SUPPORT * h, h).0 - 1.0).abs() < 1e-6);
+        // Against a midpoint sum of W over a fine lattice beyond the plane z = d (the particle
+        // at the origin), and dV/dd against a central difference.
+        let n = 80;
+        let dx = 2.0 * SUPPORT * h / n as f32;
+        for d in [-1.5 * h, -0.4 * h, 0.3 * h, 0.9 * h, 1.6 * h] {
+            let mut sum = 0.0f64;
+            for k in 0..n {
+                for j in 0..n {
+                    for i in 0..n {
+                        let y = (Vec3::new(i as f32, j as f32, k as f32) + 0.5) * dx - Vec3::splat(SUPPORT * h);
+                        if y.z > d {
+                            sum += kernel(y.length(), h) as f64 * (dx * dx * dx) as f64;
+                        }
+                    }
+                }
+            }
+            let (v, dv) = boundary_volume(d, h);
+            assert!((v as f64 - sum).abs() < 2e-3, "d = {d}: closed form {v}, lattice sum {sum}");
+            let e = 1e-3 * h;
+            let fd = (boundary_volume(d + e, h).0 - boundary_volume(d - e, h).0) / (2.0 * e);
+            assert!((dv - fd).abs() < 1e-3 * fd.abs().max(1.0 / h), "d = {d}: dV/dd {dv}, difference {fd}");
+            assert!(dv < 0.0, "V falls with the distance");
+        }
+    }
+
 }

@@ -108,6 +108,7 @@
 #![deny(missing_docs)]
 
 pub mod boundary;
+pub mod collider;
 pub mod control;
 pub mod gpu;
 pub mod grid;

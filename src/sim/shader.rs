@@ -180,6 +180,9 @@ mod tests {
         assert_eq!(struct_size(module("emit"), "Emitter"), size_of::<super::super::emit::GpuEmitter>());
         assert_eq!(struct_size(module("stats"), "Stats"), size_of::<super::super::stats::GpuFluidStats>());
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
+        // The collider library (no pass reads it yet): on its own after the prelude.
+        let collider = parse("collider", &format!("{}\n{}", prelude(), crate::collider::WGSL));
+        assert_eq!(struct_size(&collider, "GpuCollider"), size_of::<crate::collider::GpuCollider>());
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).
         let words = state_words();
         let mut covered = vec![0u32; size_of::<super::super::engine::GpuStepState>() / 4];
@@ -197,7 +200,7 @@ mod tests {
         // (naga would refuse a second definition; this names the file).
         let names: Vec<&str> = prelude().lines().filter_map(|l| l.strip_prefix("const ")).filter_map(|l| l.split(':').next()).collect();
         assert!(names.len() >= 30, "{names:?}");
-        for (file, src) in [("common.wgsl", COMMON), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS)] {
+        for (file, src) in [("common.wgsl", COMMON), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS), ("collider.wgsl", crate::collider::WGSL)] {
             for name in &names {
                 assert!(!src.contains(&format!("const {name}:")), "{file} defines {name}, which the prelude generates");
             }

@@ -1,0 +1,501 @@
+//! **Collider geometry** (issue 11, first part): the analytic solids that the water will flow
+//! around, as signed distance functions, their validation and the contact projection. The volume
+//! boundary that will give the pressure against them is [`kernel::boundary_volume`]; how both
+//! enter the gathers, the update and the split through the boundary seam is the design in
+//! `docs/architecture.md` ("Colliders"). Not yet in the simulation: no pass reads these types yet.
+//!
+//! Each [`ColliderShape`] lives in its own frame (the origin at its centre, the axis of a capsule
+//! or cylinder along `+y`, a half-space's solid below `y = 0`); a [`PosedCollider`] places it in
+//! the world with a rotation and a translation and gives it a rigid velocity. Distances are signed:
+//! positive outside the solid, negative inside; the normal points out of the solid.
+
+use bevy::math::{Quat, Vec3};
+use bytemuck::{Pod, Zeroable};
+
+/// The WGSL twin of this module: `GpuCollider`, `collider_distance`, `collider_velocity_at` and
+/// `boundary_volume` (of [`crate::kernel::boundary_volume`]); it needs the generated prelude
+/// (`SUPPORT`).
+pub const WGSL: &str = include_str!("../shaders/collider.wgsl");
+
+/// An analytic solid in its own frame (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ColliderShape {
+    /// A box of the given half extents.
+    Cuboid {
+        /// Half its size along x, y and z (m).
+        half_extents: Vec3,
+    },
+    /// A ball.
+    Sphere {
+        /// Its radius (m).
+        radius: f32,
+    },
+    /// The points within `radius` of the segment from `-half_height` to `half_height` on `y`.
+    Capsule {
+        /// Its radius (m).
+        radius: f32,
+        /// Half the length of its axis segment (m); 0 makes a ball.
+        half_height: f32,
+    },
+    /// A flat-ended cylinder of axis `y`.
+    Cylinder {
+        /// Its radius (m).
+        radius: f32,
+        /// Half its height (m).
+        half_height: f32,
+    },
+    /// Everything below the plane `y = 0` (a floor, a slope once rotated).
+    HalfSpace,
+}
+
+/// Why a collider was refused.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ColliderError {
+    /// A size or a transform component is NaN or infinite.
+    NotFinite {
+        /// The field.
+        field: &'static str,
+    },
+    /// A size that must be positive is not.
+    NotPositive {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f32,
+    },
+    /// The rotation is not a unit quaternion (length off by more than 1e-3).
+    NotARotation {
+        /// The quaternion's length.
+        length: f32,
+    },
+    /// A share (friction, restitution) outside `[0, 1]`.
+    NotAShare {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f32,
+    },
+}
+
+impl std::fmt::Display for ColliderError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotFinite { field } => write!(f, "collider {field} is not a finite number"),
+            Self::NotPositive { field, value } => write!(f, "collider {field} must be positive, got {value}"),
+            Self::NotARotation { length } => write!(f, "collider rotation must be a unit quaternion, its length is {length}"),
+            Self::NotAShare { field, value } => write!(f, "collider {field} must be in [0, 1], got {value}"),
+        }
+    }
+}
+
+impl std::error::Error for ColliderError {}
+
+fn positive(field: &'static str, value: f32) -> Result<(), ColliderError> {
+    if !value.is_finite() {
+        Err(ColliderError::NotFinite { field })
+    } else if value <= 0.0 {
+        Err(ColliderError::NotPositive { field, value })
+    } else {
+        Ok(())
+    }
+}
+
+impl ColliderShape {
+    /// Refuses degenerate shapes: NaN or non-positive sizes (a capsule's `half_height` may be 0:
+    /// a ball).
+    pub fn validate(&self) -> Result<(), ColliderError> {
+        match *self {
+            Self::Cuboid { half_extents: e } => {
+                positive("half_extents.x", e.x)?;
+                positive("half_extents.y", e.y)?;
+                positive("half_extents.z", e.z)
+            }
+            Self::Sphere { radius } => positive("radius", radius),
+            Self::Capsule { radius, half_height } => {
+                positive("radius", radius)?;
+                if !half_height.is_finite() {
+                    return Err(ColliderError::NotFinite { field: "half_height" });
+                }
+                if half_height < 0.0 {
+                    return Err(ColliderError::NotPositive { field: "half_height", value: half_height });
+                }
+                Ok(())
+            }
+            Self::Cylinder { radius, half_height } => {
+                positive("radius", radius)?;
+                positive("half_height", half_height)
+            }
+            Self::HalfSpace => Ok(()),
+        }
+    }
+
+    /// The signed distance of `p` (in the shape's frame) and the outward unit normal of the
+    /// nearest surface point (the gradient of the distance where it has one).
+    pub fn distance(&self, p: Vec3) -> (f32, Vec3) {
+        match *self {
+            Self::Sphere { radius } => {
+                let r = p.length();
+                (r - radius, if r > 0.0 { p / r } else { Vec3::Y })
+            }
+            Self::Capsule { radius, half_height } => {
+                let axis = Vec3::new(0.0, p.y.clamp(-half_height, half_height), 0.0);
+                let q = p - axis;
+                let r = q.length();
+                (r - radius, if r > 0.0 { q / r } else { Vec3::X })
+            }
+            Self::Cuboid { half_extents } => {
+                let q = p.abs() - half_extents;
+                let outside = q.max(Vec3::ZERO);
+                let len = outside.length();
+                if len > 0.0 {
+                    (len, outside * p.signum() / len)
+                } else {
+                    // Inside (or on a face): the nearest face is the axis with the largest q.
+                    let axis = if q.x >= q.y && q.x >= q.z { 0 } else if q.y >= q.z { 1 } else { 2 };
+                    let mut n = Vec3::ZERO;
+                    n[axis] = if p[axis] < 0.0 { -1.0 } else { 1.0 };
+                    (q[axis], n)
+                }
+            }
+            Self::Cylinder { radius, half_height } => {
+                let rho = (p.x * p.x + p.z * p.z).sqrt();
+                let radial = if rho > 0.0 { Vec3::new(p.x / rho, 0.0, p.z / rho) } else { Vec3::X };
+                let cap = Vec3::new(0.0, if p.y < 0.0 { -1.0 } else { 1.0 }, 0.0);
+                let (qr, qy) = (rho - radius, p.y.abs() - half_height);
+                if qr > 0.0 && qy > 0.0 {
+                    let len = (qr * qr + qy * qy).sqrt();
+                    (len, (radial * qr + cap * qy) / len)
+                } else if qr > qy {
+                    (qr, radial)
+                } else {
+                    (qy, cap)
+                }
+            }
+            Self::HalfSpace => (p.y, Vec3::Y),
+        }
+    }
+}
+
+/// A shape placed in the world, with the rigid velocity of its motion and its contact
+/// parameters. `friction` and `restitution` act on the particle's velocity relative to the
+/// solid's, as the domain walls' do (`SphParams::wall_friction`, `wall_restitution`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PosedCollider {
+    /// The solid in its own frame.
+    pub shape: ColliderShape,
+    /// The frame's rotation in the world (applied first).
+    pub rotation: Quat,
+    /// The frame's origin in the world (m).
+    pub translation: Vec3,
+    /// The solid's velocity at `translation` (m/s).
+    pub linear_velocity: Vec3,
+    /// The solid's angular velocity about `translation` (rad/s).
+    pub angular_velocity: Vec3,
+    /// Share of the tangential relative velocity removed at a contact, in `[0, 1]` (0: slip).
+    pub friction: f32,
+    /// Share of the normal relative velocity kept, reversed, at a contact, in `[0, 1]`.
+    pub restitution: f32,
+}
+
+impl PosedCollider {
+    /// A still shape at `translation`, unrotated, slipping, without rebound.
+    pub fn fixed(shape: ColliderShape, translation: Vec3) -> Self {
+        Self { shape, rotation: Quat::IDENTITY, translation, linear_velocity: Vec3::ZERO, angular_velocity: Vec3::ZERO, friction: 0.0, restitution: 0.0 }
+    }
+
+    /// The shape's checks, and a finite transform with a unit rotation, finite velocities, and
+    /// friction and restitution in `[0, 1]`.
+    pub fn validate(&self) -> Result<(), ColliderError> {
+        self.shape.validate()?;
+        let finite = [
+            ("translation", self.translation.is_finite()),
+            ("rotation", self.rotation.is_finite()),
+            ("linear_velocity", self.linear_velocity.is_finite()),
+            ("angular_velocity", self.angular_velocity.is_finite()),
+            ("friction", self.friction.is_finite()),
+            ("restitution", self.restitution.is_finite()),
+        ];
+        if let Some((field, _)) = finite.iter().find(|(_, ok)| !ok) {
+            return Err(ColliderError::NotFinite { field });
+        }
+        let length = self.rotation.length();
+        if (length - 1.0).abs() > 1e-3 {
+            return Err(ColliderError::NotARotation { length });
+        }
+        for (field, value) in [("friction", self.friction), ("restitution", self.restitution)] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(ColliderError::NotAShare { field, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// The signed distance of the world point `x` and the outward normal, in the world.
+    pub fn distance(&self, x: Vec3) -> (f32, Vec3) {
+        let (d, n) = self.shape.distance(self.rotation.inverse() * (x - self.translation));
+        (d, self.rotation * n)
+    }
+
+    /// The solid's velocity at the world point `x`.
+    pub fn velocity_at(&self, x: Vec3) -> Vec3 {
+        self.linear_velocity + self.angular_velocity.cross(x - self.translation)
+    }
+
+    /// A contact after integration: a particle closer to the solid than `margin` (or inside it)
+    /// is moved along the normal to `margin` outside; if it moves into the solid relative to the
+    /// solid's motion, that normal relative velocity is reversed and scaled by the restitution
+    /// and the tangential one damped by the friction. Returns whether it moved the particle.
+    pub fn resolve(&self, x: &mut Vec3, v: &mut Vec3, margin: f32) -> bool {
+        let (d, n) = self.distance(*x);
+        if d >= margin {
+            return false;
+        }
+        *x += (margin - d) * n;
+        let solid = self.velocity_at(*x);
+        let relative = *v - solid;
+        let vn = relative.dot(n);
+        if vn < 0.0 {
+            let tangential = relative - vn * n;
+            *v = solid + tangential * (1.0 - self.friction) - self.restitution * vn * n;
+        }
+        true
+    }
+}
+
+/// The GPU mirror of a [`PosedCollider`] (WGSL `GpuCollider`, field by field; 80 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCollider {
+    /// `rotation` as `x, y, z, w`.
+    pub rotation: [f32; 4],
+    /// `translation`.
+    pub translation: [f32; 3],
+    /// The shape: 0 cuboid, 1 sphere, 2 capsule, 3 cylinder, 4 half-space.
+    pub kind: u32,
+    /// The cuboid's half extents; the radius in `x` and the half height in `y` otherwise.
+    pub size: [f32; 3],
+    /// `friction`.
+    pub friction: f32,
+    /// `linear_velocity`.
+    pub linear_velocity: [f32; 3],
+    /// `restitution`.
+    pub restitution: f32,
+    /// `angular_velocity`.
+    pub angular_velocity: [f32; 3],
+    /// Padding to 16 bytes.
+    pub pad0: u32,
+}
+
+impl From<&PosedCollider> for GpuCollider {
+    fn from(c: &PosedCollider) -> Self {
+        let (kind, size) = match c.shape {
+            ColliderShape::Cuboid { half_extents } => (0, half_extents),
+            ColliderShape::Sphere { radius } => (1, Vec3::new(radius, 0.0, 0.0)),
+            ColliderShape::Capsule { radius, half_height } => (2, Vec3::new(radius, half_height, 0.0)),
+            ColliderShape::Cylinder { radius, half_height } => (3, Vec3::new(radius, half_height, 0.0)),
+            ColliderShape::HalfSpace => (4, Vec3::ZERO),
+        };
+        Self {
+            rotation: c.rotation.to_array(),
+            translation: c.translation.to_array(),
+            kind,
+            size: size.to_array(),
+            friction: c.friction,
+            linear_velocity: c.linear_velocity.to_array(),
+            restitution: c.restitution,
+            angular_velocity: c.angular_velocity.to_array(),
+            pad0: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shapes() -> [ColliderShape; 5] {
+        [
+            ColliderShape::Cuboid { half_extents: Vec3::new(0.1, 0.05, 0.2) },
+            ColliderShape::Sphere { radius: 0.1 },
+            ColliderShape::Capsule { radius: 0.05, half_height: 0.1 },
+            ColliderShape::Cylinder { radius: 0.08, half_height: 0.05 },
+            ColliderShape::HalfSpace,
+        ]
+    }
+
+    /// A deterministic spread of points around the origin.
+    fn points() -> impl Iterator<Item = Vec3> {
+        (0..400u32).map(|i| {
+            let f = |k: u32| ((i.wrapping_mul(2_654_435_761).wrapping_add(k * 40_503) % 10_007) as f32 / 10_007.0) * 0.6 - 0.3;
+            Vec3::new(f(1), f(2), f(3))
+        })
+    }
+
+    #[test]
+    fn distances_match_known_points_and_their_gradient_is_the_normal() {
+        let cases: [(ColliderShape, Vec3, f32); 9] = [
+            (shapes()[0], Vec3::new(0.3, 0.0, 0.0), 0.2),
+            (shapes()[0], Vec3::new(0.0, 0.01, 0.0), -0.04),
+            (shapes()[0], Vec3::new(0.13, 0.09, 0.0), 0.05),
+            (shapes()[1], Vec3::new(0.0, 0.0, -0.25), 0.15),
+            (shapes()[2], Vec3::new(0.0, 0.2, 0.0), 0.05),
+            (shapes()[2], Vec3::new(0.03, 0.05, 0.0), -0.02),
+            (shapes()[3], Vec3::new(0.0, 0.0, 0.1), 0.02),
+            (shapes()[3], Vec3::new(0.0, -0.08, 0.0), 0.03),
+            (shapes()[4], Vec3::new(5.0, -0.3, 2.0), -0.3),
+        ];
+        for (shape, p, d) in cases {
+            assert!((shape.distance(p).0 - d).abs() < 1e-6, "{shape:?} at {p}: {} instead of {d}", shape.distance(p).0);
+        }
+        // The normal is a unit vector and, away from edges and medial surfaces, the gradient.
+        let e = 1e-4;
+        for shape in shapes() {
+            for p in points() {
+                let (d, n) = shape.distance(p);
+                assert!((n.length() - 1.0).abs() < 1e-5, "{shape:?} at {p}: |n| = {}", n.length());
+                let grad = Vec3::new(
+                    shape.distance(p + Vec3::X * e).0 - shape.distance(p - Vec3::X * e).0,
+                    shape.distance(p + Vec3::Y * e).0 - shape.distance(p - Vec3::Y * e).0,
+                    shape.distance(p + Vec3::Z * e).0 - shape.distance(p - Vec3::Z * e).0,
+                ) / (2.0 * e);
+                // Where the gradient is a unit vector the function is smooth there; compare.
+                if (grad.length() - 1.0).abs() < 1e-2 {
+                    assert!((grad - n).length() < 2e-2, "{shape:?} at {p} (d {d}): gradient {grad}, normal {n}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_posed_collider_measures_in_its_own_frame() {
+        let rotation = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2);
+        let c = PosedCollider { rotation, ..PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.3, 0.1, 0.1) }, Vec3::new(1.0, 0.0, 0.0)) };
+        // Rotated a quarter turn about z, the long axis points along world y.
+        let (d, n) = c.distance(Vec3::new(1.0, 0.5, 0.0));
+        assert!((d - 0.2).abs() < 1e-5 && (n - Vec3::Y).length() < 1e-5, "{d} {n}");
+        let (d, n) = c.distance(Vec3::new(1.3, 0.0, 0.0));
+        assert!((d - 0.2).abs() < 1e-5 && (n - Vec3::X).length() < 1e-5, "{d} {n}");
+    }
+
+    #[test]
+    fn a_contact_puts_the_particle_outside_and_reflects_the_relative_velocity() {
+        let mut c = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.1 }, Vec3::ZERO);
+        c.linear_velocity = Vec3::new(1.0, 0.0, 0.0);
+        c.restitution = 0.5;
+        c.friction = 0.25;
+        // Inside the moving ball, moving slower than it along +x (into it, relative to it).
+        let (mut x, mut v) = (Vec3::new(0.09, 0.0, 0.0), Vec3::new(0.2, 0.4, 0.0));
+        assert!(c.resolve(&mut x, &mut v, 0.001));
+        assert!((c.distance(x).0 - 0.001).abs() < 1e-6, "at {x}");
+        // Relative velocity (-0.8, 0.4, 0): normal -0.8 -> +0.4, tangential 0.4 -> 0.3.
+        assert!((v - Vec3::new(1.0 + 0.4, 0.3, 0.0)).length() < 1e-5, "{v}");
+        // Outside and moving away: untouched.
+        let (mut x2, mut v2) = (Vec3::new(0.3, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0));
+        assert!(!c.resolve(&mut x2, &mut v2, 0.001));
+        assert_eq!((x2, v2), (Vec3::new(0.3, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0)));
+        // Every point of a cloud ends outside every shape, whichever way it moved.
+        for shape in shapes() {
+            let c = PosedCollider { rotation: Quat::from_rotation_x(0.4), ..PosedCollider::fixed(shape, Vec3::new(0.01, 0.02, 0.0)) };
+            for p in points() {
+                let (mut x, mut v) = (p, Vec3::new(0.0, -1.0, 0.0));
+                c.resolve(&mut x, &mut v, 0.002);
+                assert!(c.distance(x).0 >= 0.002 - 1e-5, "{shape:?}: {p} -> {x} at {}", c.distance(x).0);
+                assert!(v.is_finite());
+            }
+        }
+    }
+
+    #[test]
+    fn degenerate_colliders_are_refused_with_the_field_named() {
+        let bad = [
+            (ColliderShape::Sphere { radius: 0.0 }, "radius"),
+            (ColliderShape::Sphere { radius: f32::NAN }, "radius"),
+            (ColliderShape::Cuboid { half_extents: Vec3::new(0.1, -0.1, 0.1) }, "half_extents.y"),
+            (ColliderShape::Capsule { radius: 0.1, half_height: -1.0 }, "half_height"),
+            (ColliderShape::Cylinder { radius: 0.1, half_height: 0.0 }, "half_height"),
+        ];
+        for (shape, field) in bad {
+            let e = shape.validate().unwrap_err();
+            assert!(e.to_string().contains(field), "{shape:?}: {e}");
+        }
+        assert!(ColliderShape::Capsule { radius: 0.1, half_height: 0.0 }.validate().is_ok());
+        let mut c = PosedCollider::fixed(ColliderShape::HalfSpace, Vec3::ZERO);
+        assert!(c.validate().is_ok());
+        c.translation.x = f32::INFINITY;
+        assert!(c.validate().unwrap_err().to_string().contains("translation"));
+        c.translation.x = 0.0;
+        c.rotation = Quat::from_xyzw(0.0, 0.0, 0.0, 2.0);
+        assert!(matches!(c.validate(), Err(ColliderError::NotARotation { .. })));
+        c.rotation = Quat::IDENTITY;
+        c.friction = 1.5;
+        assert!(c.validate().unwrap_err().to_string().contains("friction"));
+    }
+
+    #[test]
+    fn the_wgsl_twin_measures_as_the_cpu_does() {
+        // Every shape, posed and moving, at a cloud of points with several h: the GPU's distance,
+        // normal, solid velocity and boundary volume against this module and kernel.rs.
+        use crate::sim::context::GpuContext;
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let colliders: Vec<PosedCollider> = shapes()
+            .iter()
+            .enumerate()
+            .map(|(k, &shape)| PosedCollider {
+                rotation: Quat::from_euler(bevy::math::EulerRot::XYZ, 0.3 * k as f32, 0.7, -0.2 * k as f32),
+                linear_velocity: Vec3::new(0.5, -0.2, 0.1 * k as f32),
+                angular_velocity: Vec3::new(0.0, 2.0, 1.0),
+                ..PosedCollider::fixed(shape, Vec3::new(0.02 * k as f32, -0.01, 0.03))
+            })
+            .collect();
+        let points: Vec<[f32; 4]> = points().enumerate().map(|(i, p)| [p.x, p.y, p.z, 0.004 + 0.002 * (i % 5) as f32]).collect();
+        let gpu: Vec<GpuCollider> = colliders.iter().map(GpuCollider::from).collect();
+        let probe = r#"
+@group(0) @binding(0) var<storage, read> colliders: array<GpuCollider>;
+@group(0) @binding(1) var<storage, read> points: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> out: array<vec4<f32>>;
+@compute @workgroup_size(256)
+fn main(@builtin(local_invocation_index) lid: u32) {
+    let np = arrayLength(&points);
+    let total = np * arrayLength(&colliders);
+    for (var i = lid; i < total; i += 256u) {
+        let p = points[i % np];
+        let c = colliders[i / np];
+        out[3u * i] = collider_distance(c, p.xyz);
+        out[3u * i + 1u] = vec4<f32>(collider_velocity_at(c, p.xyz), 0.0);
+        out[3u * i + 2u] = vec4<f32>(boundary_volume(collider_distance(c, p.xyz).x, p.w), 0.0, 0.0);
+    }
+}
+"#;
+        let source = format!("{}\n{WGSL}\n{probe}", crate::sim::shader::prelude());
+        let pipeline = ctx.compute_pipeline("sph:test:collider", &source, "main").unwrap_or_else(|e| panic!("{e}"));
+        let c_buf = ctx.storage_init("sph:test:colliders", &gpu);
+        let p_buf = ctx.storage_init("sph:test:points", &points);
+        let n = gpu.len() * points.len();
+        let out = ctx.storage("sph:test:out", (3 * n * 16) as u64, wgpu::BufferUsages::empty());
+        let group = ctx.bind_group("sph:test:collider", &pipeline.get_bind_group_layout(0), &[(0, &c_buf), (1, &p_buf), (2, &out)]);
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:collider") });
+        GpuContext::pass(&mut encoder, "sph:test:collider", &pipeline, &group, None);
+        ctx.queue.submit([encoder.finish()]);
+        let got: Vec<[f32; 4]> = ctx.read_back(&out, 3 * n);
+        for (ci, c) in colliders.iter().enumerate() {
+            for (pi, p) in points.iter().enumerate() {
+                let i = ci * points.len() + pi;
+                let x = Vec3::new(p[0], p[1], p[2]);
+                let (d, nrm) = c.distance(x);
+                let (v, dv) = crate::kernel::boundary_volume(d, p[3]);
+                let (g, gv, gb) = (got[3 * i], got[3 * i + 1], got[3 * i + 2]);
+                let ctx_msg = format!("{:?} at {x}", c.shape);
+                assert!((g[0] - d).abs() < 1e-5, "{ctx_msg}: distance {} vs {d}", g[0]);
+                // The normal jumps across medial surfaces (two faces equally near), where round-off
+                // may pick either face: compare where the CPU normal is the same a step away.
+                let steady = [Vec3::X, Vec3::Y, Vec3::Z].iter().all(|e| (c.distance(x + 1e-4 * *e).1 - nrm).length() < 1e-3 && (c.distance(x - 1e-4 * *e).1 - nrm).length() < 1e-3);
+                if steady {
+                    assert!((Vec3::new(g[1], g[2], g[3]) - nrm).length() < 1e-4, "{ctx_msg}: normal {g:?} vs {nrm}");
+                }
+                assert!((Vec3::new(gv[0], gv[1], gv[2]) - c.velocity_at(x)).length() < 1e-5, "{ctx_msg}: velocity");
+                assert!((gb[0] - v).abs() < 1e-5 && (gb[1] - dv).abs() < 1e-4 * dv.abs().max(1.0), "{ctx_msg}: volume {gb:?} vs {v} {dv}");
+            }
+        }
+    }
+
+}

@@ -2,7 +2,9 @@
 //! around, as signed distance functions, their validation and the contact projection. The volume
 //! boundary that will give the pressure against them is [`kernel::boundary_volume`]; how both
 //! enter the gathers, the update and the split through the boundary seam is the design in
-//! `docs/architecture.md` ("Colliders"). Not yet in the simulation: no pass reads these types yet.
+//! `docs/architecture.md` ("Colliders"). The CPU reference runs them under the DFSPH solver
+//! ([`crate::reference::ReferenceSolver::set_colliders`], scenes' `colliders`); the GPU path does
+//! not yet (it refuses a scene with colliders), nor does the weakly compressible solver.
 //!
 //! Each [`ColliderShape`] lives in its own frame (the origin at its centre, the axis of a capsule
 //! or cylinder along `+y`, a half-space's solid below `y = 0`); a [`PosedCollider`] places it in
@@ -10,7 +12,13 @@
 //! positive outside the solid, negative inside; the normal points out of the solid.
 
 use bevy::math::{Quat, Vec3};
+use bevy::reflect::Reflect;
 use bytemuck::{Pod, Zeroable};
+use serde::{Deserialize, Serialize};
+
+/// The contact margin, as a share of the particle's `h`: a particle closer to a collider than
+/// this is put back to it (the volume boundary's pressure keeps particles near `dx / 2 ~ 0.38 h`).
+pub const CONTACT_MARGIN: f32 = 0.25;
 
 /// The WGSL twin of this module: `GpuCollider`, `collider_distance`, `collider_velocity_at` and
 /// `boundary_volume` (of [`crate::kernel::boundary_volume`]); it needs the generated prelude
@@ -18,7 +26,7 @@ use bytemuck::{Pod, Zeroable};
 pub const WGSL: &str = include_str!("../shaders/collider.wgsl");
 
 /// An analytic solid in its own frame (m).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ColliderShape {
     /// A box of the given half extents.
     Cuboid {
@@ -179,21 +187,28 @@ impl ColliderShape {
 /// A shape placed in the world, with the rigid velocity of its motion and its contact
 /// parameters. `friction` and `restitution` act on the particle's velocity relative to the
 /// solid's, as the domain walls' do (`SphParams::wall_friction`, `wall_restitution`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// In a scene file only `shape` and `translation` are required.
+#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PosedCollider {
     /// The solid in its own frame.
     pub shape: ColliderShape,
-    /// The frame's rotation in the world (applied first).
+    /// The frame's rotation in the world (applied first; default none).
+    #[serde(default)]
     pub rotation: Quat,
     /// The frame's origin in the world (m).
     pub translation: Vec3,
-    /// The solid's velocity at `translation` (m/s).
+    /// The solid's velocity at `translation` (m/s; default 0).
+    #[serde(default)]
     pub linear_velocity: Vec3,
-    /// The solid's angular velocity about `translation` (rad/s).
+    /// The solid's angular velocity about `translation` (rad/s; default 0).
+    #[serde(default)]
     pub angular_velocity: Vec3,
-    /// Share of the tangential relative velocity removed at a contact, in `[0, 1]` (0: slip).
+    /// Share of the tangential relative velocity removed at a contact, in `[0, 1]` (0, the
+    /// default: slip).
+    #[serde(default)]
     pub friction: f32,
-    /// Share of the normal relative velocity kept, reversed, at a contact, in `[0, 1]`.
+    /// Share of the normal relative velocity kept, reversed, at a contact, in `[0, 1]` (default 0).
+    #[serde(default)]
     pub restitution: f32,
 }
 
@@ -239,6 +254,17 @@ impl PosedCollider {
     /// The solid's velocity at the world point `x`.
     pub fn velocity_at(&self, x: Vec3) -> Vec3 {
         self.linear_velocity + self.angular_velocity.cross(x - self.translation)
+    }
+
+    /// `x` moved along the normal to `margin` outside the solid if it is closer (a new particle,
+    /// a split child, placed next to it).
+    pub fn contain(&self, x: Vec3, margin: f32) -> Vec3 {
+        let (d, n) = self.distance(x);
+        if d < margin {
+            x + (margin - d) * n
+        } else {
+            x
+        }
     }
 
     /// A contact after integration: a particle closer to the solid than `margin` (or inside it)

@@ -8,6 +8,7 @@ use std::path::Path;
 use bevy::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::collider::{ColliderError, PosedCollider};
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, SphParams};
 use crate::particle::Particle;
@@ -228,6 +229,12 @@ pub struct SceneDescription {
     /// Adaptive-sampling parameters for this scene (missing fields take their defaults).
     #[serde(default)]
     pub adaptive: AdaptiveParams,
+    /// Solids the water flows around (`docs/architecture.md`, "Colliders"; none by default). The
+    /// CPU reference runs them under the DFSPH solver; the GPU path refuses a scene with any.
+    /// Lattice points closer than half a spacing to a collider are not spawned. A collider that
+    /// meets a wall should cross it (contacts resolve the walls last).
+    #[serde(default)]
+    pub colliders: Vec<PosedCollider>,
 }
 
 /// Why a scene was refused.
@@ -281,6 +288,13 @@ pub enum SceneError {
     Write(String),
     /// A scene name that is neither built in nor a file.
     Unknown(String),
+    /// Collider `index` is degenerate.
+    Collider {
+        /// Its index in `colliders`.
+        index: usize,
+        /// Why.
+        error: ColliderError,
+    },
 }
 
 impl fmt::Display for SceneError {
@@ -309,6 +323,7 @@ impl fmt::Display for SceneError {
             SceneError::Param(e) => write!(f, "scene: {e}"),
             SceneError::Parse(msg) => write!(f, "scene: {msg}"),
             SceneError::Write(msg) => write!(f, "scene: {msg}"),
+            SceneError::Collider { index, error } => write!(f, "scene: collider {index}: {error}"),
             SceneError::Unknown(name) => write!(
                 f,
                 "scene: '{name}' is neither a built-in scene ({}) nor a readable .ron file",
@@ -391,7 +406,7 @@ impl SceneDescription {
         };
         // c_s = 10 v_max with v_max = sqrt(2 g H) over the fluid height (at least 20 m/s).
         let sph = SphParams { speed_of_sound: (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0), ..SphParams::default() };
-        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default() }
+        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new() }
     }
 
     /// A built-in scene by name, with an optional particle count.
@@ -487,6 +502,9 @@ impl SceneDescription {
                 return Err(SceneError::NoParticles(i));
             }
         }
+        for (index, c) in self.colliders.iter().enumerate() {
+            c.validate().map_err(|error| SceneError::Collider { index, error })?;
+        }
         let particles = self.particle_count();
         if particles > self.adaptive.particle_capacity as u64 {
             return Err(SceneError::OverCapacity { particles, capacity: self.adaptive.particle_capacity });
@@ -521,6 +539,11 @@ impl SceneDescription {
                 for j in 0..dims.y {
                     for i in 0..dims.x {
                         let p = block.min + (UVec3::new(i, j, k).as_vec3() + Vec3::splat(0.5)) * dx;
+                        // Half a spacing, less a little: a face on a lattice mid-plane keeps the
+                        // points half a spacing from it on every side, whatever the round-off.
+                        if self.colliders.iter().any(|c| c.distance(p).0 < (0.5 - 1e-3) * dx) {
+                            continue;
+                        }
                         let density = if block.hydrostatic {
                             let depth = (top - p.dot(up)).max(0.0);
                             kernel::tait_density(sph.rest_density * g * depth, sph.rest_density, b_const, sph.gamma)

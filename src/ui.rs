@@ -230,7 +230,10 @@ fn panel(
                     state.message = Some(match SceneDescription::load(&path).and_then(|s| s.validate().map(|_| s)) {
                         Ok(scene) => {
                             apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &mut commands);
-                            format!("loaded {name}")
+                            match scene.colliders.len() {
+                                0 => format!("loaded {name}"),
+                                n => format!("loaded {name} without its {n} colliders: the GPU path does not run colliders yet"),
+                            }
                         }
                         Err(e) => format!("cannot load {name}: {e}"),
                     });
@@ -248,6 +251,7 @@ fn panel(
                                 blocks: blocks.iter().map(|(_, b)| *b).collect(),
                                 sph: sph.clone(),
                                 adaptive: adaptive.clone(),
+                                colliders: Vec::new(),
                             };
                             match save_preset(&scene, draft, &path) {
                                 Ok(()) => format!("saved {}", path.display()),

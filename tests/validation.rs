@@ -5,6 +5,7 @@
 mod validation {
     mod app;
     pub mod common;
+    mod colliders;
     mod conservation;
     pub mod dam_break;
     mod dfsph;

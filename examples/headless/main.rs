@@ -311,6 +311,12 @@ impl StepReport {
 
 impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
+        if !scene.colliders.is_empty() && (args.render.is_some() || args.backend == Backend::Gpu) {
+            return Err(format!(
+                "the scene has {} colliders, which only the CPU reference runs so far: use --backend cpu (without --render-every)",
+                scene.colliders.len()
+            ));
+        }
         if let Some(render) = &args.render {
             let options = app::RenderOptions { every: render.every, size: render.size, camera: render.camera };
             let app = app::AppBackend::new(scene, metaball, &options, dir)?;

@@ -75,6 +75,7 @@ use rayon::prelude::*;
 use super::interact::{dynamics_correction, for_each_neighbour, monaghan_pi, neighbourhood_correction, Interaction, InteractionConstants};
 use super::neighbors::NeighbourGrid;
 use crate::boundary::{BoxBoundary, Mirror};
+use crate::collider::{PosedCollider, CONTACT_MARGIN};
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::{Particle, ParticleFlags};
@@ -201,6 +202,11 @@ struct Fields {
     rho: Vec<f32>,
     /// `alpha` of the module docs; 0 for a particle without neighbours.
     alpha: Vec<f32>,
+    /// The colliders' density gradient `g_a = sum_c rho0 V'(d) n_c` (kg/m^4; the volume
+    /// boundary, `docs/architecture.md` "Colliders"); zero away from colliders.
+    solid_gradient: Vec<Vec3>,
+    /// `f_a = sum_c rho0 V'(d) n_c . v_c(x_a)`, the solids' motion in the density rate (kg/m^3/s).
+    solid_flux: Vec<f32>,
 }
 
 /// The constants of a DFSPH step.
@@ -243,10 +249,12 @@ impl DfsphConstants {
 /// The neighbour lists, summed densities, factors and classification measures of a particle set
 /// (`grid` built over the same positions and `h`). Fills `interactions`, whose `acceleration` is
 /// the viscous one (Monaghan's `Pi_ab` on the step's starting velocities).
+#[allow(clippy::too_many_arguments)]
 fn gather(
     particles: &[Particle],
     grid: &NeighbourGrid,
     boundary: &BoxBoundary,
+    colliders: &[PosedCollider],
     k: &InteractionConstants,
     sigma: f32,
     scratch: &mut DfsphScratch,
@@ -257,7 +265,7 @@ fn gather(
     // The lists of the last step keep their allocations.
     let mut lists = std::mem::take(&mut scratch.pairs);
     lists.resize_with(particles.len(), Vec::new);
-    let rows: Vec<(f32, f32, Interaction)> = lists
+    let rows: Vec<(f32, f32, Interaction, Vec3, f32)> = lists
         .par_iter_mut()
         .enumerate()
         .with_min_len(128)
@@ -298,11 +306,25 @@ fn gather(
                     msum += mc;
                 }
             });
-            // push = the particle's own displacement per unit stiffness, counted for its images;
-            // flip(push) . m grad W = push . flip(m grad W) (a reflection is symmetric).
-            let push = sum_grad + own;
+            // The colliders' volume boundary: rho0 V of the support is solid (after the lattice
+            // normalisation: the integral has no lattice bias), its gradient rho0 V' n.
+            let (mut solid_gradient, mut solid_flux) = (Vec3::ZERO, 0.0f32);
+            for c in colliders {
+                let (d, n) = c.distance(xa);
+                if d < kernel::SUPPORT * ha {
+                    let (v, dv) = kernel::boundary_volume(d, ha);
+                    rho += k.rest_density * v;
+                    let g = k.rest_density * dv * n;
+                    solid_gradient += g;
+                    solid_flux += g.dot(c.velocity_at(xa));
+                }
+            }
+            // push = the particle's own displacement per unit stiffness, counted for its images
+            // and the solids (which mirror its stiffness once); flip(push) . m grad W = push .
+            // flip(m grad W) (a reflection is symmetric).
+            let push = sum_grad + own + solid_gradient;
             let sum_grad2 = sum_grad2 - own_grad2;
-            let denominator = push.dot(sum_grad) + a.mass * sum_grad2 - push.dot(own_flipped);
+            let denominator = push.dot(sum_grad + solid_gradient) + a.mass * sum_grad2 - push.dot(own_flipped);
             let alpha = if denominator > 0.0 && denominator.is_finite() { rho / denominator } else { 0.0 };
             let inter = Interaction {
                 acceleration: viscous,
@@ -314,15 +336,23 @@ fn gather(
                 slots,
                 _pad: 0,
             };
-            (rho, alpha, inter)
+            (rho, alpha, inter, solid_gradient, solid_flux)
         })
         .collect();
     let n = rows.len();
-    let mut fields = Fields { pairs: lists, rho: Vec::with_capacity(n), alpha: Vec::with_capacity(n) };
+    let mut fields = Fields {
+        pairs: lists,
+        rho: Vec::with_capacity(n),
+        alpha: Vec::with_capacity(n),
+        solid_gradient: Vec::with_capacity(n),
+        solid_flux: Vec::with_capacity(n),
+    };
     interactions.clear();
-    for (rho, alpha, inter) in rows {
+    for (rho, alpha, inter, g, f) in rows {
         fields.rho.push(rho);
         fields.alpha.push(alpha);
+        fields.solid_gradient.push(g);
+        fields.solid_flux.push(f);
         interactions.push(inter);
     }
     fields
@@ -338,7 +368,8 @@ pub struct DfsphScratch {
 fn density_rates(fields: &Fields, v: &[Vec3], out: &mut [f32]) {
     out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, rate)| {
         let va = v[i];
-        *rate = fields.pairs[i].iter().map(|p| (va - flip(v[p.j()], p.flip())).dot(p.mgrad)).sum();
+        let fluid: f32 = fields.pairs[i].iter().map(|p| (va - flip(v[p.j()], p.flip())).dot(p.mgrad)).sum();
+        *rate = fluid + va.dot(fields.solid_gradient[i]) - fields.solid_flux[i];
     });
 }
 
@@ -346,7 +377,7 @@ fn density_rates(fields: &Fields, v: &[Vec3], out: &mut [f32]) {
 fn apply_stiffness(fields: &Fields, dk: &[f32], scale: f32, v: &mut [Vec3]) {
     v.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, va)| {
         let ka = dk[i] / fields.rho[i];
-        let mut dv = Vec3::ZERO;
+        let mut dv = ka * fields.solid_gradient[i];
         for p in &fields.pairs[i] {
             let j = p.j();
             dv += (ka + dk[j] / fields.rho[j]) * p.mgrad;
@@ -422,8 +453,26 @@ pub fn step(
     scratch: &mut DfsphScratch,
     interactions: &mut Vec<Interaction>,
 ) -> DfsphReport {
+    step_with_colliders(particles, grid, boundary, &[], k, adaptive, previous_dt, scratch, interactions)
+}
+
+/// [`step`] with solids besides the walls: their volume boundary in the density, the factor, the
+/// rates and the stiffness' velocity change (`docs/architecture.md`, "Colliders"), and a contact
+/// projection after the walls' ([`PosedCollider::resolve`] at [`CONTACT_MARGIN`] of `h`).
+#[allow(clippy::too_many_arguments)]
+pub fn step_with_colliders(
+    particles: &mut [Particle],
+    grid: &NeighbourGrid,
+    boundary: &BoxBoundary,
+    colliders: &[PosedCollider],
+    k: &DfsphConstants,
+    adaptive: &AdaptiveParams,
+    previous_dt: f32,
+    scratch: &mut DfsphScratch,
+    interactions: &mut Vec<Interaction>,
+) -> DfsphReport {
     let rho0 = k.interaction.rest_density;
-    let fields = gather(particles, grid, boundary, &k.interaction, k.sigma, scratch, interactions);
+    let fields = gather(particles, grid, boundary, colliders, &k.interaction, k.sigma, scratch, interactions);
     let n = particles.len();
     let mut v: Vec<Vec3> = particles.iter().map(|p| p.velocity).collect();
     let mut report = DfsphReport::default();
@@ -492,6 +541,13 @@ pub fn step(
         let mut vel = v[i];
         let mut x = p.position + dt * vel;
         boundary.resolve(&mut x, &mut vel);
+        if !colliders.is_empty() {
+            for c in colliders {
+                c.resolve(&mut x, &mut vel, CONTACT_MARGIN * p.h);
+            }
+            // A collider against a wall may push a particle out of the box: the walls win.
+            boundary.resolve(&mut x, &mut vel);
+        }
         p.position = x;
         p.velocity = vel;
         p.flags = (p.flags & !(ParticleFlags::SURFACE | ParticleFlags::INNER)) | class;
@@ -623,7 +679,7 @@ mod tests {
         let boundary = BoxBoundary::new(&domain, &sph);
         let grid = NeighbourGrid::build(&ps, &domain);
         let mut inter = Vec::new();
-        let fields = gather(&ps, &grid, &boundary, &constants(&sph).interaction, 1.3, &mut DfsphScratch::default(), &mut inter);
+        let fields = gather(&ps, &grid, &boundary, &[], &constants(&sph).interaction, 1.3, &mut DfsphScratch::default(), &mut inter);
         let a = 4 * 64 + 4 * 8 + 4; // an interior particle
         let dt = 1e-3;
         let error = 5.0; // rho* - rho0, kg/m^3
@@ -681,7 +737,7 @@ mod tests {
         let boundary = BoxBoundary::new(&domain, &sph);
         let grid = NeighbourGrid::build(&ps, &domain);
         let mut inter = Vec::new();
-        let f = gather(&ps, &grid, &boundary, &InteractionConstants::new(&sph, &AdaptiveParams::default()), 1.3, &mut DfsphScratch::default(), &mut inter);
+        let f = gather(&ps, &grid, &boundary, &[], &InteractionConstants::new(&sph, &AdaptiveParams::default()), 1.3, &mut DfsphScratch::default(), &mut inter);
         // power iteration on D^-1 A restricted to interior: A k = -(rate change)/dt^2*... use dt=1
         let np = ps.len();
         let interior = |i: usize| { let p = ps[i].position / dx; p.min_element() > 3.5 && p.max_element() < (n as f32 - 4.5) };

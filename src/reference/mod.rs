@@ -33,6 +33,7 @@ use std::time::Instant;
 use bevy::math::Vec3;
 
 use crate::boundary::BoxBoundary;
+use crate::collider::{PosedCollider, CONTACT_MARGIN};
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, ParamWarning, PressureSolver, SphParams};
 use crate::particle::Particle;
@@ -70,6 +71,8 @@ pub enum SolverError {
         /// The step that failed.
         step: u64,
     },
+    /// Colliders with a solver that has no collider term yet (the weakly compressible one).
+    CollidersNeedDfsph,
 }
 
 impl fmt::Display for SolverError {
@@ -83,6 +86,10 @@ impl fmt::Display for SolverError {
             SolverError::InvalidParticle { index } => {
                 write!(f, "particle {index} is not finite, lies outside the domain, has no mass, or has a density outside [rho0/2, 2 rho0]")
             }
+            SolverError::CollidersNeedDfsph => write!(
+                f,
+                "colliders need the DFSPH solver (SphParams::solver = Dfsph): the weakly compressible solver has no collider term yet"
+            ),
             SolverError::Diverged { step } => write!(
                 f,
                 "step {step} produced a non-finite value (time step too large or parameters unstable); the previous state was kept"
@@ -125,6 +132,8 @@ pub struct ReferenceSolver {
     backup: Vec<Particle>,
     /// The DFSPH neighbour lists' allocations, kept between steps.
     dfsph_scratch: dfsph::DfsphScratch,
+    /// The solids besides the walls (see [`Self::set_colliders`]).
+    colliders: Vec<PosedCollider>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -140,7 +149,29 @@ impl ReferenceSolver {
     /// A solver for a scene (validated and sampled).
     pub fn new(scene: &SceneDescription) -> Result<Self, SolverError> {
         let particles = scene.spawn_particles()?;
-        Self::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles)
+        let mut solver = Self::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles)?;
+        solver.set_colliders(scene.colliders.clone())?;
+        Ok(solver)
+    }
+
+    /// Replaces the colliders (validated; their transforms and velocities hold until the next
+    /// call: a moving collider is a new call each step). Refused under the weakly compressible
+    /// solver, which has no collider term yet. The particles are not moved: a collider placed
+    /// over particles pushes them out at the next step's contacts.
+    pub fn set_colliders(&mut self, colliders: Vec<PosedCollider>) -> Result<(), SolverError> {
+        for (index, c) in colliders.iter().enumerate() {
+            c.validate().map_err(|error| SolverError::Scene(SceneError::Collider { index, error }))?;
+        }
+        if !colliders.is_empty() && self.sph.solver != PressureSolver::Dfsph {
+            return Err(SolverError::CollidersNeedDfsph);
+        }
+        self.colliders = colliders;
+        Ok(())
+    }
+
+    /// The colliders.
+    pub fn colliders(&self) -> &[PosedCollider] {
+        &self.colliders
     }
 
     /// A solver for an explicit particle set.
@@ -163,7 +194,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default(), colliders: Vec::new() })
     }
 
     /// The particles.
@@ -314,7 +345,7 @@ impl ReferenceSolver {
         let k = DfsphConstants::new(&self.sph, &self.adaptive);
         let previous = if self.pending.dt > 0.0 { self.pending.dt } else { self.sph.time_step };
         let boundary = self.boundary();
-        let report = dfsph::step(&mut self.particles, &grid, &boundary, &k, &self.adaptive, previous, &mut self.dfsph_scratch, &mut self.interactions);
+        let report = dfsph::step_with_colliders(&mut self.particles, &grid, &boundary, &self.colliders, &k, &self.adaptive, previous, &mut self.dfsph_scratch, &mut self.interactions);
         self.pending.dt = report.dt;
         self.pending.solve = Some(report);
         report
@@ -346,8 +377,18 @@ impl ReferenceSolver {
             capacity: self.adaptive.particle_capacity,
         };
         let outward: Vec<Vec3> = self.interactions.iter().map(|i| i.centre_offset).collect();
-        let (out, counts) = split::split(&self.particles, &outward, &k, &self.boundary());
+        let boundary = self.boundary();
+        let (out, counts) = split::split(&self.particles, &outward, &k, &boundary);
         self.particles = out;
+        // Children placed next to a collider are kept out of it (and inside the walls).
+        if !self.colliders.is_empty() {
+            for p in &mut self.particles {
+                for c in &self.colliders {
+                    p.position = c.contain(p.position, CONTACT_MARGIN * p.h);
+                }
+                p.position = boundary.contain(p.position);
+            }
+        }
         self.pending.split = counts;
         counts
     }
@@ -358,6 +399,9 @@ impl ReferenceSolver {
         let start = Instant::now();
         self.backup.clear();
         self.backup.extend_from_slice(&self.particles);
+        if !self.colliders.is_empty() && self.sph.solver != PressureSolver::Dfsph {
+            return Err(SolverError::CollidersNeedDfsph);
+        }
         self.merge_phase();
         match self.sph.solver {
             PressureSolver::Wcsph => {

@@ -340,6 +340,8 @@ fn sync_scene(
         blocks: blocks.iter().map(|b| *b).collect(),
         sph: active.sph.clone(),
         adaptive: active.adaptive.clone(),
+        // The GPU path has no collider term yet (issue 11): the app's scene has none.
+        colliders: Vec::new(),
     };
     match scene.spawn_particles() {
         Ok(particles) => {

@@ -1,0 +1,133 @@
+//! Colliders (issue 11, first part: the CPU reference under DFSPH, `docs/architecture.md`
+//! "Colliders"). A still tank with a box on its floor stays at rest, the water above the box
+//! resting on the volume boundary at rest density, with no particle inside the box; a dam break
+//! thrown at a box loses nothing into it or out of the domain; a degenerate collider and the
+//! weakly compressible solver are refused with the reason; a scene file carries its colliders.
+
+use bevy::math::Vec3;
+use bevy_adaptive_sph::collider::{ColliderShape, PosedCollider};
+use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::reference::SolverError;
+
+use super::common::run_until;
+
+/// The runner's `hydrostatic` tank (2,000 particles, dx 10 mm, 0.2 m deep), fixed sampling, with
+/// a box on its floor: x in [0.07, 0.13], its top at y = 0.06, through the floor and the whole
+/// depth (a collider that meets a wall should cross it: a particle sliding along the floor into a
+/// box whose bottom face lies on the floor would be nearest to that face).
+fn tank_with_box() -> SceneDescription {
+    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.adaptive.enabled = false;
+    scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.03, 0.06, 0.04) }, Vec3::new(0.1, 0.0, 0.025)));
+    scene
+}
+
+/// Particles inside a collider.
+fn inside(solver: &ReferenceSolver) -> usize {
+    solver.particles().iter().filter(|p| solver.colliders().iter().any(|c| c.distance(p.position).0 < 0.0)).count()
+}
+
+#[test]
+fn a_still_tank_with_a_submerged_box_stays_at_rest() {
+    let scene = tank_with_box();
+    assert_eq!(scene.sph.solver, PressureSolver::Dfsph);
+    let full = SceneDescription::hydrostatic(Some(2000)).spawn_particles().unwrap().len();
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    let spawned = solver.particles().len();
+    // The box displaces 0.06 x 0.06 x 0.05 m of the 0.2 x 0.2 x 0.05 m of water: 9%.
+    assert!((spawned as f32) < 0.93 * full as f32, "the box displaces water: {spawned} of {full}");
+    let mass = solver.stats().mass;
+    let (mut v_late, mut energy_late, mut leaked) = (0.0f32, 0.0f64, 0usize);
+    run_until(&mut solver, 1.2, |s, stats| {
+        leaked = leaked.max(inside(s));
+        assert!(s.particles().iter().all(|p| p.is_finite() && s.domain().contains(p.position)), "step {}", stats.step);
+        if s.time() >= 0.6 {
+            v_late = v_late.max(stats.v_max);
+            energy_late = energy_late.max(stats.kinetic_energy);
+        }
+    });
+    let stats = solver.stats();
+    let rho0 = scene.sph.rest_density;
+    let inner: Vec<&Particle> = solver.particles().iter().filter(|p| !p.is_surface()).collect();
+    let rho_inner = inner.iter().map(|p| p.density as f64).sum::<f64>() / inner.len() as f64;
+    // The layer on the box's top face (within two spacings of it, over its middle) rests on it at
+    // rest density. (Checked by mutation: without the boundary's `rho0 V` in the summed density
+    // the layer still sits near rest density, packed closer, but the tank moves at 0.13 m/s.)
+    let dx = 0.01;
+    let on_top: Vec<&Particle> = solver
+        .particles()
+        .iter()
+        .filter(|p| (p.position.x - 0.1).abs() < 0.02 && p.position.y > 0.06 && p.position.y < 0.06 + 2.0 * dx)
+        .collect();
+    let rho_top = on_top.iter().map(|p| p.density as f64).sum::<f64>() / on_top.len().max(1) as f64;
+    let report = format!(
+        "{} particles ({full} without the box), after 1.2 s: v_max over 0.6-1.2 s at most {v_late:.4} m/s, kinetic energy at most \
+         {energy_late:.2e} J; inner mean density {:.3}% off rho0; the {} particles on the box's top at {:.3}% off rho0; \
+         at most {leaked} inside the box at a step",
+        stats.particles,
+        100.0 * (rho_inner / rho0 as f64 - 1.0),
+        on_top.len(),
+        100.0 * (rho_top / rho0 as f64 - 1.0)
+    );
+    println!("still tank with a box (CPU reference, DFSPH): {report}");
+    assert_eq!(leaked, 0, "{report}");
+    assert!(v_late < 0.05, "the tank moves; {report}");
+    assert!((rho_inner / rho0 as f64 - 1.0).abs() < 0.01, "mean density; {report}");
+    assert!(on_top.len() >= 6 && (rho_top / rho0 as f64 - 1.0).abs() < 0.01, "the water on the box; {report}");
+    assert!(((stats.mass - mass) / mass).abs() < 1e-6, "mass; {report}");
+}
+
+#[test]
+fn a_dam_break_thrown_at_a_box_leaks_nothing() {
+    // The 2,000-particle dam break, adaptive, with a box on the floor at two column widths.
+    let mut scene = SceneDescription::dam_break(Some(2000));
+    let a = SceneDescription::DAM_BREAK_A;
+    let half = Vec3::new(0.25 * a, 0.5 * a, a);
+    scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: half }, Vec3::new(2.25 * a, 0.0, 0.25 * a)));
+    assert!(scene.adaptive.enabled);
+    let mut solver = ReferenceSolver::new(&scene).unwrap();
+    let mass = solver.stats().mass;
+    let (mut touching, mut splits) = (0usize, 0u64);
+    run_until(&mut solver, 0.5, |s, stats| {
+        splits += stats.splits as u64;
+        assert_eq!(inside(s), 0, "step {}: particles inside the box", stats.step);
+        assert!(s.particles().iter().all(|p| p.is_finite() && s.domain().contains(p.position)), "step {}", stats.step);
+        let near = s.particles().iter().filter(|p| s.colliders()[0].distance(p.position).0 < 2.0 * p.h).count();
+        touching = touching.max(near);
+    });
+    let drift = ((solver.stats().mass - mass) / mass).abs();
+    println!("dam break at a box (CPU reference, DFSPH, adaptive): {} steps, up to {touching} particles within 2h of the box, {splits} splits, mass drift {drift:.1e}", solver.step_count());
+    assert!(touching > 50, "the water must reach the box: {touching}");
+    assert!(drift < 1e-6, "mass drift {drift}");
+}
+
+#[test]
+fn colliders_are_refused_when_degenerate_or_without_dfsph_and_kept_by_scene_files() {
+    let mut scene = tank_with_box();
+    scene.sph.solver = PressureSolver::Wcsph;
+    let e = ReferenceSolver::new(&scene).unwrap_err();
+    assert_eq!(e, SolverError::CollidersNeedDfsph);
+    assert!(e.to_string().contains("Dfsph"), "{e}");
+    let mut scene = tank_with_box();
+    scene.colliders[0].shape = ColliderShape::Sphere { radius: -1.0 };
+    let e = ReferenceSolver::new(&scene).unwrap_err().to_string();
+    assert!(e.contains("collider 0") && e.contains("radius"), "{e}");
+    // Switching a solver with colliders to WCSPH: its next step is refused, the state kept.
+    let mut solver = ReferenceSolver::new(&tank_with_box()).unwrap();
+    let mut sph = solver.sph().clone();
+    sph.solver = PressureSolver::Wcsph;
+    let adaptive = solver.adaptive().clone();
+    solver.set_params(sph, adaptive).unwrap();
+    let before = solver.particles().to_vec();
+    assert_eq!(solver.step().unwrap_err(), SolverError::CollidersNeedDfsph);
+    assert_eq!(solver.particles(), &before[..]);
+    // A scene file keeps its colliders; one naming only shape and translation takes the defaults.
+    let scene = tank_with_box();
+    let back = SceneDescription::from_ron(&scene.to_ron()).unwrap();
+    assert_eq!(back.colliders, scene.colliders);
+    let text = scene.to_ron();
+    let start = text.find("colliders:").expect("colliders in the file");
+    let minimal = format!("{}colliders: [(shape: Sphere(radius: 0.02), translation: (0.1, 0.1, 0.025))])", &text[..start]);
+    let parsed = SceneDescription::from_ron(&minimal).unwrap_or_else(|e| panic!("{e}\n{minimal}"));
+    assert_eq!(parsed.colliders, [PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.1, 0.025))]);
+}

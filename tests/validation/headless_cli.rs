@@ -165,6 +165,28 @@ fn bad_arguments_exit_non_zero_with_one_line() {
 }
 
 #[test]
+fn a_scene_with_colliders_runs_on_the_cpu_backend_and_is_refused_on_the_gpu_one() {
+    let dir = temp_dir("colliders");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut scene = bevy_adaptive_sph::scene::SceneDescription::hydrostatic(Some(500));
+    scene.colliders.push(bevy_adaptive_sph::collider::PosedCollider::fixed(
+        bevy_adaptive_sph::collider::ColliderShape::Sphere { radius: 0.03 },
+        bevy::math::Vec3::new(0.1, 0.05, 0.025),
+    ));
+    let file = dir.join("box.ron");
+    scene.save(&file).unwrap();
+    let gpu = headless().args(["--backend", "gpu", "--steps", "2", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("gpu")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&gpu.stderr);
+    assert!(!gpu.status.success(), "the GPU backend must refuse colliders: {stderr}");
+    assert!(stderr.trim().lines().count() == 1 && stderr.starts_with("error: ") && stderr.contains("--backend cpu"), "{stderr}");
+    let cpu = headless().args(["--backend", "cpu", "--steps", "3", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("cpu")).output().unwrap();
+    assert!(cpu.status.success(), "{}", String::from_utf8_lossy(&cpu.stderr));
+    let recorded = std::fs::read_to_string(dir.join("cpu").join("scene.ron")).unwrap();
+    assert!(recorded.contains("Sphere") && recorded.contains("colliders"), "scene.ron records the colliders: {recorded}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn gpu_backend_writes_the_same_outputs_as_the_cpu_backend() {
     let mut counts = Vec::new();
     for backend in ["gpu", "cpu"] {

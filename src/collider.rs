@@ -3,8 +3,9 @@
 //! boundary that will give the pressure against them is [`kernel::boundary_volume`]; how both
 //! enter the gathers, the update and the split through the boundary seam is the design in
 //! `docs/architecture.md` ("Colliders"). The CPU reference runs them under the DFSPH solver
-//! ([`crate::reference::ReferenceSolver::set_colliders`], scenes' `colliders`); the GPU path does
-//! not yet (it refuses a scene with colliders), nor does the weakly compressible solver.
+//! ([`crate::reference::ReferenceSolver::set_colliders`], scenes' `colliders`); the GPU engine
+//! and the plugin do not yet (the headless runner refuses `--backend gpu` with colliders, the
+//! panel loads a preset without them and says so), nor does the weakly compressible solver.
 //!
 //! Each [`ColliderShape`] lives in its own frame (the origin at its centre, the axis of a capsule
 //! or cylinder along `+y`, a half-space's solid below `y = 0`); a [`PosedCollider`] places it in

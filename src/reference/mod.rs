@@ -33,7 +33,7 @@ use std::time::Instant;
 use bevy::math::Vec3;
 
 use crate::boundary::BoxBoundary;
-use crate::collider::{PosedCollider, CONTACT_MARGIN};
+use crate::collider::PosedCollider;
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, ParamWarning, PressureSolver, SphParams};
 use crate::particle::Particle;
@@ -162,10 +162,15 @@ impl ReferenceSolver {
         for (index, c) in colliders.iter().enumerate() {
             c.validate().map_err(|error| SolverError::Scene(SceneError::Collider { index, error }))?;
         }
-        if !colliders.is_empty() && self.sph.solver != PressureSolver::Dfsph {
+        let previous = std::mem::replace(&mut self.colliders, colliders);
+        self.check_colliders_supported().inspect_err(|_| self.colliders = previous)
+    }
+
+    /// Colliders need the DFSPH solver (the weakly compressible one has no collider term yet).
+    fn check_colliders_supported(&self) -> Result<(), SolverError> {
+        if !self.colliders.is_empty() && self.sph.solver != PressureSolver::Dfsph {
             return Err(SolverError::CollidersNeedDfsph);
         }
-        self.colliders = colliders;
         Ok(())
     }
 
@@ -377,18 +382,8 @@ impl ReferenceSolver {
             capacity: self.adaptive.particle_capacity,
         };
         let outward: Vec<Vec3> = self.interactions.iter().map(|i| i.centre_offset).collect();
-        let boundary = self.boundary();
-        let (out, counts) = split::split(&self.particles, &outward, &k, &boundary);
+        let (out, counts) = split::split(&self.particles, &outward, &k, &self.boundary(), &self.colliders);
         self.particles = out;
-        // Children placed next to a collider are kept out of it (and inside the walls).
-        if !self.colliders.is_empty() {
-            for p in &mut self.particles {
-                for c in &self.colliders {
-                    p.position = c.contain(p.position, CONTACT_MARGIN * p.h);
-                }
-                p.position = boundary.contain(p.position);
-            }
-        }
         self.pending.split = counts;
         counts
     }
@@ -399,9 +394,7 @@ impl ReferenceSolver {
         let start = Instant::now();
         self.backup.clear();
         self.backup.extend_from_slice(&self.particles);
-        if !self.colliders.is_empty() && self.sph.solver != PressureSolver::Dfsph {
-            return Err(SolverError::CollidersNeedDfsph);
-        }
+        self.check_colliders_supported()?;
         self.merge_phase();
         match self.sph.solver {
             PressureSolver::Wcsph => {

@@ -22,6 +22,7 @@ use super::scan::exclusive_scan;
 use crate::kernel;
 use crate::particle::{Particle, ParticleFlags};
 use crate::boundary::BoxBoundary;
+use crate::collider::{PosedCollider, CONTACT_MARGIN};
 
 /// What a split pass did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -86,8 +87,9 @@ pub fn wants_split(p: &Particle, k: &SplitConstants) -> bool {
     p.is_surface() && p.mass > k.split_mass
 }
 
-/// Splits the surface particles (see the module docs). `outward[i]` is `x_i - chi_i`.
-pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, boundary: &BoxBoundary) -> (Vec<Particle>, SplitCounts) {
+/// Splits the surface particles (see the module docs). `outward[i]` is `x_i - chi_i`. Children
+/// are kept out of the `colliders` (at [`CONTACT_MARGIN`] of their `h`), then inside the walls.
+pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, boundary: &BoxBoundary, colliders: &[PosedCollider]) -> (Vec<Particle>, SplitCounts) {
     let requests: Vec<u32> = particles.iter().map(|p| wants_split(p, k) as u32).collect();
     let (rank, total) = exclusive_scan(&requests);
     let n = particles.len() as u32;
@@ -101,6 +103,7 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, bound
             let h = kernel::smoothing_length(mass, p.density, k.sigma);
             let xs = child_positions(p.position, outward[i], k.split_distance * p.h);
             for (c, x) in xs.into_iter().enumerate() {
+                let x = colliders.iter().fold(x, |x, c| c.contain(x, CONTACT_MARGIN * h));
                 let mut child = Particle::new(boundary.contain(x), p.velocity, mass, p.density, h);
                 child.flags = ParticleFlags::SURFACE | ParticleFlags::SPLIT;
                 // The solver's stiffness is intensive (pressure over density): the children inherit it.
@@ -186,7 +189,7 @@ mod tests {
         let requests = ps.iter().filter(|p| p.is_surface()).count() as u32;
         for capacity in [10_000u32, 101 + 3 * 20 + 2, 101, 50] {
             let k = SplitConstants { split_mass: 1e-4, split_distance: 0.4, sigma: 1.3, capacity };
-            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()));
+            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()), &[]);
             let expect = (capacity.saturating_sub(101) / 3).min(requests);
             assert_eq!(counts.splits, expect, "capacity {capacity}");
             assert_eq!(counts.splits + counts.suppressed, requests);

@@ -1,6 +1,8 @@
 // Collider geometry (CPU twin: src/collider.rs): the analytic solids' signed distances and
 // outward normals, the solid's velocity at a point, and the volume boundary's kernel share
-// `boundary_volume` (kernel::boundary_volume). Not yet used by a pass (issue 11, first part).
+// `boundary_volume` (kernel::boundary_volume), the contact `collider_resolve` and the split's
+// `collider_contain`. The passes that meet colliders (dfsph.wgsl, dfsph_control.wgsl, split.wgsl)
+// bind a `ColliderSet` and loop over its `count` items with these functions.
 
 // GpuCollider: a shape in its frame (rotation, then translation) with a rigid velocity.
 // kind: 0 cuboid (size = half extents), 1 sphere (size.x = radius), 2 capsule and 3 cylinder
@@ -15,6 +17,15 @@ struct GpuCollider {
     restitution: f32,
     angular_velocity: vec3<f32>,
     pad0: u32,
+}
+
+// The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 16-byte header, then the items.
+struct ColliderSet {
+    count: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+    items: array<GpuCollider>,
 }
 
 const COLLIDER_CUBOID: u32 = 0u;
@@ -110,4 +121,80 @@ fn boundary_volume(d: f32, h: f32) -> vec2<f32> {
     v *= span;
     dv *= span / h;
     return select(vec2<f32>(v, dv), vec2<f32>(1.0 - v, dv), d < 0.0);
+}
+
+// The share within the slab |pk| < e and its derivative along pk (PosedCollider::volume).
+fn slab_volume(pk: f32, e: f32, h: f32) -> vec2<f32> {
+    let vp = boundary_volume(pk - e, h);
+    let vm = boundary_volume(-pk - e, h);
+    return vec2<f32>(vp.x + vm.x - 1.0, vp.y - vm.y);
+}
+
+// PosedCollider::volume: (V, grad V) of the solid's share of the support of a particle at x.
+fn collider_volume(c: GpuCollider, x: vec3<f32>, h: f32) -> vec4<f32> {
+    let inv_q = vec4<f32>(-c.rotation.xyz, c.rotation.w);
+    let p = quat_rotate(inv_q, x - c.translation);
+    var v: f32;
+    var g: vec3<f32>;
+    if c.kind == COLLIDER_CUBOID {
+        let ax = slab_volume(p.x, c.size.x, h);
+        let ay = slab_volume(p.y, c.size.y, h);
+        let az = slab_volume(p.z, c.size.z, h);
+        v = ax.x * ay.x * az.x;
+        g = vec3<f32>(ax.y * ay.x * az.x, ax.x * ay.y * az.x, ax.x * ay.x * az.y);
+    } else if c.kind == COLLIDER_CYLINDER {
+        let r = sqrt(p.x * p.x + p.z * p.z);
+        let radial = select(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(p.x / r, 0.0, p.z / r), r > 0.0);
+        let ar = boundary_volume(r - c.size.x, h);
+        let ay = slab_volume(p.y, c.size.y, h);
+        v = ar.x * ay.x;
+        g = ar.y * ay.x * radial + vec3<f32>(0.0, ar.x * ay.y, 0.0);
+    } else {
+        let dn = shape_distance(c.kind, c.size, p);
+        let vol = boundary_volume(dn.x, h);
+        v = vol.x;
+        g = vol.y * dn.yzw;
+    }
+    return vec4<f32>(v, quat_rotate(c.rotation, g));
+}
+
+// PosedCollider::support_moments: (volume, first moment) of the solid within the ball of
+// `radius` about x, the solid taken as the half-space beyond the nearest surface point.
+fn collider_support_moments(c: GpuCollider, x: vec3<f32>, radius: f32) -> vec4<f32> {
+    let dn = collider_distance(c, x);
+    if dn.x >= radius {
+        return vec4<f32>(0.0);
+    }
+    let t = max(dn.x, -radius);
+    let volume = PI * (radius - t) * (radius - t) * (2.0 * radius + t) / 3.0;
+    let moment = -(PI * 0.25 * (radius * radius - t * t) * (radius * radius - t * t)) * dn.yzw;
+    return vec4<f32>(volume, moment);
+}
+
+// PosedCollider::contain: x moved along the normal to `margin` outside the solid.
+fn collider_contain(c: GpuCollider, x: vec3<f32>, margin: f32) -> vec3<f32> {
+    let dn = collider_distance(c, x);
+    if dn.x < margin {
+        return x + (margin - dn.x) * dn.yzw;
+    }
+    return x;
+}
+
+// PosedCollider::resolve: a particle closer than `margin` is put at `margin` outside; moving into
+// the solid relative to its motion, the normal relative velocity is reversed and scaled by the
+// restitution, the tangential damped by the friction.
+fn collider_resolve(c: GpuCollider, x: ptr<function, vec3<f32>>, v: ptr<function, vec3<f32>>, margin: f32) {
+    let dn = collider_distance(c, *x);
+    if dn.x >= margin {
+        return;
+    }
+    let n = dn.yzw;
+    *x = *x + (margin - dn.x) * n;
+    let solid = collider_velocity_at(c, *x);
+    let relative = *v - solid;
+    let vn = dot(relative, n);
+    if vn < 0.0 {
+        let tangential = relative - vn * n;
+        *v = solid + tangential * (1.0 - c.friction) - c.restitution * vn * n;
+    }
 }

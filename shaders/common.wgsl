@@ -198,6 +198,10 @@ struct DfsphField {
     increment: f32,
     // The tolerated density excess (kg/m^3).
     tolerated: f32,
+    // The colliders' density gradient sum_c rho0 V'(d_c) n_c (kg/m^4) and its flux
+    // sum_c g_c . v_c(x) (kg/m^3/s) with the solids' velocities; zero away from colliders.
+    solid_gradient: vec3<f32>,
+    solid_flux: f32,
 }
 
 const PI: f32 = 3.14159265358979;

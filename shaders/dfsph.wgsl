@@ -10,6 +10,9 @@
 //           fixed point (exact, order-independent) into `solver`.
 //   MODE 2, apply: v_a -= scale sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab.
 //
+// Colliders (collider.wgsl) add a volume boundary: rho0 V in the density, g_a = rho0 V' n in the
+// factor, g_a . (v_a - v_solid) in the rates and dk_a / rho_a g_a in the apply.
+//
 // DENSITY_SOLVE picks the solve (false: divergence, scale 1; true: constant density, scale dt).
 // The pair's m_b grad W_ab is recomputed in every mode with the same arithmetic (no pair lists:
 // pair lists hold indices only, 4 bytes a neighbour).
@@ -24,6 +27,9 @@
 // `j << 5 | mirror`, in the iteration's order: the solves' passes walk them instead of the grid.
 // A particle with more neighbours than slots walks the grid (same neighbours, same order).
 @group(0) @binding(9) var<storage, read_write> pair_lists: array<u32>;
+// The colliders (collider.wgsl): a volume boundary in the density, the factor, the rates and the
+// stiffness' velocity change (docs/architecture.md, "Colliders").
+@group(0) @binding(10) var<storage, read> colliders: ColliderSet;
 
 override MODE: u32 = 0u;
 override DENSITY_SOLVE: bool = false;
@@ -113,27 +119,50 @@ fn for_each_listed_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAc
 // The gather's results (MODE 0).
 fn finish_gather(i: u32, g: NeighbourAcc, counts: vec2<u32>) {
     let a = g.a;
-    let push = g.sum_grad + g.own;
+    // The colliders' volume boundary: rho0 V of the support is solid (after the lattice
+    // normalisation), its gradient rho0 grad V (dfsph::gather).
+    var rho = g.rho;
+    var chi = g.chi;
+    var msum = g.msum;
+    var solid_gradient = vec3<f32>(0.0);
+    var solid_flux = 0.0;
+    for (var c = 0u; c < colliders.count; c++) {
+        let collider = colliders.items[c];
+        if collider_distance(collider, a.position).x < SUPPORT * a.h {
+            let vol = collider_volume(collider, a.position, a.h);
+            rho += params.rest_density * vol.x;
+            let grad = params.rest_density * vol.yzw;
+            solid_gradient += grad;
+            solid_flux += dot(grad, collider_velocity_at(collider, a.position));
+            // The solid as water at rest in the surface measures (Eq 8, delta).
+            let moments = collider_support_moments(collider, a.position, SUPPORT * a.h);
+            chi += params.rest_density * moments.yzw;
+            msum += params.rest_density * moments.x;
+        }
+    }
+    // The solids mirror the particle's stiffness once: push = its own displacement per unit
+    // stiffness.
+    let push = g.sum_grad + g.own + solid_gradient;
     let sum_grad2 = g.sum_grad2 - g.own_grad2;
-    let denominator = dot(push, g.sum_grad) + a.mass * sum_grad2 - dot(push, g.own_flipped);
+    let denominator = dot(push, g.sum_grad + solid_gradient) + a.mass * sum_grad2 - dot(push, g.own_flipped);
     var alpha = 0.0;
     if denominator > 0.0 && denominator < 3.4e38 {
-        alpha = g.rho / denominator;
+        alpha = rho / denominator;
     }
     // The tolerated density excess (dfsph::JUMP_THRESHOLD): the last step's less its release, or
     // this step's jump above the threshold; never more than the compression.
     let rho0 = params.rest_density;
-    let jump = g.rho - a.density - DFSPH_JUMP_THRESHOLD * rho0;
-    let tolerated = max(min(max(a.warm_start.y * (1.0 - DFSPH_JUMP_RELEASE), jump), g.rho - rho0), 0.0);
-    fields[i] = DfsphField(a.velocity, g.rho, alpha, 0.0, 0.0, tolerated);
+    let jump = rho - a.density - DFSPH_JUMP_THRESHOLD * rho0;
+    let tolerated = max(min(max(a.warm_start.y * (1.0 - DFSPH_JUMP_RELEASE), jump), rho - rho0), 0.0);
+    fields[i] = DfsphField(a.velocity, rho, alpha, 0.0, 0.0, tolerated, solid_gradient, solid_flux);
     var out: Interaction;
     out.acceleration = g.viscous;
     out.density_rate = 0.0;
     out.centre_offset = vec3<f32>(0.0);
-    if g.msum > 0.0 {
-        out.centre_offset = -g.chi / g.msum;
+    if msum > 0.0 {
+        out.centre_offset = -chi / msum;
     }
-    out.neighbour_mass = g.msum / a.mass;
+    out.neighbour_mass = msum / a.mass;
     out.neighbours = g.neighbours;
     out.candidates = counts.x;
     out.slots = counts.y;
@@ -216,13 +245,17 @@ fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         if MODE == 0u {
             finish_gather(i, g, counts);
         } else if MODE == 1u {
-            quantised = finish_rates(i, g.rate);
+            // The solids' share: rho0 V' n . (v_a - v_solid).
+            let f = fields[i];
+            quantised = finish_rates(i, g.rate + dot(g.va, f.solid_gradient) - f.solid_flux);
         } else {
             var scale = 1.0;
             if DENSITY_SOLVE {
                 scale = bitcast<f32>(state[STATE_DT]);
             }
-            fields[i].velocity = fields[i].velocity - scale * g.dv;
+            // The solids' share of the stiffness' velocity change: dk_a / rho_a g_a.
+            let f = fields[i];
+            fields[i].velocity = f.velocity - scale * (g.dv + g.ka * f.solid_gradient);
         }
     }
     if MODE == 1u {

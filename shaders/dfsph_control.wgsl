@@ -9,7 +9,7 @@
 //                              the divergence solve's report into the step state
 //   dfsph_begin (density), dfsph_predict (v* = v + dt (g + viscosity), warm start), apply
 //   N x [rates, dfsph_check, apply]
-//   dfsph_finish               positions, walls, classification, density, h, warm start
+//   dfsph_finish               positions, walls and colliders, classification, density, h, warm start
 //   dfsph_report               the density solve's report into the step state
 //
 // The decision to stop is the GPU's: nothing is read back inside a step.
@@ -23,6 +23,7 @@
 @group(0) @binding(6) var<storage, read_write> solver: array<u32>;
 @group(0) @binding(7) var<storage, read> particle_args: array<u32>;
 @group(0) @binding(8) var<storage, read_write> solver_args: array<u32>;
+@group(0) @binding(9) var<storage, read> colliders: ColliderSet;
 
 override DENSITY_SOLVE: bool = false;
 
@@ -153,7 +154,15 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     let kind = classify(p, interactions[i], adaptive);
     var v = f.velocity;
     var x = p.position + dt * v;
-    boundary_resolve(domain_boundary(params), &x, &v);
+    let bd = domain_boundary(params);
+    boundary_resolve(bd, &x, &v);
+    if colliders.count > 0u {
+        for (var c = 0u; c < colliders.count; c++) {
+            collider_resolve(colliders.items[c], &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
+        }
+        // A collider against a wall may push a particle out of the box: the walls win.
+        boundary_resolve(bd, &x, &v);
+    }
     let rho0 = params.rest_density;
     p.position = x;
     p.velocity = v;

@@ -12,6 +12,7 @@
 @group(0) @binding(5) var<storage, read_write> split_rank: array<u32>;
 @group(0) @binding(6) var<storage, read_write> particles_out: array<Particle>;
 @group(0) @binding(7) var<storage, read> split_total: array<u32>;
+@group(0) @binding(8) var<storage, read> colliders: ColliderSet;
 
 fn wants_split(p: Particle) -> bool {
     return (p.flags & FLAG_SURFACE) != 0u && p.mass > adaptive.split_mass;
@@ -86,7 +87,12 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     let bd = domain_boundary(params);
     for (var c = 0u; c < 4u; c++) {
         let t = TETRA[c];
-        child.position = boundary_contain(bd, p.position + d * (t.x * x + t.y * y + t.z * z));
+        // Kept out of the colliders (at the contact margin of the child's h), then in the walls.
+        var at = p.position + d * (t.x * x + t.y * y + t.z * z);
+        for (var k = 0u; k < colliders.count; k++) {
+            at = collider_contain(colliders.items[k], at, COLLIDER_CONTACT_MARGIN * child.h);
+        }
+        child.position = boundary_contain(bd, at);
         particles_out[slot + c] = child;
     }
 }

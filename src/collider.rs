@@ -17,6 +17,8 @@ use bevy::reflect::Reflect;
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
+use crate::kernel;
+
 /// The contact margin, as a share of the particle's `h`: a particle closer to a collider than
 /// this is put back to it (the volume boundary's pressure keeps particles near `dx / 2 ~ 0.38 h`).
 pub const CONTACT_MARGIN: f32 = 0.25;
@@ -252,6 +254,67 @@ impl PosedCollider {
         (d, self.rotation * n)
     }
 
+    /// The solid's share of the kernel support of a particle at `x` with smoothing length `h`,
+    /// `V` (dimensionless, 0 beyond `2h`, 1 deep inside), and its gradient `dV/dx` (1/m): the
+    /// volume boundary's `rho0 V` and `rho0 grad V` (`docs/architecture.md`, "Colliders").
+    ///
+    /// From [`kernel::boundary_volume`] (exact for a plane): a sphere, a capsule and a
+    /// half-space take the plane through the nearest surface point; a cuboid is the product of
+    /// its three slabs' shares (each exact: `V+ + V- - 1`), a cylinder of its radial share and its
+    /// slab along the axis. A product is exact on a face and at an edge (a quarter of the
+    /// support at a right-angled edge, by symmetry, where the nearest plane would count a half
+    /// and overfill the corner's water: the solve would never reach rest density there).
+    pub fn volume(&self, x: Vec3, h: f32) -> (f32, Vec3) {
+        let p = self.rotation.inverse() * (x - self.translation);
+        // The share within the slab |p_k| < e and its derivative along p_k.
+        let slab = |pk: f32, e: f32| {
+            let (vp, dp) = kernel::boundary_volume(pk - e, h);
+            let (vm, dm) = kernel::boundary_volume(-pk - e, h);
+            (vp + vm - 1.0, dp - dm)
+        };
+        let (v, g) = match self.shape {
+            ColliderShape::Cuboid { half_extents: e } => {
+                let (ax, dx) = slab(p.x, e.x);
+                let (ay, dy) = slab(p.y, e.y);
+                let (az, dz) = slab(p.z, e.z);
+                (ax * ay * az, Vec3::new(dx * ay * az, ax * dy * az, ax * ay * dz))
+            }
+            ColliderShape::Cylinder { radius, half_height } => {
+                let r = (p.x * p.x + p.z * p.z).sqrt();
+                let radial = if r > 0.0 { Vec3::new(p.x / r, 0.0, p.z / r) } else { Vec3::X };
+                let (ar, dr) = kernel::boundary_volume(r - radius, h);
+                let (ay, dy) = slab(p.y, half_height);
+                (ar * ay, dr * ay * radial + Vec3::new(0.0, ar * dy, 0.0))
+            }
+            _ => {
+                let (d, n) = self.shape.distance(p);
+                let (v, dv) = kernel::boundary_volume(d, h);
+                (v, dv * n)
+            }
+        };
+        (v, self.rotation * g)
+    }
+
+    /// The solid's volume within the ball of `radius` about `x` (m^3) and its first moment
+    /// `integral (y - x) dy` over that part (m^4), the solid taken as the half-space beyond the
+    /// nearest surface point: what the surface measures (Eq 8's centre offset, the neighbour
+    /// mass) count of the solid as if it were water at rest density, so that water touching a
+    /// solid is not taken for a free surface (and split) for lack of neighbours there.
+    ///
+    /// For a plane at signed distance `t` within the ball: the cap's volume is
+    /// `pi (R - t)^2 (2R + t) / 3` and its moment `pi (R^2 - t^2)^2 / 4` along `-n`.
+    pub fn support_moments(&self, x: Vec3, radius: f32) -> (f32, Vec3) {
+        let (d, n) = self.distance(x);
+        if d >= radius {
+            return (0.0, Vec3::ZERO);
+        }
+        let t = d.max(-radius);
+        let pi = std::f32::consts::PI;
+        let volume = pi * (radius - t) * (radius - t) * (2.0 * radius + t) / 3.0;
+        let moment = -(pi * 0.25 * (radius * radius - t * t) * (radius * radius - t * t)) * n;
+        (volume, moment)
+    }
+
     /// The solid's velocity at the world point `x`.
     pub fn velocity_at(&self, x: Vec3) -> Vec3 {
         self.linear_velocity + self.angular_velocity.cross(x - self.translation)
@@ -458,10 +521,86 @@ mod tests {
         assert!(c.validate().unwrap_err().to_string().contains("friction"));
     }
 
+    /// The solid's share of the support against a fine lattice sum of the kernel over the solid:
+    /// exact on faces and at edges, close everywhere within the support; its gradient is the
+    /// share's finite difference.
+    #[test]
+    fn the_solid_share_matches_a_lattice_integral() {
+        let h = 0.01;
+        let dy = h / 24.0;
+        let reach = (kernel::SUPPORT * h / dy).ceil() as i32;
+        let integral = |c: &PosedCollider, x: Vec3| {
+            let mut sum = 0.0f64;
+            for i in -reach..=reach {
+                for j in -reach..=reach {
+                    for k in -reach..=reach {
+                        let y = x + dy * Vec3::new(i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5);
+                        if c.distance(y).0 < 0.0 {
+                            sum += kernel::kernel((y - x).length(), h) as f64;
+                        }
+                    }
+                }
+            }
+            (sum * (dy as f64).powi(3)) as f32
+        };
+        let cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.05, 0.03, 0.04) }, Vec3::ZERO);
+        let cylinder = PosedCollider::fixed(ColliderShape::Cylinder { radius: 0.04, half_height: 0.03 }, Vec3::ZERO);
+        let ball = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.04 }, Vec3::ZERO);
+        let e = 0.005;
+        // (collider, point, what, tolerance)
+        let cases = [
+            (cube, Vec3::new(0.05 + e, 0.0, 0.0), "cuboid face, outside", 2e-3),
+            (cube, Vec3::new(0.05 - e, 0.0, 0.0), "cuboid face, inside", 2e-3),
+            (cube, Vec3::new(0.05, 0.03, 0.0), "cuboid edge", 2e-3),
+            (cube, Vec3::new(0.05 + e, 0.03 + e, 0.0), "cuboid beyond an edge", 1e-2),
+            (cube, Vec3::new(0.05 + e, 0.03 - e, 0.0), "cuboid beside an edge", 1e-2),
+            (cube, Vec3::new(0.05, 0.03, 0.04), "cuboid corner", 2e-3),
+            (cube, Vec3::new(0.05 + e, 0.03 + e, 0.04 + e), "cuboid beyond a corner", 1e-2),
+            (cylinder, Vec3::new(0.04 + e, 0.0, 0.0), "cylinder side (curvature uncorrected)", 2e-2),
+            (cylinder, Vec3::new(0.04, 0.03, 0.0), "cylinder rim", 2e-2),
+            (cylinder, Vec3::new(0.0, 0.03 + e, 0.0), "cylinder cap", 2e-3),
+            (ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere (curvature uncorrected)", 3e-2),
+        ];
+        for (c, x, what, tolerance) in cases {
+            let (v, g) = c.volume(x, h);
+            let lattice = integral(&c, x);
+            println!("{what}: share {v:.4}, lattice {lattice:.4}");
+            assert!((v - lattice).abs() < tolerance, "{what}: share {v} vs lattice {lattice}");
+            let step = 1e-4;
+            for axis in [Vec3::X, Vec3::Y, Vec3::Z] {
+                let fd = (c.volume(x + step * axis, h).0 - c.volume(x - step * axis, h).0) / (2.0 * step);
+                assert!((fd - g.dot(axis)).abs() < 1e-2 * g.length().max(1.0), "{what}: gradient {g} vs difference {fd} along {axis}");
+            }
+        }
+        // The surface measures' solid volume and moment within the support ball, on a face.
+        for x in [Vec3::new(0.05 + e, 0.0, 0.0), Vec3::new(0.05 - e, 0.0, 0.0), Vec3::new(0.05 + 1.8 * h, 0.0, 0.0)] {
+            let radius = kernel::SUPPORT * h;
+            let (mut volume, mut moment) = (0.0f64, Vec3::ZERO);
+            for i in -reach..=reach {
+                for j in -reach..=reach {
+                    for k in -reach..=reach {
+                        let y = x + dy * Vec3::new(i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5);
+                        if (y - x).length() < radius && cube.distance(y).0 < 0.0 {
+                            volume += (dy as f64).powi(3);
+                            moment += dy.powi(3) * (y - x);
+                        }
+                    }
+                }
+            }
+            let (v, m) = cube.support_moments(x, radius);
+            println!("support moments at {x}: {v:.3e} m^3 / {m} vs lattice {volume:.3e} / {moment}");
+            assert!((v as f64 - volume).abs() < 0.02 * radius.powi(3) as f64, "volume {v} vs {volume}");
+            assert!((m - moment).length() < 0.02 * radius.powi(4), "moment {m} vs {moment}");
+        }
+        // Beyond the support nothing; deep inside everything.
+        assert_eq!(cube.volume(Vec3::new(0.05 + 2.0 * h, 0.0, 0.0), h), (0.0, Vec3::ZERO));
+        assert_eq!(cube.volume(Vec3::ZERO, h).0, 1.0);
+    }
+
     #[test]
     fn the_wgsl_twin_measures_as_the_cpu_does() {
         // Every shape, posed and moving, at a cloud of points with several h: the GPU's distance,
-        // normal, solid velocity and boundary volume against this module and kernel.rs.
+        // normal, solid velocity, boundary volume and solid share against this module and kernel.rs.
         use crate::sim::context::GpuContext;
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let colliders: Vec<PosedCollider> = shapes()
@@ -487,30 +626,32 @@ fn main(@builtin(local_invocation_index) lid: u32) {
     for (var i = lid; i < total; i += 256u) {
         let p = points[i % np];
         let c = colliders[i / np];
-        out[3u * i] = collider_distance(c, p.xyz);
-        out[3u * i + 1u] = vec4<f32>(collider_velocity_at(c, p.xyz), 0.0);
-        out[3u * i + 2u] = vec4<f32>(boundary_volume(collider_distance(c, p.xyz).x, p.w), 0.0, 0.0);
+        out[5u * i] = collider_distance(c, p.xyz);
+        out[5u * i + 1u] = vec4<f32>(collider_velocity_at(c, p.xyz), 0.0);
+        out[5u * i + 2u] = vec4<f32>(boundary_volume(collider_distance(c, p.xyz).x, p.w), 0.0, 0.0);
+        out[5u * i + 3u] = collider_volume(c, p.xyz, p.w);
+        out[5u * i + 4u] = collider_support_moments(c, p.xyz, 2.0 * p.w);
     }
 }
 "#;
-        let source = format!("{}\n{WGSL}\n{probe}", crate::sim::shader::prelude());
+        let source = crate::sim::shader::with_common(probe);
         let pipeline = ctx.compute_pipeline("sph:test:collider", &source, "main").unwrap_or_else(|e| panic!("{e}"));
         let c_buf = ctx.storage_init("sph:test:colliders", &gpu);
         let p_buf = ctx.storage_init("sph:test:points", &points);
         let n = gpu.len() * points.len();
-        let out = ctx.storage("sph:test:out", (3 * n * 16) as u64, wgpu::BufferUsages::empty());
+        let out = ctx.storage("sph:test:out", (5 * n * 16) as u64, wgpu::BufferUsages::empty());
         let group = ctx.bind_group("sph:test:collider", &pipeline.get_bind_group_layout(0), &[(0, &c_buf), (1, &p_buf), (2, &out)]);
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:collider") });
         GpuContext::pass(&mut encoder, "sph:test:collider", &pipeline, &group, None);
         ctx.queue.submit([encoder.finish()]);
-        let got: Vec<[f32; 4]> = ctx.read_back(&out, 3 * n);
+        let got: Vec<[f32; 4]> = ctx.read_back(&out, 5 * n);
         for (ci, c) in colliders.iter().enumerate() {
             for (pi, p) in points.iter().enumerate() {
                 let i = ci * points.len() + pi;
                 let x = Vec3::new(p[0], p[1], p[2]);
                 let (d, nrm) = c.distance(x);
                 let (v, dv) = crate::kernel::boundary_volume(d, p[3]);
-                let (g, gv, gb) = (got[3 * i], got[3 * i + 1], got[3 * i + 2]);
+                let (g, gv, gb, gs, gm) = (got[5 * i], got[5 * i + 1], got[5 * i + 2], got[5 * i + 3], got[5 * i + 4]);
                 let ctx_msg = format!("{:?} at {x}", c.shape);
                 assert!((g[0] - d).abs() < 1e-5, "{ctx_msg}: distance {} vs {d}", g[0]);
                 // The normal jumps across medial surfaces (two faces equally near), where round-off
@@ -521,6 +662,12 @@ fn main(@builtin(local_invocation_index) lid: u32) {
                 }
                 assert!((Vec3::new(gv[0], gv[1], gv[2]) - c.velocity_at(x)).length() < 1e-5, "{ctx_msg}: velocity");
                 assert!((gb[0] - v).abs() < 1e-5 && (gb[1] - dv).abs() < 1e-4 * dv.abs().max(1.0), "{ctx_msg}: volume {gb:?} vs {v} {dv}");
+                let (sv, sg) = c.volume(x, p[3]);
+                let gs_grad = Vec3::new(gs[1], gs[2], gs[3]);
+                assert!((gs[0] - sv).abs() < 1e-5 && (gs_grad - sg).length() < 1e-4 * sg.length().max(1.0), "{ctx_msg}: solid share {gs:?} vs {sv} {sg}");
+                let (mv, mm) = c.support_moments(x, 2.0 * p[3]);
+                let scale = (2.0 * p[3]).powi(3);
+                assert!((gm[0] - mv).abs() < 1e-5 * scale && (Vec3::new(gm[1], gm[2], gm[3]) - mm).length() < 1e-5 * scale * p[3], "{ctx_msg}: moments {gm:?} vs {mv} {mm}");
             }
         }
     }

@@ -311,9 +311,9 @@ impl StepReport {
 
 impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
-        if !scene.colliders.is_empty() && (args.render.is_some() || args.backend == Backend::Gpu) {
+        if !scene.colliders.is_empty() && args.render.is_some() {
             return Err(format!(
-                "the scene has {} colliders, which only the CPU reference runs so far: use --backend cpu (without --render-every)",
+                "the scene has {} colliders, which the plugin's rendered runs do not take yet: run without --render-every",
                 scene.colliders.len()
             ));
         }
@@ -329,8 +329,9 @@ impl Simulation {
                 let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
                 // Room for the splits of the first steps; splits beyond it are suppressed and counted.
                 let capacity = scene.adaptive.particle_capacity.min((8 * particles.len() as u32).max(65_536));
-                let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
+                let mut sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
                     .map_err(|e| e.to_string())?;
+                sim.set_colliders(&ctx, &scene.colliders).map_err(|e| e.to_string())?;
                 let adapter = ctx.adapter.to_string();
                 Ok(Simulation::Gpu { ctx: Box::new(ctx), sim: Box::new(sim), time: 0.0, step: 0, adapter })
             }

@@ -307,16 +307,19 @@ fn gather(
                 }
             });
             // The colliders' volume boundary: rho0 V of the support is solid (after the lattice
-            // normalisation: the integral has no lattice bias), its gradient rho0 V' n.
+            // normalisation: the integral has no lattice bias), its gradient rho0 grad V.
             let (mut solid_gradient, mut solid_flux) = (Vec3::ZERO, 0.0f32);
             for c in colliders {
-                let (d, n) = c.distance(xa);
-                if d < kernel::SUPPORT * ha {
-                    let (v, dv) = kernel::boundary_volume(d, ha);
+                if c.distance(xa).0 < kernel::SUPPORT * ha {
+                    let (v, grad) = c.volume(xa, ha);
                     rho += k.rest_density * v;
-                    let g = k.rest_density * dv * n;
+                    let g = k.rest_density * grad;
                     solid_gradient += g;
                     solid_flux += g.dot(c.velocity_at(xa));
+                    // The solid as water at rest in the surface measures (Eq 8, delta).
+                    let (volume, moment) = c.support_moments(xa, kernel::SUPPORT * ha);
+                    chi += k.rest_density * moment;
+                    msum += k.rest_density * volume;
                 }
             }
             // push = the particle's own displacement per unit stiffness, counted for its images

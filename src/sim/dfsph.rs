@@ -31,7 +31,7 @@ use super::pipelines::Kernel;
 
 pub use crate::reference::dfsph::ERROR_SCALE;
 
-/// Mirror of the WGSL `DfsphField`: one particle's quantities during a DFSPH step (32 bytes).
+/// Mirror of the WGSL `DfsphField`: one particle's quantities during a DFSPH step (48 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuDfsphField {
@@ -47,6 +47,11 @@ pub struct GpuDfsphField {
     pub increment: f32,
     /// The tolerated density excess (kg/m^3).
     pub tolerated: f32,
+    /// The colliders' density gradient `sum_c rho0 V'(d_c) n_c` (kg/m^4; `docs/architecture.md`,
+    /// "Colliders").
+    pub solid_gradient: [f32; 3],
+    /// Its flux with the solids' velocities, `sum_c g_c . v_c(x)` (kg/m^3/s).
+    pub solid_flux: f32,
 }
 
 /// The solver's words (`SOLVER_*` in the generated prelude).
@@ -160,8 +165,9 @@ pub struct GpuDfsph {
 
 impl GpuDfsph {
     /// The passes over `particles` (the step's buffer, updated in place) with the neighbour grid
-    /// `grid`, for `capacity` particles; `resting` is the buffer a step starts and ends in (the
-    /// solver switch works on it). With `list_slots` > 0 (the engine asks for
+    /// `grid` and the `colliders` (`super::colliders::GpuColliders::buffer`), for `capacity`
+    /// particles; `resting` is the buffer a step starts and ends in (the solver switch works on
+    /// it). With `list_slots` > 0 (the engine asks for
     /// [`PAIR_LIST_SLOTS`]), the gather lists up to that many neighbours per particle for the
     /// solves (4 bytes a slot); with 0, or when that buffer would exceed the device's binding
     /// limit, every pass walks the grid.
@@ -176,6 +182,7 @@ impl GpuDfsph {
         interactions: &wgpu::Buffer,
         dispatch: &ParticleDispatch,
         resting: &wgpu::Buffer,
+        colliders: &wgpu::Buffer,
         capacity: u32,
         max_iterations: u32,
         list_slots: u32,
@@ -201,6 +208,7 @@ impl GpuDfsph {
             ("particle_args", &dispatch.args),
             ("solver_args", &args),
             ("pair_lists", &pair_lists),
+            ("colliders", colliders),
         ];
         let k = &pipes.dfsph;
         let b = |kernel: &Kernel| Bound::new(ctx, kernel, &buffers);
@@ -393,6 +401,87 @@ mod tests {
         println!("10 adaptive DFSPH steps of the surge, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
         assert!(iterations.1 > 2 * 10, "the surge needs more than the fewest density iterations: {iterations:?}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+    }
+
+    /// DFSPH steps with colliders on the GPU against the reference: a tank with a box through its
+    /// floor and a half-submerged sphere given a velocity (the solid's flux in the rates), adaptive,
+    /// from rest; then the dam break's surge meeting a box on the floor. Counts exact, the
+    /// particles as close as without colliders, none inside a solid.
+    #[test]
+    fn gpu_dfsph_steps_with_colliders_track_the_reference() {
+        use crate::collider::{ColliderShape, PosedCollider};
+        use bevy::math::{Quat, Vec3};
+        let ctx = context();
+        let inside = |particles: &[crate::particle::Particle], colliders: &[PosedCollider]| {
+            particles.iter().filter(|p| colliders.iter().any(|c| c.distance(p.position).0 < 0.0)).count()
+        };
+        let mut scene = SceneDescription::hydrostatic(Some(2000));
+        scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.03, 0.06, 0.04) }, Vec3::new(0.1, 0.0, 0.025)));
+        let mut sphere = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.16, 0.2, 0.025));
+        sphere.linear_velocity = Vec3::new(0.0, -0.2, 0.0);
+        sphere.angular_velocity = Vec3::new(0.0, 0.0, 3.0);
+        scene.colliders.push(sphere);
+        let mut tilted = PosedCollider::fixed(ColliderShape::Capsule { radius: 0.012, half_height: 0.03 }, Vec3::new(0.04, 0.1, 0.025));
+        tilted.rotation = Quat::from_rotation_z(0.7);
+        scene.colliders.push(tilted);
+        let mut cpu = ReferenceSolver::new(&scene).unwrap();
+        let mut gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 16_000).unwrap();
+        gpu.set_colliders(&ctx, cpu.colliders()).unwrap();
+        let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
+        let near = cpu.particles().iter().filter(|p| scene.colliders.iter().any(|c| c.distance(p.position).0 < 2.0 * p.h)).count();
+        println!("10 DFSPH steps of a tank with three colliders, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations; {near} particles within 2h of a solid", worst[0], worst[1], worst[2]);
+        assert!(near > 200, "the water must touch the solids: {near}");
+        assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+        assert_eq!(inside(&gpu.read_particles(&ctx, 0), &scene.colliders), 0);
+
+        // The surge at a box on the floor, two column widths out.
+        let mut scene = dfsph(SceneDescription::dam_break(Some(2500)));
+        let a = SceneDescription::DAM_BREAK_A;
+        scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.25 * a, 0.5 * a, a) }, Vec3::new(2.25 * a, 0.0, 0.25 * a)));
+        let mut cpu = ReferenceSolver::new(&scene).unwrap();
+        while cpu.time() < 0.2 {
+            cpu.step().unwrap();
+        }
+        let colliders = cpu.colliders().to_vec();
+        let mut cpu = ReferenceSolver::from_particles(*cpu.domain(), cpu.sph().clone(), cpu.adaptive().clone(), cpu.particles().to_vec()).unwrap();
+        cpu.set_colliders(colliders.clone()).unwrap();
+        let mut gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 20_000).unwrap();
+        gpu.set_colliders(&ctx, &colliders).unwrap();
+        let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
+        let near = cpu.particles().iter().filter(|p| colliders[0].distance(p.position).0 < 2.0 * p.h).count();
+        println!("10 adaptive DFSPH steps of the surge at a box, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations; {near} particles within 2h of the box", worst[0], worst[1], worst[2]);
+        assert!(near > 20, "the surge must reach the box: {near}");
+        assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+        assert_eq!(inside(&gpu.read_particles(&ctx, 0), &colliders), 0);
+    }
+
+    /// Colliders are refused under the weakly compressible solver, when degenerate or too many (the
+    /// previous set kept); a switch to WCSPH while colliders are set keeps the steps DFSPH.
+    #[test]
+    fn colliders_are_refused_on_the_gpu_with_the_reason() {
+        use crate::collider::{ColliderShape, PosedCollider};
+        use bevy::math::Vec3;
+        let ctx = context();
+        let scene = SceneDescription::hydrostatic(Some(500));
+        let particles = scene.spawn_particles().unwrap();
+        let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
+        let ball = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.1, 0.025));
+        let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &wcsph, &scene.adaptive, &particles, 4096).unwrap();
+        assert_eq!(gpu.set_colliders(&ctx, &[ball]), Err(GpuSimError::CollidersNeedDfsph));
+        let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
+        gpu.set_colliders(&ctx, &[ball]).unwrap();
+        let flat = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.0 }, Vec3::ZERO);
+        let err = gpu.set_colliders(&ctx, &[ball, flat]).unwrap_err();
+        assert!(matches!(err, GpuSimError::Collider { index: 1, .. }), "{err}");
+        assert!(err.to_string().starts_with("collider 1: "), "{err}");
+        let many = vec![ball; super::super::colliders::MAX_COLLIDERS + 1];
+        assert!(matches!(gpu.set_colliders(&ctx, &many), Err(GpuSimError::TooManyColliders { .. })));
+        assert_eq!(gpu.colliders(), &[ball], "a refused set keeps the previous colliders");
+        gpu.set_params(&ctx, &scene.domain, &wcsph, &scene.adaptive);
+        assert_eq!(gpu.solver(), PressureSolver::Dfsph, "the steps stay DFSPH while colliders are set");
+        gpu.set_colliders(&ctx, &[]).unwrap();
+        gpu.set_params(&ctx, &scene.domain, &wcsph, &scene.adaptive);
+        assert_eq!(gpu.solver(), PressureSolver::Wcsph);
     }
 
     /// The solves' passes give the same steps walking the gather's pair lists, the grid, or a mix

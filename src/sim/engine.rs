@@ -15,6 +15,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::bin::{GpuBin, GpuBucketGrid};
+use super::colliders::GpuColliders;
 use super::context::GpuContext;
 pub use super::error::GpuSimError;
 use super::dfsph::{GpuDfsph, PAIR_LIST_SLOTS};
@@ -29,6 +30,7 @@ use super::stats::{GpuFluidStats, GpuStats};
 use super::step::GpuStepControl;
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;
+use crate::collider::PosedCollider;
 use crate::params::{AdaptiveParams, PressureSolver, SphParams};
 use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
@@ -146,6 +148,7 @@ pub struct GpuSimulation {
     update: GpuUpdate,
     dfsph: GpuDfsph,
     solver: PressureSolver,
+    colliders: GpuColliders,
     split: GpuSplit,
     stats: GpuStats,
     surface: GpuSurface,
@@ -180,6 +183,7 @@ impl GpuSimulation {
     ) -> Result<Self, GpuSimError> {
         let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
+        grown.set_colliders(ctx, self.colliders.colliders())?;
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
@@ -239,10 +243,11 @@ impl GpuSimulation {
         let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, cells)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
-        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
+        let colliders = GpuColliders::new(ctx);
+        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, &colliders.buffer, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
         // The merge's, the split's and the surface's compactions run one after the other: one
         // block serves them all.
-        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, merge.compaction.clone())?;
+        let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, &colliders.buffer, merge.compaction.clone())?;
         let stats = GpuStats::new(ctx, &state, &a, capacity)?;
         let surface = GpuSurface::new(ctx, &state, &a, capacity, merge.compaction.clone())?;
         Ok(Self {
@@ -265,6 +270,7 @@ impl GpuSimulation {
             update,
             dfsph,
             solver: sph.solver,
+            colliders,
             split,
             stats,
             surface,
@@ -291,8 +297,32 @@ impl GpuSimulation {
         Ok(())
     }
 
-    /// Replaces the parameters (already validated by the caller) for the following steps.
+    /// Replaces the colliders for the following steps (each validated here; on an error nothing
+    /// changes). They need the DFSPH solver ([`GpuSimError::CollidersNeedDfsph`]); at most
+    /// [`super::colliders::MAX_COLLIDERS`]. Moving colliders are set again each frame with their
+    /// new pose and velocity (one buffer write).
+    pub fn set_colliders(&mut self, ctx: &GpuContext, colliders: &[PosedCollider]) -> Result<(), GpuSimError> {
+        if !colliders.is_empty() && self.solver != PressureSolver::Dfsph {
+            return Err(GpuSimError::CollidersNeedDfsph);
+        }
+        self.colliders.set(ctx, colliders)
+    }
+
+    /// The colliders the steps use.
+    pub fn colliders(&self) -> &[PosedCollider] {
+        self.colliders.colliders()
+    }
+
+    /// Replaces the parameters (already validated by the caller) for the following steps. A switch
+    /// to the weakly compressible solver while colliders are set is refused with a warning (its
+    /// passes do not read them: the water would leak into the solids); the steps stay DFSPH.
     pub fn set_params(&mut self, ctx: &GpuContext, domain: &FluidDomain, sph: &SphParams, adaptive: &AdaptiveParams) {
+        let mut sph = sph.clone();
+        if sph.solver != PressureSolver::Dfsph && !self.colliders.colliders().is_empty() {
+            bevy::log::warn!("the weakly compressible solver does not read colliders: the steps stay DFSPH while colliders are set");
+            sph.solver = PressureSolver::Dfsph;
+        }
+        let sph = &sph;
         ctx.queue.write_buffer(&self.params_buffer, 0, bytemuck::bytes_of(&GpuSphParams::new(sph, adaptive, domain)));
         let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, self.capacity);
         ctx.queue.write_buffer(&self.adaptive_buffer, 0, bytemuck::bytes_of(&gpu_adaptive));
@@ -335,6 +365,7 @@ impl GpuSimulation {
             &self.interactions,
             &self.dispatch,
             &self.particles[0],
+            &self.colliders.buffer,
             self.capacity,
             max_iterations,
             list_slots,

@@ -93,6 +93,22 @@ pub enum GpuSimError {
         /// The scene's lightest particle (kg).
         lightest: f32,
     },
+    /// More colliders than one simulation holds.
+    TooManyColliders {
+        /// Colliders given.
+        colliders: usize,
+        /// [`super::colliders::MAX_COLLIDERS`].
+        max: usize,
+    },
+    /// A collider that fails [`crate::collider::PosedCollider::validate`].
+    Collider {
+        /// Its index in the list given.
+        index: usize,
+        /// What is wrong.
+        error: crate::collider::ColliderError,
+    },
+    /// Colliders with the weakly compressible solver, whose passes do not read them.
+    CollidersNeedDfsph,
 }
 
 impl std::fmt::Display for GpuSimError {
@@ -111,6 +127,9 @@ impl std::fmt::Display for GpuSimError {
                 f,
                 "FluidEmitter: particles of {mass} kg (spacing {spacing}) are lighter than the scene's lightest ({lightest} kg): use a spacing at least the blocks'"
             ),
+            GpuSimError::TooManyColliders { colliders, max } => write!(f, "{colliders} colliders, more than the {max} one simulation holds"),
+            GpuSimError::Collider { index, error } => write!(f, "collider {index}: {error}"),
+            GpuSimError::CollidersNeedDfsph => write!(f, "colliders need the DFSPH solver (SphParams::solver = Dfsph); the weakly compressible passes do not read them"),
         }
     }
 }

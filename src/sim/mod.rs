@@ -14,6 +14,7 @@
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
 //! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
+//! | colliders (the analytic solids the DFSPH passes and the split read) | `collider.wgsl` | [`colliders`] | [`crate::collider`] |
 //! | DFSPH (under `SphParams::solver = Dfsph`, in place of interact and update): gather, divergence and constant-density solves decided on the GPU | `dfsph.wgsl`, `dfsph_control.wgsl` | [`dfsph`] | [`crate::reference::dfsph`] |
 //!
 //! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | |
@@ -27,6 +28,7 @@
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
 
 pub mod bin;
+pub mod colliders;
 pub mod compact;
 pub mod context;
 pub mod dfsph;

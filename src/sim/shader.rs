@@ -14,6 +14,9 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 /// `shaders/boundary.wgsl`: the boundary seam (walls today; the twin of [`crate::boundary`]).
 pub const BOUNDARY: &str = include_str!("../../shaders/boundary.wgsl");
 
+/// `shaders/collider.wgsl`: the colliders' geometry and contacts (the twin of [`crate::collider`]).
+pub const COLLIDER: &str = crate::collider::WGSL;
+
 /// The step-state words by WGSL name, from [`GpuStepState`]'s field offsets.
 pub fn state_words() -> [(&'static str, u32); 27] {
     let w = |offset: usize| (offset / 4) as u32;
@@ -86,6 +89,7 @@ pub fn prelude() -> &'static str {
         f("SUPPORT", crate::kernel::SUPPORT);
         f("MASS_CORRECTION_TOLERANCE", crate::kernel::MASS_CORRECTION_TOLERANCE);
         f("WALL_MARGIN", crate::scene::WALL_MARGIN);
+        f("COLLIDER_CONTACT_MARGIN", crate::collider::CONTACT_MARGIN);
         {
             use crate::reference::dfsph as d;
             f("DFSPH_RELAXATION", d::RELAXATION);
@@ -99,9 +103,10 @@ pub fn prelude() -> &'static str {
     })
 }
 
-/// A pass's source with the prelude, the common library and the boundary seam in front of it.
+/// A pass's source with the prelude, the common library and the boundary seam (walls and
+/// colliders) in front of it.
 pub fn with_common(pass: &str) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{pass}", prelude())
+    format!("{}\n{COMMON}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude())
 }
 
 /// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
@@ -109,7 +114,7 @@ pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
 
 /// A gather's source with the common library and the neighbour iteration in front of it.
 pub fn with_neighbours(pass: &str) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{NEIGHBOURS}\n{pass}", prelude())
+    format!("{}\n{COMMON}\n{BOUNDARY}\n{COLLIDER}\n{NEIGHBOURS}\n{pass}", prelude())
 }
 
 #[cfg(test)]
@@ -180,9 +185,7 @@ mod tests {
         assert_eq!(struct_size(module("emit"), "Emitter"), size_of::<super::super::emit::GpuEmitter>());
         assert_eq!(struct_size(module("stats"), "Stats"), size_of::<super::super::stats::GpuFluidStats>());
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
-        // The collider library (no pass reads it yet): on its own after the prelude.
-        let collider = parse("collider", &format!("{}\n{}", prelude(), crate::collider::WGSL));
-        assert_eq!(struct_size(&collider, "GpuCollider"), size_of::<crate::collider::GpuCollider>());
+        assert_eq!(struct_size(common, "GpuCollider"), size_of::<crate::collider::GpuCollider>());
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).
         let words = state_words();
         let mut covered = vec![0u32; size_of::<super::super::engine::GpuStepState>() / 4];

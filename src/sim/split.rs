@@ -19,7 +19,8 @@ pub struct GpuSplit {
 }
 
 impl GpuSplit {
-    /// Splits `particles_in` into `particles_out`.
+    /// Splits `particles_in` into `particles_out`, the children kept out of the `colliders`
+    /// (`super::colliders::GpuColliders::buffer`).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
@@ -29,6 +30,7 @@ impl GpuSplit {
         particles_in: &wgpu::Buffer,
         interactions: &wgpu::Buffer,
         particles_out: &wgpu::Buffer,
+        colliders: &wgpu::Buffer,
         compaction: GpuCompaction,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
@@ -42,6 +44,7 @@ impl GpuSplit {
             ("split_rank", split_rank),
             ("particles_out", particles_out),
             ("split_total", total),
+            ("colliders", colliders),
         ];
         let mark_group = pipes.split_mark.bind(ctx, 0, &buffers)?;
         let write_group = pipes.split_write.bind(ctx, 0, &buffers)?;

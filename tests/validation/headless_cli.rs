@@ -165,7 +165,7 @@ fn bad_arguments_exit_non_zero_with_one_line() {
 }
 
 #[test]
-fn a_scene_with_colliders_runs_on_the_cpu_backend_and_is_refused_on_the_gpu_one() {
+fn a_scene_with_colliders_runs_on_both_backends_and_is_refused_with_the_weakly_compressible_solver() {
     let dir = temp_dir("colliders");
     std::fs::create_dir_all(&dir).unwrap();
     let mut scene = bevy_adaptive_sph::scene::SceneDescription::hydrostatic(Some(500));
@@ -175,14 +175,25 @@ fn a_scene_with_colliders_runs_on_the_cpu_backend_and_is_refused_on_the_gpu_one(
     ));
     let file = dir.join("box.ron");
     scene.save(&file).unwrap();
-    let gpu = headless().args(["--backend", "gpu", "--steps", "2", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("gpu")).output().unwrap();
-    let stderr = String::from_utf8_lossy(&gpu.stderr);
-    assert!(!gpu.status.success(), "the GPU backend must refuse colliders: {stderr}");
-    assert!(stderr.trim().lines().count() == 1 && stderr.starts_with("error: ") && stderr.contains("--backend cpu"), "{stderr}");
-    let cpu = headless().args(["--backend", "cpu", "--steps", "3", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("cpu")).output().unwrap();
-    assert!(cpu.status.success(), "{}", String::from_utf8_lossy(&cpu.stderr));
-    let recorded = std::fs::read_to_string(dir.join("cpu").join("scene.ron")).unwrap();
-    assert!(recorded.contains("Sphere") && recorded.contains("colliders"), "scene.ron records the colliders: {recorded}");
+    // The same steps on both backends: the particle counts of every row agree.
+    let mut counts = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let run = headless().args(["--backend", backend, "--steps", "3", "--scene"]).arg(&file).args(["--out"]).arg(dir.join(backend)).output().unwrap();
+        assert!(run.status.success(), "{backend}: {}", String::from_utf8_lossy(&run.stderr));
+        let recorded = std::fs::read_to_string(dir.join(backend).join("scene.ron")).unwrap();
+        assert!(recorded.contains("Sphere") && recorded.contains("colliders"), "{backend}: scene.ron records the colliders: {recorded}");
+        let csv = std::fs::read_to_string(dir.join(backend).join("stats.csv")).unwrap();
+        counts.push(csv.lines().skip(1).map(|l| l.split(',').nth(2).unwrap_or("").to_string()).collect::<Vec<_>>());
+    }
+    assert_eq!(counts[0], counts[1], "particle counts, GPU vs CPU");
+    assert_eq!(counts[0].len(), 4);
+    // The weakly compressible solver does not read colliders: one line saying so, on both.
+    for backend in ["gpu", "cpu"] {
+        let run = headless().args(["--backend", backend, "--solver", "wcsph", "--steps", "2", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("wcsph")).output().unwrap();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{backend}: WCSPH must refuse colliders: {stderr}");
+        assert!(stderr.trim().lines().count() == 1 && stderr.starts_with("error: ") && stderr.to_lowercase().contains("dfsph"), "{backend}: {stderr}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -8,7 +8,7 @@ use std::path::Path;
 use bevy::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::collider::{ColliderError, PosedCollider};
+use crate::collider::{ColliderError, ColliderShape, PosedCollider};
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, SphParams};
 use crate::particle::Particle;
@@ -344,7 +344,7 @@ impl From<ParamError> for SceneError {
 
 impl SceneDescription {
     /// Names of the built-in scenes.
-    pub const BUILTIN: [&'static str; 3] = ["dam_break", "hydrostatic", "paper"];
+    pub const BUILTIN: [&'static str; 4] = ["dam_break", "hydrostatic", "obstacle", "paper"];
 
     /// Side `a` of the dam-break column (m).
     pub const DAM_BREAK_A: f32 = 0.1;
@@ -377,6 +377,33 @@ impl SceneDescription {
         // reorganisation comes later and weaker (same run: below 0.004 m/s to 0.7 s; on the GPU
         // path it peaks at RMS 0.005 m/s near 0.93 s), delayed, not removed.
         scene.sph.viscosity = 0.3;
+        scene
+    }
+
+    /// The obstacle of [`SceneDescription::obstacle`] (m): a box on the floor, x in
+    /// `[0.6635, 0.8245]`, y in `[0, 0.161]`, z in `[0.2985, 0.7015]`.
+    pub const OBSTACLE_BOX: (Vec3, Vec3) = (Vec3::new(0.6635, 0.0, 0.2985), Vec3::new(0.8245, 0.161, 0.7015));
+
+    /// A dam break thrown at a box on the floor (after the MARIN experiment of Kleefsman et al.
+    /// 2005, the SPHERIC benchmark 2): a tank x in `[0, 3.22]`, y in `[0, 1]`, z in `[0, 1]`
+    /// (y up), the water x in `[1.992, 3.22]`, y in `[0, 0.55]` over the full width, the box
+    /// [`SceneDescription::OBSTACLE_BOX`] (a collider reaching through the floor, so that water
+    /// sliding along the floor meets its side, not its bottom face). `particles` sets the
+    /// resolution (default 20,000); the spacing divides the width, and the water touches the far
+    /// wall (its near face lies within a spacing of x = 1.992).
+    pub fn obstacle(particles: Option<u32>) -> Self {
+        let (water_min, water_max) = (Vec3::new(1.992, 0.0, 0.0), Vec3::new(3.22, 0.55, 1.0));
+        let dx0 = lattice_spacing(water_max - water_min, particles.unwrap_or(20_000));
+        let dx = 1.0 / (1.0 / dx0).round().max(1.0);
+        let nx = ((water_max.x - water_min.x) / dx).round().max(1.0);
+        let mut scene = Self::from_parts("obstacle", Vec3::new(3.22, 1.0, 1.0), water_max - water_min, dx);
+        scene.blocks[0].min = Vec3::new(water_max.x - nx * dx, 0.0, 0.0);
+        scene.blocks[0].max = water_max;
+        let (lo, hi) = Self::OBSTACLE_BOX;
+        let half = 0.5 * (hi - lo);
+        // Through the floor: the top at 0.161, the bottom 0.161 below it.
+        let centre = Vec3::new(lo.x + half.x, 0.0, lo.z + half.z);
+        scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(half.x, hi.y, half.z) }, centre));
         scene
     }
 
@@ -415,6 +442,7 @@ impl SceneDescription {
         match name {
             "dam_break" => Some(Self::dam_break(particles)),
             "hydrostatic" => Some(Self::hydrostatic(particles)),
+            "obstacle" => Some(Self::obstacle(particles)),
             "paper" => Some(Self::paper(particles)),
             _ => None,
         }

@@ -131,3 +131,74 @@ fn colliders_are_refused_when_degenerate_or_without_dfsph_and_kept_by_scene_file
     let parsed = SceneDescription::from_ron(&minimal).unwrap_or_else(|e| panic!("{e}\n{minimal}"));
     assert_eq!(parsed.colliders, [PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.1, 0.025))]);
 }
+
+/// The highest particle at the obstacle's front face (x within two spacings beyond 0.8245, over
+/// its width), 0 when none is there.
+fn face_height(particles: &[Particle], dx: f32) -> f32 {
+    let (lo, hi) = SceneDescription::OBSTACLE_BOX;
+    particles
+        .iter()
+        .filter(|p| p.position.x > hi.x && p.position.x < hi.x + 2.0 * dx && p.position.z > lo.z && p.position.z < hi.z)
+        .map(|p| p.position.y)
+        .fold(0.0, f32::max)
+}
+
+/// The built-in `obstacle` scene (a dam break at a box, after Kleefsman et al. 2005) on both
+/// backends: at every check no particle inside the box or outside the domain, and the water climbs
+/// the box's front face above its height before t = 0.6 s. 4,000 particles, steps of at most 4 ms.
+#[test]
+fn the_obstacle_scene_climbs_the_box_on_both_backends() {
+    use bevy_adaptive_sph::sim::context::GpuContext;
+    use bevy_adaptive_sph::sim::engine::GpuSimulation;
+    let mut scene = SceneDescription::obstacle(Some(4000));
+    scene.sph.time_step = 0.004;
+    let dx = scene.blocks[0].spacing();
+    let box_height = SceneDescription::OBSTACLE_BOX.1.y;
+    let domain = scene.domain;
+    let collider = scene.colliders[0];
+    let check = |particles: &[Particle], what: &str, t: f64| {
+        let inside = particles.iter().filter(|p| collider.distance(p.position).0 < 0.0).count();
+        assert_eq!(inside, 0, "{what} at t = {t:.3}: particles inside the box");
+        assert!(particles.iter().all(|p| p.is_finite() && domain.contains(p.position)), "{what} at t = {t:.3}: a particle left the domain");
+        face_height(particles, dx)
+    };
+    // The CPU reference, checked every step.
+    let mut cpu = ReferenceSolver::new(&scene).unwrap();
+    let (mut cpu_climb, mut cpu_reach) = (None, None);
+    run_until(&mut cpu, 0.6, |s, _| {
+        let height = check(s.particles(), "CPU", s.time());
+        if height > 0.0 && cpu_reach.is_none() {
+            cpu_reach = Some(s.time());
+        }
+        if height > box_height && cpu_climb.is_none() {
+            cpu_climb = Some(s.time());
+        }
+    });
+    // The GPU path, checked every 5 steps (a readback each).
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 32_768).unwrap();
+    gpu.set_colliders(&ctx, &scene.colliders).unwrap();
+    let (mut gpu_climb, mut gpu_reach) = (None, None);
+    loop {
+        gpu.step(&ctx, 5);
+        let state = gpu.read_state(&ctx);
+        let t = state.time();
+        assert_eq!(state.suppressed, 0, "capacity");
+        let height = check(&gpu.read_particles(&ctx, 0), "GPU", t);
+        if height > 0.0 && gpu_reach.is_none() {
+            gpu_reach = Some(t);
+        }
+        if height > box_height && gpu_climb.is_none() {
+            gpu_climb = Some(t);
+        }
+        if t >= 0.6 {
+            break;
+        }
+    }
+    println!(
+        "obstacle (4,000 particles, dt <= 4 ms): the water reaches the box's front face at t = {cpu_reach:?} (CPU) / {gpu_reach:?} (GPU), \
+         climbs above its {box_height} m at {cpu_climb:?} / {gpu_climb:?}; none inside, none outside"
+    );
+    assert!(cpu_climb.is_some_and(|t| t < 0.6) && gpu_climb.is_some_and(|t| t < 0.6), "the water must climb the box before 0.6 s");
+}

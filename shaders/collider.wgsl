@@ -123,10 +123,53 @@ fn boundary_volume(d: f32, h: f32) -> vec2<f32> {
     return select(vec2<f32>(v, dv), vec2<f32>(1.0 - v, dv), d < 0.0);
 }
 
-// The share within the slab |pk| < e and its derivative along pk (PosedCollider::volume).
+// kernel::shell_integral: the kernel's share within the radius a (4-point Gauss-Legendre, exact).
+fn shell_integral(a: f32, h: f32) -> f32 {
+    let nodes = array<f32, 4>(-0.8611363, -0.33998104, 0.33998104, 0.8611363);
+    let weights = array<f32, 4>(0.34785485, 0.65214516, 0.65214516, 0.34785485);
+    let half = 0.5 * min(a / h, SUPPORT);
+    var sum = 0.0;
+    for (var k = 0u; k < 4u; k++) {
+        let s = half * (1.0 + nodes[k]);
+        let t = 1.0 - 0.5 * s;
+        sum += weights[k] * half * 21.0 / 4.0 * s * s * t * t * t * t * (2.0 * s + 1.0);
+    }
+    return sum;
+}
+
+// kernel::ball_share: (V, dV/dr) of the share inside a ball of `radius` whose centre is r away.
+fn ball_share(r_in: f32, radius: f32, h: f32) -> vec2<f32> {
+    let nodes = array<f32, 8>(-0.96028985, -0.7966665, -0.5255324, -0.18343464, 0.18343464, 0.5255324, 0.7966665, 0.96028985);
+    let weights = array<f32, 8>(0.10122854, 0.22238103, 0.31370665, 0.36268378, 0.36268378, 0.31370665, 0.22238103, 0.10122854);
+    let support = SUPPORT * h;
+    let r = max(r_in, 1e-6 * h);
+    let inner = min(abs(radius - r), support);
+    let outer = min(radius + r, support);
+    var v = 0.0;
+    if r < radius {
+        v = shell_integral(inner, h);
+    }
+    var dv = 0.0;
+    if outer > inner {
+        let mid = 0.5 * (outer + inner);
+        let half = 0.5 * (outer - inner);
+        for (var k = 0u; k < 8u; k++) {
+            let s = mid + half * nodes[k];
+            let shell = 4.0 * PI * s * s * kernel_w(s, h);
+            let c = clamp((radius * radius - r * r - s * s) / (2.0 * r * s), -1.0, 1.0);
+            v += weights[k] * half * shell * 0.5 * (1.0 + c);
+            dv += weights[k] * half * shell * 0.5 * (-(radius * radius + r * r - s * s) / (2.0 * r * r * s));
+        }
+    }
+    return vec2<f32>(v, dv);
+}
+
+// The share within the slab |pk| < e and its derivative along pk (PosedCollider::volume), the
+// boundary BOUNDARY_OFFSET h inside the faces.
 fn slab_volume(pk: f32, e: f32, h: f32) -> vec2<f32> {
-    let vp = boundary_volume(pk - e, h);
-    let vm = boundary_volume(-pk - e, h);
+    let o = COLLIDER_BOUNDARY_OFFSET * h;
+    let vp = boundary_volume(pk - e + o, h);
+    let vm = boundary_volume(-pk - e + o, h);
     return vec2<f32>(vp.x + vm.x - 1.0, vp.y - vm.y);
 }
 
@@ -145,13 +188,18 @@ fn collider_volume(c: GpuCollider, x: vec3<f32>, h: f32) -> vec4<f32> {
     } else if c.kind == COLLIDER_CYLINDER {
         let r = sqrt(p.x * p.x + p.z * p.z);
         let radial = select(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(p.x / r, 0.0, p.z / r), r > 0.0);
-        let ar = boundary_volume(r - c.size.x, h);
+        let ar = boundary_volume(r - c.size.x + COLLIDER_BOUNDARY_OFFSET * h, h);
         let ay = slab_volume(p.y, c.size.y, h);
         v = ar.x * ay.x;
         g = ar.y * ay.x * radial + vec3<f32>(0.0, ar.x * ay.y, 0.0);
+    } else if c.kind == COLLIDER_SPHERE {
+        let r = length(p);
+        let vol = ball_share(r, max(c.size.x - COLLIDER_BOUNDARY_OFFSET * h, 0.0), h);
+        v = vol.x;
+        g = vol.y * select(vec3<f32>(0.0, 1.0, 0.0), p / r, r > 0.0);
     } else {
         let dn = shape_distance(c.kind, c.size, p);
-        let vol = boundary_volume(dn.x, h);
+        let vol = boundary_volume(dn.x + COLLIDER_BOUNDARY_OFFSET * h, h);
         v = vol.x;
         g = vol.y * dn.yzw;
     }

@@ -24,6 +24,57 @@
 @group(0) @binding(7) var<storage, read> particle_args: array<u32>;
 @group(0) @binding(8) var<storage, read_write> solver_args: array<u32>;
 @group(0) @binding(9) var<storage, read> colliders: ColliderSet;
+// The fluid's force and torque on each collider over the step: 6 components of 2 words each
+// (a 64-bit fixed-point sum, FORCE_SCALE per N or N m, low word first), cleared by dfsph_begin.
+@group(0) @binding(10) var<storage, read_write> collider_forces: array<atomic<u32>>;
+
+// Adds one component (a signed fixed-point value) to word pair `k`: the low word's carry into the
+// high word, the sign extended (two's complement), so the 64-bit sum is exact in any order.
+fn add_force_word(k: u32, value: f32) {
+    let q = i32(clamp(round(value * FORCE_SCALE), -2147483520.0, 2147483520.0));
+    if q == 0 {
+        return;
+    }
+    let lo = bitcast<u32>(q);
+    let old = atomicAdd(&collider_forces[2u * k], lo);
+    var hi = select(0u, 0xffffffffu, q < 0);
+    if old + lo < old {
+        hi += 1u;
+    }
+    if hi != 0u {
+        atomicAdd(&collider_forces[2u * k + 1u], hi);
+    }
+}
+
+// ColliderForce::add: force f applied at `at` on collider c.
+fn add_collider_force(c: u32, f: vec3<f32>, at: vec3<f32>) {
+    let torque = cross(at - colliders.items[c].translation, f);
+    let base = 6u * c;
+    add_force_word(base, f.x);
+    add_force_word(base + 1u, f.y);
+    add_force_word(base + 2u, f.z);
+    add_force_word(base + 3u, torque.x);
+    add_force_word(base + 4u, torque.y);
+    add_force_word(base + 5u, torque.z);
+}
+
+// The reaction on each collider to its share of the solve's velocity change of particle i,
+// m (k / rho) g_c / scale (dfsph::step_with_colliders): the divergence solve with scale dt, the
+// constant-density solve with scale 1.
+fn add_solve_forces(i: u32, k: f32, scale: f32) {
+    let p = particles[i];
+    let share = p.mass / fields[i].density * k / scale;
+    if share == 0.0 {
+        return;
+    }
+    for (var c = 0u; c < colliders.count; c++) {
+        let collider = colliders.items[c];
+        if collider_distance(collider, p.position).x < SUPPORT * p.h {
+            let g = params.rest_density * collider_volume(collider, p.position, p.h).yzw;
+            add_collider_force(c, share * g, p.position);
+        }
+    }
+}
 
 override DENSITY_SOLVE: bool = false;
 
@@ -51,6 +102,9 @@ fn dfsph_begin() {
     if !DENSITY_SOLVE {
         atomicStore(&state[STATE_V_MAX], 0u);
         atomicStore(&state[STATE_A_MAX], 0u);
+        for (var k = 0u; k < COLLIDER_FORCE_WORDS * colliders.count; k++) {
+            atomicStore(&collider_forces[k], 0u);
+        }
     }
 }
 
@@ -133,6 +187,10 @@ fn dfsph_predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
+    if colliders.count > 0u {
+        // The divergence solve's final stiffness, before the density solve takes the field.
+        add_solve_forces(i, fields[i].stiffness, dt);
+    }
     let k = DFSPH_WARM_START * max(particles[i].warm_start.x, 0.0);
     fields[i].velocity = fields[i].velocity + dt * (interactions[i].acceleration + params.gravity);
     fields[i].stiffness = k;
@@ -157,8 +215,14 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     let bd = domain_boundary(params);
     boundary_resolve(bd, &x, &v);
     if colliders.count > 0u {
+        add_solve_forces(i, f.stiffness, 1.0);
         for (var c = 0u; c < colliders.count; c++) {
+            let before = v;
             collider_resolve(colliders.items[c], &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
+            if any(v != before) {
+                // The solid took the momentum the particle lost.
+                add_collider_force(c, -p.mass * (v - before) / dt, x);
+            }
         }
         // A collider against a wall may push a particle out of the box: the walls win.
         boundary_resolve(bd, &x, &v);

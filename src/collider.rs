@@ -23,6 +23,38 @@ use crate::kernel;
 /// this is put back to it (the volume boundary's pressure keeps particles near `dx / 2 ~ 0.38 h`).
 pub const CONTACT_MARGIN: f32 = 0.25;
 
+/// Fixed-point units per newton (and per newton metre) of the GPU's force sums: each particle's
+/// share is rounded to `1 / FORCE_SCALE` (about 1e-6 N) and summed exactly in 64 bits, so the
+/// sum does not depend on the order the GPU adds in; a particle's share saturates at
+/// `2^31 / FORCE_SCALE` (2,048 N).
+pub const FORCE_SCALE: f32 = 1_048_576.0;
+
+/// The fluid's force (N) and torque about the collider's translation (N m) on one collider over
+/// the last step: the reaction to the volume boundary's pressure on each particle within its
+/// support (both solves) and to the contacts (`docs/architecture.md`, "Colliders").
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq)]
+pub struct ColliderForce {
+    /// Force (N), world frame.
+    pub force: Vec3,
+    /// Torque about `PosedCollider::translation` (N m), world frame.
+    pub torque: Vec3,
+}
+
+impl ColliderForce {
+    /// Adds the force `f` applied at `at` for a collider at `centre`.
+    pub fn add(&mut self, f: Vec3, at: Vec3, centre: Vec3) {
+        self.force += f;
+        self.torque += (at - centre).cross(f);
+    }
+}
+
+/// How far inside a collider's surface its volume boundary begins, as a share of the particle's
+/// `h`: the smoothed solid otherwise acts as if it were larger by about a quarter spacing all
+/// round (the particles beside an edge push on it too). Measured on a held cube of 6.4 spacings
+/// under water (CPU reference, fixed sampling, mean force over 0.6-1.0 s against rho0 g V): 1.22
+/// at 0, 0.996 at 0.15, 0.83 at 0.3.
+pub const BOUNDARY_OFFSET: f32 = 0.15;
+
 /// The WGSL twin of this module: `GpuCollider`, `collider_distance`, `collider_velocity_at` and
 /// `boundary_volume` (of [`crate::kernel::boundary_volume`]); it needs the generated prelude
 /// (`SUPPORT`).
@@ -266,10 +298,11 @@ impl PosedCollider {
     /// and overfill the corner's water: the solve would never reach rest density there).
     pub fn volume(&self, x: Vec3, h: f32) -> (f32, Vec3) {
         let p = self.rotation.inverse() * (x - self.translation);
+        let o = BOUNDARY_OFFSET * h;
         // The share within the slab |p_k| < e and its derivative along p_k.
         let slab = |pk: f32, e: f32| {
-            let (vp, dp) = kernel::boundary_volume(pk - e, h);
-            let (vm, dm) = kernel::boundary_volume(-pk - e, h);
+            let (vp, dp) = kernel::boundary_volume(pk - e + o, h);
+            let (vm, dm) = kernel::boundary_volume(-pk - e + o, h);
             (vp + vm - 1.0, dp - dm)
         };
         let (v, g) = match self.shape {
@@ -282,13 +315,18 @@ impl PosedCollider {
             ColliderShape::Cylinder { radius, half_height } => {
                 let r = (p.x * p.x + p.z * p.z).sqrt();
                 let radial = if r > 0.0 { Vec3::new(p.x / r, 0.0, p.z / r) } else { Vec3::X };
-                let (ar, dr) = kernel::boundary_volume(r - radius, h);
+                let (ar, dr) = kernel::boundary_volume(r - radius + o, h);
                 let (ay, dy) = slab(p.y, half_height);
                 (ar * ay, dr * ay * radial + Vec3::new(0.0, ar * dy, 0.0))
             }
+            ColliderShape::Sphere { radius } => {
+                let r = p.length();
+                let (v, dv) = kernel::ball_share(r, (radius - o).max(0.0), h);
+                (v, dv * if r > 0.0 { p / r } else { Vec3::Y })
+            }
             _ => {
                 let (d, n) = self.shape.distance(p);
-                let (v, dv) = kernel::boundary_volume(d, h);
+                let (v, dv) = kernel::boundary_volume(d + o, h);
                 (v, dv * n)
             }
         };
@@ -527,7 +565,8 @@ mod tests {
     #[test]
     fn the_solid_share_matches_a_lattice_integral() {
         let h = 0.01;
-        let dy = h / 24.0;
+        // h / 20: the faces, pulled in by BOUNDARY_OFFSET h, lie on cell boundaries.
+        let dy = h / 20.0;
         let reach = (kernel::SUPPORT * h / dy).ceil() as i32;
         let integral = |c: &PosedCollider, x: Vec3| {
             let mut sum = 0.0f64;
@@ -535,7 +574,8 @@ mod tests {
                 for j in -reach..=reach {
                     for k in -reach..=reach {
                         let y = x + dy * Vec3::new(i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5);
-                        if c.distance(y).0 < 0.0 {
+                        // The volume boundary begins BOUNDARY_OFFSET h inside the surface.
+                        if c.distance(y).0 < -BOUNDARY_OFFSET * h {
                             sum += kernel::kernel((y - x).length(), h) as f64;
                         }
                     }
@@ -559,7 +599,9 @@ mod tests {
             (cylinder, Vec3::new(0.04 + e, 0.0, 0.0), "cylinder side (curvature uncorrected)", 2e-2),
             (cylinder, Vec3::new(0.04, 0.03, 0.0), "cylinder rim", 2e-2),
             (cylinder, Vec3::new(0.0, 0.03 + e, 0.0), "cylinder cap", 2e-3),
-            (ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere (curvature uncorrected)", 3e-2),
+            (ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere", 4e-3),
+            (ball, Vec3::new(0.04 - e, 0.0, 0.0), "sphere, inside", 4e-3),
+            (ball, Vec3::new(0.0, 0.0, 0.005), "sphere, deep inside", 4e-3),
         ];
         for (c, x, what, tolerance) in cases {
             let (v, g) = c.volume(x, h);

@@ -96,6 +96,57 @@ pub fn boundary_volume(d: f32, h: f32) -> (f32, f32) {
     }
 }
 
+/// The share of a particle's kernel support inside a ball of `radius` whose centre is `r` (m)
+/// from it (dimensionless, as [`boundary_volume`] for a plane), and its derivative `dV/dr` (1/m):
+/// exact for the curved surface, where the nearest plane overcounts (by 8% of the share at a
+/// radius of 4 h).
+///
+/// Over shells of radius `s` about the particle: `V = integral_0^2h 4 pi s^2 W(s) F(s) ds`, with
+/// `F = (1 + clamp(c, -1, 1)) / 2` the shell's share inside the ball, `c = (R^2 - r^2 - s^2) /
+/// (2 r s)`; `dV/dr = integral 2 pi s^2 W(s) dc/dr ds` where `|c| < 1`, `dc/dr = -(R^2 + r^2 -
+/// s^2) / (2 r^2 s)`. Each piece between the kinks `|R - r|` and `R + r` takes the 8-point
+/// Gauss-Legendre rule.
+pub fn ball_share(r: f32, radius: f32, h: f32) -> (f32, f32) {
+    const NODES: [f32; 8] = [-0.960_289_85, -0.796_666_5, -0.525_532_4, -0.183_434_64, 0.183_434_64, 0.525_532_4, 0.796_666_5, 0.960_289_85];
+    const WEIGHTS: [f32; 8] = [0.101_228_54, 0.222_381_03, 0.313_706_65, 0.362_683_78, 0.362_683_78, 0.313_706_65, 0.222_381_03, 0.101_228_54];
+    let support = SUPPORT * h;
+    let r = r.max(1e-6 * h);
+    let inner = (radius - r).abs().min(support);
+    let outer = (radius + r).min(support);
+    // Shells within |R - r|: wholly inside the ball (the particle inside it) or wholly outside.
+    let mut v = if r < radius { shell_integral(inner, h) } else { 0.0 };
+    let mut dv = 0.0f32;
+    if outer > inner {
+        let (mid, half) = (0.5 * (outer + inner), 0.5 * (outer - inner));
+        for (x, w) in NODES.iter().zip(WEIGHTS) {
+            let s = mid + half * x;
+            let shell = 4.0 * PI * s * s * kernel(s, h);
+            let c = ((radius * radius - r * r - s * s) / (2.0 * r * s)).clamp(-1.0, 1.0);
+            v += w * half * shell * 0.5 * (1.0 + c);
+            dv += w * half * shell * 0.5 * (-(radius * radius + r * r - s * s) / (2.0 * r * r * s));
+        }
+    }
+    (v, dv)
+}
+
+/// `integral_0^a 4 pi s^2 W(s, h) ds`: the kernel's share within the radius `a` (m); the
+/// integrand is a polynomial of degree 7 in `s`, so the 4-point Gauss-Legendre rule is exact.
+fn shell_integral(a: f32, h: f32) -> f32 {
+    const NODES: [f32; 4] = [-0.861_136_3, -0.339_981_04, 0.339_981_04, 0.861_136_3];
+    const WEIGHTS: [f32; 4] = [0.347_854_85, 0.652_145_16, 0.652_145_16, 0.347_854_85];
+    let q = (a / h).min(SUPPORT);
+    let half = 0.5 * q;
+    NODES
+        .iter()
+        .zip(WEIGHTS)
+        .map(|(x, w)| {
+            let s = half * (1.0 + x);
+            let t = 1.0 - 0.5 * s;
+            w * half * 21.0 / 4.0 * s * s * t * t * t * t * (2.0 * s + 1.0)
+        })
+        .sum()
+}
+
 /// Symmetrised kernel derivative `(dW/dr(r, h_a) + dW/dr(r, h_b)) / 2`; bitwise symmetric in `h_a, h_b`.
 #[inline]
 pub fn kernel_derivative_sym(r: f32, h_a: f32, h_b: f32) -> f32 {

@@ -75,7 +75,7 @@ use rayon::prelude::*;
 use super::interact::{dynamics_correction, for_each_neighbour, monaghan_pi, neighbourhood_correction, Interaction, InteractionConstants};
 use super::neighbors::NeighbourGrid;
 use crate::boundary::{BoxBoundary, Mirror};
-use crate::collider::{PosedCollider, CONTACT_MARGIN};
+use crate::collider::{ColliderForce, PosedCollider, CONTACT_MARGIN};
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::{Particle, ParticleFlags};
@@ -456,12 +456,15 @@ pub fn step(
     scratch: &mut DfsphScratch,
     interactions: &mut Vec<Interaction>,
 ) -> DfsphReport {
-    step_with_colliders(particles, grid, boundary, &[], k, adaptive, previous_dt, scratch, interactions)
+    step_with_colliders(particles, grid, boundary, &[], k, adaptive, previous_dt, scratch, interactions).0
 }
 
 /// [`step`] with solids besides the walls: their volume boundary in the density, the factor, the
 /// rates and the stiffness' velocity change (`docs/architecture.md`, "Colliders"), and a contact
 /// projection after the walls' ([`PosedCollider::resolve`] at [`CONTACT_MARGIN`] of `h`).
+/// Returns the report and the fluid's force on each collider ([`ColliderForce`]: the reaction to
+/// the boundary's share of both solves' velocity changes, `m_a (k'_a / dt + k_a) / rho_a g_a`, and
+/// to the contacts' `m_a dv_a / dt`).
 #[allow(clippy::too_many_arguments)]
 pub fn step_with_colliders(
     particles: &mut [Particle],
@@ -473,7 +476,7 @@ pub fn step_with_colliders(
     previous_dt: f32,
     scratch: &mut DfsphScratch,
     interactions: &mut Vec<Interaction>,
-) -> DfsphReport {
+) -> (DfsphReport, Vec<ColliderForce>) {
     let rho0 = k.interaction.rest_density;
     let fields = gather(particles, grid, boundary, colliders, &k.interaction, k.sigma, scratch, interactions);
     let n = particles.len();
@@ -536,17 +539,53 @@ pub fn step_with_colliders(
         (fields.alpha[i] * (aim - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
     });
 
-    // Positions, walls, classification, density and h.
+    // The boundary's share of both solves' velocity changes, per collider, at the start
+    // positions (the GPU sums the divergence part in dfsph_predict, the rest in dfsph_finish).
+    let nc = colliders.len();
+    let zero = || vec![ColliderForce::default(); nc];
+    let add = |mut a: Vec<ColliderForce>, b: Vec<ColliderForce>| {
+        for (x, y) in a.iter_mut().zip(b) {
+            x.force += y.force;
+            x.torque += y.torque;
+        }
+        a
+    };
+    let mut forces = if nc == 0 {
+        Vec::new()
+    } else {
+        particles
+            .par_iter()
+            .enumerate()
+            .with_min_len(512)
+            .fold(zero, |mut acc, (i, p)| {
+                for (c, f) in colliders.iter().zip(acc.iter_mut()) {
+                    if c.distance(p.position).0 < kernel::SUPPORT * p.h {
+                        let g = rho0 * c.volume(p.position, p.h).1;
+                        let share = p.mass / fields.rho[i];
+                        f.add(share * kv[i] / dt * g, p.position, c.translation);
+                        f.add(share * kd[i] * g, p.position, c.translation);
+                    }
+                }
+                acc
+            })
+            .reduce(zero, add)
+    };
+
+    // Positions, walls, contacts, classification, density and h.
     let (rho_lo, rho_hi) = (0.5 * rho0, 2.0 * rho0);
-    particles.par_iter_mut().enumerate().with_min_len(512).for_each(|(i, p)| {
+    let contacts = particles.par_iter_mut().enumerate().with_min_len(512).fold(zero, |mut acc, (i, p)| {
         let inter = &interactions[i];
         let class = super::update::classify(p, inter, adaptive);
         let mut vel = v[i];
         let mut x = p.position + dt * vel;
         boundary.resolve(&mut x, &mut vel);
         if !colliders.is_empty() {
-            for c in colliders {
-                c.resolve(&mut x, &mut vel, CONTACT_MARGIN * p.h);
+            for (c, f) in colliders.iter().zip(acc.iter_mut()) {
+                let before = vel;
+                if c.resolve(&mut x, &mut vel, CONTACT_MARGIN * p.h) {
+                    // The solid took the momentum the particle lost.
+                    f.add(-p.mass * (vel - before) / dt, x, c.translation);
+                }
             }
             // A collider against a wall may push a particle out of the box: the walls win.
             boundary.resolve(&mut x, &mut vel);
@@ -557,9 +596,14 @@ pub fn step_with_colliders(
         p.density = fields.rho[i].clamp(rho_lo, rho_hi);
         p.h = kernel::smoothing_length(p.mass, rho0, k.sigma);
         p.warm_start = [kd[i], tolerated[i]];
+        acc
     });
+    let contacts = contacts.reduce(zero, add);
+    if nc > 0 {
+        forces = add(forces, contacts);
+    }
     scratch.pairs = fields.pairs;
-    report
+    (report, forces)
 }
 
 #[cfg(test)]

@@ -33,7 +33,7 @@ use std::time::Instant;
 use bevy::math::Vec3;
 
 use crate::boundary::BoxBoundary;
-use crate::collider::PosedCollider;
+use crate::collider::{ColliderForce, PosedCollider};
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, ParamWarning, PressureSolver, SphParams};
 use crate::particle::Particle;
@@ -134,6 +134,8 @@ pub struct ReferenceSolver {
     dfsph_scratch: dfsph::DfsphScratch,
     /// The solids besides the walls (see [`Self::set_colliders`]).
     colliders: Vec<PosedCollider>,
+    /// The fluid's force on each collider over the last step.
+    collider_forces: Vec<ColliderForce>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -179,6 +181,12 @@ impl ReferenceSolver {
         &self.colliders
     }
 
+    /// The fluid's force and torque on each collider over the last step (in the order of
+    /// [`Self::colliders`]; empty before the first step with colliders).
+    pub fn collider_forces(&self) -> &[ColliderForce] {
+        &self.collider_forces
+    }
+
     /// A solver for an explicit particle set.
     pub fn from_particles(
         domain: FluidDomain,
@@ -199,7 +207,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default(), colliders: Vec::new() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default(), colliders: Vec::new(), collider_forces: Vec::new() })
     }
 
     /// The particles.
@@ -350,7 +358,8 @@ impl ReferenceSolver {
         let k = DfsphConstants::new(&self.sph, &self.adaptive);
         let previous = if self.pending.dt > 0.0 { self.pending.dt } else { self.sph.time_step };
         let boundary = self.boundary();
-        let report = dfsph::step_with_colliders(&mut self.particles, &grid, &boundary, &self.colliders, &k, &self.adaptive, previous, &mut self.dfsph_scratch, &mut self.interactions);
+        let (report, forces) = dfsph::step_with_colliders(&mut self.particles, &grid, &boundary, &self.colliders, &k, &self.adaptive, previous, &mut self.dfsph_scratch, &mut self.interactions);
+        self.collider_forces = forces;
         self.pending.dt = report.dt;
         self.pending.solve = Some(report);
         report

@@ -13,7 +13,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
 use super::error::GpuSimError;
-use crate::collider::{GpuCollider, PosedCollider};
+use crate::collider::{ColliderForce, GpuCollider, PosedCollider, FORCE_SCALE};
 
 /// The most colliders one simulation holds (`GpuSimError::TooManyColliders` beyond).
 pub const MAX_COLLIDERS: usize = 64;
@@ -28,10 +28,17 @@ pub struct GpuColliderHeader {
     pub pad: [u32; 3],
 }
 
+/// 32-bit words of one collider's force sums: force and torque, each component a 64-bit
+/// fixed-point sum ([`FORCE_SCALE`] per N or N m) in two words, low first.
+pub const FORCE_WORDS: usize = 12;
+
 /// The collider buffer and what it holds.
 pub struct GpuColliders {
     /// `ColliderSet`: the header, then [`MAX_COLLIDERS`] slots.
     pub buffer: wgpu::Buffer,
+    /// The fluid's force and torque on each collider over the last step ([`FORCE_WORDS`] words
+    /// per collider, cleared as a step begins, summed by `dfsph_predict` and `dfsph_finish`).
+    pub forces: wgpu::Buffer,
     specs: Vec<PosedCollider>,
 }
 
@@ -39,7 +46,11 @@ impl GpuColliders {
     /// An empty set (count 0).
     pub fn new(ctx: &GpuContext) -> Self {
         let bytes = std::mem::size_of::<GpuColliderHeader>() + MAX_COLLIDERS * std::mem::size_of::<GpuCollider>();
-        Self { buffer: ctx.storage("sph:buffer:colliders", bytes as u64, wgpu::BufferUsages::empty()), specs: Vec::new() }
+        Self {
+            buffer: ctx.storage("sph:buffer:colliders", bytes as u64, wgpu::BufferUsages::empty()),
+            forces: ctx.storage("sph:buffer:collider-forces", (MAX_COLLIDERS * FORCE_WORDS * 4) as u64, wgpu::BufferUsages::empty()),
+            specs: Vec::new(),
+        }
     }
 
     /// Replaces the colliders for the following steps. Each is validated
@@ -64,4 +75,26 @@ impl GpuColliders {
     pub fn colliders(&self) -> &[PosedCollider] {
         &self.specs
     }
+
+    /// Reads the last step's forces back (blocking: tests and tools; the plugin maps a copy
+    /// asynchronously).
+    pub fn read_forces(&self, ctx: &GpuContext) -> Vec<ColliderForce> {
+        if self.specs.is_empty() {
+            return Vec::new();
+        }
+        decode_forces(&ctx.read_back::<u32>(&self.forces, self.specs.len() * FORCE_WORDS))
+    }
+}
+
+/// The forces in `words` ([`FORCE_WORDS`] per collider, as the GPU sums them).
+pub fn decode_forces(words: &[u32]) -> Vec<ColliderForce> {
+    let value = |k: usize| (((words[2 * k + 1] as u64) << 32 | words[2 * k] as u64) as i64) as f64 / FORCE_SCALE as f64;
+    words
+        .chunks_exact(FORCE_WORDS)
+        .enumerate()
+        .map(|(c, _)| {
+            let v = |j: usize| value(c * FORCE_WORDS / 2 + j) as f32;
+            ColliderForce { force: bevy::math::Vec3::new(v(0), v(1), v(2)), torque: bevy::math::Vec3::new(v(3), v(4), v(5)) }
+        })
+        .collect()
 }

@@ -165,7 +165,7 @@ pub struct GpuDfsph {
 
 impl GpuDfsph {
     /// The passes over `particles` (the step's buffer, updated in place) with the neighbour grid
-    /// `grid` and the `colliders` (`super::colliders::GpuColliders::buffer`), for `capacity`
+    /// `grid` and the `colliders` (read, and their forces summed), for `capacity`
     /// particles; `resting` is the buffer a step starts and ends in (the solver switch works on
     /// it). With `list_slots` > 0 (the engine asks for
     /// [`PAIR_LIST_SLOTS`]), the gather lists up to that many neighbours per particle for the
@@ -182,7 +182,7 @@ impl GpuDfsph {
         interactions: &wgpu::Buffer,
         dispatch: &ParticleDispatch,
         resting: &wgpu::Buffer,
-        colliders: &wgpu::Buffer,
+        colliders: &super::colliders::GpuColliders,
         capacity: u32,
         max_iterations: u32,
         list_slots: u32,
@@ -208,7 +208,8 @@ impl GpuDfsph {
             ("particle_args", &dispatch.args),
             ("solver_args", &args),
             ("pair_lists", &pair_lists),
-            ("colliders", colliders),
+            ("colliders", &colliders.buffer),
+            ("collider_forces", &colliders.forces),
         ];
         let k = &pipes.dfsph;
         let b = |kernel: &Kernel| Bound::new(ctx, kernel, &buffers);
@@ -433,6 +434,7 @@ mod tests {
         assert!(near > 200, "the water must touch the solids: {near}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
         assert_eq!(inside(&gpu.read_particles(&ctx, 0), &scene.colliders), 0);
+        compare_forces(&ctx, &cpu, &gpu);
 
         // The surge at a box on the floor, two column widths out.
         let mut scene = dfsph(SceneDescription::dam_break(Some(2500)));
@@ -453,6 +455,21 @@ mod tests {
         assert!(near > 20, "the surge must reach the box: {near}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
         assert_eq!(inside(&gpu.read_particles(&ctx, 0), &colliders), 0);
+        compare_forces(&ctx, &cpu, &gpu);
+    }
+
+    /// The last step's force and torque on each collider, GPU (fixed-point sums) against the
+    /// reference.
+    fn compare_forces(ctx: &GpuContext, cpu: &ReferenceSolver, gpu: &GpuSimulation) {
+        let (c, g) = (cpu.collider_forces(), gpu.read_collider_forces(ctx));
+        assert_eq!(c.len(), g.len());
+        for (k, (c, g)) in c.iter().zip(&g).enumerate() {
+            println!("collider {k}: force {} N (CPU) / {} N (GPU), torque {} / {} N m", c.force, g.force, c.torque, g.torque);
+            let scale = c.force.length().max(1e-3);
+            assert!((c.force - g.force).length() < 2e-3 * scale, "collider {k}: force {} vs {}", c.force, g.force);
+            assert!((c.torque - g.torque).length() < 2e-3 * scale * 0.1, "collider {k}: torque {} vs {}", c.torque, g.torque);
+            assert!(c.force.length() > 0.0, "collider {k}: the water pushes it");
+        }
     }
 
     /// Colliders are refused under the weakly compressible solver, when degenerate or too many (the

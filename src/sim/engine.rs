@@ -244,7 +244,7 @@ impl GpuSimulation {
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
         let colliders = GpuColliders::new(ctx);
-        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, &colliders.buffer, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
+        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, &colliders, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
         // The merge's, the split's and the surface's compactions run one after the other: one
         // block serves them all.
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, &colliders.buffer, merge.compaction.clone())?;
@@ -313,6 +313,18 @@ impl GpuSimulation {
         self.colliders.colliders()
     }
 
+    /// The fluid's force and torque on each collider over the last step (blocking readback:
+    /// tests and tools).
+    pub fn read_collider_forces(&self, ctx: &GpuContext) -> Vec<crate::collider::ColliderForce> {
+        self.colliders.read_forces(ctx)
+    }
+
+    /// The buffer of the collider forces ([`super::colliders::FORCE_WORDS`] words per collider,
+    /// [`super::colliders::decode_forces`]), for an asynchronous copy.
+    pub fn collider_forces_buffer(&self) -> &wgpu::Buffer {
+        &self.colliders.forces
+    }
+
     /// Replaces the parameters (already validated by the caller) for the following steps. A switch
     /// to the weakly compressible solver while colliders are set is refused with a warning (its
     /// passes do not read them: the water would leak into the solids); the steps stay DFSPH.
@@ -365,7 +377,7 @@ impl GpuSimulation {
             &self.interactions,
             &self.dispatch,
             &self.particles[0],
-            &self.colliders.buffer,
+            &self.colliders,
             self.capacity,
             max_iterations,
             list_slots,

@@ -68,6 +68,7 @@ pub fn prelude() -> &'static str {
         u("NEIGHBOUR_MAX_CELLS_PER_AXIS", crate::neighbours::MAX_CELLS_PER_AXIS);
         u("MASS_CORRECTION_NEIGHBOURHOOD", super::params::MASS_CORRECTION_NEIGHBOURHOOD);
         u("MASS_CORRECTION_DYNAMICS", super::params::MASS_CORRECTION_DYNAMICS);
+        u("COLLIDER_FORCE_WORDS", super::colliders::FORCE_WORDS as u32);
         for (name, word) in state_words() {
             u(name, word);
         }
@@ -90,6 +91,8 @@ pub fn prelude() -> &'static str {
         f("MASS_CORRECTION_TOLERANCE", crate::kernel::MASS_CORRECTION_TOLERANCE);
         f("WALL_MARGIN", crate::scene::WALL_MARGIN);
         f("COLLIDER_CONTACT_MARGIN", crate::collider::CONTACT_MARGIN);
+        f("FORCE_SCALE", crate::collider::FORCE_SCALE);
+        f("COLLIDER_BOUNDARY_OFFSET", crate::collider::BOUNDARY_OFFSET);
         {
             use crate::reference::dfsph as d;
             f("DFSPH_RELAXATION", d::RELAXATION);

@@ -38,12 +38,15 @@ fn a_still_tank_with_a_submerged_box_stays_at_rest() {
     assert!((spawned as f32) < 0.93 * full as f32, "the box displaces water: {spawned} of {full}");
     let mass = solver.stats().mass;
     let (mut v_late, mut energy_late, mut leaked) = (0.0f32, 0.0f64, 0usize);
+    let (mut force, mut samples) = (Vec3::ZERO, 0.0f32);
     run_until(&mut solver, 1.2, |s, stats| {
         leaked = leaked.max(inside(s));
         assert!(s.particles().iter().all(|p| p.is_finite() && s.domain().contains(p.position)), "step {}", stats.step);
         if s.time() >= 0.6 {
             v_late = v_late.max(stats.v_max);
             energy_late = energy_late.max(stats.kinetic_energy);
+            force += s.collider_forces()[0].force;
+            samples += 1.0;
         }
     });
     let stats = solver.stats();
@@ -69,7 +72,12 @@ fn a_still_tank_with_a_submerged_box_stays_at_rest() {
         on_top.len(),
         100.0 * (rho_top / rho0 as f64 - 1.0)
     );
+    // The box carries the water above its top: rho0 g (0.06 x 0.05 m) (H - 0.06 m), H = 0.2 m.
+    let weight = rho0 * 9.81 * 0.06 * 0.05 * (0.2 - 0.06);
+    let force = force / samples;
+    let report = format!("{report}; mean force on the box over 0.6-1.2 s {force} N, the water above it weighs {weight:.3} N");
     println!("still tank with a box (CPU reference, DFSPH): {report}");
+    assert!((-force.y / weight - 1.0).abs() < 0.1 && force.x.abs() < 0.05 * weight, "the force on the box; {report}");
     assert_eq!(leaked, 0, "{report}");
     assert!(v_late < 0.05, "the tank moves; {report}");
     assert!((rho_inner / rho0 as f64 - 1.0).abs() < 0.01, "mean density; {report}");
@@ -201,4 +209,56 @@ fn the_obstacle_scene_climbs_the_box_on_both_backends() {
          climbs above its {box_height} m at {cpu_climb:?} / {gpu_climb:?}; none inside, none outside"
     );
     assert!(cpu_climb.is_some_and(|t| t < 0.6) && gpu_climb.is_some_and(|t| t < 0.6), "the water must climb the box before 0.6 s");
+}
+
+/// The buoyancy on held, fully submerged bodies: a tank 0.2 m wide and deep filled 0.2 m high
+/// (dx 12.5 mm, fixed sampling) with a sphere of radius 0.04 m, then a cube of side 0.08 m, at
+/// its centre (their tops 0.05-0.06 m under the surface). After settling, the fluid's vertical
+/// force, averaged over 0.6-1.0 s, is rho0 g V within 10%; the mean horizontal force and the
+/// sphere's torque are small next to it. (Checked by mutation: without
+/// `collider::BOUNDARY_OFFSET` the cube feels 1.22 rho0 g V, the sphere with the nearest-plane
+/// share 1.40.)
+#[test]
+fn held_submerged_bodies_feel_their_buoyancy() {
+    let radius = 0.04f32;
+    let bodies = [
+        (ColliderShape::Sphere { radius }, 4.0 / 3.0 * std::f32::consts::PI * radius.powi(3), "sphere"),
+        (ColliderShape::Cuboid { half_extents: Vec3::splat(radius) }, 8.0 * radius.powi(3), "cube"),
+    ];
+    for (shape, volume, what) in bodies {
+        let mut scene = SceneDescription::hydrostatic(Some(2000));
+        scene.name = "buoyancy".into();
+        scene.domain.max = Vec3::new(0.2, 0.3, 0.2);
+        scene.blocks[0].max = Vec3::new(0.2, 0.2, 0.2);
+        scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
+        scene.domain.cell_size = 0.0125 / 2.5;
+        scene.adaptive.enabled = false;
+        scene.colliders.push(PosedCollider::fixed(shape, Vec3::new(0.1, 0.1, 0.1)));
+        let mut solver = ReferenceSolver::new(&scene).unwrap();
+        let expected = scene.sph.rest_density * 9.81 * volume;
+        let (mut sum, mut samples, mut worst_torque, mut v_late) = (Vec3::ZERO, 0u32, 0.0f32, 0.0f32);
+        run_until(&mut solver, 1.0, |s, stats| {
+            if s.time() >= 0.6 {
+                let f = s.collider_forces()[0];
+                sum += f.force;
+                samples += 1;
+                worst_torque = worst_torque.max(f.torque.length());
+                v_late = v_late.max(stats.v_max);
+            }
+        });
+        let mean = sum / samples as f32;
+        let report = format!(
+            "{what}, {} particles: mean force over 0.6-1.0 s {mean} N, rho0 g V = {expected:.4} N (ratio {:.3}); worst torque \
+             {worst_torque:.2e} N m; v_max {v_late:.4} m/s",
+            solver.particles().len(),
+            mean.y / expected
+        );
+        println!("held submerged body (CPU reference, DFSPH): {report}");
+        assert!((mean.y / expected - 1.0).abs() < 0.1, "buoyancy; {report}");
+        assert!(mean.x.abs() < 0.05 * expected && mean.z.abs() < 0.05 * expected, "sideways; {report}");
+        assert!(v_late < 0.05, "the tank moves; {report}");
+        if what == "sphere" {
+            assert!(worst_torque < 0.01 * expected * radius, "pressure gives a sphere no torque; {report}");
+        }
+    }
 }

@@ -262,3 +262,67 @@ fn held_submerged_bodies_feel_their_buoyancy() {
         }
     }
 }
+
+/// A moving (kinematic) paddle: a plate across the tank, through its floor, pushed along x at 1
+/// m/s into the dam-break column, its pose and velocity set before every step (as a game moves
+/// a kinematic body each frame). On both backends: no particle inside the paddle or outside the domain after
+/// any step, the mass kept, the water pushed ahead of it (its momentum along x), the fluid's force
+/// on the paddle against its motion.
+#[test]
+fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
+    use bevy_adaptive_sph::sim::context::GpuContext;
+    use bevy_adaptive_sph::sim::engine::GpuSimulation;
+    let mut scene = SceneDescription::dam_break(Some(2000));
+    let speed = 1.0;
+    let start = Vec3::new(0.03, 0.0, 0.025);
+    let mut paddle = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.008, 0.15, 0.04) }, start);
+    paddle.linear_velocity = Vec3::new(speed, 0.0, 0.0);
+    scene.colliders.push(paddle);
+    let posed = |t: f64| PosedCollider { translation: start + Vec3::new(speed * t as f32, 0.0, 0.0), ..paddle };
+    let t_end = 0.2;
+    let check = |particles: &[Particle], c: &PosedCollider, what: &str, t: f64| {
+        let inside = particles.iter().filter(|p| c.distance(p.position).0 < 0.0).count();
+        assert_eq!(inside, 0, "{what} at t = {t:.3}: particles inside the paddle");
+        assert!(particles.iter().all(|p| p.is_finite() && scene.domain.contains(p.position)), "{what} at t = {t:.3}");
+    };
+    // CPU reference.
+    let mut cpu = ReferenceSolver::new(&scene).unwrap();
+    let mass = cpu.stats().mass;
+    let mut cpu_force = 0.0f32;
+    while cpu.time() < t_end {
+        cpu.set_colliders(vec![posed(cpu.time())]).unwrap();
+        cpu.step().unwrap();
+        check(cpu.particles(), &cpu.colliders()[0], "CPU", cpu.time());
+        cpu_force += cpu.collider_forces()[0].force.x;
+    }
+    let stats = cpu.stats();
+    let cpu_momentum = stats.momentum.x;
+    assert!(((stats.mass - mass) / mass).abs() < 1e-6, "CPU mass");
+    // The column collapses along +x by itself: the same run without the paddle.
+    let mut free = SceneDescription::dam_break(Some(2000));
+    free.colliders.clear();
+    let mut baseline = ReferenceSolver::new(&free).unwrap();
+    run_until(&mut baseline, t_end, |_, _| {});
+    let free_momentum = baseline.stats().momentum.x;
+    // GPU path.
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_384).unwrap();
+    let (mut t, mut gpu_force) = (0.0f64, 0.0f32);
+    while t < t_end {
+        let c = posed(t);
+        gpu.set_colliders(&ctx, &[c]).unwrap();
+        gpu.step(&ctx, 1);
+        t = gpu.read_state(&ctx).time();
+        check(&gpu.read_particles(&ctx, 0), &c, "GPU", t);
+        gpu_force += gpu.read_collider_forces(&ctx)[0].force.x;
+    }
+    let gpu_stats = gpu.read_stats(&ctx);
+    println!(
+        "moving paddle (1 m/s, 0.2 s): fluid momentum along x {cpu_momentum:.4} (CPU) / {:.4} (GPU) kg m/s, {free_momentum:.4} without the paddle; summed force on the paddle along x {cpu_force:.1} / {gpu_force:.1} N (over the steps)",
+        gpu_stats.momentum[0]
+    );
+    assert!(cpu_momentum > 1.1 * free_momentum && gpu_stats.momentum[0] as f64 > 1.1 * free_momentum, "the paddle pushes the water along +x");
+    assert!(cpu_force < 0.0 && gpu_force < 0.0, "the water resists the paddle");
+    assert!(((gpu_stats.mass as f32 - mass as f32) / mass as f32).abs() < 1e-5, "GPU mass");
+}

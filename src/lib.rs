@@ -136,6 +136,8 @@ pub mod prelude {
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
+    pub use crate::sim::collider_sync::{FluidCollider, FluidForces};
+    pub use crate::collider::{ColliderShape, PosedCollider};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;

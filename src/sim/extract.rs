@@ -43,6 +43,18 @@ pub struct SphEmitters {
     pub list: Vec<FluidEmitter>,
 }
 
+/// The valid colliders (posed this frame), extracted to the render world when `generation`
+/// changes; `entities[i]` owns `list[i]` (its `FluidForces` come back in that order).
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphColliders {
+    /// Incremented on every change (a moving collider changes every frame).
+    pub generation: u64,
+    /// The colliders.
+    pub list: Vec<crate::collider::PosedCollider>,
+    /// Their entities.
+    pub entities: Vec<Entity>,
+}
+
 /// This frame's work for the render world.
 #[derive(Resource, Clone, Default, ExtractResource)]
 pub struct SphFrame {
@@ -71,6 +83,8 @@ pub struct Feedback {
     pub render_generation: u64,
     /// The pipeline set's compilation, once it ended (an error names the pipeline).
     pub pipelines: Option<Result<PipelineReport, String>>,
+    /// The fluid's force on each collider of the latest readback, with the entities they belong to.
+    pub forces: Option<(Vec<Entity>, Vec<crate::collider::ColliderForce>)>,
 }
 
 /// A compiled pipeline set, as reported to the main world.

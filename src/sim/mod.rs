@@ -28,6 +28,7 @@
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
 
 pub mod bin;
+pub mod collider_sync;
 pub mod colliders;
 pub mod compact;
 pub mod context;

@@ -104,7 +104,8 @@ pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 /// Storage buffers per compute stage the widest passes bind (merge runs, force gather, split write).
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 6;
 
-pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
+pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphEmitters, SphFeedback, SphFrame, SphUpload};
+use super::collider_sync::{receive_forces, sync_colliders, FluidCollider, FluidForces};
 
 impl Plugin for AdaptiveSphPlugin {
     fn build(&self, app: &mut App) {
@@ -132,6 +133,9 @@ impl Plugin for AdaptiveSphPlugin {
             .init_resource::<SphFrame>()
             .init_resource::<SphEmitters>()
             .register_type::<FluidEmitter>()
+            .register_type::<FluidCollider>()
+            .register_type::<FluidForces>()
+            .init_resource::<SphColliders>()
             .init_resource::<SphFeedback>()
             .configure_sets(
                 PostUpdate,
@@ -149,7 +153,10 @@ impl Plugin for AdaptiveSphPlugin {
                     sync_scene.in_set(SphSystems::Scene),
                     // Emitters are checked against the domain the scene system settled.
                     sync_emitters.in_set(SphSystems::Scene).after(sync_scene),
-                    (receive_feedback, plan_frame).in_set(SphSystems::Control),
+                    // Colliders are posed from the propagated transforms, and before a new scene
+                    // is sampled (no particle is spawned inside one).
+                    sync_colliders.in_set(SphSystems::Scene).before(sync_scene).after(bevy::transform::TransformSystems::Propagate),
+                    (receive_feedback, receive_forces, plan_frame).in_set(SphSystems::Control),
                 ),
             )
             ;
@@ -163,6 +170,7 @@ impl Plugin for AdaptiveSphPlugin {
             ExtractResourcePlugin::<ActiveParams>::default(),
             ExtractResourcePlugin::<SphFrame>::default(),
             ExtractResourcePlugin::<SphEmitters>::default(),
+            ExtractResourcePlugin::<SphColliders>::default(),
         ));
     }
 
@@ -304,6 +312,7 @@ fn sync_scene(
     mut upload: ResMut<SphUpload>,
     mut status: ResMut<SimulationStatus>,
     pipelines: Res<FluidPipelines>,
+    colliders: Res<SphColliders>,
     mut last_blocks: Local<usize>,
 ) {
     let removed = removed_domains.read().count() > 0;
@@ -340,8 +349,8 @@ fn sync_scene(
         blocks: blocks.iter().map(|b| *b).collect(),
         sph: active.sph.clone(),
         adaptive: active.adaptive.clone(),
-        // The GPU path has no collider term yet (issue 11): the app's scene has none.
-        colliders: Vec::new(),
+        // No particle is spawned inside a collider (the render world gets them separately).
+        colliders: colliders.list.clone(),
     };
     match scene.spawn_particles() {
         Ok(particles) => {

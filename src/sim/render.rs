@@ -11,7 +11,7 @@ use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, Ren
 use super::context::{GpuContext, TIMESTAMP_FEATURES};
 use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
-use super::extract::{ActiveParams, PipelineReport, SphEmitters, SphFeedback, SphFrame, SphUpload};
+use super::extract::{ActiveParams, PipelineReport, SphColliders, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
 use crate::params::PressureSolver;
@@ -22,6 +22,8 @@ const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
 /// Two timestamps (u64 ticks) around a frame's steps.
 const TIMER_BYTES: u64 = 16;
 const STAGING_BUFFERS: usize = 3;
+/// The collider forces copied with the statistics.
+const FORCES_BYTES: u64 = (super::colliders::MAX_COLLIDERS * super::colliders::FORCE_WORDS * 4) as u64;
 
 /// Timestamp queries around a frame's steps, on devices that allow them inside an encoder: the
 /// GPU time per step that frame-budget pacing spends against.
@@ -53,6 +55,8 @@ struct Staging {
     buffer: wgpu::Buffer,
     /// Steps between the timestamps copied with the statistics (0: not timed).
     timed_steps: u32,
+    /// The entities of the colliders whose forces were copied (empty: none).
+    collider_entities: Vec<Entity>,
     /// Copied into this frame; to be mapped after submission.
     copied: bool,
     /// `map_async` requested.
@@ -78,6 +82,11 @@ pub struct RenderSph {
     generation: u64,
     /// `(simulation generation, emitter generation)` last applied.
     emitters_applied: (u64, u64),
+    /// `(simulation generation, collider generation)` last applied, and the colliders' entities.
+    colliders_applied: (u64, u64),
+    collider_entities: Vec<Entity>,
+    /// The last refusal of the colliders (logged once, not every frame a collider moves).
+    collider_error: Option<String>,
     /// The pipeline set compiling on its own thread (see [`RenderSph::start`]).
     compiling: Option<std::thread::JoinHandle<Compiled>>,
     /// Timestamps around the steps (devices with timestamp queries).
@@ -108,6 +117,9 @@ impl RenderSph {
             wants_growth: false,
             generation: 0,
             emitters_applied: (0, 0),
+            colliders_applied: (0, 0),
+            collider_entities: Vec::new(),
+            collider_error: None,
             compiling: None,
             timer: None,
             gpu_ms_per_step: 0.0,
@@ -132,11 +144,12 @@ impl RenderSph {
             .map(|_| Staging {
                 buffer: wgpu_device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("sph:buffer:stats-staging"),
-                    size: STATS_BYTES + STATE_BYTES + TIMER_BYTES,
+                    size: STATS_BYTES + STATE_BYTES + TIMER_BYTES + FORCES_BYTES,
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
                 timed_steps: 0,
+                collider_entities: Vec::new(),
                 copied: false,
                 mapping: false,
                 ready: Arc::new(AtomicBool::new(false)),
@@ -210,6 +223,7 @@ pub fn prepare_simulation(
     active: Option<Res<ActiveParams>>,
     frame: Option<Res<SphFrame>>,
     emitters: Option<Res<SphEmitters>>,
+    colliders: Option<Res<SphColliders>>,
 ) {
     let sph = &mut *sph;
     if sph.ctx.is_none() {
@@ -276,6 +290,26 @@ pub fn prepare_simulation(
             error!("AdaptiveSphPlugin: {e}");
         }
     }
+    // Colliders likewise (a moving one changes every frame: one buffer write).
+    if let (Some(colliders), Some(sim)) = (&colliders, &mut sph.sim)
+        && sph.colliders_applied != (sph.generation, colliders.generation)
+    {
+        sph.colliders_applied = (sph.generation, colliders.generation);
+        match sim.set_colliders(ctx, &colliders.list) {
+            Ok(()) => {
+                sph.collider_entities = colliders.entities.clone();
+                sph.collider_error = None;
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                if sph.collider_error.as_ref() != Some(&msg) {
+                    error!("AdaptiveSphPlugin: FluidColliders refused: {msg}");
+                    sph.collider_error = Some(msg);
+                }
+                sph.collider_entities.clear();
+            }
+        }
+    }
     if sph.wants_growth {
         sph.wants_growth = false;
         let limit = frame.as_ref().map_or(u32::MAX, |f| f.max_capacity).min(sph.active.adaptive.particle_capacity);
@@ -288,8 +322,9 @@ pub fn prepare_simulation(
                     info!("AdaptiveSphPlugin: particle buffers grown from {} to {target}", sim.capacity);
                     sph.sim = Some(grown);
                     sph.generation += 1;
-                    // The grown simulation carries the emitters and their state over.
+                    // The grown simulation carries the emitters, their state and the colliders over.
                     sph.emitters_applied.0 = sph.generation;
+                    sph.colliders_applied.0 = sph.generation;
                 }
                 Err(e) => warn!("AdaptiveSphPlugin: cannot grow the particle buffers to {target}: {e}"),
             }
@@ -330,6 +365,11 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
             encoder.copy_buffer_to_buffer(&timer.resolve, 0, &staging.buffer, STATS_BYTES + STATE_BYTES, TIMER_BYTES);
             staging.timed_steps = frame.steps;
         }
+        staging.collider_entities.clear();
+        if !sph.collider_entities.is_empty() && frame.steps > 0 {
+            encoder.copy_buffer_to_buffer(sim.collider_forces_buffer(), 0, &staging.buffer, STATS_BYTES + STATE_BYTES + TIMER_BYTES, FORCES_BYTES);
+            staging.collider_entities = sph.collider_entities.clone();
+        }
         staging.copied = true;
     }
 }
@@ -353,6 +393,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
     }
     let _ = ctx.device.poll(wgpu::PollType::Poll);
     let mut latest: Option<(GpuFluidStats, GpuStepState)> = None;
+    let mut latest_forces: Option<(u32, Vec<Entity>, Vec<crate::collider::ColliderForce>)> = None;
     let ms_per_tick = sph.timer.as_ref().map_or(0.0, |t| t.ms_per_tick);
     for staging in &mut sph.staging {
         if staging.mapping && staging.ready.swap(false, Ordering::Acquire) {
@@ -363,6 +404,12 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                 let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..state_end]);
                 if latest.is_none_or(|(_, s)| state.step >= s.step) {
                     latest = Some((stats, state));
+                }
+                if !staging.collider_entities.is_empty() && latest_forces.as_ref().is_none_or(|(step, _, _)| state.step >= *step) {
+                    let at = (STATS_BYTES + STATE_BYTES + TIMER_BYTES) as usize;
+                    let n = staging.collider_entities.len() * super::colliders::FORCE_WORDS;
+                    let words: Vec<u32> = bytemuck::pod_collect_to_vec(&data[at..at + 4 * n]);
+                    latest_forces = Some((state.step, std::mem::take(&mut staging.collider_entities), super::colliders::decode_forces(&words)));
                 }
                 if staging.timed_steps > 0 {
                     let ticks: [u64; 2] = bytemuck::pod_read_unaligned(&data[state_end..state_end + TIMER_BYTES as usize]);
@@ -401,6 +448,10 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         if stats.suppressed > 0 {
             sph.wants_growth = true;
         }
-        sph.feedback.0.lock().expect("feedback lock").stats = Some(fluid);
+        let mut feedback = sph.feedback.0.lock().expect("feedback lock");
+        feedback.stats = Some(fluid);
+        if let Some((_, entities, forces)) = latest_forces {
+            feedback.forces = Some((entities, forces));
+        }
     }
 }

@@ -343,3 +343,56 @@ fn the_plugin_group_adds_the_simulation_and_the_surface() {
     alone.update();
     assert!(alone.world().get_resource::<FluidRenderSettings>().is_none());
 }
+
+/// A `FluidCollider` entity in an app: the water flows around it on the GPU (no particle spawned
+/// or pushed inside it), its `FluidForces` arrive from the readbacks (a held box under water is
+/// pushed up by about rho0 g V), and a collider moved each frame gets its velocity from its
+/// motion.
+#[test]
+fn fluid_colliders_in_an_app_feel_the_water_and_move() {
+    use bevy_adaptive_sph::sim::plugin::SphColliders;
+    let mut app = headless_app();
+    app.insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(8) });
+    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.adaptive.enabled = false;
+    app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
+    app.world_mut().spawn(scene.domain);
+    app.world_mut().spawn(scene.blocks[0]);
+    // A box through the tank's depth, 0.07-0.13 m up: held under water.
+    let half = Vec3::new(0.03, 0.03, 0.04);
+    let held = app.world_mut().spawn((FluidCollider::new(ColliderShape::Cuboid { half_extents: half }), Transform::from_xyz(0.1, 0.1, 0.025))).id();
+    // A ball above the water, moved along x by 2 mm a frame.
+    let ball = app.world_mut().spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.01 }), Transform::from_xyz(0.05, 0.27, 0.025))).id();
+    app.finish();
+    app.cleanup();
+    let expected = scene.sph.rest_density * 9.81 * (2.0 * half.x) * (2.0 * half.y) * 0.05;
+    let mut late = Vec::new();
+    for frame in 0..50 {
+        app.world_mut().get_mut::<Transform>(ball).unwrap().translation.x += 0.002;
+        app.update();
+        let stats = *app.world().resource::<FluidStats>();
+        if stats.time > 0.25 {
+            late.push(app.world().get::<FluidForces>(held).unwrap().force);
+        }
+        if frame == 49 {
+            let status = app.world().resource::<SimulationStatus>().clone();
+            assert_eq!(status, SimulationStatus::Running, "{status:?}");
+        }
+    }
+    let stats = *app.world().resource::<FluidStats>();
+    let colliders = app.world().resource::<SphColliders>().clone();
+    assert_eq!(colliders.list.len(), 2, "both colliders extracted");
+    let moving = colliders.list[colliders.entities.iter().position(|e| *e == ball).unwrap()];
+    let dt = app.world().resource::<Time>().delta_secs();
+    println!(
+        "app with colliders: t = {:.3} s after {} steps, {} particles; held box force over the last {} readbacks {:?} N (rho0 g V = {expected:.3} N); moving ball velocity {} m/s (frame dt {dt:.4} s)",
+        stats.time, stats.step, stats.particles, late.len(), late.last(), moving.linear_velocity
+    );
+    assert!(!late.is_empty(), "the run must pass 0.25 s simulated: {stats:?}");
+    let mean = late.iter().copied().sum::<Vec3>() / late.len() as f32;
+    assert!(mean.y > 0.5 * expected && mean.y < 1.5 * expected, "buoyancy {mean} vs {expected}");
+    assert!(dt > 0.0 && (moving.linear_velocity.x - 0.002 / dt).abs() < 0.02 * 0.002 / dt, "velocity from motion {}", moving.linear_velocity);
+    // No particle inside the box: the lattice skipped it and the contacts keep it clear.
+    let particles = scene.particle_count();
+    assert!((stats.particles as u64) < particles, "the box displaces lattice points: {} of {particles}", stats.particles);
+}

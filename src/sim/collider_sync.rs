@@ -1,0 +1,117 @@
+//! Colliders in an app: [`FluidCollider`] entities become the simulation's [`PosedCollider`]s each
+//! frame (pose from `GlobalTransform`, velocity from its motion since the last frame), and the
+//! fluid's force on each comes back into its [`FluidForces`] a frame or more later (the GPU sums
+//! it, an asynchronous copy brings it back with the statistics).
+
+use std::collections::HashMap;
+
+use bevy::prelude::*;
+
+use super::colliders::MAX_COLLIDERS;
+use super::extract::{SphColliders, SphFeedback};
+use crate::collider::{ColliderShape, PosedCollider};
+
+/// A solid the water flows around: an analytic shape posed by the entity's `GlobalTransform`
+/// (its scale is not applied: size the shape instead). Static, or moved each frame (kinematic:
+/// its velocity is taken from its motion between frames, and the water is pushed). Needs the
+/// DFSPH solver (`SphParams::solver`, the default).
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component)]
+#[require(Transform, FluidForces)]
+pub struct FluidCollider {
+    /// The shape in the entity's frame (m).
+    pub shape: ColliderShape,
+    /// Share of the tangential velocity (relative to the solid) removed at a contact, in [0, 1].
+    /// Default 0 (slip).
+    pub friction: f32,
+    /// Share of the normal velocity (relative to the solid) reversed at a contact, in [0, 1].
+    /// Default 0.
+    pub restitution: f32,
+}
+
+impl FluidCollider {
+    /// A slipping, non-bouncing collider of `shape`.
+    pub fn new(shape: ColliderShape) -> Self {
+        Self { shape, friction: 0.0, restitution: 0.0 }
+    }
+}
+
+/// The fluid's force (N) and torque about the entity's translation (N m) on a [`FluidCollider`],
+/// world frame, over the last step of the latest statistics readback (`SimulationControl::
+/// stats_interval`); zero until then. What a physics engine applies to a dynamic body.
+#[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
+#[reflect(Component)]
+pub struct FluidForces {
+    /// Force (N).
+    pub force: Vec3,
+    /// Torque (N m).
+    pub torque: Vec3,
+}
+
+/// The poses of the last frame, by entity (the velocities are differences of them).
+#[derive(Default)]
+pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
+
+/// Collects the [`FluidCollider`]s (validated; a refused one is left out with an error naming the
+/// entity), with velocities from their motion since the last frame, into [`SphColliders`] when
+/// they differ from the last set.
+pub fn sync_colliders(colliders: Query<(Entity, &FluidCollider, &GlobalTransform)>, time: Res<Time>, mut out: ResMut<SphColliders>, mut last: Local<LastPoses>, mut warned: Local<bool>) {
+    let now = time.elapsed_secs_f64();
+    let mut list = Vec::new();
+    let mut entities = Vec::new();
+    let mut poses = HashMap::new();
+    for (entity, collider, transform) in &colliders {
+        let (_, rotation, translation) = transform.to_scale_rotation_translation();
+        let (mut linear, mut angular) = (Vec3::ZERO, Vec3::ZERO);
+        if let Some(&(t0, q0, at)) = last.0.get(&entity)
+            && now > at
+        {
+            let dt = (now - at) as f32;
+            linear = (translation - t0) / dt;
+            let (axis, angle) = (rotation * q0.inverse()).to_axis_angle();
+            let angle = if angle > std::f32::consts::PI { angle - 2.0 * std::f32::consts::PI } else { angle };
+            if angle.is_finite() && axis.is_finite() {
+                angular = axis * angle / dt;
+            }
+        }
+        poses.insert(entity, (translation, rotation, now));
+        let posed = PosedCollider {
+            shape: collider.shape,
+            rotation: rotation.normalize(),
+            translation,
+            linear_velocity: linear,
+            angular_velocity: angular,
+            friction: collider.friction,
+            restitution: collider.restitution,
+        };
+        if let Err(e) = posed.validate() {
+            error!("AdaptiveSphPlugin: FluidCollider on {entity} refused: {e}");
+            continue;
+        }
+        if list.len() == MAX_COLLIDERS {
+            if !*warned {
+                warn!("AdaptiveSphPlugin: more than {MAX_COLLIDERS} FluidColliders; the rest are ignored");
+                *warned = true;
+            }
+            continue;
+        }
+        list.push(posed);
+        entities.push(entity);
+    }
+    last.0 = poses;
+    if list != out.list || entities != out.entities {
+        out.list = list;
+        out.entities = entities;
+        out.generation += 1;
+    }
+}
+
+/// Writes the forces of the latest readback into the colliders' [`FluidForces`].
+pub fn receive_forces(feedback: Res<SphFeedback>, mut forces: Query<&mut FluidForces>) {
+    let Some((entities, values)) = feedback.0.lock().expect("feedback lock").forces.take() else { return };
+    for (entity, value) in entities.iter().zip(values) {
+        if let Ok(mut f) = forces.get_mut(*entity) {
+            *f = FluidForces { force: value.force, torque: value.torque };
+        }
+    }
+}

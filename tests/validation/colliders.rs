@@ -324,5 +324,69 @@ fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
     );
     assert!(cpu_momentum > 1.1 * free_momentum && gpu_stats.momentum[0] as f64 > 1.1 * free_momentum, "the paddle pushes the water along +x");
     assert!(cpu_force < 0.0 && gpu_force < 0.0, "the water resists the paddle");
-    assert!(((gpu_stats.mass as f32 - mass as f32) / mass as f32).abs() < 1e-5, "GPU mass");
+    assert!(((gpu_stats.mass - mass as f32) / mass as f32).abs() < 1e-5, "GPU mass");
+}
+
+/// Two-way coupling, the physics of it (what the avian feature will do with `FluidForces`): a
+/// free cube (side 0.08 m, moving only up and down) in the buoyancy tank, integrated each step
+/// from the fluid's force on it and its weight, its pose and velocity set before the next step. A
+/// cube of 500 kg/m^3 floats with half its height under the surface (+- 10% of it, averaged over
+/// 0.8-1.5 s); one of 2,000 kg/m^3 sinks to the floor.
+#[test]
+fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
+    let side = 0.08f32;
+    let run = |density: f32| {
+        let mut scene = SceneDescription::hydrostatic(Some(2000));
+        scene.name = "floating".into();
+        scene.domain.max = Vec3::new(0.2, 0.35, 0.2);
+        scene.blocks[0].max = Vec3::new(0.2, 0.16, 0.2);
+        scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
+        scene.domain.cell_size = 0.0125 / 2.5;
+        scene.adaptive.enabled = false;
+        // Dropped from just above the surface (its bottom 1 cm above the water).
+        let mut cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) }, Vec3::new(0.1, 0.16 + 0.01 + 0.5 * side, 0.1));
+        scene.colliders.push(cube);
+        let mut solver = ReferenceSolver::new(&scene).unwrap();
+        let mass = density * side.powi(3);
+        let (mut y, mut vy) = (cube.translation.y, 0.0f32);
+        let (mut submerged, mut samples, mut lowest) = (0.0f64, 0u32, f32::INFINITY);
+        while solver.time() < 1.5 {
+            let stats = solver.step().unwrap();
+            let f = solver.collider_forces()[0].force.y;
+            // Semi-implicit Euler over the step just taken; the floor stops the cube.
+            vy += stats.dt * (f / mass - 9.81);
+            y += stats.dt * vy;
+            if y < 0.5 * side {
+                (y, vy) = (0.5 * side, 0.0);
+            }
+            lowest = lowest.min(y);
+            cube.translation.y = y;
+            cube.linear_velocity = Vec3::new(0.0, vy, 0.0);
+            solver.set_colliders(vec![cube]).unwrap();
+            assert!(solver.particles().iter().all(|p| cube.distance(p.position).0 > -0.5 * p.h), "t = {:.3}: particles deep inside the cube", solver.time());
+            if solver.time() >= 0.8 {
+                // The surface away from the cube: the highest particles there, plus half a spacing.
+                let far: Vec<f32> = solver
+                    .particles()
+                    .iter()
+                    .filter(|p| (p.position.x - 0.1).abs() > 0.07 || (p.position.z - 0.1).abs() > 0.07)
+                    .map(|p| p.position.y)
+                    .collect();
+                let surface = far.iter().copied().fold(0.0f32, f32::max) + 0.5 * 0.0125;
+                submerged += ((surface - (y - 0.5 * side)) / side) as f64;
+                samples += 1;
+            }
+        }
+        (submerged / samples as f64, y, lowest)
+    };
+    let (floating, y_light, _) = run(500.0);
+    let (sinking, y_heavy, lowest) = run(2000.0);
+    println!(
+        "free cube (CPU reference, DFSPH): 500 kg/m^3 floats {:.1}% submerged (centre at {y_light:.3} m); 2,000 kg/m^3 ends at {y_heavy:.3} m (lowest {lowest:.3}, floor contact at {:.3}), {:.0}% 'submerged'",
+        100.0 * floating,
+        0.5 * side,
+        100.0 * sinking
+    );
+    assert!((floating - 0.5).abs() < 0.1, "the light cube floats half submerged: {floating}");
+    assert!(y_heavy < 0.5 * side + 0.01, "the heavy cube sinks to the floor: centre at {y_heavy}");
 }

@@ -10,7 +10,9 @@ use bevy::prelude::*;
 use bevy::reflect::{PartialReflect, TypeInfo, Typed};
 use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
 
+use crate::collider::{ColliderShape, PosedCollider};
 use crate::control::{ParamRejection, SimulationControl, SimulationStatus, StepPacing};
+use crate::sim::collider_sync::{FluidCollider, FluidForces};
 use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
 use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
@@ -151,8 +153,10 @@ fn panel(
     rejection: Res<ParamRejection>,
     mut domains: Query<&mut FluidDomain>,
     mut blocks: Query<(Entity, &mut FluidBlock)>,
+    colliders: (Query<(Entity, &FluidCollider, &GlobalTransform, &FluidForces)>, Query<Entity, With<PresetCollider>>),
     mut commands: Commands,
 ) -> Result {
+    let (colliders, preset_colliders) = colliders;
     let ctx = contexts.ctx_mut()?;
     // The draft follows the resources whenever they change elsewhere (code, presets, reverts).
     let fresh = ParamDraft::new(&sph, &adaptive, &metaball);
@@ -223,17 +227,33 @@ fn panel(
                 });
             });
         }
+        egui::CollapsingHeader::new(format!("Colliders ({})", colliders.iter().len())).show(ui, |ui| {
+            egui::Grid::new("colliders").num_columns(3).striped(true).show(ui, |ui| {
+                for (entity, collider, transform, forces) in &colliders {
+                    let shape = match collider.shape {
+                        ColliderShape::Cuboid { .. } => "cuboid",
+                        ColliderShape::Sphere { .. } => "sphere",
+                        ColliderShape::Capsule { .. } => "capsule",
+                        ColliderShape::Cylinder { .. } => "cylinder",
+                        ColliderShape::HalfSpace => "half-space",
+                    };
+                    let at = transform.translation();
+                    ui.label(format!("{entity} {shape}")).on_hover_text(format!("{:?}", collider.shape));
+                    ui.label(format!("at ({:.2}, {:.2}, {:.2}) m", at.x, at.y, at.z));
+                    let f = forces.force;
+                    ui.label(format!("F ({:.2}, {:.2}, {:.2}) N", f.x, f.y, f.z)).on_hover_text(format!("torque {:.3} N m", forces.torque));
+                    ui.end_row();
+                }
+            });
+        });
         egui::CollapsingHeader::new("Presets").show(ui, |ui| {
             for path in list_presets(&state.presets) {
                 let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
                 if ui.button(format!("load {name}")).clicked() {
                     state.message = Some(match SceneDescription::load(&path).and_then(|s| s.validate().map(|_| s)) {
                         Ok(scene) => {
-                            apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &mut commands);
-                            match scene.colliders.len() {
-                                0 => format!("loaded {name}"),
-                                n => format!("loaded {name} without its {n} colliders: the GPU path does not run colliders yet"),
-                            }
+                            apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &preset_colliders, &mut commands);
+                            format!("loaded {name}")
                         }
                         Err(e) => format!("cannot load {name}: {e}"),
                     });
@@ -251,7 +271,7 @@ fn panel(
                                 blocks: blocks.iter().map(|(_, b)| *b).collect(),
                                 sph: sph.clone(),
                                 adaptive: adaptive.clone(),
-                                colliders: Vec::new(),
+                                colliders: colliders.iter().map(|(_, c, t, _)| posed(c, t)).collect(),
                             };
                             match save_preset(&scene, draft, &path) {
                                 Ok(()) => format!("saved {}", path.display()),
@@ -274,15 +294,38 @@ fn panel(
     Ok(())
 }
 
-/// Replaces the scene entities and parameters with a preset's.
+/// Marks the `FluidCollider`s a preset spawned (the next preset replaces them; the app's own
+/// colliders are left alone).
+#[derive(Component)]
+pub struct PresetCollider;
+
+/// A collider entity as a scene file records it (its pose; a static collider).
+fn posed(c: &FluidCollider, t: &GlobalTransform) -> PosedCollider {
+    let (_, rotation, translation) = t.to_scale_rotation_translation();
+    PosedCollider { friction: c.friction, restitution: c.restitution, rotation, ..PosedCollider::fixed(c.shape, translation) }
+}
+
+/// Replaces the scene entities and parameters with a preset's (its colliders as static
+/// `FluidCollider` entities, replacing the last preset's).
 fn apply_scene(
     scene: &SceneDescription,
     sph: &mut SphParams,
     adaptive: &mut AdaptiveParams,
     domains: &mut Query<&mut FluidDomain>,
     blocks: &mut Query<(Entity, &mut FluidBlock)>,
+    preset_colliders: &Query<Entity, With<PresetCollider>>,
     commands: &mut Commands,
 ) {
+    for entity in preset_colliders.iter() {
+        commands.entity(entity).despawn();
+    }
+    for c in &scene.colliders {
+        commands.spawn((
+            FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution },
+            Transform::from_translation(c.translation).with_rotation(c.rotation),
+            PresetCollider,
+        ));
+    }
     *sph = scene.sph.clone();
     *adaptive = scene.adaptive.clone();
     for mut d in domains.iter_mut() {
@@ -381,4 +424,41 @@ fn statistics(ui: &mut egui::Ui, stats: &FluidStats, history: &FluidHistory, rho
     Plot::new("sph-plot-speed").height(70.0).show(ui, |p| p.line(line("steps/s", &|s| s.steps_per_second)));
     ui.label("real-time factor (simulated s per wall s)");
     Plot::new("sph-plot-real-time").height(70.0).show(ui, |p| p.line(line("real time x", &|s| s.real_time_factor)));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy::ecs::system::RunSystemOnce;
+
+    /// A preset's colliders become `FluidCollider` entities (replacing the last preset's, not the
+    /// app's own), and saving records the colliders' poses.
+    #[test]
+    fn presets_spawn_their_colliders_and_replace_only_their_own() {
+        let mut world = World::new();
+        world.insert_resource(SphParams::default());
+        world.insert_resource(AdaptiveParams::default());
+        let mut scene = SceneDescription::obstacle(Some(2000));
+        world.spawn(scene.domain);
+        let own = world.spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.1 }), Transform::from_xyz(1.0, 0.5, 0.5))).id();
+        let load = |scene: SceneDescription| {
+            move |mut sph: ResMut<SphParams>, mut adaptive: ResMut<AdaptiveParams>, mut domains: Query<&mut FluidDomain>, mut blocks: Query<(Entity, &mut FluidBlock)>, presets: Query<Entity, With<PresetCollider>>, mut commands: Commands| {
+                apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &presets, &mut commands);
+            }
+        };
+        world.run_system_once(load(scene.clone())).unwrap();
+        world.run_system_once(load(scene.clone())).unwrap();
+        let mut q = world.query::<(Entity, &FluidCollider, &Transform)>();
+        let found: Vec<(Entity, FluidCollider, Transform)> = q.iter(&world).map(|(e, c, t)| (e, *c, *t)).collect();
+        assert_eq!(found.len(), 2, "the app's collider and one copy of the preset's: {found:?}");
+        assert!(found.iter().any(|(e, _, _)| *e == own));
+        let (_, c, t) = found.iter().find(|(e, _, _)| *e != own).unwrap();
+        assert_eq!((c.shape, t.translation), (scene.colliders[0].shape, scene.colliders[0].translation));
+        // Saving records a collider's pose.
+        let g = GlobalTransform::from(*t);
+        assert_eq!(posed(c, &g), scene.colliders[0]);
+        scene.colliders.clear();
+        world.run_system_once(load(scene)).unwrap();
+        assert_eq!(world.query::<&FluidCollider>().iter(&world).count(), 1, "a preset without colliders leaves the app's own");
+    }
 }

@@ -1,5 +1,6 @@
-//! A nozzle filling a basin: a `FluidEmitter` pours water (emitted on the GPU) onto a shallow
-//! puddle. The crate has no colliders yet, so the basin's walls are the domain's.
+//! A nozzle filling a basin: a `FluidEmitter` pours water (emitted on the GPU) onto a ball lying
+//! in a shallow puddle (a `FluidCollider`, drawn with a mesh of its own; the fluid's force on it is
+//! in its `FluidForces`). The basin's walls are the domain's.
 //!
 //! ```text
 //! cargo run --release --features window --example pour               # a window
@@ -59,6 +60,14 @@ fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials
         Mesh3d(meshes.add(Plane3d::default().mesh().size(basin.x * 1.4, basin.z * 1.4))),
         MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.35, 0.36, 0.38), ..default() })),
         Transform::from_xyz(0.5 * basin.x, 0.0, 0.5 * basin.z),
+    ));
+    // The ball under the stream: the collider the water flows around, and a mesh to see it by.
+    let ball = 0.05;
+    commands.spawn((
+        FluidCollider::new(ColliderShape::Sphere { radius: ball }),
+        Mesh3d(meshes.add(Sphere::new(ball).mesh().uv(32, 16))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.75, 0.35, 0.2), ..default() })),
+        Transform::from_xyz(0.21, 0.04, 0.15),
     ));
     commands.spawn((
         Camera3d::default(),

@@ -138,6 +138,13 @@ fn field_widget(ui: &mut egui::Ui, spec: &FieldSpec, value: &mut dyn PartialRefl
     }
 }
 
+/// The colliders the panel lists, and those a preset spawned (one system parameter: the panel has
+/// many).
+type ColliderQueries<'w, 's> = (
+    Query<'w, 's, (Entity, &'static FluidCollider, &'static GlobalTransform, &'static FluidForces)>,
+    Query<'w, 's, Entity, With<PresetCollider>>,
+);
+
 #[allow(clippy::too_many_arguments)]
 fn panel(
     mut contexts: EguiContexts,
@@ -153,7 +160,7 @@ fn panel(
     rejection: Res<ParamRejection>,
     mut domains: Query<&mut FluidDomain>,
     mut blocks: Query<(Entity, &mut FluidBlock)>,
-    colliders: (Query<(Entity, &FluidCollider, &GlobalTransform, &FluidForces)>, Query<Entity, With<PresetCollider>>),
+    colliders: ColliderQueries,
     mut commands: Commands,
 ) -> Result {
     let (colliders, preset_colliders) = colliders;

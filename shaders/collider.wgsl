@@ -156,9 +156,9 @@ fn ball_share(r_in: f32, radius: f32, h: f32) -> vec2<f32> {
         for (var k = 0u; k < 8u; k++) {
             let s = mid + half * nodes[k];
             let shell = 4.0 * PI * s * s * kernel_w(s, h);
-            let c = clamp((radius * radius - r * r - s * s) / (2.0 * r * s), -1.0, 1.0);
+            let c = clamp(((radius - r) * (radius + r) - s * s) / (2.0 * r * s), -1.0, 1.0);
             v += weights[k] * half * shell * 0.5 * (1.0 + c);
-            dv += weights[k] * half * shell * 0.5 * (-(radius * radius + r * r - s * s) / (2.0 * r * r * s));
+            dv += weights[k] * half * shell * 0.5 * (-(radius * radius + (r - s) * (r + s)) / (2.0 * r * r * s));
         }
     }
     return vec2<f32>(v, dv);
@@ -166,10 +166,10 @@ fn ball_share(r_in: f32, radius: f32, h: f32) -> vec2<f32> {
 
 // The share within the slab |pk| < e and its derivative along pk (PosedCollider::volume), the
 // boundary BOUNDARY_OFFSET h inside the faces.
-fn slab_volume(pk: f32, e: f32, h: f32) -> vec2<f32> {
-    let o = COLLIDER_BOUNDARY_OFFSET * h;
-    let vp = boundary_volume(pk - e + o, h);
-    let vm = boundary_volume(-pk - e + o, h);
+fn slab_volume(pk: f32, e_in: f32, h: f32) -> vec2<f32> {
+    let e = max(e_in - COLLIDER_BOUNDARY_OFFSET * h, 0.0);
+    let vp = boundary_volume(pk - e, h);
+    let vm = boundary_volume(-pk - e, h);
     return vec2<f32>(vp.x + vm.x - 1.0, vp.y - vm.y);
 }
 
@@ -188,7 +188,7 @@ fn collider_volume(c: GpuCollider, x: vec3<f32>, h: f32) -> vec4<f32> {
     } else if c.kind == COLLIDER_CYLINDER {
         let r = sqrt(p.x * p.x + p.z * p.z);
         let radial = select(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(p.x / r, 0.0, p.z / r), r > 0.0);
-        let ar = boundary_volume(r - c.size.x + COLLIDER_BOUNDARY_OFFSET * h, h);
+        let ar = boundary_volume(r - max(c.size.x - COLLIDER_BOUNDARY_OFFSET * h, 0.0), h);
         let ay = slab_volume(p.y, c.size.y, h);
         v = ar.x * ay.x;
         g = ar.y * ay.x * radial + vec3<f32>(0.0, ar.x * ay.y, 0.0);
@@ -198,8 +198,13 @@ fn collider_volume(c: GpuCollider, x: vec3<f32>, h: f32) -> vec4<f32> {
         v = vol.x;
         g = vol.y * select(vec3<f32>(0.0, 1.0, 0.0), p / r, r > 0.0);
     } else {
+        // A capsule's offset stops at its axis; a half-space's has no limit.
+        var o = COLLIDER_BOUNDARY_OFFSET * h;
+        if c.kind == COLLIDER_CAPSULE {
+            o = min(o, c.size.x);
+        }
         let dn = shape_distance(c.kind, c.size, p);
-        let vol = boundary_volume(dn.x + COLLIDER_BOUNDARY_OFFSET * h, h);
+        let vol = boundary_volume(dn.x + o, h);
         v = vol.x;
         g = vol.y * dn.yzw;
     }

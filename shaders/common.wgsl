@@ -198,7 +198,7 @@ struct DfsphField {
     increment: f32,
     // The tolerated density excess (kg/m^3).
     tolerated: f32,
-    // The colliders' density gradient sum_c rho0 V'(d_c) n_c (kg/m^4) and its flux
+    // The colliders' density gradient sum_c rho0 grad V_c (kg/m^4) and its flux
     // sum_c g_c . v_c(x) (kg/m^3/s) with the solids' velocities; zero away from colliders.
     solid_gradient: vec3<f32>,
     solid_flux: f32,

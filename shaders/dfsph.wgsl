@@ -10,7 +10,7 @@
 //           fixed point (exact, order-independent) into `solver`.
 //   MODE 2, apply: v_a -= scale sum_b m_b (dk_a / rho_a + dk_b / rho_b) grad W_ab.
 //
-// Colliders (collider.wgsl) add a volume boundary: rho0 V in the density, g_a = rho0 V' n in the
+// Colliders (collider.wgsl) add a volume boundary: rho0 V in the density, g_a = rho0 grad V in the
 // factor, g_a . (v_a - v_solid) in the rates and dk_a / rho_a g_a in the apply.
 //
 // DENSITY_SOLVE picks the solve (false: divergence, scale 1; true: constant density, scale dt).
@@ -245,7 +245,7 @@ fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         if MODE == 0u {
             finish_gather(i, g, counts);
         } else if MODE == 1u {
-            // The solids' share: rho0 V' n . (v_a - v_solid).
+            // The solids' share: rho0 grad V . (v_a - v_solid).
             let f = fields[i];
             quantised = finish_rates(i, g.rate + dot(g.va, f.solid_gradient) - f.solid_flux);
         } else {

@@ -1,11 +1,12 @@
-//! **Collider geometry** (issue 11, first part): the analytic solids that the water will flow
-//! around, as signed distance functions, their validation and the contact projection. The volume
-//! boundary that will give the pressure against them is [`kernel::boundary_volume`]; how both
-//! enter the gathers, the update and the split through the boundary seam is the design in
-//! `docs/architecture.md` ("Colliders"). The CPU reference runs them under the DFSPH solver
-//! ([`crate::reference::ReferenceSolver::set_colliders`], scenes' `colliders`); the GPU engine
-//! and the plugin do not yet (the headless runner refuses `--backend gpu` with colliders, the
-//! panel loads a preset without them and says so), nor does the weakly compressible solver.
+//! **Collider geometry**: the analytic solids the water flows around, as signed distance
+//! functions, their solid share of a particle's kernel support ([`PosedCollider::volume`]) and
+//! its surface measures ([`PosedCollider::support_moments`]), validation, the contact projection
+//! and the force they feel ([`ColliderForce`]). How they enter the DFSPH passes is
+//! `docs/architecture.md` ("Colliders"). The CPU reference
+//! ([`crate::reference::ReferenceSolver::set_colliders`]), the GPU engine
+//! ([`crate::sim::engine::GpuSimulation::set_colliders`]) and the plugin
+//! ([`crate::sim::collider_sync::FluidCollider`]) run them under the DFSPH solver; the weakly
+//! compressible solver has no collider term.
 //!
 //! Each [`ColliderShape`] lives in its own frame (the origin at its centre, the axis of a capsule
 //! or cylinder along `+y`, a half-space's solid below `y = 0`); a [`PosedCollider`] places it in
@@ -26,7 +27,8 @@ pub const CONTACT_MARGIN: f32 = 0.25;
 /// Fixed-point units per newton (and per newton metre) of the GPU's force sums: each particle's
 /// share is rounded to `1 / FORCE_SCALE` (about 1e-6 N) and summed exactly in 64 bits, so the
 /// sum does not depend on the order the GPU adds in; a particle's share saturates at
-/// `2^31 / FORCE_SCALE` (2,048 N).
+/// `2^31 / FORCE_SCALE` (2,048 N: a 20 cm particle about 5 m deep). At 2^16 the 0.013 N on a
+/// small half-submerged ball (the contract test's) was off by 0.4%.
 pub const FORCE_SCALE: f32 = 1_048_576.0;
 
 /// The fluid's force (N) and torque about the collider's translation (N m) on one collider over
@@ -55,9 +57,10 @@ impl ColliderForce {
 /// at 0, 0.996 at 0.15, 0.83 at 0.3.
 pub const BOUNDARY_OFFSET: f32 = 0.15;
 
-/// The WGSL twin of this module: `GpuCollider`, `collider_distance`, `collider_velocity_at` and
-/// `boundary_volume` (of [`crate::kernel::boundary_volume`]); it needs the generated prelude
-/// (`SUPPORT`).
+/// The WGSL twin of this module: `GpuCollider`, `ColliderSet`, `collider_distance`,
+/// `collider_velocity_at`, `collider_volume` (with `boundary_volume`, `ball_share`,
+/// `slab_volume`), `collider_support_moments`, `collider_contain` and `collider_resolve`; it needs
+/// the generated prelude and `common.wgsl` (`sim::shader::with_common`).
 pub const WGSL: &str = include_str!("../shaders/collider.wgsl");
 
 /// An analytic solid in its own frame (m).
@@ -290,8 +293,11 @@ impl PosedCollider {
     /// `V` (dimensionless, 0 beyond `2h`, 1 deep inside), and its gradient `dV/dx` (1/m): the
     /// volume boundary's `rho0 V` and `rho0 grad V` (`docs/architecture.md`, "Colliders").
     ///
-    /// From [`kernel::boundary_volume`] (exact for a plane): a sphere, a capsule and a
-    /// half-space take the plane through the nearest surface point; a cuboid is the product of
+    /// The boundary begins [`BOUNDARY_OFFSET`] `h` inside the surface (never past the centre or
+    /// the mid-plane: a thin plate keeps a share of zero or more). From
+    /// [`kernel::boundary_volume`] (exact for a plane) and [`kernel::ball_share`] (exact for a
+    /// ball, the sphere's): a capsule and a half-space take the plane through the nearest surface
+    /// point; a cuboid is the product of
     /// its three slabs' shares (each exact: `V+ + V- - 1`), a cylinder of its radial share and its
     /// slab along the axis. A product is exact on a face and at an edge (a quarter of the
     /// support at a right-angled edge, by symmetry, where the nearest plane would count a half
@@ -299,10 +305,12 @@ impl PosedCollider {
     pub fn volume(&self, x: Vec3, h: f32) -> (f32, Vec3) {
         let p = self.rotation.inverse() * (x - self.translation);
         let o = BOUNDARY_OFFSET * h;
-        // The share within the slab |p_k| < e and its derivative along p_k.
+        // The share within the slab |p_k| < e (pulled in by o, at most to its mid-plane) and its
+        // derivative along p_k.
         let slab = |pk: f32, e: f32| {
-            let (vp, dp) = kernel::boundary_volume(pk - e + o, h);
-            let (vm, dm) = kernel::boundary_volume(-pk - e + o, h);
+            let e = (e - o).max(0.0);
+            let (vp, dp) = kernel::boundary_volume(pk - e, h);
+            let (vm, dm) = kernel::boundary_volume(-pk - e, h);
             (vp + vm - 1.0, dp - dm)
         };
         let (v, g) = match self.shape {
@@ -315,7 +323,7 @@ impl PosedCollider {
             ColliderShape::Cylinder { radius, half_height } => {
                 let r = (p.x * p.x + p.z * p.z).sqrt();
                 let radial = if r > 0.0 { Vec3::new(p.x / r, 0.0, p.z / r) } else { Vec3::X };
-                let (ar, dr) = kernel::boundary_volume(r - radius + o, h);
+                let (ar, dr) = kernel::boundary_volume(r - (radius - o).max(0.0), h);
                 let (ay, dy) = slab(p.y, half_height);
                 (ar * ay, dr * ay * radial + Vec3::new(0.0, ar * dy, 0.0))
             }
@@ -324,7 +332,12 @@ impl PosedCollider {
                 let (v, dv) = kernel::ball_share(r, (radius - o).max(0.0), h);
                 (v, dv * if r > 0.0 { p / r } else { Vec3::Y })
             }
-            _ => {
+            ColliderShape::Capsule { radius, .. } => {
+                let (d, n) = self.shape.distance(p);
+                let (v, dv) = kernel::boundary_volume(d + o.min(radius), h);
+                (v, dv * n)
+            }
+            ColliderShape::HalfSpace => {
                 let (d, n) = self.shape.distance(p);
                 let (v, dv) = kernel::boundary_volume(d + o, h);
                 (v, dv * n)
@@ -424,7 +437,8 @@ impl From<&PosedCollider> for GpuCollider {
             ColliderShape::HalfSpace => (4, Vec3::ZERO),
         };
         Self {
-            rotation: c.rotation.to_array(),
+            // validate() accepts a rotation within 1e-3 of unit length: the GPU gets it exact.
+            rotation: c.rotation.normalize().to_array(),
             translation: c.translation.to_array(),
             kind,
             size: size.to_array(),
@@ -586,6 +600,8 @@ mod tests {
         let cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.05, 0.03, 0.04) }, Vec3::ZERO);
         let cylinder = PosedCollider::fixed(ColliderShape::Cylinder { radius: 0.04, half_height: 0.03 }, Vec3::ZERO);
         let ball = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.04 }, Vec3::ZERO);
+        // Thinner than the offset: the boundary collapses to nothing, never below zero.
+        let plate = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.001, 0.05, 0.05) }, Vec3::ZERO);
         let e = 0.005;
         // (collider, point, what, tolerance)
         let cases = [
@@ -602,6 +618,7 @@ mod tests {
             (ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere", 4e-3),
             (ball, Vec3::new(0.04 - e, 0.0, 0.0), "sphere, inside", 4e-3),
             (ball, Vec3::new(0.0, 0.0, 0.005), "sphere, deep inside", 4e-3),
+            (plate, Vec3::new(0.004, 0.0, 0.0), "plate thinner than the offset", 1e-6),
         ];
         for (c, x, what, tolerance) in cases {
             let (v, g) = c.volume(x, h);

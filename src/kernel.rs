@@ -121,9 +121,10 @@ pub fn ball_share(r: f32, radius: f32, h: f32) -> (f32, f32) {
         for (x, w) in NODES.iter().zip(WEIGHTS) {
             let s = mid + half * x;
             let shell = 4.0 * PI * s * s * kernel(s, h);
-            let c = ((radius * radius - r * r - s * s) / (2.0 * r * s)).clamp(-1.0, 1.0);
+            // (R - r)(R + r): no cancellation for a ball much larger than h.
+            let c = (((radius - r) * (radius + r) - s * s) / (2.0 * r * s)).clamp(-1.0, 1.0);
             v += w * half * shell * 0.5 * (1.0 + c);
-            dv += w * half * shell * 0.5 * (-(radius * radius + r * r - s * s) / (2.0 * r * r * s));
+            dv += w * half * shell * 0.5 * (-(radius * radius + (r - s) * (r + s)) / (2.0 * r * r * s));
         }
     }
     (v, dv)

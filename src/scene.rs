@@ -229,9 +229,8 @@ pub struct SceneDescription {
     /// Adaptive-sampling parameters for this scene (missing fields take their defaults).
     #[serde(default)]
     pub adaptive: AdaptiveParams,
-    /// Solids the water flows around (`docs/architecture.md`, "Colliders"; none by default). The
-    /// CPU reference runs them under the DFSPH solver; the GPU engine does not yet (the runner's
-    /// `--backend gpu` refuses a scene with any).
+    /// Solids the water flows around (`docs/architecture.md`, "Colliders"; none by default), on
+    /// both backends under the DFSPH solver (the weakly compressible one refuses them).
     /// Lattice points closer than half a spacing to a collider are not spawned. A collider that
     /// meets a wall should cross it (contacts resolve the walls last).
     #[serde(default)]

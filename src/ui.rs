@@ -278,7 +278,9 @@ fn panel(
                                 blocks: blocks.iter().map(|(_, b)| *b).collect(),
                                 sph: sph.clone(),
                                 adaptive: adaptive.clone(),
-                                colliders: colliders.iter().map(|(_, c, t, _)| posed(c, t)).collect(),
+                                // The colliders the presets spawned (the app's own stay the app's:
+                                // loading the preset again would double them).
+                                colliders: colliders.iter().filter(|(e, ..)| preset_colliders.contains(*e)).map(|(_, c, t, _)| posed(c, t)).collect(),
                             };
                             match save_preset(&scene, draft, &path) {
                                 Ok(()) => format!("saved {}", path.display()),

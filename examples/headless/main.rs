@@ -313,7 +313,7 @@ impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
         if !scene.colliders.is_empty() && args.render.is_some() {
             return Err(format!(
-                "the scene has {} colliders, which the plugin's rendered runs do not take yet: run without --render-every",
+                "the scene has {} colliders, which the runner's rendered runs (--render-every) do not spawn yet: run without it",
                 scene.colliders.len()
             ));
         }

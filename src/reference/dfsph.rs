@@ -202,10 +202,10 @@ struct Fields {
     rho: Vec<f32>,
     /// `alpha` of the module docs; 0 for a particle without neighbours.
     alpha: Vec<f32>,
-    /// The colliders' density gradient `g_a = sum_c rho0 V'(d) n_c` (kg/m^4; the volume
+    /// The colliders' density gradient `g_a = sum_c rho0 grad V_c` (kg/m^4; the volume
     /// boundary, `docs/architecture.md` "Colliders"); zero away from colliders.
     solid_gradient: Vec<Vec3>,
-    /// `f_a = sum_c rho0 V'(d) n_c . v_c(x_a)`, the solids' motion in the density rate (kg/m^3/s).
+    /// `f_a = sum_c rho0 grad V_c . v_c(x_a)`, the solids' motion in the density rate (kg/m^3/s).
     solid_flux: Vec<f32>,
 }
 

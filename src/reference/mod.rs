@@ -165,7 +165,12 @@ impl ReferenceSolver {
             c.validate().map_err(|error| SolverError::Scene(SceneError::Collider { index, error }))?;
         }
         let previous = std::mem::replace(&mut self.colliders, colliders);
-        self.check_colliders_supported().inspect_err(|_| self.colliders = previous)
+        self.check_colliders_supported().inspect_err(|_| self.colliders = previous.clone())?;
+        if self.colliders.len() != previous.len() {
+            // The last step's forces belonged to other colliders.
+            self.collider_forces.clear();
+        }
+        Ok(())
     }
 
     /// Colliders need the DFSPH solver (the weakly compressible one has no collider term yet).

@@ -55,7 +55,14 @@ pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
 /// Collects the [`FluidCollider`]s (validated; a refused one is left out with an error naming the
 /// entity), with velocities from their motion since the last frame, into [`SphColliders`] when
 /// they differ from the last set.
-pub fn sync_colliders(colliders: Query<(Entity, &FluidCollider, &GlobalTransform)>, time: Res<Time>, mut out: ResMut<SphColliders>, mut last: Local<LastPoses>, mut warned: Local<bool>) {
+pub fn sync_colliders(
+    colliders: Query<(Entity, &FluidCollider, &GlobalTransform)>,
+    time: Res<Time>,
+    mut out: ResMut<SphColliders>,
+    mut last: Local<LastPoses>,
+    mut warned: Local<bool>,
+    mut refused: Local<std::collections::HashSet<Entity>>,
+) {
     let now = time.elapsed_secs_f64();
     let mut list = Vec::new();
     let mut entities = Vec::new();
@@ -85,9 +92,13 @@ pub fn sync_colliders(colliders: Query<(Entity, &FluidCollider, &GlobalTransform
             restitution: collider.restitution,
         };
         if let Err(e) = posed.validate() {
-            error!("AdaptiveSphPlugin: FluidCollider on {entity} refused: {e}");
+            // Once per entity, not every frame.
+            if refused.insert(entity) {
+                error!("AdaptiveSphPlugin: FluidCollider on {entity} refused: {e}");
+            }
             continue;
         }
+        refused.remove(&entity);
         if list.len() == MAX_COLLIDERS {
             if !*warned {
                 warn!("AdaptiveSphPlugin: more than {MAX_COLLIDERS} FluidColliders; the rest are ignored");

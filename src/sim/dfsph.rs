@@ -47,7 +47,7 @@ pub struct GpuDfsphField {
     pub increment: f32,
     /// The tolerated density excess (kg/m^3).
     pub tolerated: f32,
-    /// The colliders' density gradient `sum_c rho0 V'(d_c) n_c` (kg/m^4; `docs/architecture.md`,
+    /// The colliders' density gradient `sum_c rho0 grad V_c` (kg/m^4; `docs/architecture.md`,
     /// "Colliders").
     pub solid_gradient: [f32; 3],
     /// Its flux with the solids' velocities, `sum_c g_c . v_c(x)` (kg/m^3/s).

@@ -181,6 +181,8 @@ impl GpuSimulation {
         adaptive: &AdaptiveParams,
         capacity: u32,
     ) -> Result<Self, GpuSimError> {
+        // The solver the steps run (DFSPH while colliders are set, whatever `sph` asks).
+        let sph = &SphParams { solver: self.solver, ..sph.clone() };
         let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
         grown.set_colliders(ctx, self.colliders.colliders())?;

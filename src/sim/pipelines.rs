@@ -550,6 +550,21 @@ mod tests {
     use crate::scene::{FluidEmitter, SceneDescription};
     use crate::sim::engine::GpuSimulation;
 
+    /// `plugin::REQUIRED_STORAGE_BUFFERS`, the capability the plugin checks, is what the widest
+    /// kernel binds (storage buffers in one compute stage).
+    #[test]
+    fn the_required_storage_buffers_are_the_widest_kernels() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let set = ctx.pipelines().unwrap_or_else(|e| panic!("{e}"));
+        let widest = set
+            .kernels()
+            .iter()
+            .map(|k| (k.bindings().iter().filter(|b| b.kind != BufferKind::Uniform).count() as u32, k.label))
+            .max()
+            .expect("kernels");
+        assert_eq!(widest.0, crate::sim::plugin::REQUIRED_STORAGE_BUFFERS, "widest kernel {}", widest.1);
+    }
+
     /// The set is compiled once, one pipeline per kernel; new scenes (adaptive and fixed), emitters,
     /// steps, buffer growth and a render grid then create no pipeline at all.
     #[test]

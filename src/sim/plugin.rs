@@ -101,8 +101,9 @@ pub mod diagnostics {
 /// automatic capacity (65,536 particles of 48 bytes).
 pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 
-/// Storage buffers per compute stage the widest passes bind (merge runs, force gather, split write).
-pub const REQUIRED_STORAGE_BUFFERS: u32 = 6;
+/// Storage buffers per compute stage the widest passes bind (the DFSPH gather: 10; checked
+/// against every kernel in `sim::pipelines` tests).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = 10;
 
 pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::collider_sync::{receive_forces, sync_colliders, FluidCollider, FluidForces};
@@ -263,6 +264,7 @@ fn validate_params(
     mut active: ResMut<ActiveParams>,
     mut rejection: ResMut<ParamRejection>,
     domains: Query<&FluidDomain>,
+    colliders: Res<SphColliders>,
 ) {
     if active.generation > 0 && !(sph.is_changed() || adaptive.is_changed()) {
         return;
@@ -271,7 +273,24 @@ fn validate_params(
         return;
     }
     let cell = domains.iter().next().map(|d| d.cell_size).unwrap_or(0.01);
-    match sph.validate().and_then(|_| adaptive.validate(&sph, cell)) {
+    // The weakly compressible solver has no collider term: refused while colliders exist (the
+    // render world would keep DFSPH anyway; this way the panel shows what runs).
+    let solver_with_colliders = || {
+        if sph.solver == crate::params::PressureSolver::Wcsph && !colliders.list.is_empty() {
+            return Err(crate::params::ParamError {
+                resource: "SphParams",
+                field: "solver",
+                value: 0.0,
+                kind: crate::params::ParamErrorKind::Contradicts {
+                    other: "the FluidColliders",
+                    other_value: colliders.list.len() as f64,
+                    rule: "the weakly compressible solver has no collider term: colliders need solver = Dfsph",
+                },
+            });
+        }
+        Ok(())
+    };
+    match sph.validate().and_then(|_| adaptive.validate(&sph, cell)).and_then(|_| solver_with_colliders()) {
         Ok(()) => {
             active.sph = sph.clone();
             active.adaptive = adaptive.clone();

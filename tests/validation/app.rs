@@ -395,4 +395,10 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     // No particle inside the box: the lattice skipped it and the contacts keep it clear.
     let particles = scene.particle_count();
     assert!((stats.particles as u64) < particles, "the box displaces lattice points: {} of {particles}", stats.particles);
+    // The weakly compressible solver has no collider term: refused while colliders exist.
+    app.world_mut().resource_mut::<SphParams>().solver = PressureSolver::Wcsph;
+    app.update();
+    let refused = app.world().resource::<ParamRejection>().sph.clone();
+    assert!(refused.as_deref().is_some_and(|m| m.contains("collider")), "{refused:?}");
+    assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Dfsph, "reverted");
 }

@@ -211,6 +211,19 @@ fn the_obstacle_scene_climbs_the_box_on_both_backends() {
     assert!(cpu_climb.is_some_and(|t| t < 0.6) && gpu_climb.is_some_and(|t| t < 0.6), "the water must climb the box before 0.6 s");
 }
 
+/// A tank 0.2 m square and `height` high, filled `depth` deep at a 12.5 mm spacing, fixed
+/// sampling.
+fn square_tank(name: &str, height: f32, depth: f32) -> SceneDescription {
+    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.name = name.into();
+    scene.domain.max = Vec3::new(0.2, height, 0.2);
+    scene.blocks[0].max = Vec3::new(0.2, depth, 0.2);
+    scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
+    scene.domain.cell_size = 0.0125 / 2.5;
+    scene.adaptive.enabled = false;
+    scene
+}
+
 /// The buoyancy on held, fully submerged bodies: a tank 0.2 m wide and deep filled 0.2 m high
 /// (dx 12.5 mm, fixed sampling) with a sphere of radius 0.04 m, then a cube of side 0.08 m, at
 /// its centre (their tops 0.05-0.06 m under the surface). After settling, the fluid's vertical
@@ -226,13 +239,7 @@ fn held_submerged_bodies_feel_their_buoyancy() {
         (ColliderShape::Cuboid { half_extents: Vec3::splat(radius) }, 8.0 * radius.powi(3), "cube"),
     ];
     for (shape, volume, what) in bodies {
-        let mut scene = SceneDescription::hydrostatic(Some(2000));
-        scene.name = "buoyancy".into();
-        scene.domain.max = Vec3::new(0.2, 0.3, 0.2);
-        scene.blocks[0].max = Vec3::new(0.2, 0.2, 0.2);
-        scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
-        scene.domain.cell_size = 0.0125 / 2.5;
-        scene.adaptive.enabled = false;
+        let mut scene = square_tank("buoyancy", 0.3, 0.2);
         scene.colliders.push(PosedCollider::fixed(shape, Vec3::new(0.1, 0.1, 0.1)));
         let mut solver = ReferenceSolver::new(&scene).unwrap();
         let expected = scene.sph.rest_density * 9.81 * volume;
@@ -336,13 +343,7 @@ fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
 fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
     let side = 0.08f32;
     let run = |density: f32| {
-        let mut scene = SceneDescription::hydrostatic(Some(2000));
-        scene.name = "floating".into();
-        scene.domain.max = Vec3::new(0.2, 0.35, 0.2);
-        scene.blocks[0].max = Vec3::new(0.2, 0.16, 0.2);
-        scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
-        scene.domain.cell_size = 0.0125 / 2.5;
-        scene.adaptive.enabled = false;
+        let mut scene = square_tank("floating", 0.35, 0.16);
         // Dropped from just above the surface (its bottom 1 cm above the water).
         let mut cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) }, Vec3::new(0.1, 0.16 + 0.01 + 0.5 * side, 0.1));
         scene.colliders.push(cube);

@@ -311,6 +311,10 @@ impl StepReport {
 
 impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
+        // Refused before any device is opened (its drivers may print to stderr): one line.
+        if !scene.colliders.is_empty() && scene.sph.solver != PressureSolver::Dfsph {
+            return Err(SolverError::CollidersNeedDfsph.to_string());
+        }
         if !scene.colliders.is_empty() && args.render.is_some() {
             return Err(format!(
                 "the scene has {} colliders, which the runner's rendered runs (--render-every) do not spawn yet: run without it",

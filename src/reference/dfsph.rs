@@ -75,6 +75,7 @@ use rayon::prelude::*;
 use super::interact::{dynamics_correction, for_each_neighbour, monaghan_pi, neighbourhood_correction, Interaction, InteractionConstants};
 use super::neighbors::NeighbourGrid;
 use crate::boundary::{BoxBoundary, Mirror};
+use super::solids::{add_forces, solid_terms, solve_forces, zero_forces};
 use crate::collider::{ColliderForce, PosedCollider, CONTACT_MARGIN};
 use crate::kernel;
 use crate::params::{AdaptiveParams, SphParams};
@@ -307,21 +308,13 @@ fn gather(
                 }
             });
             // The colliders' volume boundary: rho0 V of the support is solid (after the lattice
-            // normalisation: the integral has no lattice bias), its gradient rho0 grad V.
-            let (mut solid_gradient, mut solid_flux) = (Vec3::ZERO, 0.0f32);
-            for c in colliders {
-                if c.distance(xa).0 < kernel::SUPPORT * ha {
-                    let (v, grad) = c.volume(xa, ha);
-                    rho += k.rest_density * v;
-                    let g = k.rest_density * grad;
-                    solid_gradient += g;
-                    solid_flux += g.dot(c.velocity_at(xa));
-                    // The solid as water at rest in the surface measures (Eq 8, delta).
-                    let (volume, moment) = c.support_moments(xa, kernel::SUPPORT * ha);
-                    chi += k.rest_density * moment;
-                    msum += k.rest_density * volume;
-                }
-            }
+            // normalisation: the integral has no lattice bias), its gradient rho0 grad V; the
+            // solid counts as water at rest in the surface measures (Eq 8, delta).
+            let solid = solid_terms(colliders, xa, ha, k.rest_density);
+            rho += solid.density;
+            chi += solid.moment;
+            msum += solid.mass;
+            let (solid_gradient, solid_flux) = (solid.gradient, solid.flux);
             // push = the particle's own displacement per unit stiffness, counted for its images
             // and the solids (which mirror its stiffness once); flip(push) . m grad W = push .
             // flip(m grad W) (a reflection is symmetric).
@@ -539,41 +532,13 @@ pub fn step_with_colliders(
         (fields.alpha[i] * (aim - rho0) * inv_dt2, (predicted - rho0).max(0.0) / rho0)
     });
 
-    // The boundary's share of both solves' velocity changes, per collider, at the start
-    // positions (the GPU sums the divergence part in dfsph_predict, the rest in dfsph_finish).
+    // The reaction of the colliders' share of both solves' velocity changes.
     let nc = colliders.len();
-    let zero = || vec![ColliderForce::default(); nc];
-    let add = |mut a: Vec<ColliderForce>, b: Vec<ColliderForce>| {
-        for (x, y) in a.iter_mut().zip(b) {
-            x.force += y.force;
-            x.torque += y.torque;
-        }
-        a
-    };
-    let mut forces = if nc == 0 {
-        Vec::new()
-    } else {
-        particles
-            .par_iter()
-            .enumerate()
-            .with_min_len(512)
-            .fold(zero, |mut acc, (i, p)| {
-                for (c, f) in colliders.iter().zip(acc.iter_mut()) {
-                    if c.distance(p.position).0 < kernel::SUPPORT * p.h {
-                        let g = rho0 * c.volume(p.position, p.h).1;
-                        let share = p.mass / fields.rho[i];
-                        f.add(share * kv[i] / dt * g, p.position, c.translation);
-                        f.add(share * kd[i] * g, p.position, c.translation);
-                    }
-                }
-                acc
-            })
-            .reduce(zero, add)
-    };
+    let mut forces = solve_forces(colliders, particles, &fields.rho, &kv, &kd, dt, rho0);
 
     // Positions, walls, contacts, classification, density and h.
     let (rho_lo, rho_hi) = (0.5 * rho0, 2.0 * rho0);
-    let contacts = particles.par_iter_mut().enumerate().with_min_len(512).fold(zero, |mut acc, (i, p)| {
+    let contacts = particles.par_iter_mut().enumerate().with_min_len(512).fold(|| zero_forces(nc), |mut acc, (i, p)| {
         let inter = &interactions[i];
         let class = super::update::classify(p, inter, adaptive);
         let mut vel = v[i];
@@ -598,9 +563,9 @@ pub fn step_with_colliders(
         p.warm_start = [kd[i], tolerated[i]];
         acc
     });
-    let contacts = contacts.reduce(zero, add);
+    let contacts = contacts.reduce(|| zero_forces(nc), add_forces);
     if nc > 0 {
-        forces = add(forces, contacts);
+        forces = add_forces(forces, contacts);
     }
     scratch.pairs = fields.pairs;
     (report, forces)

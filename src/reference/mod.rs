@@ -24,6 +24,7 @@ pub mod interact;
 pub mod merge;
 pub mod neighbors;
 pub mod scan;
+pub mod solids;
 pub mod split;
 pub mod update;
 

@@ -22,7 +22,8 @@ struct GpuCollider {
 // The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 16-byte header, then the items.
 struct ColliderSet {
     count: u32,
-    pad0: u32,
+    // 1: the force sums run on over steps until the host clears them; 0: cleared by each step.
+    accumulate: u32,
     pad1: u32,
     pad2: u32,
     items: array<GpuCollider>,

@@ -102,8 +102,10 @@ fn dfsph_begin() {
     if !DENSITY_SOLVE {
         atomicStore(&state[STATE_V_MAX], 0u);
         atomicStore(&state[STATE_A_MAX], 0u);
-        for (var k = 0u; k < COLLIDER_FORCE_WORDS * colliders.count; k++) {
-            atomicStore(&collider_forces[k], 0u);
+        if colliders.accumulate == 0u {
+            for (var k = 0u; k < COLLIDER_FORCE_WORDS * colliders.count; k++) {
+                atomicStore(&collider_forces[k], 0u);
+            }
         }
     }
 }

@@ -1,7 +1,8 @@
 //! Colliders in an app: [`FluidCollider`] entities become the simulation's [`PosedCollider`]s each
-//! frame (pose from `GlobalTransform`, velocity from its motion since the last frame), and the
-//! fluid's force on each comes back into its [`FluidForces`] a frame or more later (the GPU sums
-//! it, an asynchronous copy brings it back with the statistics).
+//! frame (pose from `GlobalTransform`; velocity from [`FluidColliderVelocity`] where a physics
+//! engine gives one, else from its motion since the last frame), and the fluid's force on each
+//! comes back into its [`FluidForces`] a frame or more later (the GPU sums it, an asynchronous copy
+//! brings it back with the statistics, every frame while colliders exist).
 
 use std::collections::HashMap;
 
@@ -37,8 +38,10 @@ impl FluidCollider {
 }
 
 /// The fluid's force (N) and torque about the entity's translation (N m) on a [`FluidCollider`],
-/// world frame, over the last step of the latest statistics readback (`SimulationControl::
-/// stats_interval`); zero until then. What a physics engine applies to a dynamic body.
+/// world frame, averaged over the steps of the frame of the latest statistics readback (every frame while
+/// colliders exist, a frame or two late; none while `SimulationControl::stats` is off); zero until
+/// then. What a physics engine applies to a dynamic body (the `avian` feature's `SphAvianPlugin`
+/// does).
 #[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
 #[reflect(Component)]
 pub struct FluidForces {
@@ -48,15 +51,29 @@ pub struct FluidForces {
     pub torque: Vec3,
 }
 
+/// The velocity of a [`FluidCollider`] as its physics engine knows it (world frame): where present
+/// it replaces the velocity from the motion between frames, which is wrong in slow motion, after a
+/// teleport, or when the engine's clock runs at another speed than the app's. The `avian` feature's
+/// `SphAvianPlugin` writes it for rigid bodies.
+#[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
+#[reflect(Component)]
+pub struct FluidColliderVelocity {
+    /// Velocity of the entity's translation (m/s).
+    pub linear: Vec3,
+    /// Angular velocity (rad/s).
+    pub angular: Vec3,
+}
+
 /// The poses of the last frame, by entity (the velocities are differences of them).
 #[derive(Default)]
 pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
 
 /// Collects the [`FluidCollider`]s (validated; a refused one is left out with an error naming the
-/// entity), with velocities from their motion since the last frame, into [`SphColliders`] when
+/// entity), with their [`FluidColliderVelocity`] or else velocities from their motion since the
+/// last frame, into [`SphColliders`] when
 /// they differ from the last set.
 pub fn sync_colliders(
-    colliders: Query<(Entity, &FluidCollider, &GlobalTransform)>,
+    colliders: Query<(Entity, &FluidCollider, &GlobalTransform, Option<&FluidColliderVelocity>)>,
     time: Res<Time>,
     mut out: ResMut<SphColliders>,
     mut last: Local<LastPoses>,
@@ -67,10 +84,12 @@ pub fn sync_colliders(
     let mut list = Vec::new();
     let mut entities = Vec::new();
     let mut poses = HashMap::new();
-    for (entity, collider, transform) in &colliders {
+    for (entity, collider, transform, velocity) in &colliders {
         let (_, rotation, translation) = transform.to_scale_rotation_translation();
         let (mut linear, mut angular) = (Vec3::ZERO, Vec3::ZERO);
-        if let Some(&(t0, q0, at)) = last.0.get(&entity)
+        if let Some(v) = velocity {
+            (linear, angular) = (v.linear, v.angular);
+        } else if let Some(&(t0, q0, at)) = last.0.get(&entity)
             && now > at
         {
             let dt = (now - at) as f32;

@@ -18,14 +18,17 @@ use crate::collider::{ColliderForce, GpuCollider, PosedCollider, FORCE_SCALE};
 /// The most colliders one simulation holds (`GpuSimError::TooManyColliders` beyond).
 pub const MAX_COLLIDERS: usize = 64;
 
-/// The header of `ColliderSet` (WGSL): the live count, padded to 16 bytes.
+/// The header of `ColliderSet` (WGSL): the live count and the force mode, padded to 16 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuColliderHeader {
     /// Colliders in use.
     pub count: u32,
+    /// 1: the force sums run on over the steps until the host clears them
+    /// ([`GpuColliders::clear_forces`]); 0: each step clears them as it begins.
+    pub accumulate: u32,
     /// Padding to the items' alignment.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
 /// 32-bit words of one collider's force sums: force and torque, each component a 64-bit
@@ -36,10 +39,12 @@ pub const FORCE_WORDS: usize = 12;
 pub struct GpuColliders {
     /// `ColliderSet`: the header, then [`MAX_COLLIDERS`] slots.
     pub buffer: wgpu::Buffer,
-    /// The fluid's force and torque on each collider over the last step ([`FORCE_WORDS`] words
-    /// per collider, cleared as a step begins, summed by `dfsph_predict` and `dfsph_finish`).
+    /// The fluid's force and torque on each collider ([`FORCE_WORDS`] words per collider, summed
+    /// by `dfsph_predict` and `dfsph_finish`): over the last step, or summed over the steps since
+    /// the last [`GpuColliders::clear_forces`] while accumulating.
     pub forces: wgpu::Buffer,
     specs: Vec<PosedCollider>,
+    accumulate: bool,
 }
 
 impl GpuColliders {
@@ -50,7 +55,30 @@ impl GpuColliders {
             buffer: ctx.storage("sph:buffer:colliders", bytes as u64, wgpu::BufferUsages::empty()),
             forces: ctx.storage("sph:buffer:collider-forces", (MAX_COLLIDERS * FORCE_WORDS * 4) as u64, wgpu::BufferUsages::empty()),
             specs: Vec::new(),
+            accumulate: false,
         }
+    }
+
+    /// Sums the forces over the steps until [`GpuColliders::clear_forces`] (`true`; the plugin's
+    /// mode: the mean over a frame's steps, the added-mass impulses of the frame's first step
+    /// included), or over each step alone (`false`, the default; the contract tests').
+    pub fn set_accumulate(&mut self, ctx: &GpuContext, accumulate: bool) {
+        self.accumulate = accumulate;
+        ctx.queue.write_buffer(&self.buffer, 0, bytemuck::bytes_of(&self.header()));
+    }
+
+    /// Whether the forces are summed over steps.
+    pub fn accumulates(&self) -> bool {
+        self.accumulate
+    }
+
+    /// Zeroes the force sums (recorded into `encoder`, ahead of the steps that sum into them).
+    pub fn clear_forces(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.clear_buffer(&self.forces, 0, None);
+    }
+
+    fn header(&self) -> GpuColliderHeader {
+        GpuColliderHeader { count: self.specs.len() as u32, accumulate: self.accumulate as u32, pad: [0; 2] }
     }
 
     /// Replaces the colliders for the following steps. Each is validated
@@ -62,12 +90,11 @@ impl GpuColliders {
         for (index, c) in colliders.iter().enumerate() {
             c.validate().map_err(|error| GpuSimError::Collider { index, error })?;
         }
-        let header = GpuColliderHeader { count: colliders.len() as u32, pad: [0; 3] };
+        self.specs = colliders.to_vec();
         let items: Vec<GpuCollider> = colliders.iter().map(GpuCollider::from).collect();
-        let mut bytes = bytemuck::bytes_of(&header).to_vec();
+        let mut bytes = bytemuck::bytes_of(&self.header()).to_vec();
         bytes.extend_from_slice(bytemuck::cast_slice(&items));
         ctx.queue.write_buffer(&self.buffer, 0, &bytes);
-        self.specs = colliders.to_vec();
         Ok(())
     }
 
@@ -76,7 +103,7 @@ impl GpuColliders {
         &self.specs
     }
 
-    /// Reads the last step's forces back (blocking: tests and tools; the plugin maps a copy
+    /// Reads the forces back (blocking: tests and tools; the plugin maps a copy
     /// asynchronously).
     pub fn read_forces(&self, ctx: &GpuContext) -> Vec<ColliderForce> {
         if self.specs.is_empty() {

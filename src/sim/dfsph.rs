@@ -456,6 +456,25 @@ mod tests {
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
         assert_eq!(inside(&gpu.read_particles(&ctx, 0), &colliders), 0);
         compare_forces(&ctx, &cpu, &gpu);
+
+        // Accumulating (the plugin's mode): cleared once, three steps sum into the forces, the
+        // reference's three last-step forces summed.
+        gpu.set_collider_force_accumulation(&ctx, true);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        gpu.clear_collider_forces(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        let mut sum = vec![crate::collider::ColliderForce::default(); colliders.len()];
+        for _ in 0..3 {
+            cpu.step().unwrap();
+            gpu.step(&ctx, 1);
+            for (s, f) in sum.iter_mut().zip(cpu.collider_forces()) {
+                (s.force, s.torque) = (s.force + f.force, s.torque + f.torque);
+            }
+        }
+        let summed = gpu.read_collider_forces(&ctx);
+        println!("3 steps accumulated: force {} N (CPU sum) / {} N (GPU), one step {} N", sum[0].force, summed[0].force, cpu.collider_forces()[0].force);
+        assert!((sum[0].force - summed[0].force).length() < 2e-3 * sum[0].force.length().max(1e-3), "{} vs {}", sum[0].force, summed[0].force);
+        assert!((summed[0].force - cpu.collider_forces()[0].force).length() > 0.5 * cpu.collider_forces()[0].force.length(), "three steps, not one");
     }
 
     /// The last step's force and torque on each collider, GPU (fixed-point sums) against the

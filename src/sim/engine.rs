@@ -186,6 +186,7 @@ impl GpuSimulation {
         let mut grown = Self::build(ctx, domain, sph, adaptive, &[], self.m_min, capacity.max(self.capacity))?;
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
         grown.set_colliders(ctx, self.colliders.colliders())?;
+        grown.colliders.set_accumulate(ctx, self.colliders.accumulates());
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
@@ -310,13 +311,25 @@ impl GpuSimulation {
         self.colliders.set(ctx, colliders)
     }
 
+    /// Sums the collider forces over the steps until [`GpuSimulation::clear_collider_forces`]
+    /// (`true`), or over each step alone (`false`, the default). See
+    /// [`super::colliders::GpuColliders::set_accumulate`].
+    pub fn set_collider_force_accumulation(&mut self, ctx: &GpuContext, accumulate: bool) {
+        self.colliders.set_accumulate(ctx, accumulate);
+    }
+
+    /// Zeroes the collider force sums (recorded into `encoder`).
+    pub fn clear_collider_forces(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.colliders.clear_forces(encoder);
+    }
+
     /// The colliders the steps use.
     pub fn colliders(&self) -> &[PosedCollider] {
         self.colliders.colliders()
     }
 
-    /// The fluid's force and torque on each collider over the last step (blocking readback:
-    /// tests and tools).
+    /// The fluid's force and torque on each collider over the last step, or their sums since the
+    /// last clear while accumulating (blocking readback: tests and tools).
     pub fn read_collider_forces(&self, ctx: &GpuContext) -> Vec<crate::collider::ColliderForce> {
         self.colliders.read_forces(ctx)
     }

@@ -27,6 +27,8 @@
 //! The engine works on a plain `wgpu::Device`, so it runs in Bevy's render world (whose
 //! `RenderDevice` wraps one) as well as in tests and the benchmark.
 
+#[cfg(feature = "avian")]
+pub mod avian;
 pub mod bin;
 pub mod collider_sync;
 pub mod colliders;

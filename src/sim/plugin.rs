@@ -136,6 +136,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<FluidEmitter>()
             .register_type::<FluidCollider>()
             .register_type::<FluidForces>()
+            .register_type::<super::collider_sync::FluidColliderVelocity>()
             .init_resource::<SphColliders>()
             .init_resource::<SphFeedback>()
             .configure_sets(
@@ -476,6 +477,7 @@ fn plan_frame(
     stats: Res<FluidStats>,
     status: Res<SimulationStatus>,
     time: Res<Time<Real>>,
+    colliders: Res<SphColliders>,
     mut frame: ResMut<SphFrame>,
     mut pacer: Local<Pacer>,
 ) {
@@ -493,7 +495,9 @@ fn plan_frame(
         control.single_step = false;
     }
     frame.steps = steps;
-    frame.read_stats = control.stats && frame.frame.is_multiple_of(control.stats_interval.max(1) as u64);
+    // Colliders get their forces with the statistics: every frame while there are any, so a
+    // physics engine pushes its bodies with forces at most a frame or two old.
+    frame.read_stats = control.stats && (!colliders.list.is_empty() || frame.frame.is_multiple_of(control.stats_interval.max(1) as u64));
     frame.max_capacity = control.max_capacity;
     frame.initial_capacity = control.initial_capacity;
     frame.adaptive_recording = control.adaptive_recording;

@@ -57,6 +57,8 @@ struct Staging {
     timed_steps: u32,
     /// The entities of the colliders whose forces were copied (empty: none).
     collider_entities: Vec<Entity>,
+    /// Steps the copied force sums ran over.
+    force_steps: u32,
     /// Copied into this frame; to be mapped after submission.
     copied: bool,
     /// `map_async` requested.
@@ -150,6 +152,7 @@ impl RenderSph {
                 }),
                 timed_steps: 0,
                 collider_entities: Vec::new(),
+                force_steps: 0,
                 copied: false,
                 mapping: false,
                 ready: Arc::new(AtomicBool::new(false)),
@@ -295,6 +298,9 @@ pub fn prepare_simulation(
         && sph.colliders_applied != (sph.generation, colliders.generation)
     {
         sph.colliders_applied = (sph.generation, colliders.generation);
+        // The forces read back are the mean over a frame's steps: a body's velocity changes once a
+        // frame, and the water's reaction to it (the added mass) comes in the frame's first step.
+        sim.set_collider_force_accumulation(ctx, true);
         match sim.set_colliders(ctx, &colliders.list) {
             Ok(()) => {
                 sph.collider_entities = colliders.entities.clone();
@@ -349,6 +355,10 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     if let Some(timer) = timer {
         encoder.write_timestamp(&timer.queries, 0);
     }
+    let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
+    if forces {
+        sim.clear_collider_forces(encoder);
+    }
     for _ in 0..frame.steps {
         sim.encode_step(encoder);
     }
@@ -366,9 +376,10 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
             staging.timed_steps = frame.steps;
         }
         staging.collider_entities.clear();
-        if !sph.collider_entities.is_empty() && frame.steps > 0 {
+        if forces {
             encoder.copy_buffer_to_buffer(sim.collider_forces_buffer(), 0, &staging.buffer, STATS_BYTES + STATE_BYTES + TIMER_BYTES, FORCES_BYTES);
             staging.collider_entities = sph.collider_entities.clone();
+            staging.force_steps = frame.steps;
         }
         staging.copied = true;
     }
@@ -409,7 +420,13 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                     let at = (STATS_BYTES + STATE_BYTES + TIMER_BYTES) as usize;
                     let n = staging.collider_entities.len() * super::colliders::FORCE_WORDS;
                     let words: Vec<u32> = bytemuck::pod_collect_to_vec(&data[at..at + 4 * n]);
-                    latest_forces = Some((state.step, std::mem::take(&mut staging.collider_entities), super::colliders::decode_forces(&words)));
+                    // Summed over the frame's steps: their mean.
+                    let per_step = 1.0 / staging.force_steps.max(1) as f32;
+                    let mean = super::colliders::decode_forces(&words)
+                        .into_iter()
+                        .map(|f| crate::collider::ColliderForce { force: f.force * per_step, torque: f.torque * per_step })
+                        .collect();
+                    latest_forces = Some((state.step, std::mem::take(&mut staging.collider_entities), mean));
                 }
                 if staging.timed_steps > 0 {
                     let ticks: [u64; 2] = bytemuck::pod_read_unaligned(&data[state_end..state_end + TIMER_BYTES as usize]);

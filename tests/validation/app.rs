@@ -402,3 +402,112 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     assert!(refused.as_deref().is_some_and(|m| m.contains("collider")), "{refused:?}");
     assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Dfsph, "reverted");
 }
+
+/// The `avian` feature, two-way: a free cube (side 0.08 m, rotation locked) dropped from 1 cm
+/// above the water of a tank 0.2 m x 0.35 m x 0.2 m filled 0.16 m (dx 12.5 mm, fixed sampling:
+/// the CPU test `a_light_cube_floats_half_submerged_and_a_heavy_one_sinks`'s tank), an avian rigid
+/// body with the tank's floor and walls as static avian colliders, coupled by `SphAvianPlugin`
+/// (the frame's mean force applied each avian step, velocities fed back, avian's clock on the
+/// fluid's). A 500 kg/m^3 cube floats half submerged (+- 10%, averaged over 0.8-1.2 s of
+/// simulated time; the surface from the water's volume and the part of the cube under it), a
+/// 2,000 kg/m^3 one sinks to the floor, slower than it falls through air; the clocks agree.
+#[cfg(feature = "avian")]
+#[test]
+fn avian_bodies_float_and_sink_in_the_water() {
+    use avian3d::prelude::{Collider, ColliderDensity, LockedAxes, Physics, PhysicsPlugins, Position, RigidBody};
+    use bevy_adaptive_sph::scene::BlockSampling;
+    let (width, height, depth, level, side) = (0.2f32, 0.35f32, 0.2f32, 0.16f32, 0.08f32);
+    let run = |density: f32, until: f64| {
+        let mut app = headless_app();
+        app.add_plugins((PhysicsPlugins::default(), SphAvianPlugin::default()));
+        app.insert_resource(bevy::time::TimeUpdateStrategy::ManualDuration(std::time::Duration::from_secs_f64(1.0 / 60.0)));
+        app.insert_resource(SimulationControl { stats_interval: 4, ..SimulationControl::fixed(16) });
+        let mut scene = SceneDescription::hydrostatic(Some(2000));
+        scene.domain.max = Vec3::new(width, height, depth);
+        scene.blocks[0].max = Vec3::new(width, level, depth);
+        scene.blocks[0].sampling = BlockSampling::Spacing(0.0125);
+        scene.domain.cell_size = 0.0125 / 2.5;
+        scene.adaptive.enabled = false;
+        app.insert_resource(scene.sph.clone()).insert_resource(scene.adaptive.clone());
+        app.world_mut().spawn(scene.domain);
+        app.world_mut().spawn(scene.blocks[0]);
+        // The tank for avian: floor and walls, 5 cm thick, outside the water.
+        let wall = |size: Vec3, at: Vec3| (RigidBody::Static, Collider::cuboid(size.x, size.y, size.z), Transform::from_translation(at));
+        let t = 0.05;
+        app.world_mut().spawn(wall(Vec3::new(width + 2.0 * t, t, depth + 2.0 * t), Vec3::new(0.5 * width, -0.5 * t, 0.5 * depth)));
+        for x in [-0.5 * t, width + 0.5 * t] {
+            app.world_mut().spawn(wall(Vec3::new(t, height, depth), Vec3::new(x, 0.5 * height, 0.5 * depth)));
+        }
+        for z in [-0.5 * t, depth + 0.5 * t] {
+            app.world_mut().spawn(wall(Vec3::new(width, height, t), Vec3::new(0.5 * width, 0.5 * height, z)));
+        }
+        let shape = ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) };
+        let start = level + 0.01 + 0.5 * side;
+        let cube = app
+            .world_mut()
+            .spawn((
+                RigidBody::Dynamic,
+                avian_collider(&shape),
+                ColliderDensity(density),
+                LockedAxes::ROTATION_LOCKED,
+                FluidCollider::new(shape),
+                Transform::from_xyz(0.5 * width, start, 0.5 * depth),
+            ))
+            .id();
+        app.finish();
+        app.cleanup();
+        // The surface: the water's volume (the lattice's whole layers, 0.15 m: one particle per
+        // dx^3) plus the cube's submerged part over the tank's area; f side = surface - bottom,
+        // solved for the submerged share f.
+        let area = width * depth;
+        let water = scene.particle_count() as f32 * 0.0125f32.powi(3);
+        let submerged = |y: f32| (water / area + 0.5 * side - y) / (side - side.powi(3) / area);
+        let (mut sum, mut samples, mut frames, mut floor_at) = (0.0f64, 0u32, 0u32, None);
+        let mut trace = Vec::new();
+        loop {
+            app.update();
+            frames += 1;
+            let stats = *app.world().resource::<FluidStats>();
+            assert!(frames < 1000, "the fluid must reach {until} s: {stats:?}");
+            let status = app.world().resource::<SimulationStatus>().clone();
+            assert_eq!(status, SimulationStatus::Running);
+            let y = app.world().get::<Position>(cube).unwrap().0.y;
+            assert!(y.is_finite() && y > 0.0 && y < height, "the cube at {y}");
+            if frames % 10 == 0 {
+                trace.push(format!("t {:.2} y {y:.4} F {:.2} it {}/{}", stats.time, app.world().get::<FluidForces>(cube).unwrap().force.y, stats.divergence_iterations, stats.solver_iterations));
+            }
+            if floor_at.is_none() && y < 0.5 * side + 0.002 {
+                floor_at = Some(app.world().resource::<Time<Physics>>().elapsed_secs_f64());
+            }
+            if (0.8..=until).contains(&stats.time) {
+                sum += submerged(y) as f64;
+                samples += 1;
+            }
+            if stats.time > until {
+                break;
+            }
+        }
+        let stats = *app.world().resource::<FluidStats>();
+        let physics = app.world().resource::<Time<Physics>>().elapsed_secs_f64();
+        let y = app.world().get::<Position>(cube).unwrap().0.y;
+        let velocity = *app.world().get::<FluidColliderVelocity>(cube).expect("the coupling writes the body's velocity");
+        let avian_velocity = app.world().get::<avian3d::prelude::LinearVelocity>(cube).unwrap().0;
+        println!(
+            "avian coupling (lavapipe), {density} kg/m^3 cube: {frames} frames, fluid t = {:.3} s ({} steps, {} particles, v_max {:.3}), avian t = {physics:.3} s; {:.1}% submerged over 0.8-{until} s ({samples} frames), centre at {y:.4} m, on the floor at {floor_at:?} s; {}",
+            stats.time, stats.step, stats.particles, stats.v_max, 100.0 * sum / samples.max(1) as f64, trace.join("; ")
+        );
+        assert_eq!(velocity.linear, avian_velocity, "the body's velocity fed to the fluid");
+        // Avian follows the fluid's clock to within the readback's frames.
+        assert!((physics - stats.time).abs() < 0.1, "avian at {physics} s, the fluid at {} s", stats.time);
+        assert!(stats.v_max.is_finite() && stats.v_max < 1.0, "the water stays calm: v_max {}", stats.v_max);
+        (sum / samples.max(1) as f64, y, floor_at, start)
+    };
+    let (floating, y_light, _, _) = run(500.0, 1.2);
+    assert!((floating - 0.5).abs() < 0.1 && y_light > 0.5 * side + 0.02, "the light cube floats half submerged: {:.1}%, centre at {y_light}", 100.0 * floating);
+    let (_, y_heavy, floor_at, start) = run(2000.0, 0.6);
+    assert!(y_heavy < 0.5 * side + 0.005, "the heavy cube sinks to the floor: centre at {y_heavy}");
+    // Through air it would reach the floor after sqrt(2 d / g); the water slows it.
+    let free_fall = (2.0 * (start - 0.5 * side) as f64 / 9.81).sqrt();
+    let floor_at = floor_at.expect("on the floor");
+    assert!(floor_at > 1.1 * free_fall, "the water slows the heavy cube: on the floor at {floor_at:.3} s, free fall {free_fall:.3} s");
+}

@@ -195,3 +195,102 @@ pub fn sync_physics_clock(
     let speed = if delta > 0.0 && behind.is_finite() { (behind / delta).clamp(0.0, MAX_RELATIVE_SPEED) } else { 0.0 };
     physics.set_relative_speed_f64(speed);
 }
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use avian3d::prelude::{ColliderDensity, PhysicsPlugins};
+    use bevy::time::TimeUpdateStrategy;
+
+    use super::*;
+
+    /// An app with avian and the coupling, no renderer: the fluid's outputs (`FluidStats`,
+    /// `FluidForces`) are set by hand, 60 frames a second.
+    fn app(sync_clock: bool) -> App {
+        let mut app = App::new();
+        app.add_plugins((MinimalPlugins, bevy::transform::TransformPlugin, PhysicsPlugins::default()))
+            .add_plugins(SphAvianPlugin { sync_clock, ..default() })
+            .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 60.0)))
+            .init_resource::<FluidStats>()
+            .init_resource::<SimulationStatus>();
+        app
+    }
+
+    fn cube(app: &mut App, x: f32) -> Entity {
+        let shape = ColliderShape::Cuboid { half_extents: Vec3::splat(0.05) };
+        app.world_mut()
+            .spawn((RigidBody::Dynamic, avian_collider(&shape), ColliderDensity(500.0), FluidCollider::new(shape), Transform::from_xyz(x, 1.0, 0.0)))
+            .id()
+    }
+
+    /// The fluid's force reaches the body: its weight's worth up holds it still while the same
+    /// body without it falls; a torque spins it, and its velocities come back for the fluid.
+    #[test]
+    fn fluid_forces_push_dynamic_bodies_and_their_velocities_come_back() {
+        let mut app = app(false);
+        let (held, free) = (cube(&mut app, 0.0), cube(&mut app, 1.0));
+        app.finish();
+        app.cleanup();
+        app.update();
+        let weight = 500.0 * 0.1f32.powi(3) * 9.81;
+        app.world_mut().get_mut::<FluidForces>(held).unwrap().force = Vec3::new(0.0, weight, 0.0);
+        app.world_mut().get_mut::<FluidForces>(held).unwrap().torque = Vec3::new(0.0, 0.0, 0.01);
+        for _ in 0..30 {
+            app.update();
+        }
+        let y = |e: Entity| app.world().get::<Position>(e).unwrap().0.y;
+        let spin = app.world().get::<AngularVelocity>(held).unwrap().0;
+        let fed = *app.world().get::<FluidColliderVelocity>(held).expect("written for the fluid");
+        println!("after 0.5 s: held at {} m, free at {} m, spin {spin}", y(held), y(free));
+        assert!((y(held) - 1.0).abs() < 1e-3, "held up by the fluid: {}", y(held));
+        assert!(y(free) < 0.9, "falls without it: {}", y(free));
+        // I = m s^2 / 6 for a cube: omega = tau t / I over the ~0.47 s of avian steps.
+        let inertia = 500.0 * 0.1f32.powi(3) * 0.01 / 6.0;
+        assert!(spin.z > 0.5 * 0.01 * 0.4 / inertia && spin.z < 1.5 * 0.01 * 0.5 / inertia, "spun by the torque: {spin}");
+        assert_eq!(fed.angular, spin);
+        assert!(fed.linear.length() < 1e-2);
+    }
+
+    /// Avian's clock follows the fluid's: at the fluid's pace, not at all while it stands still,
+    /// at the app's while it is not running; a restart of the fluid does not stop avian.
+    #[test]
+    fn the_physics_clock_follows_the_fluid() {
+        let mut app = app(true);
+        cube(&mut app, 0.0);
+        app.finish();
+        app.cleanup();
+        *app.world_mut().resource_mut::<SimulationStatus>() = SimulationStatus::Running;
+        let physics = |app: &App| app.world().resource::<Time<Physics>>().elapsed_secs_f64();
+        // The fluid at half the app's speed for 2 s.
+        for frame in 1..=120u64 {
+            let mut stats = app.world_mut().resource_mut::<FluidStats>();
+            stats.time = frame as f64 / 120.0;
+            stats.step = frame;
+            app.update();
+        }
+        let t = physics(&app);
+        println!("fluid at 1.0 s, avian at {t} s");
+        assert!((t - 1.0).abs() < 0.05, "avian at {t} s with the fluid at 1 s");
+        // Paused: avian stands still.
+        for _ in 0..30 {
+            app.update();
+        }
+        assert!((physics(&app) - t).abs() < 0.02, "paused: {} vs {t}", physics(&app));
+        // A restart: the fluid's clock back at 0, avian goes on from where it is.
+        for frame in 1..=60u64 {
+            let mut stats = app.world_mut().resource_mut::<FluidStats>();
+            stats.time = frame as f64 / 120.0;
+            stats.step = frame;
+            app.update();
+        }
+        assert!(physics(&app) > t + 0.4, "after the restart: {}", physics(&app));
+        // Not running: the app's speed.
+        *app.world_mut().resource_mut::<SimulationStatus>() = SimulationStatus::NoScene;
+        let before = physics(&app);
+        for _ in 0..60 {
+            app.update();
+        }
+        assert!((physics(&app) - before - 1.0).abs() < 0.05, "the app's speed: {}", physics(&app) - before);
+    }
+}

@@ -167,19 +167,28 @@ pub struct ClockState {
     offset: f64,
     /// The fluid step of the last readback seen (a smaller one is a restart).
     step: u64,
+    /// Warned that the statistics readback is off.
+    warned: bool,
 }
 
 /// Sets `Time<Physics>`'s relative speed so that avian reaches the fluid's simulated time by the
-/// end of this frame.
+/// end of this frame (1 while the fluid is not running or `SimulationControl::stats` is off: no
+/// fluid time comes back then).
 pub fn sync_physics_clock(
     stats: Res<FluidStats>,
     status: Res<SimulationStatus>,
+    control: Option<Res<crate::control::SimulationControl>>,
     virtual_time: Res<Time<Virtual>>,
     mut physics: ResMut<Time<Physics>>,
     mut state: Local<ClockState>,
 ) {
     let now = physics.elapsed_secs_f64();
-    if *status != SimulationStatus::Running {
+    let reading = control.is_none_or(|c| c.stats);
+    if !reading && !state.warned {
+        warn!("SphAvianPlugin: SimulationControl::stats is off, so neither the fluid's time nor its forces come back: avian runs at the app's speed and the bodies keep the last forces");
+    }
+    state.warned = !reading;
+    if *status != SimulationStatus::Running || !reading {
         physics.set_relative_speed_f64(1.0);
         state.offset = now - stats.time;
         state.step = stats.step;
@@ -285,12 +294,19 @@ mod tests {
             app.update();
         }
         assert!(physics(&app) > t + 0.4, "after the restart: {}", physics(&app));
-        // Not running: the app's speed.
+        // Not running, or no statistics coming back: the app's speed.
         *app.world_mut().resource_mut::<SimulationStatus>() = SimulationStatus::NoScene;
         let before = physics(&app);
         for _ in 0..60 {
             app.update();
         }
         assert!((physics(&app) - before - 1.0).abs() < 0.05, "the app's speed: {}", physics(&app) - before);
+        *app.world_mut().resource_mut::<SimulationStatus>() = SimulationStatus::Running;
+        app.insert_resource(crate::control::SimulationControl { stats: false, ..default() });
+        let before = physics(&app);
+        for _ in 0..60 {
+            app.update();
+        }
+        assert!((physics(&app) - before - 1.0).abs() < 0.05, "statistics off: {}", physics(&app) - before);
     }
 }

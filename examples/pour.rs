@@ -1,10 +1,13 @@
 //! A nozzle filling a basin: a `FluidEmitter` pours water (emitted on the GPU) onto a ball lying
 //! in a shallow puddle (a `FluidCollider`, drawn with a mesh of its own; the fluid's force on it is
-//! in its `FluidForces`). The basin's walls are the domain's.
+//! in its `FluidForces`). The basin's walls are the domain's. With the `avian` feature a crate
+//! (400 kg/m^3) floats on the puddle, an avian rigid body coupled by `SphAvianPlugin`, pushed by
+//! the stream.
 //!
 //! ```text
 //! cargo run --release --features window --example pour               # a window
 //! cargo run --release --features window --example pour -- --frames 60 # headless: 60 frames
+//! cargo run --release --features window,avian --example pour         # with the floating crate
 //! ```
 
 use bevy::core_pipeline::tonemapping::Tonemapping;
@@ -46,12 +49,47 @@ fn main() -> AppExit {
     app.add_plugins(AdaptiveSphPlugins)
         .insert_resource(AdaptiveParams { enabled: false, ..default() })
         .insert_resource(SphParams { speed_of_sound: 25.0, ..default() })
-        .add_systems(Startup, setup)
-        .run()
+        .add_systems(Startup, setup);
+    #[cfg(feature = "avian")]
+    app.add_plugins((avian3d::prelude::PhysicsPlugins::default(), SphAvianPlugin::default())).add_systems(Startup, floating_crate);
+    app.run()
 }
 
+/// A crate floating on the puddle (an avian body and a `FluidCollider` of the same shape), and
+/// the basin's floor and walls for avian (the fluid's are the domain's).
+#[cfg(feature = "avian")]
+fn floating_crate(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
+    use avian3d::prelude::{Collider, ColliderDensity, RigidBody};
+    let basin = BASIN;
+    let t = 0.05;
+    let walls = [
+        (Vec3::new(basin.x + 2.0 * t, t, basin.z + 2.0 * t), Vec3::new(0.5 * basin.x, -0.5 * t, 0.5 * basin.z)),
+        (Vec3::new(t, basin.y, basin.z), Vec3::new(-0.5 * t, 0.5 * basin.y, 0.5 * basin.z)),
+        (Vec3::new(t, basin.y, basin.z), Vec3::new(basin.x + 0.5 * t, 0.5 * basin.y, 0.5 * basin.z)),
+        (Vec3::new(basin.x, basin.y, t), Vec3::new(0.5 * basin.x, 0.5 * basin.y, -0.5 * t)),
+        (Vec3::new(basin.x, basin.y, t), Vec3::new(0.5 * basin.x, 0.5 * basin.y, basin.z + 0.5 * t)),
+    ];
+    for (size, at) in walls {
+        commands.spawn((RigidBody::Static, Collider::cuboid(size.x, size.y, size.z), Transform::from_translation(at)));
+    }
+    let half = Vec3::new(0.04, 0.025, 0.04);
+    let shape = ColliderShape::Cuboid { half_extents: half };
+    commands.spawn((
+        RigidBody::Dynamic,
+        avian_collider(&shape),
+        ColliderDensity(400.0),
+        FluidCollider::new(shape),
+        Mesh3d(meshes.add(Cuboid::from_size(2.0 * half))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.6, 0.45, 0.25), ..default() })),
+        Transform::from_xyz(0.38, 0.05, 0.15),
+    ));
+}
+
+/// The basin (the fluid's domain), from the origin (m).
+const BASIN: Vec3 = Vec3::new(0.5, 0.4, 0.3);
+
 fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
-    let basin = Vec3::new(0.5, 0.4, 0.3);
+    let basin = BASIN;
     commands.spawn(FluidDomain { cell_size: DX / 2.5, ..FluidDomain::new(Vec3::ZERO, basin) });
     // A puddle on the floor, and the nozzle above one corner pouring down and across.
     commands.spawn(FluidBlock::new(Vec3::ZERO, Vec3::new(basin.x, 0.03, basin.z)).with_spacing(DX));

@@ -38,10 +38,10 @@ impl FluidCollider {
 }
 
 /// The fluid's force (N) and torque about the entity's translation (N m) on a [`FluidCollider`],
-/// world frame, averaged over the steps of the frame of the latest statistics readback (every frame while
-/// colliders exist, a frame or two late; none while `SimulationControl::stats` is off); zero until
-/// then. What a physics engine applies to a dynamic body (the `avian` feature's `SphAvianPlugin`
-/// does).
+/// world frame, averaged over the steps of the frame of the latest statistics readback (every
+/// frame while colliders exist, a frame or two late; none while `SimulationControl::stats` is
+/// off); zero until then. What a physics engine applies to a dynamic body (the `avian` feature's
+/// `SphAvianPlugin` does).
 #[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
 #[reflect(Component)]
 pub struct FluidForces {
@@ -70,8 +70,7 @@ pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
 
 /// Collects the [`FluidCollider`]s (validated; a refused one is left out with an error naming the
 /// entity), with their [`FluidColliderVelocity`] or else velocities from their motion since the
-/// last frame, into [`SphColliders`] when
-/// they differ from the last set.
+/// last frame, into [`SphColliders`] when they differ from the last set.
 pub fn sync_colliders(
     colliders: Query<(Entity, &FluidCollider, &GlobalTransform, Option<&FluidColliderVelocity>)>,
     time: Res<Time>,

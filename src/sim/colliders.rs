@@ -62,9 +62,12 @@ impl GpuColliders {
     /// Sums the forces over the steps until [`GpuColliders::clear_forces`] (`true`; the plugin's
     /// mode: the mean over a frame's steps, the added-mass impulses of the frame's first step
     /// included), or over each step alone (`false`, the default; the contract tests').
+    /// Writes the header only on a change (the plugin asks each time it poses the colliders).
     pub fn set_accumulate(&mut self, ctx: &GpuContext, accumulate: bool) {
-        self.accumulate = accumulate;
-        ctx.queue.write_buffer(&self.buffer, 0, bytemuck::bytes_of(&self.header()));
+        if self.accumulate != accumulate {
+            self.accumulate = accumulate;
+            ctx.queue.write_buffer(&self.buffer, 0, bytemuck::bytes_of(&self.header()));
+        }
     }
 
     /// Whether the forces are summed over steps.

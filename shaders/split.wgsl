@@ -1,8 +1,11 @@
 // Pass 4b, split (paper section 4.1; CPU twin: src/reference/split.rs; driver: src/sim/split.rs).
-// `mark_splits` flags the surface particles heavier than epsilon_m; the flags are scanned
-// (scan.wgsl); `write_split` copies each particle to slot i + 3 min(rank, allowed), or writes its
-// four children there, with allowed = min(requests, (capacity - n) / 3); `finish_split` (one
-// thread) stores the new count and the split / suppressed counters.
+// `mark_splits` flags the surface particles heavier than epsilon_m, and the particles inside a
+// drain (drain.wgsl, prepended); both flag arrays are scanned (scan.wgsl; the drained one only
+// while drains exist); `write_split` copies each kept particle to slot
+// i + 3 min(rank, allowed) - drained_before(i), or writes its four children there, with
+// allowed = min(requests, (capacity - n) / 3), and each drained particle past the new live count;
+// `finish_split` (one thread) stores the new count and the split / suppressed counters;
+// `sum_drained` (one workgroup) adds the drained particles' mass to the step state.
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
@@ -13,6 +16,10 @@
 @group(0) @binding(6) var<storage, read_write> particles_out: array<Particle>;
 @group(0) @binding(7) var<storage, read> split_total: array<u32>;
 @group(0) @binding(8) var<storage, read> colliders: ColliderSet;
+@group(0) @binding(9) var<uniform> drains: DrainSet;
+// Drained flags, then (after their scan) the drained particles before each particle.
+@group(0) @binding(10) var<storage, read_write> drain_rank: array<u32>;
+@group(0) @binding(11) var<storage, read> drain_total: array<u32>;
 
 fn wants_split(p: Particle) -> bool {
     return (p.flags & FLAG_SURFACE) != 0u && p.mass > adaptive.split_mass;
@@ -25,7 +32,20 @@ fn mark_splits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= state[STATE_LIVE] {
         return;
     }
-    split_rank[i] = select(0u, 1u, wants_split(particles_in[i]));
+    let p = particles_in[i];
+    let gone = drains.count != 0u && drained(drains, p.position);
+    split_rank[i] = select(0u, 1u, wants_split(p) && !gone);
+    if drains.count != 0u {
+        drain_rank[i] = select(0u, 1u, gone);
+    }
+}
+
+// Particles the drains remove this step (their flags are scanned only while drains exist).
+fn drained_total() -> u32 {
+    if drains.count == 0u {
+        return 0u;
+    }
+    return drain_total[0];
 }
 
 fn allowed_splits() -> u32 {
@@ -63,7 +83,17 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     let p = particles_in[i];
     let allowed = allowed_splits();
     let rank = split_rank[i];
-    let slot = i + 3u * min(rank, allowed);
+    var before = 0u;
+    if drains.count != 0u {
+        before = drain_rank[i];
+        if drained(drains, p.position) {
+            // Past the new live count n + 3 allowed - drained (sum_drained reads them there).
+            let n = state[STATE_LIVE];
+            particles_out[n + 3u * allowed - drained_total() + before] = p;
+            return;
+        }
+    }
+    let slot = i + 3u * min(rank, allowed) - before;
     if !(wants_split(p) && rank < allowed) {
         particles_out[slot] = p;
         return;
@@ -104,5 +134,38 @@ fn finish_split() {
     state[STATE_TOTAL_SPLITS] = state[STATE_TOTAL_SPLITS] + allowed;
     // Emission that found no room counts as suppressed too: both ask the plugin for capacity.
     state[STATE_SUPPRESSED] = split_total[0] - allowed + state[STATE_EMIT_SUPPRESSED];
-    state[STATE_LIVE] = state[STATE_LIVE] + 3u * allowed;
+    state[STATE_LIVE] = state[STATE_LIVE] + 3u * allowed - drained_total();
+}
+
+var<workgroup> drained_mass: array<f32, 256>;
+
+// Sums the drained particles' masses (written past the new live count), each thread a strided
+// part then a tree: a fixed order, so the sum is deterministic. The total since the start is a
+// compensated (Kahan) f32 sum in the step state, like the simulated time.
+@compute @workgroup_size(256)
+fn sum_drained(@builtin(local_invocation_index) lid: u32) {
+    let count = drained_total();
+    let base = state[STATE_LIVE];
+    var m = 0.0;
+    for (var k = lid; k < count; k += 256u) {
+        m += particles_out[base + k].mass;
+    }
+    drained_mass[lid] = m;
+    workgroupBarrier();
+    for (var stride = 128u; stride > 0u; stride >>= 1u) {
+        if lid < stride {
+            drained_mass[lid] += drained_mass[lid + stride];
+        }
+        workgroupBarrier();
+    }
+    if lid == 0u {
+        state[STATE_DRAINED] = count;
+        state[STATE_TOTAL_DRAINED] += count;
+        let sum = bitcast<f32>(state[STATE_REMOVED_MASS]);
+        let c = bitcast<f32>(state[STATE_REMOVED_MASS_C]);
+        let y = drained_mass[0] - c;
+        let t = sum + y;
+        state[STATE_REMOVED_MASS_C] = bitcast<u32>((t - sum) - y);
+        state[STATE_REMOVED_MASS] = bitcast<u32>(t);
+    }
 }

@@ -110,6 +110,7 @@
 pub mod boundary;
 pub mod collider;
 pub mod control;
+pub mod drain;
 pub mod gpu;
 pub mod grid;
 pub mod kernel;
@@ -140,6 +141,7 @@ pub mod prelude {
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
     pub use crate::collider::{ColliderShape, PosedCollider};
+    pub use crate::drain::{DrainShape, FluidDrain};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;

@@ -10,14 +10,15 @@ use crate::stats::FluidStats;
 /// `solver_iterations` (the constant-density solve's iterations of the step; 0 under WCSPH) and
 /// `density_error` ([`FluidStats::density_error`]). Then `divergence_iterations` (the divergence
 /// solve's iterations of the step; 0 under WCSPH) and `unconverged_solves` (the run's total, see
-/// [`FluidStats::unconverged_solves`]).
-pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms,real_time_factor,solver_iterations,density_error,divergence_iterations,unconverged_solves";
+/// [`FluidStats::unconverged_solves`]). Then `removed_mass` (kg the drains removed since the
+/// start, [`FluidStats::removed_mass`]: `mass + removed_mass` is what was there and poured).
+pub const STATS_HEADER: &str = "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms,real_time_factor,solver_iterations,density_error,divergence_iterations,unconverged_solves,removed_mass";
 
 /// Writes one `stats.csv` row.
 pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
     writeln!(
         out,
-        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.6},{},{:.3e},{},{}",
+        "{},{:.6},{},{},{},{},{},{},{:.3},{:.3},{:.3},{:.5},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.6},{},{:.3e},{},{},{:.9e}",
         s.step,
         s.time,
         s.particles,
@@ -40,7 +41,8 @@ pub fn write_stats_row(out: &mut impl Write, s: &FluidStats) -> io::Result<()> {
         s.solver_iterations,
         s.density_error,
         s.divergence_iterations,
-        s.unconverged_solves
+        s.unconverged_solves,
+        s.removed_mass
     )
 }
 

@@ -9,6 +9,7 @@ use bevy::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::collider::{ColliderError, ColliderShape, PosedCollider};
+use crate::drain::FluidDrain;
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, SphParams};
 use crate::particle::Particle;
@@ -129,6 +130,32 @@ impl FluidEmitter {
         Ok(())
     }
 
+    /// Two unit axes across the flow spanning the nozzle plane (`shaders/emit.wgsl`'s `axis_u`,
+    /// `axis_w`).
+    pub fn axes(&self) -> (Vec3, Vec3) {
+        let dir = self.velocity.normalize();
+        let helper = if dir.y.abs() < 0.9 { Vec3::Y } else { Vec3::X };
+        let axis_u = dir.cross(helper).normalize();
+        (axis_u, dir.cross(axis_u))
+    }
+
+    /// Time between layers, `spacing / |velocity|` (s).
+    pub fn period(&self) -> f32 {
+        self.spacing / self.velocity.length()
+    }
+
+    /// One layer's particles, as `shaders/emit.wgsl` writes them: the block lattice's mass
+    /// `rho0 spacing^3`, `h` from Eq 3 at `rho0`, the emission velocity, no flags.
+    pub fn layer(&self, sph: &SphParams) -> Vec<Particle> {
+        let (u, w) = self.axes();
+        let mass = sph.rest_density * self.spacing.powi(3);
+        let h = crate::kernel::smoothing_length(mass, sph.rest_density, sph.sigma);
+        self.layer_offsets()
+            .into_iter()
+            .map(|o| Particle::new(self.position + u * o[0] + w * o[1], self.velocity, mass, sph.rest_density, h))
+            .collect()
+    }
+
     /// The offsets of one layer's particles in the nozzle plane: a square lattice of `spacing`
     /// clipped to the disc.
     pub fn layer_offsets(&self) -> Vec<[f32; 2]> {
@@ -235,6 +262,15 @@ pub struct SceneDescription {
     /// meets a wall should cross it (contacts resolve the walls last).
     #[serde(default)]
     pub colliders: Vec<PosedCollider>,
+    /// Nozzles that pour water while the scene runs (none by default), on both backends. Their
+    /// spacing must not be finer than the finest block's (the neighbour grid is sized by the
+    /// lightest initial particle).
+    #[serde(default)]
+    pub emitters: Vec<FluidEmitter>,
+    /// Regions that remove the water entering them (none by default; [`crate::drain`]), on both
+    /// backends; at most [`MAX_DRAINS`](crate::drain::MAX_DRAINS), none overlapping an emitter.
+    #[serde(default)]
+    pub drains: Vec<FluidDrain>,
 }
 
 /// Why a scene was refused.
@@ -295,6 +331,16 @@ pub enum SceneError {
         /// Why.
         error: ColliderError,
     },
+    /// Emitter `index` is invalid (outside the domain, degenerate, finer than the blocks).
+    Emitter {
+        /// Its index in `emitters`.
+        index: usize,
+        /// Why.
+        error: String,
+    },
+    /// The drains are invalid (degenerate, outside the domain, too many, or one overlaps an
+    /// emitter); the message names the drain.
+    Drain(String),
 }
 
 impl fmt::Display for SceneError {
@@ -324,6 +370,8 @@ impl fmt::Display for SceneError {
             SceneError::Parse(msg) => write!(f, "scene: {msg}"),
             SceneError::Write(msg) => write!(f, "scene: {msg}"),
             SceneError::Collider { index, error } => write!(f, "scene: collider {index}: {error}"),
+            SceneError::Emitter { index, error } => write!(f, "scene: emitter {index}: {error}"),
+            SceneError::Drain(error) => write!(f, "scene: {error}"),
             SceneError::Unknown(name) => write!(
                 f,
                 "scene: '{name}' is neither a built-in scene ({}) nor a readable .ron file",
@@ -433,7 +481,7 @@ impl SceneDescription {
         };
         // c_s = 10 v_max with v_max = sqrt(2 g H) over the fluid height (at least 20 m/s).
         let sph = SphParams { speed_of_sound: (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0), ..SphParams::default() };
-        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new() }
+        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new(), emitters: Vec::new(), drains: Vec::new() }
     }
 
     /// A built-in scene by name, with an optional particle count.
@@ -533,11 +581,38 @@ impl SceneDescription {
         for (index, c) in self.colliders.iter().enumerate() {
             c.validate().map_err(|error| SceneError::Collider { index, error })?;
         }
+        let finest = self.min_spacing();
+        for (index, e) in self.emitters.iter().enumerate() {
+            e.validate(d).map_err(|error| SceneError::Emitter { index, error })?;
+            if e.spacing < finest * (1.0 - 1e-6) {
+                let error = format!("spacing {} is finer than the finest block's {finest} (the neighbour grid is sized by the lightest initial particle)", e.spacing);
+                return Err(SceneError::Emitter { index, error });
+            }
+        }
+        crate::drain::validate_drains(&self.drains, &self.emitters, d).map_err(SceneError::Drain)?;
         let particles = self.particle_count();
         if particles > self.adaptive.particle_capacity as u64 {
             return Err(SceneError::OverCapacity { particles, capacity: self.adaptive.particle_capacity });
         }
         Ok(())
+    }
+
+    /// Spawns the scene as entities for [`AdaptiveSphPlugin`](crate::sim::plugin::AdaptiveSphPlugin):
+    /// the domain, the blocks, each collider (a static
+    /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) at its pose), the emitters and
+    /// the drains; returns them (the domain first). The parameters are the caller's to insert
+    /// (`self.sph` and `self.adaptive` as resources).
+    pub fn spawn(&self, commands: &mut Commands) -> Vec<Entity> {
+        use crate::sim::collider_sync::FluidCollider;
+        let mut out = vec![commands.spawn(self.domain).id()];
+        out.extend(self.blocks.iter().map(|b| commands.spawn(*b).id()));
+        out.extend(self.colliders.iter().map(|c| {
+            let collider = FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution };
+            commands.spawn((collider, Transform::from_translation(c.translation).with_rotation(c.rotation))).id()
+        }));
+        out.extend(self.emitters.iter().map(|e| commands.spawn(*e).id()));
+        out.extend(self.drains.iter().map(|d| commands.spawn(*d).id()));
+        out
     }
 
     /// Validates the scene and samples its blocks into particles (block by block, lattice order

@@ -79,6 +79,13 @@ pub struct FluidStats {
     /// smoothed over readbacks (plugin, on devices with timestamp queries; 0 elsewhere). What
     /// `SimulationControl::frame_budget_ms` is spent against.
     pub gpu_ms_per_step: f32,
+    /// Particles the drains removed in the last step ([`crate::drain`]).
+    pub drained: u32,
+    /// Particles the drains removed since the start (wraps like `total_splits` on the GPU).
+    pub total_drained: u64,
+    /// Mass the drains removed since the start (kg): `mass + removed_mass` is the initial mass
+    /// plus what the emitters poured.
+    pub removed_mass: f64,
 }
 
 impl FluidStats {

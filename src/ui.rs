@@ -11,11 +11,12 @@ use bevy::reflect::{PartialReflect, TypeInfo, Typed};
 use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
 
 use crate::collider::{ColliderShape, PosedCollider};
+use crate::drain::{DrainShape, FluidDrain};
 use crate::control::{ParamRejection, SimulationControl, SimulationStatus, StepPacing};
 use crate::sim::collider_sync::{FluidCollider, FluidForces};
 use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
 use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
-use crate::scene::{FluidBlock, FluidDomain, SceneDescription};
+use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::FluidStats;
 
 /// Adds the egui panel. Needs `bevy_egui::EguiPlugin` and [`AdaptiveSphPlugins`](crate::prelude::AdaptiveSphPlugins).
@@ -138,11 +139,13 @@ fn field_widget(ui: &mut egui::Ui, spec: &FieldSpec, value: &mut dyn PartialRefl
     }
 }
 
-/// The colliders the panel lists, and those a preset spawned (one system parameter: the panel has
-/// many).
+/// The colliders, emitters and drains the panel lists, and the entities a preset spawned (one
+/// system parameter: the panel has many).
 type ColliderQueries<'w, 's> = (
     Query<'w, 's, (Entity, &'static FluidCollider, &'static GlobalTransform, &'static FluidForces)>,
-    Query<'w, 's, Entity, With<PresetCollider>>,
+    Query<'w, 's, Entity, With<PresetEntity>>,
+    Query<'w, 's, (Entity, &'static FluidEmitter)>,
+    Query<'w, 's, (Entity, &'static FluidDrain)>,
 );
 
 #[allow(clippy::too_many_arguments)]
@@ -163,7 +166,7 @@ fn panel(
     colliders: ColliderQueries,
     mut commands: Commands,
 ) -> Result {
-    let (colliders, preset_colliders) = colliders;
+    let (colliders, preset_colliders, emitters, drains) = colliders;
     let ctx = contexts.ctx_mut()?;
     // The draft follows the resources whenever they change elsewhere (code, presets, reverts).
     let fresh = ParamDraft::new(&sph, &adaptive, &metaball);
@@ -253,6 +256,28 @@ fn panel(
                 }
             });
         });
+        egui::CollapsingHeader::new(format!("Emitters ({}) and drains ({})", emitters.iter().len(), drains.iter().len())).show(ui, |ui| {
+            ui.label(format!("removed by drains: {} particles, {:.3} kg", stats.total_drained, stats.removed_mass));
+            egui::Grid::new("sources").num_columns(3).striped(true).show(ui, |ui| {
+                for (entity, e) in &emitters {
+                    let rate = std::f32::consts::PI * e.radius * e.radius * e.velocity.length() / e.spacing.powi(3);
+                    ui.label(format!("{entity} emitter"));
+                    ui.label(format!("at ({:.2}, {:.2}, {:.2}) m", e.position.x, e.position.y, e.position.z));
+                    ui.label(format!("~{rate:.0} particles/s")).on_hover_text(format!("{e:?}"));
+                    ui.end_row();
+                }
+                for (entity, d) in &drains {
+                    let shape = match d.shape {
+                        DrainShape::Cuboid { .. } => "box",
+                        DrainShape::Sphere { .. } => "sphere",
+                    };
+                    ui.label(format!("{entity} drain ({shape})"));
+                    ui.label(format!("at ({:.2}, {:.2}, {:.2}) m", d.centre.x, d.centre.y, d.centre.z));
+                    ui.label("").on_hover_text(format!("{:?}", d.shape));
+                    ui.end_row();
+                }
+            });
+        });
         egui::CollapsingHeader::new("Presets").show(ui, |ui| {
             for path in list_presets(&state.presets) {
                 let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
@@ -281,6 +306,8 @@ fn panel(
                                 // The colliders the presets spawned (the app's own stay the app's:
                                 // loading the preset again would double them).
                                 colliders: colliders.iter().filter(|(e, ..)| preset_colliders.contains(*e)).map(|(_, c, t, _)| posed(c, t)).collect(),
+                                emitters: emitters.iter().filter(|(e, _)| preset_colliders.contains(*e)).map(|(_, e)| *e).collect(),
+                                drains: drains.iter().filter(|(e, _)| preset_colliders.contains(*e)).map(|(_, d)| *d).collect(),
                             };
                             match save_preset(&scene, draft, &path) {
                                 Ok(()) => format!("saved {}", path.display()),
@@ -303,10 +330,10 @@ fn panel(
     Ok(())
 }
 
-/// Marks the `FluidCollider`s a preset spawned (the next preset replaces them; the app's own
-/// colliders are left alone).
+/// Marks the entities a preset spawned: its `FluidCollider`s, `FluidEmitter`s and `FluidDrain`s
+/// (the next preset replaces them; the app's own are left alone).
 #[derive(Component)]
-pub struct PresetCollider;
+pub struct PresetEntity;
 
 /// A collider entity as a scene file records it (its pose; a static collider).
 fn posed(c: &FluidCollider, t: &GlobalTransform) -> PosedCollider {
@@ -315,14 +342,14 @@ fn posed(c: &FluidCollider, t: &GlobalTransform) -> PosedCollider {
 }
 
 /// Replaces the scene entities and parameters with a preset's (its colliders as static
-/// `FluidCollider` entities, replacing the last preset's).
+/// `FluidCollider` entities, its emitters and drains as entities, replacing the last preset's).
 fn apply_scene(
     scene: &SceneDescription,
     sph: &mut SphParams,
     adaptive: &mut AdaptiveParams,
     domains: &mut Query<&mut FluidDomain>,
     blocks: &mut Query<(Entity, &mut FluidBlock)>,
-    preset_colliders: &Query<Entity, With<PresetCollider>>,
+    preset_colliders: &Query<Entity, With<PresetEntity>>,
     commands: &mut Commands,
 ) {
     for entity in preset_colliders.iter() {
@@ -332,8 +359,14 @@ fn apply_scene(
         commands.spawn((
             FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution },
             Transform::from_translation(c.translation).with_rotation(c.rotation),
-            PresetCollider,
+            PresetEntity,
         ));
+    }
+    for e in &scene.emitters {
+        commands.spawn((*e, PresetEntity));
+    }
+    for d in &scene.drains {
+        commands.spawn((*d, PresetEntity));
     }
     *sph = scene.sph.clone();
     *adaptive = scene.adaptive.clone();
@@ -451,7 +484,7 @@ mod tests {
         world.spawn(scene.domain);
         let own = world.spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.1 }), Transform::from_xyz(1.0, 0.5, 0.5))).id();
         let load = |scene: SceneDescription| {
-            move |mut sph: ResMut<SphParams>, mut adaptive: ResMut<AdaptiveParams>, mut domains: Query<&mut FluidDomain>, mut blocks: Query<(Entity, &mut FluidBlock)>, presets: Query<Entity, With<PresetCollider>>, mut commands: Commands| {
+            move |mut sph: ResMut<SphParams>, mut adaptive: ResMut<AdaptiveParams>, mut domains: Query<&mut FluidDomain>, mut blocks: Query<(Entity, &mut FluidBlock)>, presets: Query<Entity, With<PresetEntity>>, mut commands: Commands| {
                 apply_scene(&scene, &mut sph, &mut adaptive, &mut domains, &mut blocks, &presets, &mut commands);
             }
         };

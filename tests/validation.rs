@@ -9,6 +9,7 @@ mod validation {
     mod conservation;
     pub mod dam_break;
     mod dfsph;
+    mod drains;
     mod gpu;
     mod gpu_physics;
     mod headless_cli;

@@ -42,10 +42,9 @@ impl AppBackend {
         .insert_resource(metaball.clone())
         // Paused until the first statistics row (step 0) is written.
         .insert_resource(SimulationControl { paused: true, stats: false, adaptive_recording: false, ..SimulationControl::fixed(1) });
-        app.world_mut().spawn(scene.domain);
-        for block in &scene.blocks {
-            app.world_mut().spawn(*block);
-        }
+        // The domain, blocks, colliders, emitters and drains as entities.
+        scene.spawn(&mut app.world_mut().commands());
+        app.world_mut().flush();
         app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
         spawn_tank(app.world_mut(), &scene.domain);
         let (w, h) = options.size;

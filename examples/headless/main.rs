@@ -315,12 +315,6 @@ impl Simulation {
         if !scene.colliders.is_empty() && scene.sph.solver != PressureSolver::Dfsph {
             return Err(SolverError::CollidersNeedDfsph.to_string());
         }
-        if !scene.colliders.is_empty() && args.render.is_some() {
-            return Err(format!(
-                "the scene has {} colliders, which the runner's rendered runs (--render-every) do not spawn yet: run without it",
-                scene.colliders.len()
-            ));
-        }
         if let Some(render) = &args.render {
             let options = app::RenderOptions { every: render.every, size: render.size, camera: render.camera };
             let app = app::AppBackend::new(scene, metaball, &options, dir)?;
@@ -336,6 +330,8 @@ impl Simulation {
                 let mut sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
                     .map_err(|e| e.to_string())?;
                 sim.set_colliders(&ctx, &scene.colliders).map_err(|e| e.to_string())?;
+                sim.set_emitters(&ctx, &scene.emitters, &scene.sph).map_err(|e| e.to_string())?;
+                sim.set_drains(&ctx, &scene.domain, &scene.drains).map_err(|e| e.to_string())?;
                 let adapter = ctx.adapter.to_string();
                 Ok(Simulation::Gpu { ctx: Box::new(ctx), sim: Box::new(sim), time: 0.0, step: 0, adapter })
             }

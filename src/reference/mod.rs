@@ -11,8 +11,9 @@
 //! | neighbour grid (counting sort) | [`neighbors`] | 5.1 |
 //! | interact: density gather (Eq 4, 6-7, 8, delta), then force gather (Eq 2, 5) | [`interact`] | 3, 4.1, 5.3 step 3 |
 //! | update: density + Eq 3 (between the gathers); integrate, walls, classify | [`update`] | 5.3 step 4 |
-//! | split (tetrahedron, prefix-sum slots, capacity) | [`split`] | 4.1, 5.2 |
+//! | split (tetrahedron, prefix-sum slots, capacity), drains | [`split`] | 4.1, 5.2 |
 //! | DFSPH: density by summation, divergence and constant-density solves (replaces interact + update under `SphParams::solver = Dfsph`) | [`dfsph`] | Bender & Koschier 2017 |
+//! | emission (layers of the emitters, at the start of a step) | [`emit`] | |
 //! | prefix sum | [`scan`] | |
 //!
 //! [`ReferenceSolver::step`] runs them in that order. The phase methods are public so that tests
@@ -20,6 +21,7 @@
 
 pub mod bin;
 pub mod dfsph;
+pub mod emit;
 pub mod interact;
 pub mod merge;
 pub mod neighbors;
@@ -35,6 +37,9 @@ use bevy::math::Vec3;
 
 use crate::boundary::BoxBoundary;
 use crate::collider::{ColliderForce, PosedCollider};
+use crate::drain::FluidDrain;
+use crate::scene::FluidEmitter;
+use emit::EmitterRun;
 use crate::kernel;
 use crate::params::{AdaptiveParams, ParamError, ParamWarning, PressureSolver, SphParams};
 use crate::particle::Particle;
@@ -137,6 +142,14 @@ pub struct ReferenceSolver {
     colliders: Vec<PosedCollider>,
     /// The fluid's force on each collider over the last step.
     collider_forces: Vec<ColliderForce>,
+    /// The emitters and their state (see [`Self::set_emitters`]).
+    emitters: Vec<EmitterRun>,
+    /// Their state before the current step (restored with the particles if it diverges).
+    emitters_backup: Vec<EmitterRun>,
+    /// The drains (see [`Self::set_drains`]).
+    drains: Vec<FluidDrain>,
+    /// Particles and mass the drains removed since the start.
+    removed: (u64, f64),
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -144,6 +157,8 @@ struct StepCounts {
     merge: MergeCounts,
     split: SplitCounts,
     dt: f32,
+    /// Emitted particles that found no room under the capacity.
+    emit_suppressed: u32,
     /// The DFSPH solves of the step (`None` under WCSPH).
     solve: Option<DfsphReport>,
 }
@@ -154,7 +169,44 @@ impl ReferenceSolver {
         let particles = scene.spawn_particles()?;
         let mut solver = Self::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles)?;
         solver.set_colliders(scene.colliders.clone())?;
+        solver.set_emitters(scene.emitters.clone())?;
+        solver.set_drains(scene.drains.clone())?;
         Ok(solver)
+    }
+
+    /// Replaces the emitters (validated against the domain and the drains; each starts pouring at
+    /// the next step). Their spacing may not be finer than the lightest particle's (as on the GPU).
+    pub fn set_emitters(&mut self, emitters: Vec<FluidEmitter>) -> Result<(), SolverError> {
+        let lightest = self.particles.iter().map(|p| p.mass).fold(f32::INFINITY, f32::min);
+        for (index, e) in emitters.iter().enumerate() {
+            let refuse = |error: String| SolverError::Scene(SceneError::Emitter { index, error });
+            e.validate(&self.domain).map_err(refuse)?;
+            let mass = self.sph.rest_density * e.spacing.powi(3);
+            if mass < lightest * (1.0 - 1e-6) {
+                return Err(refuse(format!("particles of {mass} kg are lighter than the lightest ({lightest} kg): use a spacing at least the blocks'")));
+            }
+        }
+        crate::drain::validate_drains(&self.drains, &emitters, &self.domain).map_err(|e| SolverError::Scene(SceneError::Drain(e)))?;
+        self.emitters = emitters.into_iter().map(|e| EmitterRun::new(e, &self.sph)).collect();
+        Ok(())
+    }
+
+    /// Replaces the drains (validated against the domain and the emitters).
+    pub fn set_drains(&mut self, drains: Vec<FluidDrain>) -> Result<(), SolverError> {
+        let emitters: Vec<FluidEmitter> = self.emitters.iter().map(|r| r.emitter).collect();
+        crate::drain::validate_drains(&drains, &emitters, &self.domain).map_err(|e| SolverError::Scene(SceneError::Drain(e)))?;
+        self.drains = drains;
+        Ok(())
+    }
+
+    /// The drains.
+    pub fn drains(&self) -> &[FluidDrain] {
+        &self.drains
+    }
+
+    /// The emitters and their state.
+    pub fn emitters(&self) -> &[EmitterRun] {
+        &self.emitters
     }
 
     /// Replaces the colliders (validated; their transforms and velocities hold until the next
@@ -213,7 +265,7 @@ impl ReferenceSolver {
         {
             return Err(SolverError::InvalidParticle { index });
         }
-        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default(), colliders: Vec::new(), collider_forces: Vec::new() })
+        Ok(Self { sph, adaptive, domain, particles, interactions: Vec::new(), time: 0.0, step: 0, pending: StepCounts::default(), totals: (0, 0), unconverged: 0, last_a_max: 0.0, backup: Vec::new(), dfsph_scratch: Default::default(), colliders: Vec::new(), collider_forces: Vec::new(), emitters: Vec::new(), emitters_backup: Vec::new(), drains: Vec::new(), removed: (0, 0.0) })
     }
 
     /// The particles.
@@ -298,6 +350,13 @@ impl ReferenceSolver {
     /// The mass at which merging stops (kg).
     pub fn merge_mass_cap(&self) -> f32 {
         self.adaptive.merge_mass_cap(&self.sph, self.domain.cell_size)
+    }
+
+    /// Phase 0: the emitters' due layers (at the simulated time of the step's start, as `f32`
+    /// like the GPU's step state).
+    pub fn emit_phase(&mut self) {
+        self.emitters_backup.clone_from(&self.emitters);
+        self.pending.emit_suppressed = emit::emit(&mut self.particles, &mut self.emitters, self.time as f32, self.adaptive.particle_capacity);
     }
 
     /// Phase 1-2: bin into the bucket grid and merge co-located particles (adaptive mode only).
@@ -385,19 +444,20 @@ impl ReferenceSolver {
     }
 
     /// Phase 4b: split surface particles heavier than `epsilon_m` (adaptive mode only).
+    /// Drains remove particles here in both modes (in fixed mode nothing splits).
     pub fn split_phase(&mut self) -> SplitCounts {
-        if !self.adaptive.enabled {
+        if !self.adaptive.enabled && self.drains.is_empty() {
             self.pending.split = SplitCounts::default();
             return self.pending.split;
         }
         let k = SplitConstants {
-            split_mass: self.split_mass(),
+            split_mass: if self.adaptive.enabled { self.split_mass() } else { f32::INFINITY },
             split_distance: self.adaptive.split_distance,
             sigma: self.sph.sigma,
             capacity: self.adaptive.particle_capacity,
         };
         let outward: Vec<Vec3> = self.interactions.iter().map(|i| i.centre_offset).collect();
-        let (out, counts) = split::split(&self.particles, &outward, &k, &self.boundary(), &self.colliders);
+        let (out, counts) = split::split(&self.particles, &outward, &k, &self.boundary(), &self.colliders, &self.drains);
         self.particles = out;
         self.pending.split = counts;
         counts
@@ -410,6 +470,7 @@ impl ReferenceSolver {
         self.backup.clear();
         self.backup.extend_from_slice(&self.particles);
         self.check_colliders_supported()?;
+        self.emit_phase();
         self.merge_phase();
         match self.sph.solver {
             PressureSolver::Wcsph => {
@@ -424,12 +485,15 @@ impl ReferenceSolver {
         self.split_phase();
         if self.particles.iter().any(|p| !p.is_finite()) {
             std::mem::swap(&mut self.particles, &mut self.backup);
+            std::mem::swap(&mut self.emitters, &mut self.emitters_backup);
             return Err(SolverError::Diverged { step: self.step + 1 });
         }
         self.step += 1;
         self.time += self.pending.dt as f64;
         self.totals.0 += self.pending.split.splits as u64;
         self.totals.1 += self.pending.merge.removed as u64;
+        self.removed.0 += self.pending.split.drained as u64;
+        self.removed.1 += self.pending.split.drained_mass;
         if let Some(solve) = &self.pending.solve {
             self.unconverged += !solve.divergence.converged as u64 + !solve.density.converged as u64;
         }
@@ -445,7 +509,9 @@ impl ReferenceSolver {
         s.time = self.time;
         s.dt = self.pending.dt;
         s.splits = self.pending.split.splits;
-        s.suppressed_splits = self.pending.split.suppressed;
+        s.suppressed_splits = self.pending.split.suppressed + self.pending.emit_suppressed;
+        s.drained = self.pending.split.drained;
+        (s.total_drained, s.removed_mass) = self.removed;
         s.merges = self.pending.merge.removed;
         (s.total_splits, s.total_merges) = self.totals;
         s.unconverged_solves = self.unconverged;

@@ -15,6 +15,10 @@
 //! result is deterministic. With `n` particles and capacity `C`, only the first
 //! `floor((C - n) / 3)` requests (in particle order) split; the rest are suppressed and counted.
 //! Nothing is overwritten and no particle is lost.
+//!
+//! **Drains** ([`crate::drain`]). A particle inside a [`FluidDrain`] takes no slot (it neither
+//! splits nor is kept): slots move down by the drained particles before it, and the drained mass
+//! is summed (in `f64`, index order) into [`SplitCounts::drained_mass`].
 
 use bevy::math::Vec3;
 
@@ -23,14 +27,25 @@ use crate::kernel;
 use crate::particle::{Particle, ParticleFlags};
 use crate::boundary::BoxBoundary;
 use crate::collider::{PosedCollider, CONTACT_MARGIN};
+use crate::drain::FluidDrain;
 
 /// What a split pass did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SplitCounts {
     /// Particles that split into four.
     pub splits: u32,
     /// Splits refused because the capacity was reached.
     pub suppressed: u32,
+    /// Particles removed by the drains.
+    pub drained: u32,
+    /// Their mass (kg).
+    pub drained_mass: f64,
+}
+
+/// Whether a particle at `x` lies in any of the `drains`.
+#[inline]
+pub fn drained(x: Vec3, drains: &[FluidDrain]) -> bool {
+    drains.iter().any(|d| d.contains(x))
 }
 
 /// The unit tetrahedron corners in the split frame.
@@ -87,17 +102,32 @@ pub fn wants_split(p: &Particle, k: &SplitConstants) -> bool {
     p.is_surface() && p.mass > k.split_mass
 }
 
-/// Splits the surface particles (see the module docs). `outward[i]` is `x_i - chi_i`. Children
-/// are kept out of the `colliders` (at [`CONTACT_MARGIN`] of their `h`), then inside the walls.
-pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, boundary: &BoxBoundary, colliders: &[PosedCollider]) -> (Vec<Particle>, SplitCounts) {
-    let requests: Vec<u32> = particles.iter().map(|p| wants_split(p, k) as u32).collect();
+/// Splits the surface particles and removes the drained ones (see the module docs). `outward[i]`
+/// is `x_i - chi_i`. Children are kept out of the `colliders` (at [`CONTACT_MARGIN`] of their
+/// `h`), then inside the walls.
+pub fn split(
+    particles: &[Particle],
+    outward: &[Vec3],
+    k: &SplitConstants,
+    boundary: &BoxBoundary,
+    colliders: &[PosedCollider],
+    drains: &[FluidDrain],
+) -> (Vec<Particle>, SplitCounts) {
+    let gone: Vec<u32> = particles.iter().map(|p| drained(p.position, drains) as u32).collect();
+    let requests: Vec<u32> = particles.iter().zip(&gone).map(|(p, &g)| (g == 0 && wants_split(p, k)) as u32).collect();
     let (rank, total) = exclusive_scan(&requests);
+    let (gone_before, drained_count) = exclusive_scan(&gone);
     let n = particles.len() as u32;
     let allowed = (k.capacity.saturating_sub(n) / 3).min(total);
-    let out_len = n + 3 * allowed;
+    let out_len = n + 3 * allowed - drained_count;
     let mut out = vec![Particle::default(); out_len as usize];
+    let mut drained_mass = 0.0f64;
     for (i, p) in particles.iter().enumerate() {
-        let offset = i as u32 + 3 * rank[i].min(allowed);
+        if gone[i] == 1 {
+            drained_mass += p.mass as f64;
+            continue;
+        }
+        let offset = i as u32 + 3 * rank[i].min(allowed) - gone_before[i];
         if requests[i] == 1 && rank[i] < allowed {
             let mass = 0.25 * p.mass;
             let h = kernel::smoothing_length(mass, p.density, k.sigma);
@@ -114,7 +144,7 @@ pub fn split(particles: &[Particle], outward: &[Vec3], k: &SplitConstants, bound
             out[offset as usize] = *p;
         }
     }
-    let counts = SplitCounts { splits: allowed, suppressed: total - allowed };
+    let counts = SplitCounts { splits: allowed, suppressed: total - allowed, drained: drained_count, drained_mass };
     (out, counts)
 }
 
@@ -189,7 +219,7 @@ mod tests {
         let requests = ps.iter().filter(|p| p.is_surface()).count() as u32;
         for capacity in [10_000u32, 101 + 3 * 20 + 2, 101, 50] {
             let k = SplitConstants { split_mass: 1e-4, split_distance: 0.4, sigma: 1.3, capacity };
-            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()), &[]);
+            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()), &[], &[]);
             let expect = (capacity.saturating_sub(101) / 3).min(requests);
             assert_eq!(counts.splits, expect, "capacity {capacity}");
             assert_eq!(counts.splits + counts.suppressed, requests);
@@ -204,6 +234,47 @@ mod tests {
             // Unsplit particles keep their relative order.
             let kept: Vec<&Particle> = out.iter().filter(|p| p.flags & ParticleFlags::SPLIT == 0).collect();
             assert_eq!(kept.len() as u32, 101 - counts.splits);
+        }
+    }
+
+    #[test]
+    fn drained_particles_are_removed_with_their_mass_counted() {
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::ONE, cell_size: 0.001 };
+        let (ps, outward) = sample(101);
+        let drains = [FluidDrain::cuboid(Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.5, 0.5, 1.0)), FluidDrain::sphere(Vec3::splat(0.8), 0.1)];
+        let inside: Vec<bool> = ps.iter().map(|p| drained(p.position, &drains)).collect();
+        let expect_gone = inside.iter().filter(|&&g| g).count() as u32;
+        assert!(expect_gone > 10 && expect_gone < 90, "{expect_gone} of 101 in the drains");
+        let requests = ps.iter().zip(&inside).filter(|(p, g)| p.is_surface() && !**g).count() as u32;
+        for capacity in [10_000u32, 101 + 3 * 5, 50] {
+            let k = SplitConstants { split_mass: 1e-4, split_distance: 0.4, sigma: 1.3, capacity };
+            let (out, counts) = split(&ps, &outward, &k, &BoxBoundary::new(&domain, &SphParams::default()), &[], &drains);
+            assert_eq!(counts.drained, expect_gone);
+            assert_eq!(counts.splits + counts.suppressed, requests, "drained particles do not split");
+            assert_eq!(out.len() as u32, 101 + 3 * counts.splits - expect_gone);
+            // Mass: what is left plus what was drained is what came in.
+            let (m0, p0) = mass_and_momentum(&ps);
+            let (m1, p1) = mass_and_momentum(&out);
+            assert!((m1 + counts.drained_mass - m0).abs() <= 1e-9 * m0, "{m1} + {} vs {m0}", counts.drained_mass);
+            let gone_momentum: bevy::math::DVec3 =
+                ps.iter().zip(&inside).filter(|(_, g)| **g).map(|(p, _)| p.mass as f64 * p.velocity.as_dvec3()).sum();
+            assert!((p1 + gone_momentum - p0).length() <= 1e-7 * momentum_scale(&ps));
+            assert!(out.iter().all(|p| p.mass > 0.0), "every slot written");
+            // The kept particles are the undrained ones that did not split, in order.
+            let kept: Vec<Vec3> = out.iter().filter(|p| p.flags & ParticleFlags::SPLIT == 0).map(|p| p.position).collect();
+            let mut rank = 0;
+            let mut expect = Vec::new();
+            for (p, g) in ps.iter().zip(&inside) {
+                if *g {
+                    continue;
+                }
+                let splits = p.is_surface() && rank < counts.splits;
+                rank += p.is_surface() as u32;
+                if !splits {
+                    expect.push(p.position);
+                }
+            }
+            assert_eq!(kept, expect);
         }
     }
 }

@@ -68,12 +68,7 @@ impl GpuEmitterPass {
         if offsets.is_empty() || offsets.len() > MAX_LAYER {
             return Err(GpuSimError::EmitterLayer { particles: offsets.len(), max: MAX_LAYER });
         }
-        let speed = emitter.velocity.length();
-        let dir = emitter.velocity / speed;
-        // Any two axes across the flow.
-        let helper = if dir.y.abs() < 0.9 { Vec3::Y } else { Vec3::X };
-        let axis_u = dir.cross(helper).normalize();
-        let axis_w = dir.cross(axis_u);
+        let (axis_u, axis_w) = emitter.axes();
         let mass = sph.rest_density * emitter.spacing.powi(3);
         let uniform = GpuEmitter {
             position: emitter.position,
@@ -84,7 +79,7 @@ impl GpuEmitterPass {
             h: kernel::smoothing_length(mass, sph.rest_density, sph.sigma),
             axis_w,
             density: sph.rest_density,
-            period: emitter.spacing / speed,
+            period: emitter.period(),
             layer: offsets.len() as u32,
             limit: emitter.limit,
             first: first as u32,

@@ -21,6 +21,7 @@ pub use super::error::GpuSimError;
 use super::dfsph::{GpuDfsph, PAIR_LIST_SLOTS};
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
+use crate::drain::FluidDrain;
 use super::grid::GpuGrid;
 use super::interact::GpuInteract;
 use super::merge::GpuMerge;
@@ -93,6 +94,14 @@ pub struct GpuStepState {
     /// DFSPH: solves that ended unconverged at the last recorded iteration, below the cap, since
     /// the start (the recording was too short: see [`GpuDfsph::set_recorded_iterations`]).
     pub truncated_solves: u32,
+    /// Particles the drains removed in the last step.
+    pub drained: u32,
+    /// Particles the drains removed since the start (wraps at 2^32).
+    pub total_drained: u32,
+    /// Mass the drains removed since the start: compensated sum (bits of f32) ...
+    pub removed_mass: u32,
+    /// ... and its compensation (bits of f32).
+    pub removed_mass_compensation: u32,
 }
 
 impl GpuStepState {
@@ -107,18 +116,27 @@ impl GpuStepState {
     }
 
     /// Writes the pressure solver's counters of this state into `stats` (`solver_iterations`,
-    /// `divergence_iterations`, `density_error`, `unconverged_solves`; zero under WCSPH).
+    /// `divergence_iterations`, `density_error`, `unconverged_solves`; zero under WCSPH), and the
+    /// drains' (`drained`, `total_drained`, `removed_mass`).
     pub fn write_solver_stats(&self, stats: &mut crate::stats::FluidStats) {
         stats.solver_iterations = self.solver_iterations;
         stats.divergence_iterations = self.divergence_iterations;
         stats.density_error = self.density_error();
         stats.unconverged_solves = self.unconverged_solves as u64;
         stats.truncated_solves = self.truncated_solves as u64;
+        stats.drained = self.drained;
+        stats.total_drained = self.total_drained as u64;
+        stats.removed_mass = self.removed_mass();
     }
 
     /// Simulated time (s).
     pub fn time(&self) -> f64 {
         f32::from_bits(self.time) as f64 - f32::from_bits(self.time_compensation) as f64
+    }
+
+    /// The mass the drains removed since the start (kg).
+    pub fn removed_mass(&self) -> f64 {
+        f32::from_bits(self.removed_mass) as f64 - f32::from_bits(self.removed_mass_compensation) as f64
     }
 }
 
@@ -187,6 +205,7 @@ impl GpuSimulation {
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
         grown.set_colliders(ctx, self.colliders.colliders())?;
         grown.colliders.set_accumulate(ctx, self.colliders.accumulates());
+        grown.split.set_drains(ctx, self.split.drains());
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
@@ -286,6 +305,11 @@ impl GpuSimulation {
     /// Replaces the emitters (each validated against the domain by the caller). Their particles
     /// must not be lighter than the lightest initial particle (the neighbour grid is sized by it).
     pub fn set_emitters(&mut self, ctx: &GpuContext, emitters: &[FluidEmitter], sph: &SphParams) -> Result<(), GpuSimError> {
+        for (i, d) in self.split.drains().iter().enumerate() {
+            if let Some(j) = emitters.iter().position(|e| d.overlaps_emitter(e)) {
+                return Err(GpuSimError::Drain(format!("drain {i} overlaps emitter {j}: it would remove the water as it is poured")));
+            }
+        }
         let mut passes = Vec::with_capacity(emitters.len());
         for (i, e) in emitters.iter().enumerate() {
             let pass = GpuEmitterPass::new(ctx, e, sph, i == 0, &self.state, &self.particles[0])?;
@@ -298,6 +322,19 @@ impl GpuSimulation {
         self.emitter_specs = emitters.to_vec();
         self.emitter_sph = sph.clone();
         Ok(())
+    }
+
+    /// Replaces the drains for the following steps (each validated here against `domain` and the
+    /// emitters; on an error nothing changes). One buffer write.
+    pub fn set_drains(&mut self, ctx: &GpuContext, domain: &FluidDomain, drains: &[FluidDrain]) -> Result<(), GpuSimError> {
+        crate::drain::validate_drains(drains, &self.emitter_specs, domain).map_err(GpuSimError::Drain)?;
+        self.split.set_drains(ctx, drains);
+        Ok(())
+    }
+
+    /// The drains in use.
+    pub fn drains(&self) -> &[FluidDrain] {
+        self.split.drains()
     }
 
     /// Replaces the colliders for the following steps (each validated here; on an error nothing

@@ -93,6 +93,9 @@ pub enum GpuSimError {
         /// The scene's lightest particle (kg).
         lightest: f32,
     },
+    /// The drains are invalid (degenerate, outside the domain, too many, or overlapping an
+    /// emitter); the message names the drain.
+    Drain(String),
     /// More colliders than one simulation holds.
     TooManyColliders {
         /// Colliders given.
@@ -127,6 +130,7 @@ impl std::fmt::Display for GpuSimError {
                 f,
                 "FluidEmitter: particles of {mass} kg (spacing {spacing}) are lighter than the scene's lightest ({lightest} kg): use a spacing at least the blocks'"
             ),
+            GpuSimError::Drain(e) => write!(f, "{e}"),
             GpuSimError::TooManyColliders { colliders, max } => write!(f, "{colliders} colliders, more than the {max} one simulation holds"),
             GpuSimError::Collider { index, error } => write!(f, "collider {index}: {error}"),
             GpuSimError::CollidersNeedDfsph => write!(f, "colliders need the DFSPH solver (SphParams::solver = Dfsph); the weakly compressible passes do not read them"),

@@ -9,6 +9,7 @@ use bevy::render::extract_resource::ExtractResource;
 
 use crate::params::{AdaptiveParams, SphParams};
 use crate::particle::Particle;
+use crate::drain::FluidDrain;
 use crate::scene::{FluidDomain, FluidEmitter};
 use crate::stats::FluidStats;
 
@@ -41,6 +42,16 @@ pub struct SphEmitters {
     pub generation: u64,
     /// The emitters.
     pub list: Vec<FluidEmitter>,
+}
+
+/// The valid [`FluidDrain`]s (checked against the domain and the valid emitters), extracted to
+/// the render world when `generation` changes.
+#[derive(Resource, Clone, Default, ExtractResource)]
+pub struct SphDrains {
+    /// Incremented on every change.
+    pub generation: u64,
+    /// The drains.
+    pub list: Vec<FluidDrain>,
 }
 
 /// The valid colliders (posed this frame), extracted to the render world when `generation`

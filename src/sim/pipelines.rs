@@ -258,6 +258,8 @@ pub struct SphPipelines {
     pub split_write: Kernel,
     /// `split.wgsl`.
     pub split_finish: Kernel,
+    /// `split.wgsl`: the drained mass.
+    pub split_drained: Kernel,
     /// `stats.wgsl`.
     pub stats_partial: Kernel,
     /// `stats.wgsl`.
@@ -398,7 +400,7 @@ impl SphPipelines {
         let grid = common("sph:shader:grid", include_str!("../../shaders/grid.wgsl"))?;
         let interact = module(ctx, "sph:shader:interact", &with_neighbours(include_str!("../../shaders/interact.wgsl")))?;
         let update = common("sph:shader:update", include_str!("../../shaders/update.wgsl"))?;
-        let split = common("sph:shader:split", include_str!("../../shaders/split.wgsl"))?;
+        let split = common("sph:shader:split", &super::shader::split_source())?;
         let stats = common("sph:shader:stats", include_str!("../../shaders/stats.wgsl"))?;
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
@@ -453,6 +455,7 @@ impl SphPipelines {
             split_mark: kernel(ctx, &split, "sph:pipeline:split-mark", "mark_splits")?,
             split_write: kernel(ctx, &split, "sph:pipeline:split-write", "write_split")?,
             split_finish: kernel(ctx, &split, "sph:pipeline:split-finish", "finish_split")?,
+            split_drained: kernel(ctx, &split, "sph:pipeline:split-drained", "sum_drained")?,
             stats_partial: kernel(ctx, &stats, "sph:pipeline:stats-partial", "partial_stats")?,
             stats_final: kernel(ctx, &stats, "sph:pipeline:stats-final", "final_stats")?,
             surface_mark: kernel(ctx, &surface, "sph:pipeline:surface-mark", "mark_surface")?,
@@ -523,6 +526,7 @@ impl SphPipelines {
             &self.split_mark,
             &self.split_write,
             &self.split_finish,
+            &self.split_drained,
             &self.stats_partial,
             &self.stats_final,
             &self.surface_mark,

@@ -14,6 +14,7 @@ use super::render::{finish_readback, prepare_simulation, run_simulation, RenderS
 use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
 use super::pacing::Pacer;
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use crate::drain::FluidDrain;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
 
@@ -105,7 +106,7 @@ pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 /// against every kernel in `sim::pipelines` tests).
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 10;
 
-pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphEmitters, SphFeedback, SphFrame, SphUpload};
+pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::collider_sync::{receive_forces, sync_colliders, FluidCollider, FluidForces};
 
 impl Plugin for AdaptiveSphPlugin {
@@ -133,7 +134,9 @@ impl Plugin for AdaptiveSphPlugin {
             .init_resource::<ActiveParams>()
             .init_resource::<SphFrame>()
             .init_resource::<SphEmitters>()
+            .init_resource::<SphDrains>()
             .register_type::<FluidEmitter>()
+            .register_type::<FluidDrain>()
             .register_type::<FluidCollider>()
             .register_type::<FluidForces>()
             .register_type::<super::collider_sync::FluidColliderVelocity>()
@@ -155,6 +158,8 @@ impl Plugin for AdaptiveSphPlugin {
                     sync_scene.in_set(SphSystems::Scene),
                     // Emitters are checked against the domain the scene system settled.
                     sync_emitters.in_set(SphSystems::Scene).after(sync_scene),
+                    // Drains are checked against the emitters that were accepted.
+                    sync_drains.in_set(SphSystems::Scene).after(sync_emitters),
                     // Colliders are posed from the propagated transforms, and before a new scene
                     // is sampled (no particle is spawned inside one).
                     sync_colliders.in_set(SphSystems::Scene).before(sync_scene).after(bevy::transform::TransformSystems::Propagate),
@@ -172,6 +177,7 @@ impl Plugin for AdaptiveSphPlugin {
             ExtractResourcePlugin::<ActiveParams>::default(),
             ExtractResourcePlugin::<SphFrame>::default(),
             ExtractResourcePlugin::<SphEmitters>::default(),
+            ExtractResourcePlugin::<SphDrains>::default(),
             ExtractResourcePlugin::<SphColliders>::default(),
         ));
     }
@@ -371,6 +377,9 @@ fn sync_scene(
         adaptive: active.adaptive.clone(),
         // No particle is spawned inside a collider (the render world gets them separately).
         colliders: colliders.list.clone(),
+        // Emitters and drains go to the render world on their own (SphEmitters, SphDrains).
+        emitters: Vec::new(),
+        drains: Vec::new(),
     };
     match scene.spawn_particles() {
         Ok(particles) => {
@@ -410,6 +419,31 @@ fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDom
         })
         .map(|e| *e)
         .collect();
+    out.generation += 1;
+}
+
+/// Validates the drain entities against the domain and the accepted emitters when any of them
+/// change; invalid ones (degenerate, wholly outside the domain, overlapping an emitter, beyond
+/// [`MAX_DRAINS`](crate::drain::MAX_DRAINS)) are left out with an error naming the entity.
+fn sync_drains(drains: Query<(Entity, Ref<FluidDrain>)>, domains: Query<Ref<FluidDomain>>, emitters: Res<SphEmitters>, mut out: ResMut<SphDrains>, mut last: Local<(usize, u64)>) {
+    let changed = drains.iter().any(|(_, d)| d.is_changed())
+        || domains.iter().any(|d| d.is_changed())
+        || (drains.iter().len(), emitters.generation) != *last;
+    if !changed {
+        return;
+    }
+    *last = (drains.iter().len(), emitters.generation);
+    let Some(domain) = domains.iter().next() else { return };
+    let mut list = Vec::new();
+    for (entity, drain) in &drains {
+        let accepted = crate::drain::validate_drains(&[*drain], &emitters.list, &domain);
+        match accepted {
+            Ok(()) if list.len() < crate::drain::MAX_DRAINS => list.push(*drain),
+            Ok(()) => error!("AdaptiveSphPlugin: FluidDrain on {entity} refused: more than {} drains", crate::drain::MAX_DRAINS),
+            Err(msg) => error!("AdaptiveSphPlugin: FluidDrain on {entity} refused: {}", msg.trim_start_matches("drain 0: ").replace("drain 0 ", "it ")),
+        }
+    }
+    out.list = list;
     out.generation += 1;
 }
 

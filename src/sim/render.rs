@@ -11,7 +11,7 @@ use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, Ren
 use super::context::{GpuContext, TIMESTAMP_FEATURES};
 use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
-use super::extract::{ActiveParams, PipelineReport, SphColliders, SphEmitters, SphFeedback, SphFrame, SphUpload};
+use super::extract::{ActiveParams, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
 use crate::gpu::AdapterSummary;
 use crate::params::PressureSolver;
@@ -82,8 +82,8 @@ pub struct RenderSph {
     /// Incremented whenever `sim` is replaced (new scene, growth, error), so users of its buffers
     /// (the render grid) rebind.
     generation: u64,
-    /// `(simulation generation, emitter generation)` last applied.
-    emitters_applied: (u64, u64),
+    /// `(simulation generation, emitter generation, drain generation)` last applied.
+    emitters_applied: (u64, u64, u64),
     /// `(simulation generation, collider generation)` last applied, and the colliders' entities.
     colliders_applied: (u64, u64),
     collider_entities: Vec<Entity>,
@@ -118,7 +118,7 @@ impl RenderSph {
             feedback,
             wants_growth: false,
             generation: 0,
-            emitters_applied: (0, 0),
+            emitters_applied: (0, 0, 0),
             colliders_applied: (0, 0),
             collider_entities: Vec::new(),
             collider_error: None,
@@ -226,6 +226,7 @@ pub fn prepare_simulation(
     active: Option<Res<ActiveParams>>,
     frame: Option<Res<SphFrame>>,
     emitters: Option<Res<SphEmitters>>,
+    drains: Option<Res<SphDrains>>,
     colliders: Option<Res<SphColliders>>,
 ) {
     let sph = &mut *sph;
@@ -284,13 +285,22 @@ pub fn prepare_simulation(
             }
         }
     }
-    // Emitters go with each new simulation (growth carries them over) and with every change.
-    if let (Some(emitters), Some(sim)) = (&emitters, &mut sph.sim)
-        && sph.emitters_applied != (sph.generation, emitters.generation)
+    // Emitters and drains go with each new simulation (growth carries them over) and with every
+    // change, together: the drains are cleared first, so that a new emitter is never checked
+    // against a drain that is on its way out.
+    let drain_generation = drains.as_ref().map_or(0, |d| d.generation);
+    if let (Some(emitters), Some(sim), Some(domain)) = (&emitters, &mut sph.sim, &sph.domain)
+        && sph.emitters_applied != (sph.generation, emitters.generation, drain_generation)
     {
-        sph.emitters_applied = (sph.generation, emitters.generation);
+        sph.emitters_applied = (sph.generation, emitters.generation, drain_generation);
+        let _ = sim.set_drains(ctx, domain, &[]);
         if let Err(e) = sim.set_emitters(ctx, &emitters.list, &sph.active.sph) {
             error!("AdaptiveSphPlugin: {e}");
+        }
+        if let Some(drains) = &drains
+            && let Err(e) = sim.set_drains(ctx, domain, &drains.list)
+        {
+            error!("AdaptiveSphPlugin: FluidDrains refused: {e}");
         }
     }
     // Colliders likewise (a moving one changes every frame: one buffer write).

@@ -17,8 +17,13 @@ pub const BOUNDARY: &str = include_str!("../../shaders/boundary.wgsl");
 /// `shaders/collider.wgsl`: the colliders' geometry and contacts (the twin of [`crate::collider`]).
 pub const COLLIDER: &str = crate::collider::WGSL;
 
+/// `shaders/drain.wgsl` and `shaders/split.wgsl`: the split pass with the drains in front.
+pub fn split_source() -> String {
+    format!("{}\n{}", include_str!("../../shaders/drain.wgsl"), include_str!("../../shaders/split.wgsl"))
+}
+
 /// The step-state words by WGSL name, from [`GpuStepState`]'s field offsets.
-pub fn state_words() -> [(&'static str, u32); 27] {
+pub fn state_words() -> [(&'static str, u32); 31] {
     let w = |offset: usize| (offset / 4) as u32;
     [
         ("STATE_LIVE", w(offset_of!(GpuStepState, live))),
@@ -47,6 +52,10 @@ pub fn state_words() -> [(&'static str, u32); 27] {
         ("STATE_DENSITY_ERROR", w(offset_of!(GpuStepState, density_error))),
         ("STATE_UNCONVERGED_SOLVES", w(offset_of!(GpuStepState, unconverged_solves))),
         ("STATE_TRUNCATED_SOLVES", w(offset_of!(GpuStepState, truncated_solves))),
+        ("STATE_DRAINED", w(offset_of!(GpuStepState, drained))),
+        ("STATE_TOTAL_DRAINED", w(offset_of!(GpuStepState, total_drained))),
+        ("STATE_REMOVED_MASS", w(offset_of!(GpuStepState, removed_mass))),
+        ("STATE_REMOVED_MASS_C", w(offset_of!(GpuStepState, removed_mass_compensation))),
         ("STATE_WORDS", w(size_of::<GpuStepState>())),
     ]
 }
@@ -69,6 +78,9 @@ pub fn prelude() -> &'static str {
         u("MASS_CORRECTION_NEIGHBOURHOOD", super::params::MASS_CORRECTION_NEIGHBOURHOOD);
         u("MASS_CORRECTION_DYNAMICS", super::params::MASS_CORRECTION_DYNAMICS);
         u("COLLIDER_FORCE_WORDS", super::colliders::FORCE_WORDS as u32);
+        u("MAX_DRAINS", crate::drain::MAX_DRAINS as u32);
+        u("DRAIN_CUBOID", super::split::DRAIN_CUBOID);
+        u("DRAIN_SPHERE", super::split::DRAIN_SPHERE);
         for (name, word) in state_words() {
             u(name, word);
         }
@@ -138,7 +150,7 @@ mod tests {
             common("step", include_str!("../../shaders/step.wgsl")),
             common("render_grid", include_str!("../../shaders/render_grid.wgsl")),
             common("merge", include_str!("../../shaders/merge.wgsl")),
-            common("split", include_str!("../../shaders/split.wgsl")),
+            common("split", &split_source()),
             common("stats", include_str!("../../shaders/stats.wgsl")),
             common("surface", include_str!("../../shaders/surface.wgsl")),
             common("update", include_str!("../../shaders/update.wgsl")),
@@ -186,6 +198,8 @@ mod tests {
         assert_eq!(struct_size(module("render_grid"), "RenderGrid"), size_of::<crate::render::grid::GpuRenderGrid>());
         assert_eq!(struct_size(module("merge"), "MergeParams"), size_of::<super::super::merge::GpuMergeParams>());
         assert_eq!(struct_size(module("emit"), "Emitter"), size_of::<super::super::emit::GpuEmitter>());
+        assert_eq!(struct_size(module("split"), "Drain"), size_of::<super::super::split::GpuDrain>());
+        assert_eq!(struct_size(module("split"), "DrainSet"), size_of::<super::super::split::GpuDrainSet>());
         assert_eq!(struct_size(module("stats"), "Stats"), size_of::<super::super::stats::GpuFluidStats>());
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
         assert_eq!(struct_size(common, "GpuCollider"), size_of::<crate::collider::GpuCollider>());

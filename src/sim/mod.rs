@@ -13,11 +13,11 @@
 //! | neighbour grid (levels by `h`, hashed table) | `grid.wgsl` | [`grid`] | [`crate::reference::neighbors`] |
 //! | interact: density gather, force gather | `interact.wgsl` | [`interact`] | [`crate::reference::interact`] |
 //! | update: density + Eq 3; integrate, walls, classify | `update.wgsl` | [`update`] | [`crate::reference::update`] |
-//! | split (tetrahedron, prefix-sum slots, capacity) | `split.wgsl` | [`split`] | [`crate::reference::split`] |
+//! | split (tetrahedron, prefix-sum slots, capacity) and drains (a second compaction, the removed mass) | `split.wgsl`, `drain.wgsl` | [`split`] | [`crate::reference::split`] |
 //! | colliders (the analytic solids the DFSPH passes and the split read) | `collider.wgsl` | [`colliders`] | [`crate::collider`] |
 //! | DFSPH (under `SphParams::solver = Dfsph`, in place of interact and update): gather, divergence and constant-density solves decided on the GPU | `dfsph.wgsl`, `dfsph_control.wgsl` | [`dfsph`] | [`crate::reference::dfsph`] |
 //!
-//! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | |
+//! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | [`crate::reference::emit`] |
 //! | surface list (render buffer of the surface particles) | `surface.wgsl` | [`surface`] | [`crate::reference::ReferenceSolver::surface_indices`] |
 //! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | [`stats`] | [`crate::stats::FluidStats::measure`] |
 //!

@@ -316,6 +316,30 @@ fn the_plugin_grows_the_buffers_when_splits_are_suppressed() {
     assert!((stats.mass - mass).abs() < 1e-4 * mass, "mass {} vs {mass}: particles were lost or duplicated", stats.mass);
 }
 
+/// `FluidDrain` entities remove the water entering them: `FluidStats` reports the removed mass,
+/// and the live mass plus it is the initial mass. A drain with NaN and one wholly outside the
+/// domain are left out (logged), and the rest of the scene runs.
+#[test]
+fn drains_in_an_app_remove_water_and_bad_ones_are_left_out() {
+    use bevy_adaptive_sph::sim::plugin::SphDrains;
+    let (mut app, scene, _) = dam_break_app(1500, 4);
+    let a = SceneDescription::DAM_BREAK_A;
+    app.world_mut().spawn(FluidDrain::cuboid(Vec3::new(0.0, 0.0, 0.0), Vec3::new(6.0 * a, 0.3 * a, 0.5 * a)));
+    app.world_mut().spawn(FluidDrain::sphere(Vec3::splat(f32::NAN), 0.1));
+    app.world_mut().spawn(FluidDrain::sphere(Vec3::splat(10.0), 0.1));
+    let mut stats = FluidStats::default();
+    for _ in 0..40 {
+        app.update();
+        stats = *app.world().resource::<FluidStats>();
+    }
+    let initial = scene.particle_count() as f64 * scene.blocks[0].spacing().powi(3) as f64 * scene.sph.rest_density as f64;
+    println!("drains in an app: {} of {} particles left after {} steps, {} drained, mass {:.6} + removed {:.6} vs {initial:.6}", stats.particles, scene.particle_count(), stats.step, stats.total_drained, stats.mass, stats.removed_mass);
+    assert_eq!(app.world().resource::<SphDrains>().list.len(), 1, "the two bad drains are left out");
+    // (The count itself rises: the adaptive sampling splits more than the drain removes.)
+    assert!(stats.step > 0 && stats.total_drained > 0 && stats.removed_mass > 0.0, "nothing drained: {stats:?}");
+    assert!((stats.mass + stats.removed_mass - initial).abs() < 1e-4 * initial, "mass {} + {} vs {initial}", stats.mass, stats.removed_mass);
+}
+
 /// `AdaptiveSphPlugins` is the simulation plus the surface; the surface plugin stands aside where
 /// it cannot draw (no PbrPlugin) and where the simulation plugin is missing, and the simulation
 /// alone adds no drawing.

@@ -70,7 +70,7 @@ fn gpu_emitters_and_drains_track_the_reference() {
     // Emitted particles: the count's change not explained by splits, merges and drains.
     let emitted = stats.particles as u64 + drained + stats.total_merges - 3 * stats.total_splits - n0;
     let m_e = (scene.sph.rest_density * scene.emitters[0].spacing.powi(3)) as f64;
-    assert!(emitted > 0 && emitted % scene.emitters[0].layer_offsets().len() as u64 == 0, "emitted {emitted}: whole layers");
+    assert!(emitted > 0 && emitted.is_multiple_of(scene.emitters[0].layer_offsets().len() as u64), "emitted {emitted}: whole layers");
     let balance = stats.mass + stats.removed_mass;
     assert!((balance - (m0 + emitted as f64 * m_e)).abs() <= 1e-6 * m0, "mass {balance} vs {m0} + {emitted} x {m_e}");
     assert!(worst_position < 1e-3, "positions drifted apart: {worst_position} h");
@@ -122,7 +122,7 @@ fn a_fountain_runs_at_a_steady_count_with_its_mass_balanced() {
         state.time(), state.step, state.live, emitted / layer, state.total_drained, stats.mass, stats.removed_mass
     );
     assert_eq!(state.total_splits + state.total_merged, 0, "fixed sampling");
-    assert_eq!(emitted % layer, 0, "whole layers");
+    assert!(emitted.is_multiple_of(layer), "whole layers");
     assert!(emitted >= 40 * layer, "the nozzle poured too little: {emitted}");
     assert!(state.total_drained > n0, "the column did not drain away: {} drained", state.total_drained);
     assert!(lo >= 3 * layer, "no stream in flight: {lo}");

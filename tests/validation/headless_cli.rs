@@ -73,7 +73,7 @@ fn a_dfsph_run_reports_its_solver_columns_on_both_backends() {
         let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         // The new columns come after the existing ones, which keep their names and order.
         assert_eq!(header[..18].join(","), "step,time,particles,surface,inner,splits,merges,suppressed_splits,rho_min,rho_avg,rho_max,v_max,mass,px,py,pz,kinetic_energy,wall_ms");
-        assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error", "divergence_iterations", "unconverged_solves"]);
+        assert_eq!(header[18..], ["real_time_factor", "solver_iterations", "density_error", "divergence_iterations", "unconverged_solves", "removed_mass"]);
         let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
         assert!(last[18] > 0.0 && last[18].is_finite(), "{backend}: real_time_factor {}", last[18]);
         assert!(last[19] >= 2.0, "{backend}: the density solve runs at least two iterations: {}", last[19]);
@@ -194,6 +194,58 @@ fn a_scene_with_colliders_runs_on_both_backends_and_is_refused_with_the_weakly_c
         assert!(!run.status.success(), "{backend}: WCSPH must refuse colliders: {stderr}");
         assert!(stderr.trim().lines().count() == 1 && stderr.starts_with("error: ") && stderr.to_lowercase().contains("dfsph"), "{backend}: {stderr}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A scene file with an emitter and drains runs on both backends with the same counts; stats.csv's
+/// `removed_mass` column rises, and `mass + removed_mass` stays what was there plus what was poured.
+/// A drain that overlaps the emitter is refused in one line.
+#[test]
+fn a_scene_with_an_emitter_and_drains_runs_on_both_backends() {
+    use bevy::math::Vec3;
+    use bevy_adaptive_sph::prelude::{FluidDrain, FluidEmitter, SceneDescription};
+    let dir = temp_dir("drains");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut scene = SceneDescription::dam_break(Some(600));
+    let a = SceneDescription::DAM_BREAK_A;
+    let dx = scene.blocks[0].spacing();
+    scene.emitters.push(FluidEmitter::new(Vec3::new(3.0 * a, 2.2 * a, 0.25 * a), Vec3::new(0.0, -1.5, 0.0), 1.6 * dx, dx));
+    scene.drains.push(FluidDrain::sphere(Vec3::new(a, 2.0 * a, 0.25 * a), 0.45 * a));
+    let file = dir.join("fountain.ron");
+    scene.save(&file).unwrap();
+    let column = |csv: &str, name: &str| -> Vec<String> {
+        let index = STATS_HEADER.split(',').position(|c| c == name).unwrap();
+        csv.lines().skip(1).map(|l| l.split(',').nth(index).unwrap_or("").to_string()).collect()
+    };
+    let mut counts = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let out = dir.join(backend);
+        let run = headless().args(["--backend", backend, "--steps", "6", "--scene"]).arg(&file).args(["--out"]).arg(&out).output().unwrap();
+        assert!(run.status.success(), "{backend}: {}", String::from_utf8_lossy(&run.stderr));
+        let recorded = std::fs::read_to_string(out.join("scene.ron")).unwrap();
+        assert!(recorded.contains("emitters") && recorded.contains("drains") && recorded.contains("Sphere"), "{backend}: scene.ron: {recorded}");
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        assert_eq!(csv.lines().next().unwrap(), STATS_HEADER);
+        let removed: Vec<f64> = column(&csv, "removed_mass").iter().map(|v| v.parse().unwrap()).collect();
+        let mass: Vec<f64> = column(&csv, "mass").iter().map(|v| v.parse().unwrap()).collect();
+        assert_eq!(removed[0], 0.0, "{backend}: nothing removed at the start");
+        assert!(removed.last().unwrap() > &0.0 && removed.windows(2).all(|w| w[1] >= w[0]), "{backend}: removed mass {removed:?}");
+        // Each step the nozzle adds at most a layer; what the drains take shows in removed_mass.
+        let m_e = (scene.sph.rest_density * dx.powi(3)) as f64;
+        let layer = scene.emitters[0].layer_offsets().len() as f64;
+        for (i, (m, r)) in mass.iter().zip(&removed).enumerate() {
+            let poured = (m + r - mass[0]) / (layer * m_e);
+            assert!((poured - poured.round()).abs() < 1e-3 && poured.round() <= i as f64, "{backend} row {i}: {poured} layers poured");
+        }
+        counts.push(column(&csv, "particles"));
+    }
+    assert_eq!(counts[0], counts[1], "particle counts, GPU vs CPU");
+    // A drain over the nozzle: one line naming both.
+    scene.drains.push(FluidDrain::sphere(Vec3::new(3.0 * a, 2.0 * a, 0.25 * a), 0.3 * a));
+    scene.save(&file).unwrap();
+    let run = headless().args(["--backend", "cpu", "--steps", "2", "--scene"]).arg(&file).args(["--out"]).arg(dir.join("bad")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && stderr.trim().lines().count() == 1 && stderr.contains("drain 1 overlaps emitter 0"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -405,6 +405,15 @@ impl Simulation {
         }
     }
 
+    /// The mass each emitter has poured (kg).
+    fn poured_mass(&self) -> Vec<f64> {
+        match self {
+            Simulation::Cpu(s) => s.emitters().iter().map(|e| e.poured_mass()).collect(),
+            Simulation::Gpu { ctx, sim, .. } => sim.poured_mass(ctx),
+            Simulation::App { app, .. } => app.with_sim(|ctx, sim| sim.poured_mass(ctx)).unwrap_or_default(),
+        }
+    }
+
     /// Writes what is still pending (rendered frames); returns the number of frames written.
     fn finish(&mut self) -> Result<u64, String> {
         match self {
@@ -520,11 +529,18 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     }
     let frames = sim.finish()?;
     let wall = start.elapsed().as_secs_f64();
-    let drift = (final_stats.mass - initial.mass) / initial.mass;
+    // With emitters and drains: what is there plus what was drained, less what was poured.
+    let poured: f64 = sim.poured_mass().iter().sum();
+    let drift = (final_stats.mass + final_stats.removed_mass - poured - initial.mass) / initial.mass;
+    let sources = if scene.emitters.is_empty() && scene.drains.is_empty() {
+        String::new()
+    } else {
+        format!(" ({poured:.4e} kg poured, {:.4e} kg drained: {} particles)", final_stats.removed_mass, final_stats.total_drained)
+    };
     let frames = if args.render.is_some() { format!("; {frames} frames") } else { String::new() };
     println!(
         "done: {} steps, {:.4} s simulated, {:.2} s wall ({:.1} steps/s, real time x {:.5}); particles {} -> {} (min {}, max {}); \
-         splits {}, merges {}, suppressed {}; mass drift {:.2e}{frames}; solver {}{}; output in {}",
+         splits {}, merges {}, suppressed {}; mass drift {:.2e}{sources}{frames}; solver {}{}; output in {}",
         final_stats.step,
         final_stats.time,
         wall,

@@ -26,6 +26,11 @@ impl EmitterRun {
     pub fn new(emitter: FluidEmitter, sph: &SphParams) -> Self {
         Self { layer: emitter.layer(sph), emitter, next: 0.0, emitted: 0 }
     }
+
+    /// The mass poured so far (kg).
+    pub fn poured_mass(&self) -> f64 {
+        self.layer.first().map_or(0.0, |p| p.mass as f64) * self.emitted as f64
+    }
 }
 
 /// Runs the emitters in order at simulated time `time`: appends their due layers to `particles`

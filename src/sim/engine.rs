@@ -564,6 +564,12 @@ impl GpuSimulation {
         ctx.read_back::<GpuStepState>(&self.state, 1)[0]
     }
 
+    /// The mass each emitter has poured so far (kg; blocking readback of their state: tools and
+    /// tests only), in the order given to [`GpuSimulation::set_emitters`].
+    pub fn poured_mass(&self, ctx: &GpuContext) -> Vec<f64> {
+        self.emitters.iter().map(|e| ctx.read_back::<u32>(&e.emit_state, 2)[1] as f64 * e.mass as f64).collect()
+    }
+
     /// Reads the live particles of `particles[buffer]` back (blocking; tools and tests only).
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;

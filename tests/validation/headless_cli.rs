@@ -224,6 +224,10 @@ fn a_scene_with_an_emitter_and_drains_runs_on_both_backends() {
         assert!(run.status.success(), "{backend}: {}", String::from_utf8_lossy(&run.stderr));
         let recorded = std::fs::read_to_string(out.join("scene.ron")).unwrap();
         assert!(recorded.contains("emitters") && recorded.contains("drains") && recorded.contains("Sphere"), "{backend}: scene.ron: {recorded}");
+        // The summary's mass drift counts what was poured and drained.
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        let drift: f64 = stdout.split("mass drift ").nth(1).and_then(|r| r.split(' ').next()).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{stdout}"));
+        assert!(drift.abs() < 1e-5 && stdout.contains("kg poured") && stdout.contains("kg drained"), "{backend}: {stdout}");
         let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
         assert_eq!(csv.lines().next().unwrap(), STATS_HEADER);
         let removed: Vec<f64> = column(&csv, "removed_mass").iter().map(|v| v.parse().unwrap()).collect();

@@ -248,12 +248,67 @@ pub struct PosedCollider {
     /// Share of the normal relative velocity kept, reversed, at a contact, in `[0, 1]` (default 0).
     #[serde(default)]
     pub restitution: f32,
+    /// A scripted motion in simulated time (a paddle; default none): the pose and velocity at
+    /// time `t` are [`PosedCollider::at_time`]'s. The engines take posed colliders; the runner
+    /// and the plugin ([`FluidColliderPath`](crate::sim::collider_sync::FluidColliderPath)) pose
+    /// a moving one before each step or frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<ColliderMotion>,
+}
+
+/// A collider's scripted motion in simulated time (scene files, [`PosedCollider::motion`]).
+#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ColliderMotion {
+    /// Back and forth: the translation plus `amplitude sin(2 pi t / period)`.
+    Oscillate {
+        /// The largest displacement (m).
+        amplitude: Vec3,
+        /// One full swing (s, > 0).
+        period: f32,
+    },
+}
+
+impl ColliderMotion {
+    /// The displacement from the rest pose and the velocity at simulated time `t` (s).
+    pub fn at(&self, t: f64) -> (Vec3, Vec3) {
+        match *self {
+            ColliderMotion::Oscillate { amplitude, period } => {
+                let w = std::f64::consts::TAU / period as f64;
+                let (sin, cos) = (w * t).sin_cos();
+                (amplitude * sin as f32, amplitude * (w * cos) as f32)
+            }
+        }
+    }
+
+    /// A finite amplitude and a positive period.
+    pub fn validate(&self) -> Result<(), ColliderError> {
+        match *self {
+            ColliderMotion::Oscillate { amplitude, period } => {
+                if !amplitude.is_finite() {
+                    return Err(ColliderError::NotFinite { field: "motion amplitude" });
+                }
+                positive("motion period", period)
+            }
+        }
+    }
 }
 
 impl PosedCollider {
     /// A still shape at `translation`, unrotated, slipping, without rebound.
     pub fn fixed(shape: ColliderShape, translation: Vec3) -> Self {
-        Self { shape, rotation: Quat::IDENTITY, translation, linear_velocity: Vec3::ZERO, angular_velocity: Vec3::ZERO, friction: 0.0, restitution: 0.0 }
+        Self { shape, rotation: Quat::IDENTITY, translation, linear_velocity: Vec3::ZERO, angular_velocity: Vec3::ZERO, friction: 0.0, restitution: 0.0, motion: None }
+    }
+
+    /// The collider at simulated time `t` (s): its [`motion`](Self::motion)'s displacement added
+    /// to the translation and its velocity to `linear_velocity`; itself when it has none.
+    pub fn at_time(&self, t: f64) -> Self {
+        match self.motion {
+            Some(m) => {
+                let (offset, velocity) = m.at(t);
+                Self { translation: self.translation + offset, linear_velocity: self.linear_velocity + velocity, ..*self }
+            }
+            None => *self,
+        }
     }
 
     /// The shape's checks, and a finite transform with a unit rotation, finite velocities, and
@@ -279,6 +334,9 @@ impl PosedCollider {
             if !(0.0..=1.0).contains(&value) {
                 return Err(ColliderError::NotAShare { field, value });
             }
+        }
+        if let Some(m) = &self.motion {
+            m.validate()?;
         }
         Ok(())
     }

@@ -137,10 +137,10 @@ pub mod prelude {
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
-    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderVelocity, FluidForces};
+    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidColliderVelocity, FluidForces};
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
-    pub use crate::collider::{ColliderShape, PosedCollider};
+    pub use crate::collider::{ColliderMotion, ColliderShape, PosedCollider};
     pub use crate::drain::{DrainShape, FluidDrain};
     pub use crate::stats::{AdaptivityMonitor, FluidStats};
     #[cfg(feature = "egui")]

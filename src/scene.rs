@@ -391,7 +391,7 @@ impl From<ParamError> for SceneError {
 
 impl SceneDescription {
     /// Names of the built-in scenes.
-    pub const BUILTIN: [&'static str; 4] = ["dam_break", "hydrostatic", "obstacle", "paper"];
+    pub const BUILTIN: [&'static str; 5] = ["dam_break", "hydrostatic", "obstacle", "paper", "level"];
 
     /// Side `a` of the dam-break column (m).
     pub const DAM_BREAK_A: f32 = 0.1;
@@ -484,6 +484,38 @@ impl SceneDescription {
         Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new(), emitters: Vec::new(), drains: Vec::new() }
     }
 
+    /// A small level (y up; 2 m x 1 m x 0.5 m): a nozzle pours onto a landing at the top of three
+    /// steps (cuboids through the floor and the side walls), the water runs down them into a
+    /// pool on the floor, around a pillar (a cylinder), is pushed by a paddle swinging along x
+    /// (a cuboid with a [`ColliderMotion`](crate::collider::ColliderMotion), 0.08 m every 2.5 s),
+    /// and leaves through a drain along the far wall's foot. `particles` sets the initial pool's
+    /// count (default 6,000) and with it the spacing of the pool and the nozzle. The `level`
+    /// example adds two floating crates (avian bodies: scene files hold no rigid bodies yet).
+    pub fn level(particles: Option<u32>) -> Self {
+        use crate::collider::ColliderMotion;
+        let (pool_min, pool_max) = (Vec3::new(1.1, 0.0, 0.0), Vec3::new(1.88, 0.1, 0.5));
+        let dx = lattice_spacing(pool_max - pool_min, particles.unwrap_or(6_000));
+        let mut scene = Self::from_parts("level", Vec3::new(2.0, 1.0, 0.5), pool_max - pool_min, dx);
+        scene.blocks[0].min = pool_min;
+        scene.blocks[0].max = pool_max;
+        // The landing and three steps down along +x, each 0.1 m lower; through the floor, the
+        // back wall and the side walls (contacts resolve the walls last).
+        let steps = [(-0.05, 0.5, 0.45), (0.5, 0.7, 0.35), (0.7, 0.9, 0.25), (0.9, 1.1, 0.15)];
+        for (x0, x1, top) in steps {
+            let half = Vec3::new(0.5 * (x1 - x0), top, 0.3);
+            scene.colliders.push(PosedCollider::fixed(ColliderShape::Cuboid { half_extents: half }, Vec3::new(0.5 * (x0 + x1), 0.0, 0.25)));
+        }
+        scene.colliders.push(PosedCollider::fixed(ColliderShape::Cylinder { radius: 0.05, half_height: 0.3 }, Vec3::new(1.3, 0.25, 0.25)));
+        let paddle = ColliderShape::Cuboid { half_extents: Vec3::new(0.015, 0.1, 0.18) };
+        scene.colliders.push(PosedCollider {
+            motion: Some(ColliderMotion::Oscillate { amplitude: Vec3::new(0.08, 0.0, 0.0), period: 2.5 }),
+            ..PosedCollider::fixed(paddle, Vec3::new(1.62, 0.12, 0.25))
+        });
+        scene.emitters.push(FluidEmitter::new(Vec3::new(0.12, 0.6, 0.25), Vec3::new(1.0, -0.3, 0.0), 0.05, dx));
+        scene.drains.push(FluidDrain::cuboid(Vec3::new(1.9, 0.0, 0.0), Vec3::new(2.0, 0.05, 0.5)));
+        scene
+    }
+
     /// A built-in scene by name, with an optional particle count.
     pub fn builtin(name: &str, particles: Option<u32>) -> Option<Self> {
         match name {
@@ -491,6 +523,7 @@ impl SceneDescription {
             "hydrostatic" => Some(Self::hydrostatic(particles)),
             "obstacle" => Some(Self::obstacle(particles)),
             "paper" => Some(Self::paper(particles)),
+            "level" => Some(Self::level(particles)),
             _ => None,
         }
     }
@@ -598,8 +631,9 @@ impl SceneDescription {
     }
 
     /// Spawns the scene as entities for [`AdaptiveSphPlugin`](crate::sim::plugin::AdaptiveSphPlugin):
-    /// the domain, the blocks, each collider (a static
-    /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) at its pose), the emitters and
+    /// the domain, the blocks, each collider (a
+    /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) at its pose, with a
+    /// [`FluidColliderPath`](crate::sim::collider_sync::FluidColliderPath) if it moves), the emitters and
     /// the drains; returns them (the domain first). The parameters are the caller's to insert
     /// (`self.sph` and `self.adaptive` as resources).
     pub fn spawn(&self, commands: &mut Commands) -> Vec<Entity> {
@@ -608,7 +642,11 @@ impl SceneDescription {
         out.extend(self.blocks.iter().map(|b| commands.spawn(*b).id()));
         out.extend(self.colliders.iter().map(|c| {
             let collider = FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution };
-            commands.spawn((collider, Transform::from_translation(c.translation).with_rotation(c.rotation))).id()
+            let mut entity = commands.spawn((collider, Transform::from_translation(c.translation).with_rotation(c.rotation)));
+            if let Some(motion) = c.motion {
+                entity.insert(crate::sim::collider_sync::FluidColliderPath { rest: c.translation, motion });
+            }
+            entity.id()
         }));
         out.extend(self.emitters.iter().map(|e| commands.spawn(*e).id()));
         out.extend(self.drains.iter().map(|d| commands.spawn(*d).id()));
@@ -693,6 +731,16 @@ mod tests {
         let text = scene.to_ron();
         let back = SceneDescription::from_ron(&text).unwrap();
         assert_eq!(scene, back);
+        // The level: colliders with a motion, an emitter and a drain.
+        let level = SceneDescription::level(None);
+        let text = level.to_ron();
+        assert!(text.contains("Oscillate") && text.contains("emitters") && text.contains("drains"), "{text}");
+        assert_eq!(SceneDescription::from_ron(&text).unwrap(), level);
+        let paddle = level.colliders.iter().find(|c| c.motion.is_some()).unwrap();
+        let quarter = paddle.at_time(2.5 / 4.0);
+        assert!((quarter.translation.x - paddle.translation.x - 0.08).abs() < 1e-5 && quarter.linear_velocity.length() < 1e-5);
+        let start = paddle.at_time(0.0);
+        assert!((start.linear_velocity.x - 0.08 * std::f32::consts::TAU / 2.5).abs() < 1e-5);
         // Missing parameter sections take their defaults.
         let minimal = "(name: \"m\", domain: (min: (0, 0, 0), max: (1, 1, 1), cell_size: 0.01), \
                        blocks: [(min: (0, 0, 0), max: (0.2, 0.2, 0.2), sampling: Spacing(0.02))])";

@@ -45,6 +45,14 @@ impl AppBackend {
         // The domain, blocks, colliders, emitters and drains as entities.
         scene.spawn(&mut app.world_mut().commands());
         app.world_mut().flush();
+        // The runner poses moving colliders itself, at its own time before each step (the
+        // plugin's FluidColliderPath follows FluidStats::time, which this backend does not read
+        // back).
+        let world = app.world_mut();
+        let paths: Vec<(Entity, FluidColliderPath)> = world.query::<(Entity, &FluidColliderPath)>().iter(world).map(|(e, p)| (e, *p)).collect();
+        for (entity, path) in paths {
+            world.entity_mut(entity).remove::<FluidColliderPath>().insert(RunnerPath(path));
+        }
         app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
         spawn_tank(app.world_mut(), &scene.domain);
         let (w, h) = options.size;
@@ -86,6 +94,16 @@ impl AppBackend {
 
     pub fn state(&self) -> Result<GpuStepState, String> {
         self.with_sim(|ctx, sim| sim.read_state(ctx))
+    }
+
+    /// Puts the moving colliders at their pose at simulated time `t`.
+    pub fn pose_colliders(&mut self, t: f64) {
+        let world = self.app.world_mut();
+        for (path, mut transform, mut velocity) in world.query::<(&RunnerPath, &mut Transform, &mut FluidColliderVelocity)>().iter_mut(world) {
+            let (offset, linear) = path.0.motion.at(t);
+            transform.translation = path.0.rest + offset;
+            velocity.linear = linear;
+        }
     }
 
     /// One frame: one step, and the frame written when the step is a multiple of `every`.
@@ -191,3 +209,7 @@ fn write_png(path: &Path, w: u32, h: u32, rgba: &[u8]) -> Result<(), String> {
         .and_then(|mut writer| writer.write_image_data(rgba))
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
+
+/// A moving collider the runner poses (see [`AppBackend::new`]).
+#[derive(Component)]
+struct RunnerPath(FluidColliderPath);

@@ -405,6 +405,19 @@ impl Simulation {
         }
     }
 
+    /// Poses the scene's moving colliders at simulated time `t` (before a step).
+    fn pose_colliders(&mut self, scene: &SceneDescription, t: f64) -> Result<(), String> {
+        let posed: Vec<_> = scene.colliders.iter().map(|c| c.at_time(t)).collect();
+        match self {
+            Simulation::Cpu(s) => s.set_colliders(posed).map_err(|e| e.to_string()),
+            Simulation::Gpu { ctx, sim, .. } => sim.set_colliders(ctx, &posed).map_err(|e| e.to_string()),
+            Simulation::App { app, .. } => {
+                app.pose_colliders(t);
+                Ok(())
+            }
+        }
+    }
+
     /// The mass each emitter has poured (kg).
     fn poured_mass(&self) -> Vec<f64> {
         match self {
@@ -464,6 +477,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let (mut total_splits, mut total_merges, mut total_suppressed) = (0u64, 0u64, 0u64);
     let mut last: Option<StepReport> = None;
     let mut monitor = AdaptivityMonitor::default();
+    let moving = scene.colliders.iter().any(|c| c.motion.is_some());
     loop {
         let done = match args.duration {
             Duration::Time(t) => sim.time() >= t - 1e-12,
@@ -471,6 +485,9 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         };
         if done {
             break;
+        }
+        if moving {
+            sim.pose_colliders(scene, sim.time())?;
         }
         let report = sim.step()?;
         min_n = min_n.min(report.particles);

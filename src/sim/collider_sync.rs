@@ -64,6 +64,37 @@ pub struct FluidColliderVelocity {
     pub angular: Vec3,
 }
 
+/// A scripted motion of a [`FluidCollider`] entity in the fluid's simulated time (a paddle; what
+/// a scene file's [`PosedCollider::motion`] becomes in an app, `SceneDescription::spawn`): each
+/// frame the plugin puts the entity's translation at `rest` plus the motion's displacement at
+/// [`FluidStats::time`](crate::stats::FluidStats::time) (the latest readback's, so it follows the
+/// water in slow motion and stands while it is paused) and its [`FluidColliderVelocity`] at the
+/// motion's velocity.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component)]
+#[require(FluidColliderVelocity)]
+pub struct FluidColliderPath {
+    /// The translation the motion is about (m, world frame; the entity should have no parent).
+    pub rest: Vec3,
+    /// The motion.
+    pub motion: crate::collider::ColliderMotion,
+}
+
+/// Moves the [`FluidColliderPath`] entities to their pose at the fluid's time (before the
+/// transforms propagate).
+pub fn follow_collider_paths(stats: Res<crate::stats::FluidStats>, mut paths: Query<(&FluidColliderPath, &mut Transform, &mut FluidColliderVelocity)>) {
+    for (path, mut transform, mut velocity) in &mut paths {
+        let (offset, linear) = path.motion.at(stats.time);
+        let at = path.rest + offset;
+        if transform.translation != at {
+            transform.translation = at;
+        }
+        if velocity.linear != linear {
+            velocity.linear = linear;
+        }
+    }
+}
+
 /// The poses of the last frame, by entity (the velocities are differences of them).
 #[derive(Default)]
 pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
@@ -108,6 +139,7 @@ pub fn sync_colliders(
             angular_velocity: angular,
             friction: collider.friction,
             restitution: collider.restitution,
+            motion: None,
         };
         if let Err(e) = posed.validate() {
             // Once per entity, not every frame.

@@ -140,6 +140,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<FluidCollider>()
             .register_type::<FluidForces>()
             .register_type::<super::collider_sync::FluidColliderVelocity>()
+            .register_type::<super::collider_sync::FluidColliderPath>()
             .init_resource::<SphColliders>()
             .init_resource::<SphFeedback>()
             .configure_sets(
@@ -163,6 +164,9 @@ impl Plugin for AdaptiveSphPlugin {
                     // Colliders are posed from the propagated transforms, and before a new scene
                     // is sampled (no particle is spawned inside one).
                     sync_colliders.in_set(SphSystems::Scene).before(sync_scene).after(bevy::transform::TransformSystems::Propagate),
+                    // Scripted colliders are moved before the transforms propagate, so that
+                    // sync_colliders poses them where they are this frame.
+                    super::collider_sync::follow_collider_paths.in_set(SphSystems::Scene).before(bevy::transform::TransformSystems::Propagate),
                     (receive_feedback, receive_forces, plan_frame).in_set(SphSystems::Control),
                 ),
             )

@@ -350,3 +350,17 @@ fn the_pour_example_fills_the_basin_headless() {
     println!("{}", stdout.trim());
     assert!(run.status.success(), "pour failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
 }
+
+/// The `level` example headless: the nozzle pours, the drain removes, the paddle swings with the
+/// fluid's time (and, with avian, the crates are coupled); it exits non-zero otherwise.
+#[test]
+fn the_level_example_runs_headless() {
+    if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
+        panic!("{e}");
+    }
+    let run = example("level").args(["--frames", "30"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    println!("{}", stdout.trim());
+    assert!(run.status.success(), "level failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("level: 30 frames, Running"), "{stdout}");
+}

@@ -351,6 +351,36 @@ fn the_pour_example_fills_the_basin_headless() {
     assert!(run.status.success(), "pour failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
 }
 
+/// The built-in `level` scene (stairs, pillar, a paddle swinging in simulated time, nozzle and
+/// drain) runs on both backends with the same counts, and no particle is inside a solid at the
+/// end (the paddle taken where the runner posed it).
+#[test]
+fn the_level_scene_runs_on_both_backends() {
+    use bevy_adaptive_sph::prelude::SceneDescription;
+    let dir = temp_dir("level");
+    let mut counts = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let out = dir.join(backend);
+        let run = headless().args(["--scene", "level", "--particles", "1500", "--steps", "8", "--backend", backend, "--out"]).arg(&out).output().unwrap();
+        assert!(run.status.success(), "{backend}: {}", String::from_utf8_lossy(&run.stderr));
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(stdout.contains("kg poured"), "{backend}: {stdout}");
+        let recorded = SceneDescription::load(&out.join("scene.ron")).unwrap();
+        assert_eq!(recorded, SceneDescription::level(Some(1500)), "{backend}: scene.ron");
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        let time: f64 = csv.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap();
+        let particles = read_ply(&std::fs::read_to_string(out.join("particles_000008.ply")).unwrap()).unwrap();
+        // The paddle was posed at the last step's start; a step moves it by under 1 mm.
+        for c in recorded.colliders.iter().map(|c| c.at_time(time)) {
+            let inside = particles.iter().filter(|p| c.distance(p.position).0 < -1e-3).count();
+            assert_eq!(inside, 0, "{backend}: {inside} particles inside {:?} at {}", c.shape, c.translation);
+        }
+        counts.push(csv.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().to_string()).collect::<Vec<_>>());
+    }
+    assert_eq!(counts[0], counts[1], "particle counts, GPU vs CPU");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The `level` example headless: the nozzle pours, the drain removes, the paddle swings with the
 /// fluid's time (and, with avian, the crates are coupled); it exits non-zero otherwise.
 #[test]

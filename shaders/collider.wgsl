@@ -97,6 +97,19 @@ fn collider_distance(c: GpuCollider, x: vec3<f32>) -> vec4<f32> {
     return vec4<f32>(dn.x, quat_rotate(c.rotation, dn.yzw));
 }
 
+// PosedCollider::surface_speed: |v| + |omega| R, R the shape's bounding radius (0: half-space).
+fn collider_surface_speed(c: GpuCollider) -> f32 {
+    var radius = 0.0;
+    switch c.kind {
+        case 0u: { radius = length(c.size); }
+        case 1u: { radius = c.size.x; }
+        case 2u: { radius = c.size.x + c.size.y; }
+        case 3u: { radius = sqrt(c.size.x * c.size.x + c.size.y * c.size.y); }
+        default: {}
+    }
+    return length(c.linear_velocity) + length(c.angular_velocity) * radius;
+}
+
 // PosedCollider::velocity_at.
 fn collider_velocity_at(c: GpuCollider, x: vec3<f32>) -> vec3<f32> {
     return c.linear_velocity + cross(c.angular_velocity, x - c.translation);

@@ -156,12 +156,16 @@ fn dfsph_reduce_flow(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgrou
     atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(interactions[i].acceleration + params.gravity)));
 }
 
-// The time step from the flow, not the speed of sound (dfsph::step), and the divergence solve's
-// report into the step state.
+// The time step from the flow and the colliders' speed, not the speed of sound (dfsph::step),
+// and the divergence solve's report into the step state.
 @compute @workgroup_size(1)
 fn dfsph_choose_dt() {
     let h_min = bitcast<f32>(atomicLoad(&state[STATE_H_MIN]));
-    let v_max = bitcast<f32>(atomicLoad(&state[STATE_V_MAX]));
+    // The colliders' surfaces, like the particles, move at most C h_min per step.
+    var v_max = bitcast<f32>(atomicLoad(&state[STATE_V_MAX]));
+    for (var c = 0u; c < colliders.count; c++) {
+        v_max = max(v_max, collider_surface_speed(colliders.items[c]));
+    }
     let a_max = max(bitcast<f32>(atomicLoad(&state[STATE_A_MAX])), length(params.gravity));
     var dt = params.time_step;
     if h_min < 3.0e38 {

@@ -299,6 +299,22 @@ impl PosedCollider {
         Self { shape, rotation: Quat::IDENTITY, translation, linear_velocity: Vec3::ZERO, angular_velocity: Vec3::ZERO, friction: 0.0, restitution: 0.0, motion: None }
     }
 
+    /// The fastest a point of the solid's surface moves (m/s): `|v| + |omega| R` with `R` the
+    /// shape's bounding radius about its centre (a half-space's rotation is not counted: it has
+    /// no bound). The DFSPH time step keeps it, like the particles' speed, under `C h_min / dt`
+    /// (`docs/architecture.md`, "Colliders"). Same `f32` operations as `collider_surface_speed`
+    /// in `shaders/collider.wgsl`.
+    pub fn surface_speed(&self) -> f32 {
+        let radius = match self.shape {
+            ColliderShape::Cuboid { half_extents } => half_extents.length(),
+            ColliderShape::Sphere { radius } => radius,
+            ColliderShape::Capsule { radius, half_height } => radius + half_height,
+            ColliderShape::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
+            ColliderShape::HalfSpace => 0.0,
+        };
+        self.linear_velocity.length() + self.angular_velocity.length() * radius
+    }
+
     /// The collider at simulated time `t` (s): its [`motion`](Self::motion)'s displacement added
     /// to the translation and its velocity to `linear_velocity`; itself when it has none.
     pub fn at_time(&self, t: f64) -> Self {

@@ -13,7 +13,8 @@
 //! divergence solve  v_a -= sum_b m_b (k'_a / rho_a + k'_b / rho_b) grad W_ab,
 //!                   k'_a += alpha_a D rho_a / Dt, D rho_a / Dt = sum_b m_b (v_a - v_b) . grad W_ab
 //!                   until mean(max(D rho / Dt, 0)) dt / rho0 < divergence_tolerance
-//! time step         dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max))
+//! time step         dt = min(time_step, C h_min / v_max, 0.25 sqrt(h_min / a_max)),
+//!                   v_max counting the colliders' surface speed
 //! non-pressure      v* = v + dt (g + viscosity)       (Monaghan's Pi_ab, as the WCSPH solver,
 //!                                                       on the step's starting velocities, in the gather)
 //! density solve     rho*_a = rho_a - t_a + dt sum_b m_b (v*_a - v*_b) . grad W_ab   (t_a: tolerated jump, below)
@@ -507,6 +508,10 @@ pub fn step_with_colliders(
         h_min = h_min.min(particles[i].h);
         v_max = v_max.max(v[i].length());
         a_max = a_max.max((accel(i) + k.gravity).length());
+    }
+    // The colliders' surfaces, like the particles, move at most C h_min per step.
+    for c in colliders {
+        v_max = v_max.max(c.surface_speed());
     }
     let mut dt = k.max_time_step;
     if h_min.is_finite() {

@@ -391,3 +391,34 @@ fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
     assert!((floating - 0.5).abs() < 0.1, "the light cube floats half submerged: {floating}");
     assert!(y_heavy < 0.5 * side + 0.01, "the heavy cube sinks to the floor: centre at {y_heavy}");
 }
+
+/// A fast collider bounds the DFSPH time step like fast water does: its surface (here a ball
+/// moving at 12 m/s and spinning, 20 m/s at its rim, above the still tank, touching no
+/// particle) moves at most `C h_min` per step, on both backends alike.
+#[test]
+fn a_fast_collider_limits_the_time_step_on_both_backends() {
+    use bevy_adaptive_sph::sim::context::GpuContext;
+    use bevy_adaptive_sph::sim::engine::GpuSimulation;
+    let mut scene = SceneDescription::hydrostatic(Some(2000));
+    scene.adaptive.enabled = false;
+    let still = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.3, 0.025));
+    let fast = PosedCollider { linear_velocity: Vec3::new(12.0, 0.0, 0.0), angular_velocity: Vec3::new(0.0, 0.0, 400.0), ..still };
+    assert!((fast.surface_speed() - 20.0).abs() < 1e-4, "{}", fast.surface_speed());
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let mut dts = Vec::new();
+    for collider in [still, fast] {
+        scene.colliders = vec![collider];
+        let mut cpu = ReferenceSolver::new(&scene).unwrap();
+        let h_min = cpu.particles().iter().map(|p| p.h).fold(f32::INFINITY, f32::min);
+        let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, cpu.particles(), 4096).unwrap();
+        gpu.set_colliders(&ctx, &scene.colliders).unwrap();
+        let dt_cpu = cpu.step().unwrap().dt;
+        gpu.step(&ctx, 1);
+        let dt_gpu = gpu.read_state(&ctx).dt();
+        assert!((dt_cpu - dt_gpu).abs() <= 1e-6 * dt_cpu, "dt {dt_cpu} (CPU) vs {dt_gpu} (GPU)");
+        dts.push((dt_cpu, scene.sph.courant * h_min / collider.surface_speed().max(1e-30)));
+    }
+    println!("time step: still ball {:.3e} s, ball at 20 m/s surface speed {:.3e} s (C h_min / 20 = {:.3e} s)", dts[0].0, dts[1].0, dts[1].1);
+    assert!(dts[1].0 <= dts[1].1 * (1.0 + 1e-6), "the fast collider's step {} exceeds C h_min / v {}", dts[1].0, dts[1].1);
+    assert!(dts[1].0 < 0.5 * dts[0].0, "the collider's speed did not shorten the step: {dts:?}");
+}

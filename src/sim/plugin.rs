@@ -540,3 +540,34 @@ fn plan_frame(
     frame.initial_capacity = control.initial_capacity;
     frame.adaptive_recording = control.adaptive_recording;
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy::ecs::system::RunSystemOnce;
+
+    /// Drain entities are checked against the domain and the accepted emitters: a degenerate
+    /// one, one wholly outside and one over an emitter are left out, the good one is kept, and a
+    /// change of the emitters checks them again.
+    #[test]
+    fn drains_are_validated_against_the_domain_and_the_emitters() {
+        let mut world = World::new();
+        world.spawn(FluidDomain::new(Vec3::ZERO, Vec3::ONE));
+        let emitter = FluidEmitter::new(Vec3::new(0.5, 0.8, 0.5), Vec3::new(0.0, -1.0, 0.0), 0.05, 0.02);
+        world.insert_resource(SphEmitters { generation: 1, list: vec![emitter] });
+        world.init_resource::<SphDrains>();
+        let good = FluidDrain::cuboid(Vec3::ZERO, Vec3::new(1.0, 0.05, 1.0));
+        let over_nozzle = FluidDrain::sphere(Vec3::new(0.5, 0.7, 0.5), 0.1);
+        world.spawn(good);
+        world.spawn(over_nozzle);
+        world.spawn(FluidDrain::sphere(Vec3::splat(0.5), -0.1));
+        world.spawn(FluidDrain::sphere(Vec3::splat(5.0), 0.1));
+        world.run_system_once(sync_drains).unwrap();
+        let drains = world.resource::<SphDrains>();
+        assert_eq!((drains.list.as_slice(), drains.generation), ([good].as_slice(), 1));
+        // Without the emitter the drain over its nozzle is accepted.
+        world.insert_resource(SphEmitters { generation: 2, list: Vec::new() });
+        world.run_system_once(sync_drains).unwrap();
+        assert_eq!(world.resource::<SphDrains>().list, [good, over_nozzle]);
+    }
+}

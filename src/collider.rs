@@ -121,6 +121,10 @@ pub enum ColliderError {
         /// Its value.
         value: f32,
     },
+    /// The solid does not reach into the domain (it would do nothing).
+    OutsideDomain,
+    /// The solid (a half-space) covers the whole domain (no water could be in it).
+    FillsDomain,
 }
 
 impl std::fmt::Display for ColliderError {
@@ -130,6 +134,8 @@ impl std::fmt::Display for ColliderError {
             Self::NotPositive { field, value } => write!(f, "collider {field} must be positive, got {value}"),
             Self::NotARotation { length } => write!(f, "collider rotation must be a unit quaternion, its length is {length}"),
             Self::NotAShare { field, value } => write!(f, "collider {field} must be in [0, 1], got {value}"),
+            Self::OutsideDomain => write!(f, "collider is wholly outside the domain"),
+            Self::FillsDomain => write!(f, "collider covers the whole domain"),
         }
     }
 }
@@ -299,20 +305,46 @@ impl PosedCollider {
         Self { shape, rotation: Quat::IDENTITY, translation, linear_velocity: Vec3::ZERO, angular_velocity: Vec3::ZERO, friction: 0.0, restitution: 0.0, motion: None }
     }
 
+    /// Whether the solid reaches into the box `[min, max]` (the domain) without covering it:
+    /// [`ColliderError::OutsideDomain`] when its bounding ball (a half-space: its plane) misses
+    /// the box, [`ColliderError::FillsDomain`] when a half-space holds every corner.
+    pub fn check_domain(&self, min: Vec3, max: Vec3) -> Result<(), ColliderError> {
+        if let ColliderShape::HalfSpace = self.shape {
+            let corners = (0..8).map(|k| Vec3::new([min.x, max.x][k & 1], [min.y, max.y][(k >> 1) & 1], [min.z, max.z][k >> 2]));
+            let d: Vec<f32> = corners.map(|c| self.distance(c).0).collect();
+            if d.iter().all(|&d| d > 0.0) {
+                return Err(ColliderError::OutsideDomain);
+            }
+            if d.iter().all(|&d| d < 0.0) {
+                return Err(ColliderError::FillsDomain);
+            }
+            return Ok(());
+        }
+        let gap = (min - self.translation).max(self.translation - max).max(Vec3::ZERO).length();
+        if gap > self.bounding_radius() {
+            return Err(ColliderError::OutsideDomain);
+        }
+        Ok(())
+    }
+
+    /// The radius of a ball about the translation that holds the shape (0 for a half-space).
+    pub fn bounding_radius(&self) -> f32 {
+        match self.shape {
+            ColliderShape::Cuboid { half_extents } => half_extents.length(),
+            ColliderShape::Sphere { radius } => radius,
+            ColliderShape::Capsule { radius, half_height } => radius + half_height,
+            ColliderShape::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
+            ColliderShape::HalfSpace => 0.0,
+        }
+    }
+
     /// The fastest a point of the solid's surface moves (m/s): `|v| + |omega| R` with `R` the
     /// shape's bounding radius about its centre (a half-space's rotation is not counted: it has
     /// no bound). The DFSPH time step keeps it, like the particles' speed, under `C h_min / dt`
     /// (`docs/architecture.md`, "Colliders"). Same `f32` operations as `collider_surface_speed`
     /// in `shaders/collider.wgsl`.
     pub fn surface_speed(&self) -> f32 {
-        let radius = match self.shape {
-            ColliderShape::Cuboid { half_extents } => half_extents.length(),
-            ColliderShape::Sphere { radius } => radius,
-            ColliderShape::Capsule { radius, half_height } => radius + half_height,
-            ColliderShape::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
-            ColliderShape::HalfSpace => 0.0,
-        };
-        self.linear_velocity.length() + self.angular_velocity.length() * radius
+        self.linear_velocity.length() + self.angular_velocity.length() * self.bounding_radius()
     }
 
     /// The collider at simulated time `t` (s): its [`motion`](Self::motion)'s displacement added

@@ -612,7 +612,7 @@ impl SceneDescription {
             }
         }
         for (index, c) in self.colliders.iter().enumerate() {
-            c.validate().map_err(|error| SceneError::Collider { index, error })?;
+            c.validate().and_then(|()| c.check_domain(d.min, d.max)).map_err(|error| SceneError::Collider { index, error })?;
         }
         let finest = self.min_spacing();
         for (index, e) in self.emitters.iter().enumerate() {

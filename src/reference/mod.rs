@@ -215,7 +215,9 @@ impl ReferenceSolver {
     /// over particles pushes them out at the next step's contacts.
     pub fn set_colliders(&mut self, colliders: Vec<PosedCollider>) -> Result<(), SolverError> {
         for (index, c) in colliders.iter().enumerate() {
-            c.validate().map_err(|error| SolverError::Scene(SceneError::Collider { index, error }))?;
+            c.validate()
+                .and_then(|()| c.check_domain(self.domain.min, self.domain.max))
+                .map_err(|error| SolverError::Scene(SceneError::Collider { index, error }))?;
         }
         let previous = std::mem::replace(&mut self.colliders, colliders);
         self.check_colliders_supported().inspect_err(|_| self.colliders = previous.clone())?;

@@ -99,11 +99,12 @@ pub fn follow_collider_paths(stats: Res<crate::stats::FluidStats>, mut paths: Qu
 #[derive(Default)]
 pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
 
-/// Collects the [`FluidCollider`]s (validated; a refused one is left out with an error naming the
-/// entity), with their [`FluidColliderVelocity`] or else velocities from their motion since the
+/// Collects the [`FluidCollider`]s (validated; a refused one, and one wholly outside the domain
+/// or covering it, is left out with an error or warning naming the entity), with their [`FluidColliderVelocity`] or else velocities from their motion since the
 /// last frame, into [`SphColliders`] when they differ from the last set.
 pub fn sync_colliders(
     colliders: Query<(Entity, &FluidCollider, &GlobalTransform, Option<&FluidColliderVelocity>)>,
+    domains: Query<&crate::scene::FluidDomain>,
     time: Res<Time>,
     mut out: ResMut<SphColliders>,
     mut last: Local<LastPoses>,
@@ -145,6 +146,13 @@ pub fn sync_colliders(
             // Once per entity, not every frame.
             if refused.insert(entity) {
                 error!("AdaptiveSphPlugin: FluidCollider on {entity} refused: {e}");
+            }
+            continue;
+        }
+        // One outside the domain does nothing (left out while there); one covering it is refused.
+        if let Some(Err(e)) = domains.iter().next().map(|d| posed.check_domain(d.min, d.max)) {
+            if refused.insert(entity) {
+                warn!("AdaptiveSphPlugin: FluidCollider on {entity} left out: {e}");
             }
             continue;
         }

@@ -120,6 +120,16 @@ fn colliders_are_refused_when_degenerate_or_without_dfsph_and_kept_by_scene_file
     scene.colliders[0].shape = ColliderShape::Sphere { radius: -1.0 };
     let e = ReferenceSolver::new(&scene).unwrap_err().to_string();
     assert!(e.contains("collider 0") && e.contains("radius"), "{e}");
+    // A collider wholly outside the domain, and a half-space covering it, are refused too.
+    let mut scene = tank_with_box();
+    scene.colliders.push(PosedCollider::fixed(ColliderShape::Sphere { radius: 0.05 }, Vec3::new(0.5, 0.1, 0.025)));
+    let e = ReferenceSolver::new(&scene).unwrap_err().to_string();
+    assert!(e.contains("collider 1") && e.contains("wholly outside the domain"), "{e}");
+    scene.colliders[1] = PosedCollider::fixed(ColliderShape::HalfSpace, Vec3::new(0.0, 2.0, 0.0));
+    let e = scene.validate().unwrap_err().to_string();
+    assert!(e.contains("collider 1") && e.contains("covers the whole domain"), "{e}");
+    scene.colliders[1] = PosedCollider::fixed(ColliderShape::HalfSpace, Vec3::new(0.0, -0.1, 0.0));
+    assert!(scene.validate().unwrap_err().to_string().contains("wholly outside"));
     // Switching a solver with colliders to WCSPH: its next step is refused, the state kept.
     let mut solver = ReferenceSolver::new(&tank_with_box()).unwrap();
     let mut sph = solver.sph().clone();

@@ -123,6 +123,7 @@ pub mod particle;
 pub mod reference;
 pub mod render;
 pub mod scene;
+pub mod sdf;
 pub mod sim;
 pub mod stats;
 #[cfg(feature = "egui")]

@@ -80,8 +80,8 @@ pub enum BlockSampling {
     Count(u32),
 }
 
-/// A nozzle that pours water into the domain while the simulation runs (GPU only: the plugin and
-/// the engine emit; the CPU reference does not). Every time the simulated time advances by
+/// A nozzle that pours water into the domain while the simulation runs (the plugin and the GPU
+/// engine emit, and the CPU reference the same layers: `reference::emit`). Every time the simulated time advances by
 /// `spacing / |velocity|` it adds one disc-shaped layer of particles, `radius` wide, across
 /// `velocity` at `position`, each with the block lattice's mass `rho0 spacing^3` and the
 /// emission velocity. Rate: about `pi radius^2 |velocity| / spacing^3` particles per second.

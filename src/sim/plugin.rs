@@ -440,11 +440,14 @@ fn sync_drains(drains: Query<(Entity, Ref<FluidDrain>)>, domains: Query<Ref<Flui
     let Some(domain) = domains.iter().next() else { return };
     let mut list = Vec::new();
     for (entity, drain) in &drains {
-        let accepted = crate::drain::validate_drains(&[*drain], &emitters.list, &domain);
+        let accepted = drain.validate(&domain).and_then(|()| match emitters.list.iter().position(|e| drain.overlaps_emitter(e)) {
+            Some(j) => Err(format!("it overlaps emitter {j}: it would remove the water as it is poured")),
+            None => Ok(()),
+        });
         match accepted {
             Ok(()) if list.len() < crate::drain::MAX_DRAINS => list.push(*drain),
             Ok(()) => error!("AdaptiveSphPlugin: FluidDrain on {entity} refused: more than {} drains", crate::drain::MAX_DRAINS),
-            Err(msg) => error!("AdaptiveSphPlugin: FluidDrain on {entity} refused: {}", msg.trim_start_matches("drain 0: ").replace("drain 0 ", "it ")),
+            Err(msg) => error!("AdaptiveSphPlugin: FluidDrain on {entity} refused: {msg}"),
         }
     }
     out.list = list;

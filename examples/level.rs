@@ -96,6 +96,7 @@ fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials
             }
             ColliderShape::Sphere { radius } => (Sphere::new(radius).mesh().uv(32, 16), c.translation),
             ColliderShape::Capsule { radius, half_height } => (Capsule3d::new(radius, 2.0 * half_height).into(), c.translation),
+            ColliderShape::Mesh(ref m) => (m.to_mesh(), c.translation),
             ColliderShape::HalfSpace => continue,
         };
         let visual = (Mesh3d(meshes.add(mesh)), MeshMaterial3d(material));

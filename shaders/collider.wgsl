@@ -2,11 +2,14 @@
 // outward normals, the solid's velocity at a point, and the volume boundary's kernel share
 // `boundary_volume` (kernel::boundary_volume), the contact `collider_resolve` and the split's
 // `collider_contain`. The passes that meet colliders (dfsph.wgsl, dfsph_control.wgsl, split.wgsl)
-// bind a `ColliderSet` and loop over its `count` items with these functions.
+// bind a `ColliderSet` named `colliders` and loop over its `count` items with these functions (a
+// mesh's grid is read from `colliders.sdf`, so only those passes include this file:
+// `sim::shader::with_colliders`).
 
 // GpuCollider: a shape in its frame (rotation, then translation) with a rigid velocity.
 // kind: 0 cuboid (size = half extents), 1 sphere (size.x = radius), 2 capsule and 3 cylinder
-// (size.x = radius, size.y = half height, axis y), 4 half-space (solid below y = 0).
+// (size.x = radius, size.y = half height, axis y), 4 half-space (solid below y = 0), 5 mesh
+// (size.x = bounding radius; its grid at word sdf_offset of colliders.sdf).
 struct GpuCollider {
     rotation: vec4<f32>,
     translation: vec3<f32>,
@@ -16,17 +19,20 @@ struct GpuCollider {
     linear_velocity: vec3<f32>,
     restitution: f32,
     angular_velocity: vec3<f32>,
-    pad0: u32,
+    sdf_offset: u32,
 }
 
-// The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 16-byte header, then the items.
+// The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 16-byte header, the items, then
+// the meshes' distance grids (ColliderMesh::gpu_words: per mesh an 8-word header, origin, cell,
+// node counts as u32 bits, a pad; then the values, x fastest).
 struct ColliderSet {
     count: u32,
     // 1: the force sums run on over steps until the host clears them; 0: cleared by each step.
     accumulate: u32,
     pad1: u32,
     pad2: u32,
-    items: array<GpuCollider>,
+    items: array<GpuCollider, MAX_COLLIDERS>,
+    sdf: array<f32>,
 }
 
 const COLLIDER_CUBOID: u32 = 0u;
@@ -34,6 +40,52 @@ const COLLIDER_SPHERE: u32 = 1u;
 const COLLIDER_CAPSULE: u32 = 2u;
 const COLLIDER_CYLINDER: u32 = 3u;
 const COLLIDER_HALF_SPACE: u32 = 4u;
+const COLLIDER_MESH: u32 = 5u;
+
+// SdfGrid::sample: (signed distance, outward normal) of p in the frame of the mesh whose grid
+// begins at word `offset` of colliders.sdf; trilinear inside the grid, the normal the gradient of
+// that field; beyond it the distance at the nearest point of the grid's box plus the gap.
+fn mesh_distance(offset: u32, p: vec3<f32>) -> vec4<f32> {
+    let origin = vec3<f32>(colliders.sdf[offset], colliders.sdf[offset + 1u], colliders.sdf[offset + 2u]);
+    let cell = colliders.sdf[offset + 3u];
+    let dims = vec3<u32>(bitcast<u32>(colliders.sdf[offset + 4u]), bitcast<u32>(colliders.sdf[offset + 5u]), bitcast<u32>(colliders.sdf[offset + 6u]));
+    let far = origin + vec3<f32>(dims - vec3<u32>(1u)) * cell;
+    let q = clamp(p, origin, far);
+    let local = (q - origin) / cell;
+    let base = min(vec3<u32>(floor(local)), dims - vec3<u32>(2u));
+    let t = local - vec3<f32>(base);
+    let first = offset + MESH_HEADER_WORDS + base.x + dims.x * (base.y + dims.y * base.z);
+    let sy = dims.x;
+    let sz = dims.x * dims.y;
+    let c000 = colliders.sdf[first];
+    let c100 = colliders.sdf[first + 1u];
+    let c010 = colliders.sdf[first + sy];
+    let c110 = colliders.sdf[first + sy + 1u];
+    let c001 = colliders.sdf[first + sz];
+    let c101 = colliders.sdf[first + sz + 1u];
+    let c011 = colliders.sdf[first + sz + sy];
+    let c111 = colliders.sdf[first + sz + sy + 1u];
+    let x00 = c000 + (c100 - c000) * t.x;
+    let x10 = c010 + (c110 - c010) * t.x;
+    let x01 = c001 + (c101 - c001) * t.x;
+    let x11 = c011 + (c111 - c011) * t.x;
+    let y0 = x00 + (x10 - x00) * t.y;
+    let y1 = x01 + (x11 - x01) * t.y;
+    let d = y0 + (y1 - y0) * t.z;
+    let ex0 = (c100 - c000) + ((c110 - c010) - (c100 - c000)) * t.y;
+    let ex1 = (c101 - c001) + ((c111 - c011) - (c101 - c001)) * t.y;
+    let gx = ex0 + (ex1 - ex0) * t.z;
+    let gy = (x10 - x00) + ((x11 - x01) - (x10 - x00)) * t.z;
+    let gz = y1 - y0;
+    let gradient = vec3<f32>(gx, gy, gz) / cell;
+    let outside = p - q;
+    let gap = length(outside);
+    if gap > 0.0 {
+        return vec4<f32>(d + gap, outside / gap);
+    }
+    let len = length(gradient);
+    return vec4<f32>(d, select(vec3<f32>(0.0, 1.0, 0.0), gradient * (1.0 / len), len > 0.0));
+}
 
 // Rotates v by the unit quaternion q (xyz, w).
 fn quat_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
@@ -41,9 +93,13 @@ fn quat_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
     return v + q.w * t + cross(q.xyz, t);
 }
 
-// ColliderShape::distance: (signed distance, outward normal) of p in the shape's frame.
-fn shape_distance(kind: u32, size: vec3<f32>, p: vec3<f32>) -> vec4<f32> {
+// ColliderShape::distance: (signed distance, outward normal) of p in the shape's frame (a mesh's
+// grid at word `sdf_offset`).
+fn shape_distance(kind: u32, size: vec3<f32>, sdf_offset: u32, p: vec3<f32>) -> vec4<f32> {
     switch kind {
+        case 5u: {
+            return mesh_distance(sdf_offset, p);
+        }
         case 1u: {
             let r = length(p);
             return vec4<f32>(r - size.x, select(vec3<f32>(0.0, 1.0, 0.0), p / r, r > 0.0));
@@ -93,7 +149,7 @@ fn shape_distance(kind: u32, size: vec3<f32>, p: vec3<f32>) -> vec4<f32> {
 // PosedCollider::distance: (signed distance, outward normal) of the world point x.
 fn collider_distance(c: GpuCollider, x: vec3<f32>) -> vec4<f32> {
     let inv_q = vec4<f32>(-c.rotation.xyz, c.rotation.w);
-    let dn = shape_distance(c.kind, c.size, quat_rotate(inv_q, x - c.translation));
+    let dn = shape_distance(c.kind, c.size, c.sdf_offset, quat_rotate(inv_q, x - c.translation));
     return vec4<f32>(dn.x, quat_rotate(c.rotation, dn.yzw));
 }
 
@@ -105,6 +161,7 @@ fn collider_surface_speed(c: GpuCollider) -> f32 {
         case 1u: { radius = c.size.x; }
         case 2u: { radius = c.size.x + c.size.y; }
         case 3u: { radius = sqrt(c.size.x * c.size.x + c.size.y * c.size.y); }
+        case 5u: { radius = c.size.x; }
         default: {}
     }
     return length(c.linear_velocity) + length(c.angular_velocity) * radius;
@@ -212,12 +269,13 @@ fn collider_volume(c: GpuCollider, x: vec3<f32>, h: f32) -> vec4<f32> {
         v = vol.x;
         g = vol.y * select(vec3<f32>(0.0, 1.0, 0.0), p / r, r > 0.0);
     } else {
-        // A capsule's offset stops at its axis; a half-space's has no limit.
+        // A capsule's offset stops at its axis; a half-space's and a mesh's have no limit (the
+        // plane through the nearest surface point).
         var o = COLLIDER_BOUNDARY_OFFSET * h;
         if c.kind == COLLIDER_CAPSULE {
             o = min(o, c.size.x);
         }
-        let dn = shape_distance(c.kind, c.size, p);
+        let dn = shape_distance(c.kind, c.size, c.sdf_offset, p);
         let vol = boundary_volume(dn.x + o, h);
         v = vol.x;
         g = vol.y * dn.yzw;
@@ -242,9 +300,32 @@ fn collider_support_moments(c: GpuCollider, x: vec3<f32>, radius: f32) -> vec4<f
 fn collider_contain(c: GpuCollider, x: vec3<f32>, margin: f32) -> vec3<f32> {
     let dn = collider_distance(c, x);
     if dn.x < margin {
-        return x + (margin - dn.x) * dn.yzw;
+        return collider_push_out(c, x + (margin - dn.x) * dn.yzw, dn.yzw, margin).x;
     }
     return x;
+}
+
+// A point pushed out of a collider and the normal of the last push.
+struct PushOut {
+    x: vec3<f32>,
+    n: vec3<f32>,
+}
+
+// PosedCollider::push_out: after the first push (to x, along n), a mesh collider pushes again, up
+// to COLLIDER_MESH_PUSHES times in all, while x is still closer than `margin` (its grid distance
+// is not exact deep inside).
+fn collider_push_out(c: GpuCollider, x_in: vec3<f32>, n_in: vec3<f32>, margin: f32) -> PushOut {
+    var out = PushOut(x_in, n_in);
+    if c.kind == COLLIDER_MESH {
+        for (var k = 1u; k < COLLIDER_MESH_PUSHES; k++) {
+            let dn = collider_distance(c, out.x);
+            if dn.x >= margin {
+                break;
+            }
+            out = PushOut(out.x + (margin - dn.x) * dn.yzw, dn.yzw);
+        }
+    }
+    return out;
 }
 
 // PosedCollider::resolve: a particle closer than `margin` is put at `margin` outside; moving into
@@ -255,8 +336,9 @@ fn collider_resolve(c: GpuCollider, x: ptr<function, vec3<f32>>, v: ptr<function
     if dn.x >= margin {
         return;
     }
-    let n = dn.yzw;
-    *x = *x + (margin - dn.x) * n;
+    let pushed = collider_push_out(c, *x + (margin - dn.x) * dn.yzw, dn.yzw, margin);
+    *x = pushed.x;
+    let n = pushed.n;
     let solid = collider_velocity_at(c, *x);
     let relative = *v - solid;
     let vn = dot(relative, n);

@@ -641,7 +641,7 @@ impl SceneDescription {
         let mut out = vec![commands.spawn(self.domain).id()];
         out.extend(self.blocks.iter().map(|b| commands.spawn(*b).id()));
         out.extend(self.colliders.iter().map(|c| {
-            let collider = FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution };
+            let collider = FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution };
             let mut entity = commands.spawn((collider, Transform::from_translation(c.translation).with_rotation(c.rotation)));
             if let Some(motion) = c.motion {
                 entity.insert(crate::sim::collider_sync::FluidColliderPath { rest: c.translation, motion });

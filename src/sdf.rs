@@ -8,8 +8,7 @@
 //! trilinearly, with the gradient of the trilinear field as the outward normal; beyond the grid the
 //! distance grows with the distance to the grid's box.
 //!
-//! Not yet wired into the colliders: `ColliderShape` has no mesh variant yet, and the GPU does
-//! not read these grids yet (the next step of the design).
+//! The colliders use them through [`crate::collider::ColliderMesh`] (`ColliderShape::Mesh`).
 
 use std::collections::HashMap;
 
@@ -63,6 +62,10 @@ pub enum MeshError {
     },
     /// The grid's cell size is not a positive finite number.
     BadCell(f32),
+    /// A Bevy `Mesh` that is not a triangle list.
+    NotATriangleList,
+    /// A Bevy `Mesh` without `Float32x3` positions.
+    NoPositions,
     /// The grid would take more than [`MAX_BUILD_WORK`] node-triangle measurements.
     TooLarge {
         /// Grid nodes.
@@ -81,6 +84,8 @@ impl std::fmt::Display for MeshError {
             Self::Degenerate { triangle } => write!(f, "mesh triangle {triangle} has zero area"),
             Self::OpenEdge { a, b, count } => write!(f, "mesh edge {a}-{b} belongs to {count} triangles, not 2: the mesh is not closed"),
             Self::BadCell(c) => write!(f, "grid cell size must be positive, got {c}"),
+            Self::NotATriangleList => write!(f, "mesh is not a triangle list"),
+            Self::NoPositions => write!(f, "mesh has no Float32x3 positions"),
             Self::TooLarge { nodes, triangles } => {
                 write!(f, "{nodes} grid nodes x {triangles} triangles exceed {MAX_BUILD_WORK} measurements: use a coarser cell or fewer triangles")
             }

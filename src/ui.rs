@@ -246,6 +246,7 @@ fn panel(
                         ColliderShape::Capsule { .. } => "capsule",
                         ColliderShape::Cylinder { .. } => "cylinder",
                         ColliderShape::HalfSpace => "half-space",
+                        ColliderShape::Mesh(_) => "mesh",
                     };
                     let at = transform.translation();
                     ui.label(format!("{entity} {shape}")).on_hover_text(format!("{:?}", collider.shape));
@@ -338,7 +339,7 @@ pub struct PresetEntity;
 /// A collider entity as a scene file records it (its pose; a static collider).
 fn posed(c: &FluidCollider, t: &GlobalTransform) -> PosedCollider {
     let (_, rotation, translation) = t.to_scale_rotation_translation();
-    PosedCollider { friction: c.friction, restitution: c.restitution, rotation, ..PosedCollider::fixed(c.shape, translation) }
+    PosedCollider { friction: c.friction, restitution: c.restitution, rotation, ..PosedCollider::fixed(c.shape.clone(), translation) }
 }
 
 /// Replaces the scene entities and parameters with a preset's (its colliders as static
@@ -357,7 +358,7 @@ fn apply_scene(
     }
     for c in &scene.colliders {
         commands.spawn((
-            FluidCollider { shape: c.shape, friction: c.friction, restitution: c.restitution },
+            FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution },
             Transform::from_translation(c.translation).with_rotation(c.rotation),
             PresetEntity,
         ));
@@ -491,11 +492,11 @@ mod tests {
         world.run_system_once(load(scene.clone())).unwrap();
         world.run_system_once(load(scene.clone())).unwrap();
         let mut q = world.query::<(Entity, &FluidCollider, &Transform)>();
-        let found: Vec<(Entity, FluidCollider, Transform)> = q.iter(&world).map(|(e, c, t)| (e, *c, *t)).collect();
+        let found: Vec<(Entity, FluidCollider, Transform)> = q.iter(&world).map(|(e, c, t)| (e, c.clone(), *t)).collect();
         assert_eq!(found.len(), 2, "the app's collider and one copy of the preset's: {found:?}");
         assert!(found.iter().any(|(e, _, _)| *e == own));
         let (_, c, t) = found.iter().find(|(e, _, _)| *e != own).unwrap();
-        assert_eq!((c.shape, t.translation), (scene.colliders[0].shape, scene.colliders[0].translation));
+        assert_eq!((&c.shape, t.translation), (&scene.colliders[0].shape, scene.colliders[0].translation));
         // Saving records a collider's pose.
         let g = GlobalTransform::from(*t);
         assert_eq!(posed(c, &g), scene.colliders[0]);

@@ -101,6 +101,7 @@ pub fn avian_collider(shape: &ColliderShape) -> Collider {
         ColliderShape::Capsule { radius, half_height } => Collider::capsule(radius, 2.0 * half_height),
         ColliderShape::Cylinder { radius, half_height } => Collider::cylinder(radius, 2.0 * half_height),
         ColliderShape::HalfSpace => Collider::half_space(Vec3::Y),
+        ColliderShape::Mesh(ref mesh) => Collider::trimesh(mesh.mesh().vertices.clone(), mesh.mesh().triangles.clone()),
     }
 }
 

@@ -16,7 +16,7 @@ use crate::collider::{ColliderShape, PosedCollider};
 /// (its scale is not applied: size the shape instead). Static, or moved each frame (kinematic:
 /// its velocity is taken from its motion between frames, and the water is pushed). Needs the
 /// DFSPH solver (`SphParams::solver`, the default).
-#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[derive(Component, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Component)]
 #[require(Transform, FluidForces)]
 pub struct FluidCollider {
@@ -133,7 +133,7 @@ pub fn sync_colliders(
         }
         poses.insert(entity, (translation, rotation, now));
         let posed = PosedCollider {
-            shape: collider.shape,
+            shape: collider.shape.clone(),
             rotation: rotation.normalize(),
             translation,
             linear_velocity: linear,

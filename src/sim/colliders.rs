@@ -1,6 +1,10 @@
 //! The colliders of the GPU step (`ColliderSet` in `shaders/collider.wgsl`): one storage buffer,
-//! a 16-byte header with the count and up to [`MAX_COLLIDERS`] [`GpuCollider`]s, rewritten
-//! whenever the colliders change or move (a `write_buffer`, no pass rebuilt). The DFSPH gather and
+//! a 16-byte header with the count, [`MAX_COLLIDERS`] [`GpuCollider`] slots, then the distance
+//! grids of the mesh colliders ([`crate::collider::ColliderMesh::gpu_words`], each shared grid
+//! once). The header and items are rewritten whenever the colliders change or move (a
+//! `write_buffer`, no pass rebuilt); the grids only when the set of meshes changes; the buffer is
+//! reallocated only when the grids outgrow it, and then the engine rebuilds the bind groups that
+//! hold it ([`GpuColliders::set`] says so). The DFSPH gather and
 //! solves (`dfsph.wgsl`), the contacts of `dfsph_finish` and the split's children read it, as the
 //! CPU reference's [`crate::reference::dfsph::step_with_colliders`] and
 //! [`crate::reference::split::split`] read a `&[PosedCollider]`.
@@ -45,18 +49,33 @@ pub struct GpuColliders {
     pub forces: wgpu::Buffer,
     specs: Vec<PosedCollider>,
     accumulate: bool,
+    /// The meshes whose grids the buffer holds, in order, with their first word in `sdf`.
+    meshes: Vec<(crate::collider::ColliderMesh, u32)>,
+    /// Words the buffer holds for grids.
+    sdf_words: usize,
 }
+
+/// Bytes of `ColliderSet` before its `sdf` words.
+const ITEMS_END: usize = std::mem::size_of::<GpuColliderHeader>() + MAX_COLLIDERS * std::mem::size_of::<GpuCollider>();
 
 impl GpuColliders {
     /// An empty set (count 0).
     pub fn new(ctx: &GpuContext) -> Self {
-        let bytes = std::mem::size_of::<GpuColliderHeader>() + MAX_COLLIDERS * std::mem::size_of::<GpuCollider>();
+        // Four words of grid at least: the runtime-sized `sdf` needs an element, and `ColliderSet`
+        // rounds up to its 16-byte alignment.
+        let sdf_words = 4;
         Self {
-            buffer: ctx.storage("sph:buffer:colliders", bytes as u64, wgpu::BufferUsages::empty()),
+            buffer: Self::allocate(ctx, sdf_words),
             forces: ctx.storage("sph:buffer:collider-forces", (MAX_COLLIDERS * FORCE_WORDS * 4) as u64, wgpu::BufferUsages::empty()),
             specs: Vec::new(),
             accumulate: false,
+            meshes: Vec::new(),
+            sdf_words,
         }
+    }
+
+    fn allocate(ctx: &GpuContext, sdf_words: usize) -> wgpu::Buffer {
+        ctx.storage("sph:buffer:colliders", (ITEMS_END + 4 * sdf_words) as u64, wgpu::BufferUsages::empty())
     }
 
     /// Sums the forces over the steps until [`GpuColliders::clear_forces`] (`true`; the plugin's
@@ -85,20 +104,60 @@ impl GpuColliders {
     }
 
     /// Replaces the colliders for the following steps. Each is validated
-    /// ([`PosedCollider::validate`]); on an error nothing changes.
-    pub fn set(&mut self, ctx: &GpuContext, colliders: &[PosedCollider]) -> Result<(), GpuSimError> {
+    /// ([`PosedCollider::validate`]); on an error nothing changes. Returns `true` when the mesh
+    /// grids outgrew the buffer and it was reallocated: the bind groups that hold
+    /// [`GpuColliders::buffer`] must be rebuilt ([`super::engine::GpuSimulation::set_colliders`]
+    /// does).
+    pub fn set(&mut self, ctx: &GpuContext, colliders: &[PosedCollider]) -> Result<bool, GpuSimError> {
+        use crate::collider::ColliderShape;
         if colliders.len() > MAX_COLLIDERS {
             return Err(GpuSimError::TooManyColliders { colliders: colliders.len(), max: MAX_COLLIDERS });
         }
         for (index, c) in colliders.iter().enumerate() {
             c.validate().map_err(|error| GpuSimError::Collider { index, error })?;
         }
+        // The distinct grids in order of first use (a grid shared by several colliders once).
+        let mut meshes: Vec<(crate::collider::ColliderMesh, u32)> = Vec::new();
+        let mut words = 0usize;
+        let mut items: Vec<GpuCollider> = Vec::with_capacity(colliders.len());
+        for c in colliders {
+            let mut item = GpuCollider::from(c);
+            if let ColliderShape::Mesh(mesh) = &c.shape {
+                item.sdf_offset = match meshes.iter().find(|(m, _)| m.same_grid(mesh)) {
+                    Some(&(_, offset)) => offset,
+                    None => {
+                        let offset = words as u32;
+                        words += crate::collider::mesh::MESH_HEADER_WORDS + mesh.grid().values.len();
+                        meshes.push((mesh.clone(), offset));
+                        offset
+                    }
+                };
+            }
+            items.push(item);
+        }
+        let bytes_needed = (ITEMS_END + 4 * words.next_multiple_of(4)) as u64;
+        let limit = ctx.device.limits().max_storage_buffer_binding_size;
+        if bytes_needed > limit {
+            return Err(GpuSimError::BufferTooLarge { what: "collider mesh grids", bytes: bytes_needed, limit });
+        }
+        let same_meshes = meshes.len() == self.meshes.len() && meshes.iter().zip(&self.meshes).all(|((a, oa), (b, ob))| a.same_grid(b) && oa == ob);
+        let grown = words > self.sdf_words;
+        if grown {
+            self.sdf_words = words.next_multiple_of(4);
+            self.buffer = Self::allocate(ctx, self.sdf_words);
+        }
+        if grown || !same_meshes {
+            let grids: Vec<u32> = meshes.iter().flat_map(|(m, _)| m.gpu_words()).collect();
+            if !grids.is_empty() {
+                ctx.queue.write_buffer(&self.buffer, ITEMS_END as u64, bytemuck::cast_slice(&grids));
+            }
+            self.meshes = meshes;
+        }
         self.specs = colliders.to_vec();
-        let items: Vec<GpuCollider> = colliders.iter().map(GpuCollider::from).collect();
         let mut bytes = bytemuck::bytes_of(&self.header()).to_vec();
         bytes.extend_from_slice(bytemuck::cast_slice(&items));
         ctx.queue.write_buffer(&self.buffer, 0, &bytes);
-        Ok(())
+        Ok(grown)
     }
 
     /// The colliders the steps use.

@@ -503,14 +503,14 @@ mod tests {
         let wcsph = SphParams { solver: PressureSolver::Wcsph, ..scene.sph.clone() };
         let ball = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.1, 0.025));
         let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &wcsph, &scene.adaptive, &particles, 4096).unwrap();
-        assert_eq!(gpu.set_colliders(&ctx, &[ball]), Err(GpuSimError::CollidersNeedDfsph));
+        assert_eq!(gpu.set_colliders(&ctx, std::slice::from_ref(&ball)), Err(GpuSimError::CollidersNeedDfsph));
         let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
-        gpu.set_colliders(&ctx, &[ball]).unwrap();
+        gpu.set_colliders(&ctx, std::slice::from_ref(&ball)).unwrap();
         let flat = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.0 }, Vec3::ZERO);
-        let err = gpu.set_colliders(&ctx, &[ball, flat]).unwrap_err();
+        let err = gpu.set_colliders(&ctx, &[ball.clone(), flat]).unwrap_err();
         assert!(matches!(err, GpuSimError::Collider { index: 1, .. }), "{err}");
         assert!(err.to_string().starts_with("collider 1: "), "{err}");
-        let many = vec![ball; super::super::colliders::MAX_COLLIDERS + 1];
+        let many = vec![ball.clone(); super::super::colliders::MAX_COLLIDERS + 1];
         assert!(matches!(gpu.set_colliders(&ctx, &many), Err(GpuSimError::TooManyColliders { .. })));
         assert_eq!(gpu.colliders(), &[ball], "a refused set keeps the previous colliders");
         gpu.set_params(&ctx, &scene.domain, &wcsph, &scene.adaptive);

@@ -340,12 +340,30 @@ impl GpuSimulation {
     /// Replaces the colliders for the following steps (each validated here; on an error nothing
     /// changes). They need the DFSPH solver ([`GpuSimError::CollidersNeedDfsph`]); at most
     /// [`super::colliders::MAX_COLLIDERS`]. Moving colliders are set again each frame with their
-    /// new pose and velocity (one buffer write).
+    /// new pose and velocity (one buffer write; a mesh's grid is uploaded when the set of meshes
+    /// changes, and when the grids outgrow the collider buffer the DFSPH and split bind groups
+    /// are rebuilt around the new one: no pipeline is compiled).
     pub fn set_colliders(&mut self, ctx: &GpuContext, colliders: &[PosedCollider]) -> Result<(), GpuSimError> {
         if !colliders.is_empty() && self.solver != PressureSolver::Dfsph {
             return Err(GpuSimError::CollidersNeedDfsph);
         }
-        self.colliders.set(ctx, colliders)
+        if self.colliders.set(ctx, colliders)? {
+            self.rebuild_dfsph(ctx, self.dfsph.max_iterations, self.dfsph.list_slots())?;
+            let drains = self.split.drains().to_vec();
+            self.split = GpuSplit::new(
+                ctx,
+                &self.params_buffer,
+                &self.adaptive_buffer,
+                &self.state,
+                &self.particles[1],
+                &self.interactions,
+                &self.particles[0],
+                &self.colliders.buffer,
+                self.merge.compaction.clone(),
+            )?;
+            self.split.set_drains(ctx, &drains);
+        }
+        Ok(())
     }
 
     /// Sums the collider forces over the steps until [`GpuSimulation::clear_collider_forces`]

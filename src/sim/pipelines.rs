@@ -17,7 +17,7 @@ use wgpu::naga;
 
 use super::context::{BufferKind, GpuContext};
 use super::error::{BindingError, BindingProblem};
-use super::shader::{with_common, with_neighbours};
+use super::shader::{with_colliders, with_common, with_neighbours};
 
 /// Why the pipeline set could not be built: the pipeline's label and what went wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -398,15 +398,15 @@ impl SphPipelines {
         let copy = common("sph:shader:copy", include_str!("../../shaders/copy.wgsl"))?;
         let step = common("sph:shader:step", include_str!("../../shaders/step.wgsl"))?;
         let grid = common("sph:shader:grid", include_str!("../../shaders/grid.wgsl"))?;
-        let interact = module(ctx, "sph:shader:interact", &with_neighbours(include_str!("../../shaders/interact.wgsl")))?;
+        let interact = module(ctx, "sph:shader:interact", &with_neighbours(include_str!("../../shaders/interact.wgsl"), false))?;
         let update = common("sph:shader:update", include_str!("../../shaders/update.wgsl"))?;
-        let split = common("sph:shader:split", &super::shader::split_source())?;
+        let split = module(ctx, "sph:shader:split", &with_colliders(&super::shader::split_source()))?;
         let stats = common("sph:shader:stats", include_str!("../../shaders/stats.wgsl"))?;
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
         let render = common("sph:shader:render-grid", include_str!("../../shaders/render_grid.wgsl"))?;
-        let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl")))?;
-        let dfsph_control = common("sph:shader:dfsph-control", include_str!("../../shaders/dfsph_control.wgsl"))?;
+        let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true))?;
+        let dfsph_control = module(ctx, "sph:shader:dfsph-control", &with_colliders(include_str!("../../shaders/dfsph_control.wgsl")))?;
 
         let [scan_blocks, scan_add]: [Kernel; 2] =
             sharing_layout(ctx, &scan, &[("sph:pipeline:scan-blocks", "scan_blocks"), ("sph:pipeline:scan-add", "add_block_sums")])?

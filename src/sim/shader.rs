@@ -78,6 +78,9 @@ pub fn prelude() -> &'static str {
         u("MASS_CORRECTION_NEIGHBOURHOOD", super::params::MASS_CORRECTION_NEIGHBOURHOOD);
         u("MASS_CORRECTION_DYNAMICS", super::params::MASS_CORRECTION_DYNAMICS);
         u("COLLIDER_FORCE_WORDS", super::colliders::FORCE_WORDS as u32);
+        u("MAX_COLLIDERS", super::colliders::MAX_COLLIDERS as u32);
+        u("COLLIDER_MESH_PUSHES", crate::collider::MESH_PUSHES);
+        u("MESH_HEADER_WORDS", crate::collider::mesh::MESH_HEADER_WORDS as u32);
         u("MAX_DRAINS", crate::drain::MAX_DRAINS as u32);
         u("DRAIN_CUBOID", super::split::DRAIN_CUBOID);
         u("DRAIN_SPHERE", super::split::DRAIN_SPHERE);
@@ -118,18 +121,25 @@ pub fn prelude() -> &'static str {
     })
 }
 
-/// A pass's source with the prelude, the common library and the boundary seam (walls and
-/// colliders) in front of it.
+/// A pass's source with the prelude, the common library and the boundary seam (the walls) in
+/// front of it.
 pub fn with_common(pass: &str) -> String {
+    format!("{}\n{COMMON}\n{BOUNDARY}\n{pass}", prelude())
+}
+
+/// [`with_common`] with the colliders' geometry too, for the passes that bind a `ColliderSet`
+/// named `colliders` (its mesh grids are read from that binding).
+pub fn with_colliders(pass: &str) -> String {
     format!("{}\n{COMMON}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude())
 }
 
 /// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
 pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
 
-/// A gather's source with the common library and the neighbour iteration in front of it.
-pub fn with_neighbours(pass: &str) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{COLLIDER}\n{NEIGHBOURS}\n{pass}", prelude())
+/// A gather's source with the common library and the neighbour iteration in front of it (and the
+/// colliders' geometry where it binds them).
+pub fn with_neighbours(pass: &str, colliders: bool) -> String {
+    format!("{}\n{COMMON}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}", prelude(), if colliders { COLLIDER } else { "" })
 }
 
 #[cfg(test)]
@@ -150,13 +160,13 @@ mod tests {
             common("step", include_str!("../../shaders/step.wgsl")),
             common("render_grid", include_str!("../../shaders/render_grid.wgsl")),
             common("merge", include_str!("../../shaders/merge.wgsl")),
-            common("split", &split_source()),
+            ("split", with_colliders(&split_source())),
             common("stats", include_str!("../../shaders/stats.wgsl")),
             common("surface", include_str!("../../shaders/surface.wgsl")),
             common("update", include_str!("../../shaders/update.wgsl")),
-            common("dfsph_control", include_str!("../../shaders/dfsph_control.wgsl")),
-            ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"))),
-            ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"))),
+            ("dfsph_control", with_colliders(include_str!("../../shaders/dfsph_control.wgsl"))),
+            ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true)),
+            ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"), false)),
             ("scan", include_str!("../../shaders/scan.wgsl").to_string()),
             ("dispatch", include_str!("../../shaders/dispatch.wgsl").to_string()),
         ]
@@ -202,7 +212,7 @@ mod tests {
         assert_eq!(struct_size(module("split"), "DrainSet"), size_of::<super::super::split::GpuDrainSet>());
         assert_eq!(struct_size(module("stats"), "Stats"), size_of::<super::super::stats::GpuFluidStats>());
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
-        assert_eq!(struct_size(common, "GpuCollider"), size_of::<crate::collider::GpuCollider>());
+        assert_eq!(struct_size(module("split"), "GpuCollider"), size_of::<crate::collider::GpuCollider>());
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).
         let words = state_words();
         let mut covered = vec![0u32; size_of::<super::super::engine::GpuStepState>() / 4];

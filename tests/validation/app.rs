@@ -406,7 +406,7 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     let stats = *app.world().resource::<FluidStats>();
     let colliders = app.world().resource::<SphColliders>().clone();
     assert_eq!(colliders.list.len(), 2, "both colliders extracted");
-    let moving = colliders.list[colliders.entities.iter().position(|e| *e == ball).unwrap()];
+    let moving = colliders.list[colliders.entities.iter().position(|e| *e == ball).unwrap()].clone();
     let dt = app.world().resource::<Time>().delta_secs();
     println!(
         "app with colliders: t = {:.3} s after {} steps, {} particles; held box force over the last {} readbacks {:?} N (rho0 g V = {expected:.3} N); moving ball velocity {} m/s (frame dt {dt:.4} s)",

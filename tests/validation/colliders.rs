@@ -173,7 +173,7 @@ fn the_obstacle_scene_climbs_the_box_on_both_backends() {
     let dx = scene.blocks[0].spacing();
     let box_height = SceneDescription::OBSTACLE_BOX.1.y;
     let domain = scene.domain;
-    let collider = scene.colliders[0];
+    let collider = scene.colliders[0].clone();
     let check = |particles: &[Particle], what: &str, t: f64| {
         let inside = particles.iter().filter(|p| collider.distance(p.position).0 < 0.0).count();
         assert_eq!(inside, 0, "{what} at t = {t:.3}: particles inside the box");
@@ -294,8 +294,8 @@ fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
     let start = Vec3::new(0.03, 0.0, 0.025);
     let mut paddle = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.008, 0.15, 0.04) }, start);
     paddle.linear_velocity = Vec3::new(speed, 0.0, 0.0);
-    scene.colliders.push(paddle);
-    let posed = |t: f64| PosedCollider { translation: start + Vec3::new(speed * t as f32, 0.0, 0.0), ..paddle };
+    scene.colliders.push(paddle.clone());
+    let posed = |t: f64| PosedCollider { translation: start + Vec3::new(speed * t as f32, 0.0, 0.0), ..paddle.clone() };
     let t_end = 0.2;
     let check = |particles: &[Particle], c: &PosedCollider, what: &str, t: f64| {
         let inside = particles.iter().filter(|p| c.distance(p.position).0 < 0.0).count();
@@ -328,7 +328,7 @@ fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
     let (mut t, mut gpu_force) = (0.0f64, 0.0f32);
     while t < t_end {
         let c = posed(t);
-        gpu.set_colliders(&ctx, &[c]).unwrap();
+        gpu.set_colliders(&ctx, std::slice::from_ref(&c)).unwrap();
         gpu.step(&ctx, 1);
         t = gpu.read_state(&ctx).time();
         check(&gpu.read_particles(&ctx, 0), &c, "GPU", t);
@@ -356,7 +356,7 @@ fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
         let mut scene = square_tank("floating", 0.35, 0.16);
         // Dropped from just above the surface (its bottom 1 cm above the water).
         let mut cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) }, Vec3::new(0.1, 0.16 + 0.01 + 0.5 * side, 0.1));
-        scene.colliders.push(cube);
+        scene.colliders.push(cube.clone());
         let mut solver = ReferenceSolver::new(&scene).unwrap();
         let mass = density * side.powi(3);
         let (mut y, mut vy) = (cube.translation.y, 0.0f32);
@@ -373,7 +373,7 @@ fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
             lowest = lowest.min(y);
             cube.translation.y = y;
             cube.linear_velocity = Vec3::new(0.0, vy, 0.0);
-            solver.set_colliders(vec![cube]).unwrap();
+            solver.set_colliders(vec![cube.clone()]).unwrap();
             assert!(solver.particles().iter().all(|p| cube.distance(p.position).0 > -0.5 * p.h), "t = {:.3}: particles deep inside the cube", solver.time());
             if solver.time() >= 0.8 {
                 // The surface away from the cube: the highest particles there, plus half a spacing.
@@ -412,12 +412,12 @@ fn a_fast_collider_limits_the_time_step_on_both_backends() {
     let mut scene = SceneDescription::hydrostatic(Some(2000));
     scene.adaptive.enabled = false;
     let still = PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.1, 0.3, 0.025));
-    let fast = PosedCollider { linear_velocity: Vec3::new(12.0, 0.0, 0.0), angular_velocity: Vec3::new(0.0, 0.0, 400.0), ..still };
+    let fast = PosedCollider { linear_velocity: Vec3::new(12.0, 0.0, 0.0), angular_velocity: Vec3::new(0.0, 0.0, 400.0), ..still.clone() };
     assert!((fast.surface_speed() - 20.0).abs() < 1e-4, "{}", fast.surface_speed());
     let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
     let mut dts = Vec::new();
     for collider in [still, fast] {
-        scene.colliders = vec![collider];
+        scene.colliders = vec![collider.clone()];
         let mut cpu = ReferenceSolver::new(&scene).unwrap();
         let h_min = cpu.particles().iter().map(|p| p.h).fold(f32::INFINITY, f32::min);
         let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, cpu.particles(), 4096).unwrap();

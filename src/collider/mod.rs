@@ -20,9 +20,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::kernel;
 
+pub mod mesh;
+pub use mesh::ColliderMesh;
+
 /// The contact margin, as a share of the particle's `h`: a particle closer to a collider than
 /// this is put back to it (the volume boundary's pressure keeps particles near `dx / 2 ~ 0.38 h`).
 pub const CONTACT_MARGIN: f32 = 0.25;
+
+/// The most pushes a contact with a mesh collider takes ([`PosedCollider::resolve`]; an analytic
+/// shape takes one).
+pub const MESH_PUSHES: u32 = 8;
 
 /// Fixed-point units per newton (and per newton metre) of the GPU's force sums: each particle's
 /// share is rounded to `1 / FORCE_SCALE` (about 1e-6 N) and summed exactly in 64 bits, so the
@@ -61,10 +68,10 @@ pub const BOUNDARY_OFFSET: f32 = 0.15;
 /// `collider_velocity_at`, `collider_volume` (with `boundary_volume`, `ball_share`,
 /// `slab_volume`), `collider_support_moments`, `collider_contain` and `collider_resolve`; it needs
 /// the generated prelude and `common.wgsl` (`sim::shader::with_common`).
-pub const WGSL: &str = include_str!("../shaders/collider.wgsl");
+pub const WGSL: &str = include_str!("../../shaders/collider.wgsl");
 
-/// An analytic solid in its own frame (m).
-#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// A solid in its own frame (m): an analytic shape or a closed triangle mesh.
+#[derive(Reflect, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ColliderShape {
     /// A box of the given half extents.
     Cuboid {
@@ -92,6 +99,9 @@ pub enum ColliderShape {
     },
     /// Everything below the plane `y = 0` (a floor, a slope once rotated).
     HalfSpace,
+    /// A closed triangle mesh (level geometry), read from its signed distance grid
+    /// ([`ColliderMesh`]; checked when it is made).
+    Mesh(ColliderMesh),
 }
 
 /// Why a collider was refused.
@@ -156,14 +166,16 @@ impl ColliderShape {
     /// Refuses degenerate shapes: NaN or non-positive sizes (a capsule's `half_height` may be 0:
     /// a ball).
     pub fn validate(&self) -> Result<(), ColliderError> {
-        match *self {
-            Self::Cuboid { half_extents: e } => {
+        match self {
+            // A mesh was checked when it was made (ColliderMesh::new).
+            Self::HalfSpace | Self::Mesh(_) => Ok(()),
+            &Self::Cuboid { half_extents: e } => {
                 positive("half_extents.x", e.x)?;
                 positive("half_extents.y", e.y)?;
                 positive("half_extents.z", e.z)
             }
-            Self::Sphere { radius } => positive("radius", radius),
-            Self::Capsule { radius, half_height } => {
+            &Self::Sphere { radius } => positive("radius", radius),
+            &Self::Capsule { radius, half_height } => {
                 positive("radius", radius)?;
                 if !half_height.is_finite() {
                     return Err(ColliderError::NotFinite { field: "half_height" });
@@ -173,11 +185,10 @@ impl ColliderShape {
                 }
                 Ok(())
             }
-            Self::Cylinder { radius, half_height } => {
+            &Self::Cylinder { radius, half_height } => {
                 positive("radius", radius)?;
                 positive("half_height", half_height)
             }
-            Self::HalfSpace => Ok(()),
         }
     }
 
@@ -185,6 +196,7 @@ impl ColliderShape {
     /// nearest surface point (the gradient of the distance where it has one).
     pub fn distance(&self, p: Vec3) -> (f32, Vec3) {
         match *self {
+            Self::Mesh(ref mesh) => mesh.sample(p),
             Self::Sphere { radius } => {
                 let r = p.length();
                 (r - radius, if r > 0.0 { p / r } else { Vec3::Y })
@@ -232,7 +244,7 @@ impl ColliderShape {
 /// parameters. `friction` and `restitution` act on the particle's velocity relative to the
 /// solid's, as the domain walls' do (`SphParams::wall_friction`, `wall_restitution`).
 /// In a scene file only `shape` and `translation` are required.
-#[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Reflect, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PosedCollider {
     /// The solid in its own frame.
     pub shape: ColliderShape,
@@ -335,6 +347,7 @@ impl PosedCollider {
             ColliderShape::Capsule { radius, half_height } => radius + half_height,
             ColliderShape::Cylinder { radius, half_height } => (radius * radius + half_height * half_height).sqrt(),
             ColliderShape::HalfSpace => 0.0,
+            ColliderShape::Mesh(ref mesh) => mesh.bounding_radius(),
         }
     }
 
@@ -353,9 +366,9 @@ impl PosedCollider {
         match self.motion {
             Some(m) => {
                 let (offset, velocity) = m.at(t);
-                Self { translation: self.translation + offset, linear_velocity: self.linear_velocity + velocity, ..*self }
+                Self { translation: self.translation + offset, linear_velocity: self.linear_velocity + velocity, ..self.clone() }
             }
-            None => *self,
+            None => self.clone(),
         }
     }
 
@@ -420,6 +433,12 @@ impl PosedCollider {
             (vp + vm - 1.0, dp - dm)
         };
         let (v, g) = match self.shape {
+            ColliderShape::Mesh(_) => {
+                // The plane through the nearest surface point, as the half-space.
+                let (d, n) = self.shape.distance(p);
+                let (v, dv) = kernel::boundary_volume(d + o, h);
+                (v, dv * n)
+            }
             ColliderShape::Cuboid { half_extents: e } => {
                 let (ax, dx) = slab(p.x, e.x);
                 let (ay, dy) = slab(p.y, e.y);
@@ -482,10 +501,29 @@ impl PosedCollider {
     pub fn contain(&self, x: Vec3, margin: f32) -> Vec3 {
         let (d, n) = self.distance(x);
         if d < margin {
-            x + (margin - d) * n
+            self.push_out(x + (margin - d) * n, n, margin).0
         } else {
             x
         }
+    }
+
+    /// After the first push out of the solid: a mesh's grid distance is not exact deep inside
+    /// (its gradient blends directions near the medial surfaces), so a mesh collider pushes
+    /// again, up to [`MESH_PUSHES`] times in all, while `x` is still closer than `margin`; an
+    /// analytic shape's distance is exact and it is left as it is. Takes the first push's `x`
+    /// and normal `n`; returns `x` and the normal of the last push (`collider_push_out`).
+    fn push_out(&self, mut x: Vec3, mut n: Vec3, margin: f32) -> (Vec3, Vec3) {
+        if let ColliderShape::Mesh(_) = self.shape {
+            for _ in 1..MESH_PUSHES {
+                let (d, normal) = self.distance(x);
+                if d >= margin {
+                    break;
+                }
+                x += (margin - d) * normal;
+                n = normal;
+            }
+        }
+        (x, n)
     }
 
     /// A contact after integration: a particle closer to the solid than `margin` (or inside it)
@@ -497,7 +535,8 @@ impl PosedCollider {
         if d >= margin {
             return false;
         }
-        *x += (margin - d) * n;
+        let (pushed, n) = self.push_out(*x + (margin - d) * n, n, margin);
+        *x = pushed;
         let solid = self.velocity_at(*x);
         let relative = *v - solid;
         let vn = relative.dot(n);
@@ -517,9 +556,10 @@ pub struct GpuCollider {
     pub rotation: [f32; 4],
     /// `translation`.
     pub translation: [f32; 3],
-    /// The shape: 0 cuboid, 1 sphere, 2 capsule, 3 cylinder, 4 half-space.
+    /// The shape: 0 cuboid, 1 sphere, 2 capsule, 3 cylinder, 4 half-space, 5 mesh.
     pub kind: u32,
-    /// The cuboid's half extents; the radius in `x` and the half height in `y` otherwise.
+    /// The cuboid's half extents; the radius in `x` and the half height in `y` otherwise (a
+    /// mesh: its bounding radius in `x`).
     pub size: [f32; 3],
     /// `friction`.
     pub friction: f32,
@@ -529,17 +569,19 @@ pub struct GpuCollider {
     pub restitution: f32,
     /// `angular_velocity`.
     pub angular_velocity: [f32; 3],
-    /// Padding to 16 bytes.
-    pub pad0: u32,
+    /// A mesh's first word in `ColliderSet::sdf` (its grid's header, [`mesh::MESH_HEADER_WORDS`]);
+    /// 0 for the analytic shapes. Set by `GpuColliders::set`, which places the grids.
+    pub sdf_offset: u32,
 }
 
 impl From<&PosedCollider> for GpuCollider {
     fn from(c: &PosedCollider) -> Self {
-        let (kind, size) = match c.shape {
-            ColliderShape::Cuboid { half_extents } => (0, half_extents),
-            ColliderShape::Sphere { radius } => (1, Vec3::new(radius, 0.0, 0.0)),
-            ColliderShape::Capsule { radius, half_height } => (2, Vec3::new(radius, half_height, 0.0)),
-            ColliderShape::Cylinder { radius, half_height } => (3, Vec3::new(radius, half_height, 0.0)),
+        let (kind, size) = match &c.shape {
+            ColliderShape::Mesh(mesh) => (5, Vec3::new(mesh.bounding_radius(), 0.0, 0.0)),
+            &ColliderShape::Cuboid { half_extents } => (0, half_extents),
+            &ColliderShape::Sphere { radius } => (1, Vec3::new(radius, 0.0, 0.0)),
+            &ColliderShape::Capsule { radius, half_height } => (2, Vec3::new(radius, half_height, 0.0)),
+            &ColliderShape::Cylinder { radius, half_height } => (3, Vec3::new(radius, half_height, 0.0)),
             ColliderShape::HalfSpace => (4, Vec3::ZERO),
         };
         Self {
@@ -552,7 +594,7 @@ impl From<&PosedCollider> for GpuCollider {
             linear_velocity: c.linear_velocity.to_array(),
             restitution: c.restitution,
             angular_velocity: c.angular_velocity.to_array(),
-            pad0: 0,
+            sdf_offset: 0,
         }
     }
 }
@@ -560,6 +602,20 @@ impl From<&PosedCollider> for GpuCollider {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A closed triangular prism (a ramp): the triangle (-0.1, -0.05), (0.1, -0.05), (-0.1, 0.08)
+    /// in x-y, from z = -0.07 to 0.07; its grid at a 1 cm cell.
+    pub(crate) fn prism() -> ColliderMesh {
+        let tri = [(-0.1, -0.05), (0.1, -0.05), (-0.1, 0.08)];
+        let vertices = [-0.07f32, 0.07].iter().flat_map(|&z| tri.iter().map(move |&(x, y)| Vec3::new(x, y, z))).collect();
+        // Caps (0 1 2) and (3 5 4), then each side quad as two triangles.
+        let mut triangles = vec![[0, 2, 1], [3, 4, 5]];
+        for (a, b) in [(0u32, 1u32), (1, 2), (2, 0)] {
+            triangles.push([a, b, b + 3]);
+            triangles.push([a, b + 3, a + 3]);
+        }
+        ColliderMesh::new(crate::sdf::TriangleMesh { vertices, triangles }, 0.01).unwrap_or_else(|e| panic!("{e}"))
+    }
 
     fn shapes() -> [ColliderShape; 5] {
         [
@@ -582,15 +638,15 @@ mod tests {
     #[test]
     fn distances_match_known_points_and_their_gradient_is_the_normal() {
         let cases: [(ColliderShape, Vec3, f32); 9] = [
-            (shapes()[0], Vec3::new(0.3, 0.0, 0.0), 0.2),
-            (shapes()[0], Vec3::new(0.0, 0.01, 0.0), -0.04),
-            (shapes()[0], Vec3::new(0.13, 0.09, 0.0), 0.05),
-            (shapes()[1], Vec3::new(0.0, 0.0, -0.25), 0.15),
-            (shapes()[2], Vec3::new(0.0, 0.2, 0.0), 0.05),
-            (shapes()[2], Vec3::new(0.03, 0.05, 0.0), -0.02),
-            (shapes()[3], Vec3::new(0.0, 0.0, 0.1), 0.02),
-            (shapes()[3], Vec3::new(0.0, -0.08, 0.0), 0.03),
-            (shapes()[4], Vec3::new(5.0, -0.3, 2.0), -0.3),
+            (shapes()[0].clone(), Vec3::new(0.3, 0.0, 0.0), 0.2),
+            (shapes()[0].clone(), Vec3::new(0.0, 0.01, 0.0), -0.04),
+            (shapes()[0].clone(), Vec3::new(0.13, 0.09, 0.0), 0.05),
+            (shapes()[1].clone(), Vec3::new(0.0, 0.0, -0.25), 0.15),
+            (shapes()[2].clone(), Vec3::new(0.0, 0.2, 0.0), 0.05),
+            (shapes()[2].clone(), Vec3::new(0.03, 0.05, 0.0), -0.02),
+            (shapes()[3].clone(), Vec3::new(0.0, 0.0, 0.1), 0.02),
+            (shapes()[3].clone(), Vec3::new(0.0, -0.08, 0.0), 0.03),
+            (shapes()[4].clone(), Vec3::new(5.0, -0.3, 2.0), -0.3),
         ];
         for (shape, p, d) in cases {
             assert!((shape.distance(p).0 - d).abs() < 1e-6, "{shape:?} at {p}: {} instead of {d}", shape.distance(p).0);
@@ -642,8 +698,8 @@ mod tests {
         assert!(!c.resolve(&mut x2, &mut v2, 0.001));
         assert_eq!((x2, v2), (Vec3::new(0.3, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0)));
         // Every point of a cloud ends outside every shape, whichever way it moved.
-        for shape in shapes() {
-            let c = PosedCollider { rotation: Quat::from_rotation_x(0.4), ..PosedCollider::fixed(shape, Vec3::new(0.01, 0.02, 0.0)) };
+        for shape in shapes().into_iter().chain([ColliderShape::Mesh(prism())]) {
+            let c = PosedCollider { rotation: Quat::from_rotation_x(0.4), ..PosedCollider::fixed(shape.clone(), Vec3::new(0.01, 0.02, 0.0)) };
             for p in points() {
                 let (mut x, mut v) = (p, Vec3::new(0.0, -1.0, 0.0));
                 c.resolve(&mut x, &mut v, 0.002);
@@ -711,24 +767,24 @@ mod tests {
         let e = 0.005;
         // (collider, point, what, tolerance)
         let cases = [
-            (cube, Vec3::new(0.05 + e, 0.0, 0.0), "cuboid face, outside", 2e-3),
-            (cube, Vec3::new(0.05 - e, 0.0, 0.0), "cuboid face, inside", 2e-3),
-            (cube, Vec3::new(0.05, 0.03, 0.0), "cuboid edge", 2e-3),
-            (cube, Vec3::new(0.05 + e, 0.03 + e, 0.0), "cuboid beyond an edge", 1e-2),
-            (cube, Vec3::new(0.05 + e, 0.03 - e, 0.0), "cuboid beside an edge", 1e-2),
-            (cube, Vec3::new(0.05, 0.03, 0.04), "cuboid corner", 2e-3),
-            (cube, Vec3::new(0.05 + e, 0.03 + e, 0.04 + e), "cuboid beyond a corner", 1e-2),
-            (cylinder, Vec3::new(0.04 + e, 0.0, 0.0), "cylinder side (curvature uncorrected)", 2e-2),
-            (cylinder, Vec3::new(0.04, 0.03, 0.0), "cylinder rim", 2e-2),
-            (cylinder, Vec3::new(0.0, 0.03 + e, 0.0), "cylinder cap", 2e-3),
-            (ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere", 4e-3),
-            (ball, Vec3::new(0.04 - e, 0.0, 0.0), "sphere, inside", 4e-3),
-            (ball, Vec3::new(0.0, 0.0, 0.005), "sphere, deep inside", 4e-3),
-            (plate, Vec3::new(0.004, 0.0, 0.0), "plate thinner than the offset", 1e-6),
+            (&cube, Vec3::new(0.05 + e, 0.0, 0.0), "cuboid face, outside", 2e-3),
+            (&cube, Vec3::new(0.05 - e, 0.0, 0.0), "cuboid face, inside", 2e-3),
+            (&cube, Vec3::new(0.05, 0.03, 0.0), "cuboid edge", 2e-3),
+            (&cube, Vec3::new(0.05 + e, 0.03 + e, 0.0), "cuboid beyond an edge", 1e-2),
+            (&cube, Vec3::new(0.05 + e, 0.03 - e, 0.0), "cuboid beside an edge", 1e-2),
+            (&cube, Vec3::new(0.05, 0.03, 0.04), "cuboid corner", 2e-3),
+            (&cube, Vec3::new(0.05 + e, 0.03 + e, 0.04 + e), "cuboid beyond a corner", 1e-2),
+            (&cylinder, Vec3::new(0.04 + e, 0.0, 0.0), "cylinder side (curvature uncorrected)", 2e-2),
+            (&cylinder, Vec3::new(0.04, 0.03, 0.0), "cylinder rim", 2e-2),
+            (&cylinder, Vec3::new(0.0, 0.03 + e, 0.0), "cylinder cap", 2e-3),
+            (&ball, Vec3::new(0.04 + e, 0.0, 0.0), "sphere", 4e-3),
+            (&ball, Vec3::new(0.04 - e, 0.0, 0.0), "sphere, inside", 4e-3),
+            (&ball, Vec3::new(0.0, 0.0, 0.005), "sphere, deep inside", 4e-3),
+            (&plate, Vec3::new(0.004, 0.0, 0.0), "plate thinner than the offset", 1e-6),
         ];
         for (c, x, what, tolerance) in cases {
             let (v, g) = c.volume(x, h);
-            let lattice = integral(&c, x);
+            let lattice = integral(c, x);
             println!("{what}: share {v:.4}, lattice {lattice:.4}");
             assert!((v - lattice).abs() < tolerance, "{what}: share {v} vs lattice {lattice}");
             let step = 1e-4;
@@ -768,10 +824,15 @@ mod tests {
         // normal, solid velocity, boundary volume and solid share against this module and kernel.rs.
         use crate::sim::context::GpuContext;
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
-        let colliders: Vec<PosedCollider> = shapes()
-            .iter()
+        // The analytic shapes and two meshes (the prism twice: one grid placed once).
+        let mut all: Vec<ColliderShape> = shapes().to_vec();
+        all.push(ColliderShape::Mesh(prism()));
+        all.push(ColliderShape::Mesh(ColliderMesh::new(crate::sdf::TriangleMesh::cuboid(Vec3::new(0.05, 0.1, 0.07)), 0.015).unwrap()));
+        all.push(all[5].clone());
+        let colliders: Vec<PosedCollider> = all
+            .into_iter()
             .enumerate()
-            .map(|(k, &shape)| PosedCollider {
+            .map(|(k, shape)| PosedCollider {
                 rotation: Quat::from_euler(bevy::math::EulerRot::XYZ, 0.3 * k as f32, 0.7, -0.2 * k as f32),
                 linear_velocity: Vec3::new(0.5, -0.2, 0.1 * k as f32),
                 angular_velocity: Vec3::new(0.0, 2.0, 1.0),
@@ -779,44 +840,46 @@ mod tests {
             })
             .collect();
         let points: Vec<[f32; 4]> = points().enumerate().map(|(i, p)| [p.x, p.y, p.z, 0.004 + 0.002 * (i % 5) as f32]).collect();
-        let gpu: Vec<GpuCollider> = colliders.iter().map(GpuCollider::from).collect();
+        let mut set = crate::sim::colliders::GpuColliders::new(&ctx);
+        assert!(set.set(&ctx, &colliders).unwrap_or_else(|e| panic!("{e}")), "the grids outgrow the empty buffer");
         let probe = r#"
-@group(0) @binding(0) var<storage, read> colliders: array<GpuCollider>;
+@group(0) @binding(0) var<storage, read> colliders: ColliderSet;
 @group(0) @binding(1) var<storage, read> points: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out: array<vec4<f32>>;
 @compute @workgroup_size(256)
 fn main(@builtin(local_invocation_index) lid: u32) {
     let np = arrayLength(&points);
-    let total = np * arrayLength(&colliders);
+    let total = np * colliders.count;
     for (var i = lid; i < total; i += 256u) {
         let p = points[i % np];
-        let c = colliders[i / np];
-        out[5u * i] = collider_distance(c, p.xyz);
-        out[5u * i + 1u] = vec4<f32>(collider_velocity_at(c, p.xyz), 0.0);
-        out[5u * i + 2u] = vec4<f32>(boundary_volume(collider_distance(c, p.xyz).x, p.w), 0.0, 0.0);
-        out[5u * i + 3u] = collider_volume(c, p.xyz, p.w);
-        out[5u * i + 4u] = collider_support_moments(c, p.xyz, 2.0 * p.w);
+        let c = colliders.items[i / np];
+        out[6u * i] = collider_distance(c, p.xyz);
+        out[6u * i + 1u] = vec4<f32>(collider_velocity_at(c, p.xyz), 0.0);
+        out[6u * i + 2u] = vec4<f32>(boundary_volume(collider_distance(c, p.xyz).x, p.w), 0.0, 0.0);
+        out[6u * i + 3u] = collider_volume(c, p.xyz, p.w);
+        out[6u * i + 4u] = collider_support_moments(c, p.xyz, 2.0 * p.w);
+        out[6u * i + 5u] = vec4<f32>(collider_contain(c, p.xyz, p.w), 0.0);
     }
 }
 "#;
-        let source = crate::sim::shader::with_common(probe);
+        let source = crate::sim::shader::with_colliders(probe);
         let pipeline = ctx.compute_pipeline("sph:test:collider", &source, "main").unwrap_or_else(|e| panic!("{e}"));
-        let c_buf = ctx.storage_init("sph:test:colliders", &gpu);
+        let c_buf = &set.buffer;
         let p_buf = ctx.storage_init("sph:test:points", &points);
-        let n = gpu.len() * points.len();
-        let out = ctx.storage("sph:test:out", (5 * n * 16) as u64, wgpu::BufferUsages::empty());
-        let group = ctx.bind_group("sph:test:collider", &pipeline.get_bind_group_layout(0), &[(0, &c_buf), (1, &p_buf), (2, &out)]);
+        let n = colliders.len() * points.len();
+        let out = ctx.storage("sph:test:out", (6 * n * 16) as u64, wgpu::BufferUsages::empty());
+        let group = ctx.bind_group("sph:test:collider", &pipeline.get_bind_group_layout(0), &[(0, c_buf), (1, &p_buf), (2, &out)]);
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:collider") });
         GpuContext::pass(&mut encoder, "sph:test:collider", &pipeline, &group, None);
         ctx.queue.submit([encoder.finish()]);
-        let got: Vec<[f32; 4]> = ctx.read_back(&out, 5 * n);
+        let got: Vec<[f32; 4]> = ctx.read_back(&out, 6 * n);
         for (ci, c) in colliders.iter().enumerate() {
             for (pi, p) in points.iter().enumerate() {
                 let i = ci * points.len() + pi;
                 let x = Vec3::new(p[0], p[1], p[2]);
                 let (d, nrm) = c.distance(x);
                 let (v, dv) = crate::kernel::boundary_volume(d, p[3]);
-                let (g, gv, gb, gs, gm) = (got[5 * i], got[5 * i + 1], got[5 * i + 2], got[5 * i + 3], got[5 * i + 4]);
+                let (g, gv, gb, gs, gm, gc) = (got[6 * i], got[6 * i + 1], got[6 * i + 2], got[6 * i + 3], got[6 * i + 4], got[6 * i + 5]);
                 let ctx_msg = format!("{:?} at {x}", c.shape);
                 assert!((g[0] - d).abs() < 1e-5, "{ctx_msg}: distance {} vs {d}", g[0]);
                 // The normal jumps across medial surfaces (two faces equally near), where round-off
@@ -832,6 +895,9 @@ fn main(@builtin(local_invocation_index) lid: u32) {
                 assert!((gs[0] - sv).abs() < 1e-5 && (gs_grad - sg).length() < 1e-4 * sg.length().max(1.0), "{ctx_msg}: solid share {gs:?} vs {sv} {sg}");
                 let (mv, mm) = c.support_moments(x, 2.0 * p[3]);
                 let scale = (2.0 * p[3]).powi(3);
+                // The contact push (a mesh's repeated pushes included) lands where the CPU's does.
+                let contained = c.contain(x, p[3]);
+                assert!((Vec3::new(gc[0], gc[1], gc[2]) - contained).length() < 1e-5, "{ctx_msg}: contain {gc:?} vs {contained}");
                 assert!((gm[0] - mv).abs() < 1e-5 * scale && (Vec3::new(gm[1], gm[2], gm[3]) - mm).length() < 1e-5 * scale * p[3], "{ctx_msg}: moments {gm:?} vs {mv} {mm}");
             }
         }

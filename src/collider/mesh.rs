@@ -1,0 +1,258 @@
+//! **Mesh colliders** ([`ColliderShape::Mesh`](super::ColliderShape::Mesh)): a closed triangle
+//! mesh for level geometry, from raw triangles (scene files) or a Bevy `Mesh`
+//! ([`ColliderMesh::from_mesh`]), sampled once into a signed distance grid
+//! ([`crate::sdf::SdfGrid`]) that both engines read: the CPU reference through
+//! [`ColliderMesh::sample`], the GPU from the `sdf` words of `ColliderSet`
+//! (`shaders/collider.wgsl`, `mesh_distance`), the same trilinear reads in the same `f32` order.
+//! `docs/architecture.md`, "Triangle meshes", says why a grid and how the volume boundary reads it.
+//!
+//! The mesh is shared ([`Arc`]): cloning a collider (every frame, every pose) copies a pointer, and
+//! the GPU uploads a mesh's grid only when the set of meshes changes.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use bevy::math::{UVec3, Vec3};
+use bevy::reflect::Reflect;
+use serde::{Deserialize, Serialize};
+
+use crate::sdf::{MeshError, SdfGrid, TriangleMesh};
+
+/// How far the distance grid reaches beyond the mesh's bounds, in cells (at a cell of the
+/// particle spacing `dx`, 4 `dx`: beyond the kernel support `2h ~ 2.6 dx` of a base particle;
+/// past the grid the distance is still an upper bound that grows with the gap, see
+/// [`SdfGrid::sample`]).
+pub const MESH_BAND_CELLS: f32 = 4.0;
+
+/// Words before a mesh's grid values in `ColliderSet::sdf` (WGSL): the origin (3), the cell, the
+/// node counts (3, as `u32` bits) and one word of padding.
+pub const MESH_HEADER_WORDS: usize = 8;
+
+/// A closed triangle mesh as a collider shape, with its signed distance grid (shared: clones are
+/// cheap). Made by [`ColliderMesh::new`] or [`ColliderMesh::from_mesh`]; in a scene file written
+/// as its triangles and cell, `Mesh((vertices: [(x, y, z), ...], triangles: [(0, 1, 2), ...],
+/// cell: 0.01))`, the grid built as the file is read.
+#[derive(Clone, Reflect, Serialize, Deserialize)]
+#[reflect(opaque)]
+#[reflect(Debug, PartialEq, Clone)]
+#[serde(try_from = "MeshSource", into = "MeshSource")]
+pub struct ColliderMesh(Arc<MeshData>);
+
+struct MeshData {
+    mesh: TriangleMesh,
+    cell: f32,
+    grid: SdfGrid,
+    radius: f32,
+}
+
+/// What a scene file holds of a [`ColliderMesh`].
+#[derive(Serialize, Deserialize)]
+struct MeshSource {
+    vertices: Vec<Vec3>,
+    triangles: Vec<[u32; 3]>,
+    cell: f32,
+}
+
+impl TryFrom<MeshSource> for ColliderMesh {
+    type Error = MeshError;
+    fn try_from(s: MeshSource) -> Result<Self, MeshError> {
+        ColliderMesh::new(TriangleMesh { vertices: s.vertices, triangles: s.triangles }, s.cell)
+    }
+}
+
+impl From<ColliderMesh> for MeshSource {
+    fn from(m: ColliderMesh) -> Self {
+        Self { vertices: m.0.mesh.vertices.clone(), triangles: m.0.mesh.triangles.clone(), cell: m.0.cell }
+    }
+}
+
+impl std::fmt::Debug for ColliderMesh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let d = self.0.grid.dims;
+        write!(f, "ColliderMesh({} triangles, cell {} m, grid {}x{}x{})", self.0.mesh.triangles.len(), self.0.cell, d.x, d.y, d.z)
+    }
+}
+
+impl PartialEq for ColliderMesh {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0) || (self.0.cell == other.0.cell && self.0.mesh == other.0.mesh)
+    }
+}
+
+impl ColliderMesh {
+    /// Checks `mesh` (closed, finite, no zero-area triangle: [`MeshError`]) and samples its signed
+    /// distance on a grid of spacing `cell` (m; at most the particle spacing: the interpolation
+    /// rounds edges and corners by about a quarter cell) reaching [`MESH_BAND_CELLS`] cells beyond
+    /// it. Costs nodes x triangles distance measurements (rayon; at most
+    /// [`crate::sdf::MAX_BUILD_WORK`]).
+    pub fn new(mesh: TriangleMesh, cell: f32) -> Result<Self, MeshError> {
+        let grid = SdfGrid::build(&mesh, cell, MESH_BAND_CELLS * cell)?;
+        let radius = mesh.vertices.iter().map(|v| v.length()).fold(0.0, f32::max);
+        Ok(Self(Arc::new(MeshData { mesh, cell, grid, radius })))
+    }
+
+    /// A Bevy `Mesh` (a triangle list with `Float32x3` positions, indexed or not) as a collider:
+    /// vertices at the same position (to a millionth of the mesh's size) are welded, since Bevy's
+    /// meshes repeat a corner for each face's normal, and triangles that the weld collapses are
+    /// dropped; the result must be closed.
+    pub fn from_mesh(mesh: &bevy::mesh::Mesh, cell: f32) -> Result<Self, MeshError> {
+        use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues};
+        if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
+            return Err(MeshError::NotATriangleList);
+        }
+        let Some(VertexAttributeValues::Float32x3(positions)) = mesh.attribute(bevy::mesh::Mesh::ATTRIBUTE_POSITION) else {
+            return Err(MeshError::NoPositions);
+        };
+        let indices: Vec<u32> = match mesh.indices() {
+            Some(Indices::U16(i)) => i.iter().map(|&k| k as u32).collect(),
+            Some(Indices::U32(i)) => i.clone(),
+            None => (0..positions.len() as u32).collect(),
+        };
+        let points: Vec<Vec3> = positions.iter().map(|&p| Vec3::from(p)).collect();
+        Self::new(weld(&points, &indices), cell)
+    }
+
+    /// The triangles as a flat-shaded Bevy `Mesh` (to draw the collider).
+    pub fn to_mesh(&self) -> bevy::mesh::Mesh {
+        use bevy::mesh::{Indices, Mesh, PrimitiveTopology};
+        let m = &self.0.mesh;
+        Mesh::new(PrimitiveTopology::TriangleList, bevy::asset::RenderAssetUsages::default())
+            .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, m.vertices.iter().map(|v| v.to_array()).collect::<Vec<_>>())
+            .with_inserted_indices(Indices::U32(m.triangles.iter().flatten().copied().collect()))
+            .with_duplicated_vertices()
+            .with_computed_flat_normals()
+    }
+
+    /// The signed distance (m, negative inside) of `p` in the mesh's frame and the outward normal,
+    /// read from the grid ([`SdfGrid::sample`]).
+    pub fn sample(&self, p: Vec3) -> (f32, Vec3) {
+        self.0.grid.sample(p)
+    }
+
+    /// Whether `p` (mesh frame) is inside the mesh itself, by its winding number (exact, slow: for
+    /// tests and checks, not for the steps).
+    pub fn contains_exactly(&self, p: Vec3) -> bool {
+        self.0.mesh.winding_number(p).abs() > 0.5
+    }
+
+    /// The triangles.
+    pub fn mesh(&self) -> &TriangleMesh {
+        &self.0.mesh
+    }
+
+    /// The distance grid.
+    pub fn grid(&self) -> &SdfGrid {
+        &self.0.grid
+    }
+
+    /// The grid's cell (m).
+    pub fn cell(&self) -> f32 {
+        self.0.cell
+    }
+
+    /// The radius about the frame's origin of a ball holding every vertex (m).
+    pub fn bounding_radius(&self) -> f32 {
+        self.0.radius
+    }
+
+    /// Whether `self` and `other` share one grid (the GPU uploads each shared grid once).
+    pub fn same_grid(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+
+    /// The words this mesh takes in `ColliderSet::sdf`: [`MESH_HEADER_WORDS`] then the values.
+    pub fn gpu_words(&self) -> Vec<u32> {
+        let g = &self.0.grid;
+        let mut words = Vec::with_capacity(MESH_HEADER_WORDS + g.values.len());
+        words.extend(g.origin.to_array().map(f32::to_bits));
+        words.push(g.cell.to_bits());
+        words.extend(g.dims.to_array());
+        words.push(0);
+        words.extend(g.values.iter().map(|v| v.to_bits()));
+        words
+    }
+}
+
+/// The mesh of `points` and the index triples in `indices` with coincident points welded and the
+/// triangles the weld collapses dropped.
+fn weld(points: &[Vec3], indices: &[u32]) -> TriangleMesh {
+    let (lo, hi) = points.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let quantum = ((hi - lo).max_element() * 1e-6).max(f32::MIN_POSITIVE);
+    let mut ids: HashMap<[i64; 3], u32> = HashMap::new();
+    let mut vertices = Vec::new();
+    let remap: Vec<u32> = points
+        .iter()
+        .map(|p| {
+            // A non-finite point keeps its own vertex: validate() names it.
+            let key = if p.is_finite() { ((*p - lo) / quantum).round().as_i64vec3().to_array() } else { [i64::MIN, vertices.len() as i64, 0] };
+            *ids.entry(key).or_insert_with(|| {
+                vertices.push(*p);
+                vertices.len() as u32 - 1
+            })
+        })
+        .collect();
+    let triangles = indices
+        .chunks_exact(3)
+        .map(|t| t.iter().map(|&i| remap.get(i as usize).copied().unwrap_or(u32::MAX)).collect::<Vec<_>>())
+        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+        .map(|t| [t[0], t[1], t[2]])
+        .collect();
+    TriangleMesh { vertices, triangles }
+}
+
+/// Node count of a grid (for sizes and messages).
+pub fn grid_nodes(dims: UVec3) -> usize {
+    dims.x as usize * dims.y as usize * dims.z as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bevy_cuboid_mesh_is_welded_closed_and_matches_the_box() {
+        use bevy::math::primitives::{Cuboid, Sphere};
+        use bevy::mesh::{MeshBuilder, Meshable};
+        let half = Vec3::new(0.1, 0.05, 0.08);
+        let mesh = Cuboid::from_size(2.0 * half).mesh().build();
+        let collider = ColliderMesh::from_mesh(&mesh, 0.01).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((collider.mesh().vertices.len(), collider.mesh().triangles.len()), (8, 12));
+        // Drawn back as a Bevy mesh, it welds to the same collider.
+        assert_eq!(ColliderMesh::from_mesh(&collider.to_mesh(), 0.01).unwrap().mesh().triangles.len(), 12);
+        let (d, n) = collider.sample(Vec3::new(0.0, 0.07, 0.0));
+        assert!((d - 0.02).abs() < 1e-5 && (n - Vec3::Y).length() < 1e-4, "{d} {n}");
+        assert!(collider.contains_exactly(Vec3::new(0.09, 0.0, 0.0)) && !collider.contains_exactly(Vec3::new(0.11, 0.0, 0.0)));
+        assert!((collider.bounding_radius() - half.length()).abs() < 1e-6);
+        // An ico sphere: its grid reads the ball's distance to a fraction of a cell.
+        let ball = ColliderMesh::from_mesh(&Sphere::new(0.1).mesh().ico(3).unwrap(), 0.01).unwrap_or_else(|e| panic!("{e}"));
+        for p in [Vec3::new(0.13, 0.0, 0.0), Vec3::new(0.0, -0.05, 0.02), Vec3::new(0.05, 0.05, 0.05)] {
+            let (d, _) = ball.sample(p);
+            assert!((d - (p.length() - 0.1)).abs() < 0.003, "{p}: {d}");
+        }
+        // Not a triangle list, no positions, an open mesh: refused with the reason.
+        let lines = bevy::mesh::Mesh::new(bevy::mesh::PrimitiveTopology::LineList, Default::default());
+        assert_eq!(ColliderMesh::from_mesh(&lines, 0.01).unwrap_err(), MeshError::NotATriangleList);
+        let empty = bevy::mesh::Mesh::new(bevy::mesh::PrimitiveTopology::TriangleList, Default::default());
+        assert_eq!(ColliderMesh::from_mesh(&empty, 0.01).unwrap_err(), MeshError::NoPositions);
+        let mut open = TriangleMesh::cuboid(half);
+        open.triangles.truncate(10);
+        assert!(matches!(ColliderMesh::new(open, 0.01), Err(MeshError::OpenEdge { .. })));
+    }
+
+    #[test]
+    fn a_mesh_round_trips_through_ron_and_bad_ones_are_refused() {
+        let m = ColliderMesh::new(TriangleMesh::cuboid(Vec3::splat(0.1)), 0.02).unwrap();
+        let text = ron::to_string(&m).unwrap();
+        let back: ColliderMesh = ron::from_str(&text).unwrap();
+        assert_eq!(back, m);
+        assert!(!back.same_grid(&m) && m.clone().same_grid(&m));
+        let words = m.gpu_words();
+        assert_eq!(words.len(), MESH_HEADER_WORDS + grid_nodes(m.grid().dims));
+        assert_eq!(f32::from_bits(words[3]), 0.02);
+        let bad = "(vertices: [(0, 0, 0), (1, 0, 0), (0, 1, 0)], triangles: [(0, 1, 2)], cell: 0.1)";
+        let e = ron::from_str::<ColliderMesh>(bad).unwrap_err().to_string();
+        assert!(e.contains("not closed"), "{e}");
+        let e = ron::from_str::<ColliderMesh>("(vertices: [], triangles: [], cell: 0.1)").unwrap_err().to_string();
+        assert!(e.contains("no triangles"), "{e}");
+    }
+}

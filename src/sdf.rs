@@ -105,6 +105,29 @@ impl TriangleMesh {
         Self { vertices, triangles }
     }
 
+    /// A prism: the convex polygon `profile` (in x-y, counter-clockwise) extruded from
+    /// `z = -half_depth` to `half_depth` (a ramp, a wedge, a step; outward facing). A profile of
+    /// fewer than three points gives no triangles ([`MeshError::NoTriangles`]).
+    pub fn prism(profile: &[bevy::math::Vec2], half_depth: f32) -> Self {
+        let n = profile.len() as u32;
+        if n < 3 {
+            return Self::default();
+        }
+        let vertices = [-half_depth, half_depth].iter().flat_map(|&z| profile.iter().map(move |p| Vec3::new(p.x, p.y, z))).collect();
+        let mut triangles = Vec::new();
+        // The caps as fans (the back one reversed), then two triangles per side.
+        for k in 1..n.saturating_sub(1) {
+            triangles.push([0, k + 1, k]);
+            triangles.push([n, n + k, n + k + 1]);
+        }
+        for a in 0..n {
+            let b = (a + 1) % n;
+            triangles.push([a, b, b + n]);
+            triangles.push([a, b + n, a + n]);
+        }
+        Self { vertices, triangles }
+    }
+
     /// Checks the mesh (see [`MeshError`]).
     pub fn validate(&self) -> Result<(), MeshError> {
         if self.triangles.is_empty() {
@@ -321,6 +344,14 @@ mod tests {
         assert!((cube.distance(Vec3::new(0.0, 0.0, 0.5)) - 0.2).abs() < 1e-6);
         assert!((cube.distance(Vec3::new(0.2, 0.3, 0.0)) - 2f32.sqrt() * 0.1).abs() < 1e-6);
         assert!((cube.distance(Vec3::new(0.05, 0.0, 0.0)) - 0.05).abs() < 1e-6);
+        // A ramp (a right-triangle prism): closed, outward facing (winding +1 inside), and its
+        // slope where it should be.
+        let ramp = TriangleMesh::prism(&[bevy::math::Vec2::new(-0.1, 0.0), bevy::math::Vec2::new(0.1, 0.0), bevy::math::Vec2::new(0.1, 0.1)], 0.05);
+        assert_eq!((ramp.validate(), ramp.triangles.len()), (Ok(()), 8));
+        assert!((ramp.winding_number(Vec3::new(0.05, 0.02, 0.0)) - 1.0).abs() < 1e-4);
+        assert!(ramp.winding_number(Vec3::new(-0.05, 0.04, 0.0)).abs() < 1e-4, "above the slope");
+        assert!((ramp.distance(Vec3::new(0.0, 0.1, 0.0)) - 0.1 / 5f32.sqrt()).abs() < 1e-5);
+        assert_eq!(TriangleMesh::prism(&[bevy::math::Vec2::ZERO, bevy::math::Vec2::X], 0.1).validate(), Err(MeshError::NoTriangles));
     }
 
     /// The grid of a box reads back the box's exact signed distance: to the cell's interpolation

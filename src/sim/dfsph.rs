@@ -373,7 +373,7 @@ mod tests {
                 worst[0] = worst[0].max((g.position - c.position).length() / c.h);
                 worst[1] = worst[1].max((g.velocity - c.velocity).length() / v_scale);
                 worst[2] = worst[2].max((g.warm_start[0] - c.warm_start[0]).abs() / c.warm_start[0].abs().max(1.0));
-                assert_eq!(g.flags, c.flags, "step {step}, particle {k}: flags");
+                assert_eq!(g.flags, c.flags, "step {step}, particle {k}: flags; GPU {g:?}, CPU {c:?}");
                 assert!(relative(g.density, c.density, c.density) < 1e-4, "step {step}, particle {k}: {g:?} vs {c:?}");
             }
         }
@@ -425,12 +425,16 @@ mod tests {
         let mut tilted = PosedCollider::fixed(ColliderShape::Capsule { radius: 0.012, half_height: 0.03 }, Vec3::new(0.04, 0.1, 0.025));
         tilted.rotation = Quat::from_rotation_z(0.7);
         scene.colliders.push(tilted);
+        // A mesh ramp against the right wall, through both side walls, its slope facing the box.
+        let profile = [bevy::math::Vec2::new(-0.03, -0.01), bevy::math::Vec2::new(0.04, -0.01), bevy::math::Vec2::new(0.04, 0.05)];
+        let ramp = crate::collider::ColliderMesh::new(crate::sdf::TriangleMesh::prism(&profile, 0.04), 0.005).unwrap();
+        scene.colliders.push(PosedCollider::fixed(ColliderShape::Mesh(ramp), Vec3::new(0.165, 0.0, 0.025)));
         let mut cpu = ReferenceSolver::new(&scene).unwrap();
         let mut gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 16_000).unwrap();
         gpu.set_colliders(&ctx, cpu.colliders()).unwrap();
         let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
         let near = cpu.particles().iter().filter(|p| scene.colliders.iter().any(|c| c.distance(p.position).0 < 2.0 * p.h)).count();
-        println!("10 DFSPH steps of a tank with three colliders, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations; {near} particles within 2h of a solid", worst[0], worst[1], worst[2]);
+        println!("10 DFSPH steps of a tank with four colliders (one a mesh), GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations; {near} particles within 2h of a solid", worst[0], worst[1], worst[2]);
         assert!(near > 200, "the water must touch the solids: {near}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
         assert_eq!(inside(&gpu.read_particles(&ctx, 0), &scene.colliders), 0);
@@ -484,7 +488,9 @@ mod tests {
         assert_eq!(c.len(), g.len());
         for (k, (c, g)) in c.iter().zip(&g).enumerate() {
             println!("collider {k}: force {} N (CPU) / {} N (GPU), torque {} / {} N m", c.force, g.force, c.torque, g.torque);
-            let scale = c.force.length().max(1e-3);
+            // The GPU rounds each particle's share to 1 / FORCE_SCALE (~1e-6 N): a force of a few
+            // touching particles is compared to 20 of those quanta.
+            let scale = c.force.length().max(1e-2);
             assert!((c.force - g.force).length() < 2e-3 * scale, "collider {k}: force {} vs {}", c.force, g.force);
             assert!((c.torque - g.torque).length() < 2e-3 * scale * 0.1, "collider {k}: torque {} vs {}", c.torque, g.torque);
             assert!(c.force.length() > 0.0, "collider {k}: the water pushes it");

@@ -109,6 +109,61 @@ fn a_dam_break_thrown_at_a_box_leaks_nothing() {
     assert!(drift < 1e-6, "mass drift {drift}");
 }
 
+/// A mesh collider (issue 11 item 1): the adaptive dam break thrown at a ramp given as a closed
+/// triangle mesh (a prism rising along +x from the floor to 0.07 m, through both side walls), on
+/// both backends. At every check (every CPU step, every 5 GPU steps) no particle is inside the
+/// mesh by its exact winding number (not the grid the steps read) or outside the domain; the
+/// water runs up the slope; mass is kept.
+#[test]
+fn a_dam_break_thrown_at_a_mesh_ramp_leaks_nothing_on_both_backends() {
+    use bevy::math::Vec2;
+    use bevy_adaptive_sph::collider::ColliderMesh;
+    use bevy_adaptive_sph::sdf::TriangleMesh;
+    use bevy_adaptive_sph::sim::context::GpuContext;
+    use bevy_adaptive_sph::sim::engine::GpuSimulation;
+    let mut scene = SceneDescription::dam_break(Some(2000));
+    let profile = [Vec2::new(-0.09, -0.02), Vec2::new(0.09, -0.02), Vec2::new(0.09, 0.07)];
+    let ramp = ColliderMesh::new(TriangleMesh::prism(&profile, 0.04), 0.005).unwrap();
+    let at = Vec3::new(0.27, 0.0, 0.025);
+    scene.colliders.push(PosedCollider::fixed(ColliderShape::Mesh(ramp.clone()), at));
+    let domain = scene.domain;
+    let t_end = 0.4;
+    // (inside the mesh, outside the domain, highest particle over the slope's upper half)
+    let check = |particles: &[Particle], what: &str, t: f64| {
+        let inside = particles.iter().filter(|p| ramp.contains_exactly(p.position - at)).count();
+        assert_eq!(inside, 0, "{what} at t = {t:.3}: particles inside the mesh ramp");
+        assert!(particles.iter().all(|p| p.is_finite() && domain.contains(p.position)), "{what} at t = {t:.3}: a particle left the domain");
+        particles.iter().filter(|p| p.position.x > at.x && p.position.x < at.x + 0.09).map(|p| p.position.y).fold(0.0f32, f32::max)
+    };
+    let mut cpu = ReferenceSolver::new(&scene).unwrap();
+    let mass = cpu.stats().mass;
+    let mut cpu_height = 0.0f32;
+    run_until(&mut cpu, t_end, |s, _| cpu_height = cpu_height.max(check(s.particles(), "CPU", s.time())));
+    let drift = ((cpu.stats().mass - mass) / mass).abs();
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_384).unwrap();
+    gpu.set_colliders(&ctx, &scene.colliders).unwrap();
+    let mut gpu_height = 0.0f32;
+    loop {
+        gpu.step(&ctx, 5);
+        let state = gpu.read_state(&ctx);
+        assert_eq!(state.suppressed, 0, "capacity");
+        gpu_height = gpu_height.max(check(&gpu.read_particles(&ctx, 0), "GPU", state.time()));
+        if state.time() >= t_end {
+            break;
+        }
+    }
+    let gpu_drift = ((gpu.read_stats(&ctx).mass as f64 - mass) / mass).abs();
+    println!(
+        "dam break at a mesh ramp ({:?}; adaptive, 0.4 s): none inside, none outside; highest water over the slope's upper half {cpu_height:.3} m (CPU) / {gpu_height:.3} m (GPU), mass drift {drift:.1e} / {gpu_drift:.1e}",
+        ramp
+    );
+    // Above the ramp's mid-height (0.025 m at its middle): the water ran up the slope.
+    assert!(cpu_height > 0.04 && gpu_height > 0.04, "the water must run up the ramp");
+    assert!(drift < 1e-6 && gpu_drift < 1e-5, "mass drift {drift} / {gpu_drift}");
+}
+
 #[test]
 fn colliders_are_refused_when_degenerate_or_without_dfsph_and_kept_by_scene_files() {
     let mut scene = tank_with_box();

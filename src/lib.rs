@@ -138,7 +138,7 @@ pub mod prelude {
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
-    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidColliderVelocity, FluidForces};
+    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidMeshCollider, FluidColliderVelocity, FluidForces};
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
     pub use crate::collider::{ColliderMotion, ColliderShape, PosedCollider};

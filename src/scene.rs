@@ -553,7 +553,9 @@ impl SceneDescription {
     /// Reads a scene from a RON file.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
         let text = std::fs::read_to_string(path).map_err(|e| SceneError::Parse(format!("cannot read {}: {e}", path.display())))?;
-        Self::from_ron(&text)
+        // Mesh colliders' OBJ paths are taken from the scene file's folder.
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        crate::collider::mesh::with_mesh_dir(dir, || Self::from_ron(&text))
     }
 
     /// Writes the scene as a RON file (a preset `load` and the runner's `--scene` read back).

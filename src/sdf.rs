@@ -66,6 +66,8 @@ pub enum MeshError {
     NotATriangleList,
     /// A Bevy `Mesh` without `Float32x3` positions.
     NoPositions,
+    /// An OBJ file that cannot be read or parsed (the message names the file and the line).
+    Obj(String),
     /// The grid would take more than [`MAX_BUILD_WORK`] node-triangle measurements.
     TooLarge {
         /// Grid nodes.
@@ -86,6 +88,7 @@ impl std::fmt::Display for MeshError {
             Self::BadCell(c) => write!(f, "grid cell size must be positive, got {c}"),
             Self::NotATriangleList => write!(f, "mesh is not a triangle list"),
             Self::NoPositions => write!(f, "mesh has no Float32x3 positions"),
+            Self::Obj(message) => write!(f, "OBJ mesh {message}"),
             Self::TooLarge { nodes, triangles } => {
                 write!(f, "{nodes} grid nodes x {triangles} triangles exceed {MAX_BUILD_WORK} measurements: use a coarser cell or fewer triangles")
             }

@@ -9,7 +9,9 @@
 //! The mesh is shared ([`Arc`]): cloning a collider (every frame, every pose) copies a pointer, and
 //! the GPU uploads a mesh's grid only when the set of meshes changes.
 
+use std::cell::RefCell;
 use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use bevy::math::{UVec3, Vec3};
@@ -29,9 +31,12 @@ pub const MESH_BAND_CELLS: f32 = 4.0;
 pub const MESH_HEADER_WORDS: usize = 8;
 
 /// A closed triangle mesh as a collider shape, with its signed distance grid (shared: clones are
-/// cheap). Made by [`ColliderMesh::new`] or [`ColliderMesh::from_mesh`]; in a scene file written
-/// as its triangles and cell, `Mesh((vertices: [(x, y, z), ...], triangles: [(0, 1, 2), ...],
-/// cell: 0.01))`, the grid built as the file is read.
+/// cheap). Made by [`ColliderMesh::new`], [`ColliderMesh::from_mesh`] or
+/// [`ColliderMesh::from_obj`]. In a scene file written as its triangles and cell,
+/// `Mesh((vertices: [(x, y, z), ...], triangles: [(0, 1, 2), ...], cell: 0.01))`, or as a
+/// Wavefront OBJ file, `Mesh((obj: Some("ramp.obj"), cell: 0.01))` (a relative path is taken from the
+/// scene file's folder, `SceneDescription::load`, else from the working directory, and recorded
+/// resolved); the grid is built as the file is read.
 #[derive(Clone, Reflect, Serialize, Deserialize)]
 #[reflect(opaque)]
 #[reflect(Debug, PartialEq, Clone)]
@@ -43,26 +48,60 @@ struct MeshData {
     cell: f32,
     grid: SdfGrid,
     radius: f32,
+    /// The OBJ file it was read from (a scene file records the path, not the triangles).
+    source: Option<PathBuf>,
 }
 
-/// What a scene file holds of a [`ColliderMesh`].
+/// What a scene file holds of a [`ColliderMesh`]: the triangles, or an OBJ file's path.
 #[derive(Serialize, Deserialize)]
 struct MeshSource {
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     vertices: Vec<Vec3>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     triangles: Vec<[u32; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    obj: Option<PathBuf>,
     cell: f32,
+}
+
+thread_local! {
+    /// The folder relative OBJ paths are read from while a scene file is parsed.
+    static MESH_DIR: RefCell<Option<PathBuf>> = const { RefCell::new(None) };
+}
+
+/// Runs `f` (a scene file's parse) with relative OBJ paths taken from `dir`.
+pub(crate) fn with_mesh_dir<T>(dir: &Path, f: impl FnOnce() -> T) -> T {
+    let previous = MESH_DIR.with(|d| d.replace(Some(dir.to_path_buf())));
+    let out = f();
+    MESH_DIR.with(|d| *d.borrow_mut() = previous);
+    out
 }
 
 impl TryFrom<MeshSource> for ColliderMesh {
     type Error = MeshError;
     fn try_from(s: MeshSource) -> Result<Self, MeshError> {
-        ColliderMesh::new(TriangleMesh { vertices: s.vertices, triangles: s.triangles }, s.cell)
+        match s.obj {
+            Some(path) => {
+                if !s.vertices.is_empty() || !s.triangles.is_empty() {
+                    return Err(MeshError::Obj(format!("{}: a mesh is given by its triangles or an OBJ file, not both", path.display())));
+                }
+                let path = match MESH_DIR.with(|d| d.borrow().clone()) {
+                    Some(dir) if path.is_relative() => dir.join(path),
+                    _ => path,
+                };
+                ColliderMesh::from_obj(&std::path::absolute(&path).unwrap_or(path), s.cell)
+            }
+            None => ColliderMesh::new(TriangleMesh { vertices: s.vertices, triangles: s.triangles }, s.cell),
+        }
     }
 }
 
 impl From<ColliderMesh> for MeshSource {
     fn from(m: ColliderMesh) -> Self {
-        Self { vertices: m.0.mesh.vertices.clone(), triangles: m.0.mesh.triangles.clone(), cell: m.0.cell }
+        match &m.0.source {
+            Some(path) => Self { vertices: Vec::new(), triangles: Vec::new(), obj: Some(path.clone()), cell: m.0.cell },
+            None => Self { vertices: m.0.mesh.vertices.clone(), triangles: m.0.mesh.triangles.clone(), obj: None, cell: m.0.cell },
+        }
     }
 }
 
@@ -88,7 +127,23 @@ impl ColliderMesh {
     pub fn new(mesh: TriangleMesh, cell: f32) -> Result<Self, MeshError> {
         let grid = SdfGrid::build(&mesh, cell, MESH_BAND_CELLS * cell)?;
         let radius = mesh.vertices.iter().map(|v| v.length()).fold(0.0, f32::max);
-        Ok(Self(Arc::new(MeshData { mesh, cell, grid, radius })))
+        Ok(Self(Arc::new(MeshData { mesh, cell, grid, radius, source: None })))
+    }
+
+    /// A Wavefront OBJ file's mesh (its `v` and `f` lines; polygons split into fans; texture and
+    /// normal indices ignored; negative indices count back from the last vertex), coincident
+    /// vertices welded as in [`ColliderMesh::from_mesh`]. Errors name the file and the line.
+    pub fn from_obj(path: &Path, cell: f32) -> Result<Self, MeshError> {
+        let text = std::fs::read_to_string(path).map_err(|e| MeshError::Obj(format!("cannot read {}: {e}", path.display())))?;
+        let (points, indices) = parse_obj(&text).map_err(|e| MeshError::Obj(format!("{}: {e}", path.display())))?;
+        let mesh = Self::new(weld(&points, &indices), cell)?;
+        let data = Arc::into_inner(mesh.0).expect("a new mesh is not shared");
+        Ok(Self(Arc::new(MeshData { source: Some(path.to_path_buf()), ..data })))
+    }
+
+    /// The OBJ file the mesh was read from, if any.
+    pub fn source(&self) -> Option<&Path> {
+        self.0.source.as_deref()
     }
 
     /// A Bevy `Mesh` (a triangle list with `Float32x3` positions, indexed or not) as a collider:
@@ -173,6 +228,43 @@ impl ColliderMesh {
     }
 }
 
+/// The vertices and the triangles' 0-based indices of an OBJ text.
+fn parse_obj(text: &str) -> Result<(Vec<Vec3>, Vec<u32>), String> {
+    let (mut points, mut indices) = (Vec::new(), Vec::new());
+    for (n, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        match words.next() {
+            Some("v") => {
+                let xyz: Vec<f32> = words.take(3).map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("line {}: {e}", n + 1))?;
+                if xyz.len() != 3 {
+                    return Err(format!("line {}: a vertex needs three coordinates", n + 1));
+                }
+                points.push(Vec3::new(xyz[0], xyz[1], xyz[2]));
+            }
+            Some("f") => {
+                let mut face = Vec::new();
+                for w in words {
+                    let first = w.split('/').next().unwrap_or("");
+                    let k: i64 = first.parse().map_err(|e| format!("line {}: {e}", n + 1))?;
+                    let index = if k < 0 { points.len() as i64 + k } else { k - 1 };
+                    if index < 0 || index >= points.len() as i64 {
+                        return Err(format!("line {}: vertex {k} does not exist", n + 1));
+                    }
+                    face.push(index as u32);
+                }
+                if face.len() < 3 {
+                    return Err(format!("line {}: a face needs three vertices", n + 1));
+                }
+                for k in 1..face.len() - 1 {
+                    indices.extend([face[0], face[k], face[k + 1]]);
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok((points, indices))
+}
+
 /// The mesh of `points` and the index triples in `indices` with coincident points welded and the
 /// triangles the weld collapses dropped.
 fn weld(points: &[Vec3], indices: &[u32]) -> TriangleMesh {
@@ -254,5 +346,32 @@ mod tests {
         assert!(e.contains("not closed"), "{e}");
         let e = ron::from_str::<ColliderMesh>("(vertices: [], triangles: [], cell: 0.1)").unwrap_err().to_string();
         assert!(e.contains("no triangles"), "{e}");
+    }
+
+    #[test]
+    fn an_obj_file_becomes_a_mesh_and_scene_files_record_its_path() {
+        let dir = std::env::temp_dir().join(format!("sph-obj-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // A unit-ish box as quads with texture/normal indices, one face with negative indices.
+        let obj = "# a box\nv -0.1 -0.1 -0.1\nv 0.1 -0.1 -0.1\nv -0.1 0.1 -0.1\nv 0.1 0.1 -0.1\nv -0.1 -0.1 0.1\nv 0.1 -0.1 0.1\nv -0.1 0.1 0.1\nv 0.1 0.1 0.1\n\
+                   f 1/1/1 3/1/1 4/1/1 2/1/1\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf -7 -5 -1 -3\n";
+        std::fs::write(dir.join("box.obj"), obj).unwrap();
+        let m = ColliderMesh::from_obj(&dir.join("box.obj"), 0.02).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(m.mesh().triangles.len(), 12);
+        let (d, _) = m.sample(Vec3::new(0.0, 0.15, 0.0));
+        assert!((d - 0.05).abs() < 1e-5, "{d}");
+        // In RON, relative to the folder given (a scene file's), recorded resolved.
+        let parsed: ColliderMesh = with_mesh_dir(&dir, || ron::from_str("(obj: Some(\"box.obj\"), cell: 0.02)")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(parsed, m);
+        assert_eq!(parsed.source(), Some(dir.join("box.obj").as_path()));
+        let text = ron::to_string(&parsed).unwrap();
+        assert!(text.contains("box.obj") && !text.contains("triangles"), "{text}");
+        // Bad files: named, with the line.
+        std::fs::write(dir.join("bad.obj"), "v 0 0 0\nv 1 0 0\nf 1 2 9\n").unwrap();
+        let e = ColliderMesh::from_obj(&dir.join("bad.obj"), 0.02).unwrap_err().to_string();
+        assert!(e.contains("bad.obj") && e.contains("line 3"), "{e}");
+        let e = ColliderMesh::from_obj(&dir.join("missing.obj"), 0.02).unwrap_err().to_string();
+        assert!(e.contains("cannot read") && e.contains("missing.obj"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -37,6 +37,63 @@ impl FluidCollider {
     }
 }
 
+/// Level geometry from the entity's own `Mesh3d`: once its `Mesh` asset is loaded, the plugin
+/// welds it into a closed triangle mesh, scaled by the entity's `GlobalTransform` scale at that
+/// moment, samples its distance grid at `cell`
+/// ([`ColliderMesh::from_mesh`](crate::collider::ColliderMesh::from_mesh); on the main thread,
+/// once: nodes x triangles distance measurements) and inserts the [`FluidCollider`] of
+/// [`ColliderShape::Mesh`]. A mesh that is not closed, or a bad cell, is refused with a warning
+/// naming the entity and the reason, and no collider is made (the rest of the scene runs). A later
+/// change of the asset or the scale is not followed: remove the entity's `FluidCollider` to build
+/// it again.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component)]
+pub struct FluidMeshCollider {
+    /// The distance grid's cell (m; at most the particle spacing).
+    pub cell: f32,
+    /// As [`FluidCollider::friction`].
+    pub friction: f32,
+    /// As [`FluidCollider::restitution`].
+    pub restitution: f32,
+}
+
+impl FluidMeshCollider {
+    /// A slipping, non-bouncing mesh collider sampled at `cell` (m).
+    pub fn new(cell: f32) -> Self {
+        Self { cell, friction: 0.0, restitution: 0.0 }
+    }
+}
+
+/// Builds the [`FluidCollider`] of each [`FluidMeshCollider`] whose mesh has loaded (see there).
+pub fn build_mesh_colliders(
+    mut commands: Commands,
+    pending: Query<(Entity, &FluidMeshCollider, &Mesh3d, &GlobalTransform), Without<FluidCollider>>,
+    meshes: Option<Res<Assets<Mesh>>>,
+    mut refused: Local<std::collections::HashSet<Entity>>,
+) {
+    let Some(meshes) = meshes else { return };
+    for (entity, spec, mesh3d, transform) in &pending {
+        if refused.contains(&entity) {
+            continue;
+        }
+        let Some(mesh) = meshes.get(&mesh3d.0) else { continue };
+        let scale = transform.to_scale_rotation_translation().0;
+        let mut scaled = mesh.clone();
+        if scale != Vec3::ONE {
+            scaled = scaled.scaled_by(scale);
+        }
+        match crate::collider::ColliderMesh::from_mesh(&scaled, spec.cell) {
+            Ok(m) => {
+                commands.entity(entity).insert(FluidCollider { shape: ColliderShape::Mesh(m), friction: spec.friction, restitution: spec.restitution });
+            }
+            Err(e) => {
+                warn!("FluidMeshCollider on {entity}: {e}; the entity gets no collider");
+                refused.insert(entity);
+            }
+        }
+    }
+}
+
 /// The fluid's force (N) and torque about the entity's translation (N m) on a [`FluidCollider`],
 /// world frame, averaged over the steps of the frame of the latest statistics readback (every
 /// frame while colliders exist, a frame or two late; none while `SimulationControl::stats` is

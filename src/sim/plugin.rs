@@ -107,7 +107,7 @@ pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 10;
 
 pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
-use super::collider_sync::{receive_forces, sync_colliders, FluidCollider, FluidForces};
+use super::collider_sync::{build_mesh_colliders, receive_forces, sync_colliders, FluidCollider, FluidForces, FluidMeshCollider};
 
 impl Plugin for AdaptiveSphPlugin {
     fn build(&self, app: &mut App) {
@@ -138,6 +138,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<FluidEmitter>()
             .register_type::<FluidDrain>()
             .register_type::<FluidCollider>()
+            .register_type::<FluidMeshCollider>()
             .register_type::<FluidForces>()
             .register_type::<super::collider_sync::FluidColliderVelocity>()
             .register_type::<super::collider_sync::FluidColliderPath>()
@@ -167,6 +168,9 @@ impl Plugin for AdaptiveSphPlugin {
                     // Scripted colliders are moved before the transforms propagate, so that
                     // sync_colliders poses them where they are this frame.
                     super::collider_sync::follow_collider_paths.in_set(SphSystems::Scene).before(bevy::transform::TransformSystems::Propagate),
+                    // A mesh collider is built from the propagated scale, and inserted before
+                    // sync_colliders collects the colliders (the same frame).
+                    build_mesh_colliders.in_set(SphSystems::Scene).before(sync_colliders).after(bevy::transform::TransformSystems::Propagate),
                     (receive_feedback, receive_forces, plan_frame).in_set(SphSystems::Control),
                 ),
             )

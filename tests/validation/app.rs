@@ -371,7 +371,9 @@ fn the_plugin_group_adds_the_simulation_and_the_surface() {
 /// A `FluidCollider` entity in an app: the water flows around it on the GPU (no particle spawned
 /// or pushed inside it), its `FluidForces` arrive from the readbacks (a held box under water is
 /// pushed up by about rho0 g V), and a collider moved each frame gets its velocity from its
-/// motion.
+/// motion. The held box is level geometry: a `FluidMeshCollider` on an entity with a unit cube's
+/// `Mesh3d`, scaled by its transform (the collider built from the scaled mesh); an open mesh (a
+/// plane) is refused and makes no collider.
 #[test]
 fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     use bevy_adaptive_sph::sim::plugin::SphColliders;
@@ -384,7 +386,10 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     app.world_mut().spawn(scene.blocks[0]);
     // A box through the tank's depth, 0.07-0.13 m up: held under water.
     let half = Vec3::new(0.03, 0.03, 0.04);
-    let held = app.world_mut().spawn((FluidCollider::new(ColliderShape::Cuboid { half_extents: half }), Transform::from_xyz(0.1, 0.1, 0.025))).id();
+    let cube = app.world_mut().resource_mut::<Assets<Mesh>>().add(Cuboid::new(1.0, 1.0, 1.0));
+    let plane = app.world_mut().resource_mut::<Assets<Mesh>>().add(Plane3d::default().mesh().size(0.05, 0.05));
+    let held = app.world_mut().spawn((Mesh3d(cube), FluidMeshCollider::new(0.005), Transform::from_xyz(0.1, 0.1, 0.025).with_scale(2.0 * half))).id();
+    let open = app.world_mut().spawn((Mesh3d(plane), FluidMeshCollider::new(0.005), Transform::from_xyz(0.15, 0.25, 0.025))).id();
     // A ball above the water, moved along x by 2 mm a frame.
     let ball = app.world_mut().spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.01 }), Transform::from_xyz(0.05, 0.27, 0.025))).id();
     app.finish();
@@ -405,7 +410,12 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     }
     let stats = *app.world().resource::<FluidStats>();
     let colliders = app.world().resource::<SphColliders>().clone();
-    assert_eq!(colliders.list.len(), 2, "both colliders extracted");
+    assert_eq!(colliders.list.len(), 2, "both colliders extracted, the open mesh left out");
+    assert!(app.world().get::<FluidCollider>(open).is_none(), "an open mesh makes no collider");
+    let built = app.world().get::<FluidCollider>(held).expect("the mesh collider is built");
+    let ColliderShape::Mesh(m) = &built.shape else { panic!("{:?}", built.shape) };
+    assert_eq!(m.mesh().triangles.len(), 12, "the cube welded closed");
+    assert!((m.sample(Vec3::new(0.0, half.y + 0.01, 0.0)).0 - 0.01).abs() < 1e-4, "scaled by the transform");
     let moving = colliders.list[colliders.entities.iter().position(|e| *e == ball).unwrap()].clone();
     let dt = app.world().resource::<Time>().delta_secs();
     println!(

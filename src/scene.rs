@@ -767,7 +767,17 @@ mod tests {
             }
         }
         names.sort();
-        assert_eq!(names, ["dam_break", "hydrostatic", "paper"]);
+        assert_eq!(names, ["dam_break", "hydrostatic", "paper", "ramp"]);
+        // The ramp preset's mesh collider comes from the OBJ file beside it (a relative path
+        // from the scene file's folder), recorded resolved, and no particle starts inside it.
+        let ramp = SceneDescription::load(&dir.join("ramp.ron")).unwrap();
+        let crate::collider::ColliderShape::Mesh(mesh) = &ramp.colliders[0].shape else { panic!("{:?}", ramp.colliders[0].shape) };
+        assert_eq!((mesh.mesh().triangles.len(), mesh.source()), (8, Some(dir.join("ramp.obj").as_path())));
+        assert!(ramp.to_ron().contains("ramp.obj"));
+        assert_eq!(SceneDescription::from_ron(&ramp.to_ron()).unwrap(), ramp, "the resolved path reads back");
+        let at = ramp.colliders[0].translation;
+        let particles = ramp.spawn_particles().unwrap();
+        assert!(particles.iter().all(|p| !mesh.contains_exactly(p.position - at)));
         // The dam-break preset is the built-in scene.
         assert_eq!(SceneDescription::load(&dir.join("dam_break.ron")).unwrap(), SceneDescription::dam_break(None));
     }

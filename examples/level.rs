@@ -1,8 +1,9 @@
 //! Water in a small level (the built-in `level` scene): a nozzle pours onto a landing, the water
 //! runs down three steps, around a pillar, is pushed by a swinging paddle and leaves through a
-//! drain at the far wall's foot, so the level runs at a steady amount of water. With the `avian`
-//! feature two crates (400 and 600 kg/m^3) float in the pool, avian bodies coupled by
-//! `SphAvianPlugin`. Orbit camera (drag with the left button, scroll to zoom) and the parameter
+//! drain at the far wall's foot, so the level runs at a steady amount of water. Two crates (400
+//! and 600 kg/m^3, the scene's `bodies`) float in the pool: with the `avian` feature as avian
+//! bodies coupled by `SphAvianPlugin`, without it moved by the plugin's own integrator
+//! (`FluidFloatingBody`). Orbit camera (drag with the left button, scroll to zoom) and the parameter
 //! panel, which lists the colliders with their forces and the emitter and drain.
 //!
 //! ```text
@@ -55,7 +56,8 @@ fn main() -> AppExit {
             setup(commands, meshes, materials, &scene)
         });
     #[cfg(feature = "avian")]
-    app.add_plugins((avian3d::prelude::PhysicsPlugins::default(), SphAvianPlugin::default())).add_systems(Startup, crates);
+    // After setup: the crates are the scene's bodies, spawned there.
+    app.add_plugins((avian3d::prelude::PhysicsPlugins::default(), SphAvianPlugin::default())).add_systems(PostStartup, crates);
     app.run()
 }
 
@@ -107,6 +109,13 @@ fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials
             commands.spawn((visual, Transform::from_translation(at)));
         }
     }
+    // The floating crates (the scene's bodies, spawned last): meshes on their entities, which move.
+    let first_body = entities.len() - scene.bodies.len();
+    for (k, (b, &entity)) in scene.bodies.iter().zip(&entities[first_body..]).enumerate() {
+        let ColliderShape::Cuboid { half_extents } = b.collider.shape else { continue };
+        let colour = [Color::srgb(0.6, 0.45, 0.25), Color::srgb(0.45, 0.3, 0.2)][k % 2];
+        commands.entity(entity).insert((Mesh3d(meshes.add(Cuboid::from_size(2.0 * half_extents))), MeshMaterial3d(materials.add(StandardMaterial { base_color: colour, ..default() }))));
+    }
     let centre = 0.5 * (lo + hi);
     commands.spawn((
         Mesh3d(meshes.add(Plane3d::default().mesh().size(hi.x - lo.x, hi.z - lo.z))),
@@ -125,10 +134,11 @@ fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials
     commands.spawn((Camera3d::default(), Tonemapping::None, orbit.transform(), orbit));
 }
 
-/// Two crates in the pool: avian bodies and `FluidCollider`s of the same shape, with the level's
-/// floor, walls and solids as static avian colliders so the crates rest on them.
+/// The scene's two crates as avian bodies (the `FluidCollider`s the scene spawned, with an avian
+/// collider of the same shape and their density), with the level's floor, walls and solids as
+/// static avian colliders so the crates rest on them.
 #[cfg(feature = "avian")]
-fn crates(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
+fn crates(mut commands: Commands, bodies: Query<(Entity, &FluidCollider, &FluidFloatingBody)>) {
     use avian3d::prelude::{Collider, ColliderDensity, RigidBody};
     let level = SceneDescription::level(None);
     let (lo, hi) = (level.domain.min, level.domain.max);
@@ -144,20 +154,12 @@ fn crates(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut material
         commands.spawn((RigidBody::Static, Collider::cuboid(s.x, s.y, s.z), Transform::from_translation(at)));
     }
     for c in level.colliders.iter().filter(|c| c.motion.is_none()) {
+        // (The crates' entities are the scene's bodies; `level.colliders` holds only the solids.)
         commands.spawn((RigidBody::Static, avian_collider(&c.shape), Transform::from_translation(c.translation).with_rotation(c.rotation)));
     }
-    for (at, density, colour) in [(Vec3::new(1.25, 0.12, 0.1), 400.0, Color::srgb(0.6, 0.45, 0.25)), (Vec3::new(1.45, 0.12, 0.38), 600.0, Color::srgb(0.45, 0.3, 0.2))] {
-        let half = Vec3::new(0.05, 0.03, 0.05);
-        let shape = ColliderShape::Cuboid { half_extents: half };
-        commands.spawn((
-            RigidBody::Dynamic,
-            avian_collider(&shape),
-            ColliderDensity(density),
-            FluidCollider::new(shape),
-            Mesh3d(meshes.add(Cuboid::from_size(2.0 * half))),
-            MeshMaterial3d(materials.add(StandardMaterial { base_color: colour, ..default() })),
-            Transform::from_translation(at),
-        ));
+    // The scene's floating crates become avian bodies (the plugin's own integrator stands aside).
+    for (entity, collider, body) in &bodies {
+        commands.entity(entity).remove::<FluidFloatingBody>().insert((RigidBody::Dynamic, avian_collider(&collider.shape), ColliderDensity(body.density)));
     }
 }
 

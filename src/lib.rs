@@ -107,6 +107,7 @@
 //!   in [`panel`], which needs no feature.
 #![deny(missing_docs)]
 
+pub mod body;
 pub mod boundary;
 pub mod collider;
 pub mod control;
@@ -138,7 +139,8 @@ pub mod prelude {
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
-    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidMeshCollider, FluidColliderVelocity, FluidForces};
+    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidColliderVelocity, FluidFloatingBody, FluidForces, FluidMeshCollider};
+    pub use crate::body::FloatingBody;
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
     pub use crate::collider::{ColliderMotion, ColliderShape, PosedCollider};

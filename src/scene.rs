@@ -271,6 +271,12 @@ pub struct SceneDescription {
     /// backends; at most [`MAX_DRAINS`](crate::drain::MAX_DRAINS), none overlapping an emitter.
     #[serde(default)]
     pub drains: Vec<FluidDrain>,
+    /// Free rigid bodies the water carries (the `level` scene's crates; default none): the runner
+    /// integrates them after every step ([`crate::body::FloatingBody::integrate`]), an app as
+    /// [`FluidFloatingBody`](crate::sim::collider_sync::FluidFloatingBody) entities (or avian
+    /// bodies, the `level` example). Their colliders follow `colliders` in the engines' list.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bodies: Vec<crate::body::FloatingBody>,
 }
 
 /// Why a scene was refused.
@@ -331,6 +337,13 @@ pub enum SceneError {
         /// Why.
         error: ColliderError,
     },
+    /// Floating body `index` is invalid.
+    Body {
+        /// Its index in `bodies`.
+        index: usize,
+        /// Why.
+        error: crate::body::BodyError,
+    },
     /// Emitter `index` is invalid (outside the domain, degenerate, finer than the blocks).
     Emitter {
         /// Its index in `emitters`.
@@ -370,6 +383,7 @@ impl fmt::Display for SceneError {
             SceneError::Parse(msg) => write!(f, "scene: {msg}"),
             SceneError::Write(msg) => write!(f, "scene: {msg}"),
             SceneError::Collider { index, error } => write!(f, "scene: collider {index}: {error}"),
+            SceneError::Body { index, error } => write!(f, "scene: body {index}: {error}"),
             SceneError::Emitter { index, error } => write!(f, "scene: emitter {index}: {error}"),
             SceneError::Drain(error) => write!(f, "scene: {error}"),
             SceneError::Unknown(name) => write!(
@@ -481,7 +495,7 @@ impl SceneDescription {
         };
         // c_s = 10 v_max with v_max = sqrt(2 g H) over the fluid height (at least 20 m/s).
         let sph = SphParams { speed_of_sound: (10.0 * (2.0 * 9.81 * block_max.y).sqrt()).max(20.0), ..SphParams::default() };
-        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new(), emitters: Vec::new(), drains: Vec::new() }
+        Self { name: name.to_string(), domain, blocks: vec![block], sph, adaptive: AdaptiveParams::default(), colliders: Vec::new(), emitters: Vec::new(), drains: Vec::new(), bodies: Vec::new() }
     }
 
     /// A small level (y up; 2 m x 1 m x 0.5 m): a nozzle pours onto a landing at the top of three
@@ -489,8 +503,9 @@ impl SceneDescription {
     /// pool on the floor, around a pillar (a cylinder), is pushed by a paddle swinging along x
     /// (a cuboid with a [`ColliderMotion`](crate::collider::ColliderMotion), 0.08 m every 2.5 s),
     /// and leaves through a drain along the far wall's foot. `particles` sets the initial pool's
-    /// count (default 6,000) and with it the spacing of the pool and the nozzle. The `level`
-    /// example adds two floating crates (avian bodies: scene files hold no rigid bodies yet).
+    /// count (default 6,000) and with it the spacing of the pool and the nozzle. Two crates
+    /// (0.1 x 0.06 x 0.1 m, 400 and 600 kg/m^3) float in the pool as
+    /// [`bodies`](SceneDescription::bodies) (avian bodies in the `level` example).
     pub fn level(particles: Option<u32>) -> Self {
         use crate::collider::ColliderMotion;
         let (pool_min, pool_max) = (Vec3::new(1.1, 0.0, 0.0), Vec3::new(1.88, 0.1, 0.5));
@@ -513,6 +528,10 @@ impl SceneDescription {
         });
         scene.emitters.push(FluidEmitter::new(Vec3::new(0.12, 0.6, 0.25), Vec3::new(1.0, -0.3, 0.0), 0.05, dx));
         scene.drains.push(FluidDrain::cuboid(Vec3::new(1.9, 0.0, 0.0), Vec3::new(2.0, 0.05, 0.5)));
+        let crate_shape = ColliderShape::Cuboid { half_extents: Vec3::new(0.05, 0.03, 0.05) };
+        for (at, density) in [(Vec3::new(1.25, 0.12, 0.1), 400.0), (Vec3::new(1.45, 0.12, 0.38), 600.0)] {
+            scene.bodies.push(crate::body::FloatingBody::new(crate_shape.clone(), at, density));
+        }
         scene
     }
 
@@ -616,6 +635,11 @@ impl SceneDescription {
         for (index, c) in self.colliders.iter().enumerate() {
             c.validate().and_then(|()| c.check_domain(d.min, d.max)).map_err(|error| SceneError::Collider { index, error })?;
         }
+        for (index, b) in self.bodies.iter().enumerate() {
+            b.validate()
+                .and_then(|()| b.collider.check_domain(d.min, d.max).map_err(crate::body::BodyError::Collider))
+                .map_err(|error| SceneError::Body { index, error })?;
+        }
         let finest = self.min_spacing();
         for (index, e) in self.emitters.iter().enumerate() {
             e.validate(d).map_err(|error| SceneError::Emitter { index, error })?;
@@ -632,11 +656,19 @@ impl SceneDescription {
         Ok(())
     }
 
+    /// The colliders then the floating bodies' colliders, at their initial poses: what the engines
+    /// are given (a body's pose changes as the runner or the plugin integrates it).
+    pub fn solids(&self) -> impl Iterator<Item = &PosedCollider> {
+        self.colliders.iter().chain(self.bodies.iter().map(|b| &b.collider))
+    }
+
     /// Spawns the scene as entities for [`AdaptiveSphPlugin`](crate::sim::plugin::AdaptiveSphPlugin):
     /// the domain, the blocks, each collider (a
     /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) at its pose, with a
     /// [`FluidColliderPath`](crate::sim::collider_sync::FluidColliderPath) if it moves), the emitters and
-    /// the drains; returns them (the domain first). The parameters are the caller's to insert
+    /// the drains, then the floating bodies (each a [`FluidCollider`] with a
+    /// [`FluidFloatingBody`](crate::sim::collider_sync::FluidFloatingBody)); returns them (the
+    /// domain first). The parameters are the caller's to insert
     /// (`self.sph` and `self.adaptive` as resources).
     pub fn spawn(&self, commands: &mut Commands) -> Vec<Entity> {
         use crate::sim::collider_sync::FluidCollider;
@@ -652,6 +684,13 @@ impl SceneDescription {
         }));
         out.extend(self.emitters.iter().map(|e| commands.spawn(*e).id()));
         out.extend(self.drains.iter().map(|d| commands.spawn(*d).id()));
+        out.extend(self.bodies.iter().map(|b| {
+            let c = &b.collider;
+            let collider = FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution };
+            let velocity = crate::sim::collider_sync::FluidColliderVelocity { linear: c.linear_velocity, angular: c.angular_velocity };
+            let body = crate::sim::collider_sync::FluidFloatingBody { density: b.density };
+            commands.spawn((collider, velocity, body, Transform::from_translation(c.translation).with_rotation(c.rotation))).id()
+        }));
         out
     }
 
@@ -684,7 +723,7 @@ impl SceneDescription {
                         let p = block.min + (UVec3::new(i, j, k).as_vec3() + Vec3::splat(0.5)) * dx;
                         // Half a spacing, less a little: a face on a lattice mid-plane keeps the
                         // points half a spacing from it on every side, whatever the round-off.
-                        if self.colliders.iter().any(|c| c.distance(p).0 < (0.5 - 1e-3) * dx) {
+                        if self.solids().any(|c| c.distance(p).0 < (0.5 - 1e-3) * dx) {
                             continue;
                         }
                         let density = if block.hydrostatic {

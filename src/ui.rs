@@ -13,7 +13,8 @@ use bevy_egui::{egui, EguiContexts, EguiPrimaryContextPass};
 use crate::collider::{ColliderShape, PosedCollider};
 use crate::drain::{DrainShape, FluidDrain};
 use crate::control::{ParamRejection, SimulationControl, SimulationStatus, StepPacing};
-use crate::sim::collider_sync::{FluidCollider, FluidForces};
+use crate::sim::collider_sync::{FluidCollider, FluidFloatingBody, FluidForces};
+use crate::body::FloatingBody;
 use crate::panel::{list_presets, save_preset, FieldSpec, FluidHistory, Group, ParamDraft, Widget, FIELDS};
 use crate::params::{AdaptiveParams, MetaballParams, PressureSolver, SphParams};
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
@@ -142,7 +143,7 @@ fn field_widget(ui: &mut egui::Ui, spec: &FieldSpec, value: &mut dyn PartialRefl
 /// The colliders, emitters and drains the panel lists, and the entities a preset spawned (one
 /// system parameter: the panel has many).
 type ColliderQueries<'w, 's> = (
-    Query<'w, 's, (Entity, &'static FluidCollider, &'static GlobalTransform, &'static FluidForces)>,
+    Query<'w, 's, (Entity, &'static FluidCollider, &'static GlobalTransform, &'static FluidForces, Option<&'static FluidFloatingBody>)>,
     Query<'w, 's, Entity, With<PresetEntity>>,
     Query<'w, 's, (Entity, &'static FluidEmitter)>,
     Query<'w, 's, (Entity, &'static FluidDrain)>,
@@ -239,7 +240,7 @@ fn panel(
         }
         egui::CollapsingHeader::new(format!("Colliders ({})", colliders.iter().len())).show(ui, |ui| {
             egui::Grid::new("colliders").num_columns(3).striped(true).show(ui, |ui| {
-                for (entity, collider, transform, forces) in &colliders {
+                for (entity, collider, transform, forces, body) in &colliders {
                     let shape = match collider.shape {
                         ColliderShape::Cuboid { .. } => "cuboid",
                         ColliderShape::Sphere { .. } => "sphere",
@@ -249,7 +250,8 @@ fn panel(
                         ColliderShape::Mesh(_) => "mesh",
                     };
                     let at = transform.translation();
-                    ui.label(format!("{entity} {shape}")).on_hover_text(format!("{:?}", collider.shape));
+                    let kind = if body.is_some() { " (floating)" } else { "" };
+                    ui.label(format!("{entity} {shape}{kind}")).on_hover_text(format!("{:?}", collider.shape));
                     ui.label(format!("at ({:.2}, {:.2}, {:.2}) m", at.x, at.y, at.z));
                     let f = forces.force;
                     ui.label(format!("F ({:.2}, {:.2}, {:.2}) N", f.x, f.y, f.z)).on_hover_text(format!("torque {:.3} N m", forces.torque));
@@ -306,7 +308,13 @@ fn panel(
                                 adaptive: adaptive.clone(),
                                 // The colliders the presets spawned (the app's own stay the app's:
                                 // loading the preset again would double them).
-                                colliders: colliders.iter().filter(|(e, ..)| preset_colliders.contains(*e)).map(|(_, c, t, _)| posed(c, t)).collect(),
+                                colliders: colliders.iter().filter(|(e, .., b)| preset_colliders.contains(*e) && b.is_none()).map(|(_, c, t, ..)| posed(c, t)).collect(),
+                                // Floating bodies where they are now, at rest.
+                                bodies: colliders
+                                    .iter()
+                                    .filter(|(e, ..)| preset_colliders.contains(*e))
+                                    .filter_map(|(_, c, t, _, b)| b.map(|b| FloatingBody { collider: posed(c, t), density: b.density }))
+                                    .collect(),
                                 emitters: emitters.iter().filter(|(e, _)| preset_colliders.contains(*e)).map(|(_, e)| *e).collect(),
                                 drains: drains.iter().filter(|(e, _)| preset_colliders.contains(*e)).map(|(_, d)| *d).collect(),
                             };
@@ -359,6 +367,15 @@ fn apply_scene(
     for c in &scene.colliders {
         commands.spawn((
             FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution },
+            Transform::from_translation(c.translation).with_rotation(c.rotation),
+            PresetEntity,
+        ));
+    }
+    for b in &scene.bodies {
+        let c = &b.collider;
+        commands.spawn((
+            FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution },
+            FluidFloatingBody { density: b.density },
             Transform::from_translation(c.translation).with_rotation(c.rotation),
             PresetEntity,
         ));

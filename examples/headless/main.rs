@@ -312,7 +312,7 @@ impl StepReport {
 impl Simulation {
     fn new(args: &Args, scene: &SceneDescription, metaball: &MetaballParams, dir: &std::path::Path) -> Result<Self, String> {
         // Refused before any device is opened (its drivers may print to stderr): one line.
-        if !scene.colliders.is_empty() && scene.sph.solver != PressureSolver::Dfsph {
+        if scene.solids().next().is_some() && scene.sph.solver != PressureSolver::Dfsph {
             return Err(SolverError::CollidersNeedDfsph.to_string());
         }
         if let Some(render) = &args.render {
@@ -329,7 +329,8 @@ impl Simulation {
                 let capacity = scene.adaptive.particle_capacity.min((8 * particles.len() as u32).max(65_536));
                 let mut sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity)
                     .map_err(|e| e.to_string())?;
-                sim.set_colliders(&ctx, &scene.colliders).map_err(|e| e.to_string())?;
+                let solids: Vec<_> = scene.solids().cloned().collect();
+                sim.set_colliders(&ctx, &solids).map_err(|e| e.to_string())?;
                 sim.set_emitters(&ctx, &scene.emitters, &scene.sph).map_err(|e| e.to_string())?;
                 sim.set_drains(&ctx, &scene.domain, &scene.drains).map_err(|e| e.to_string())?;
                 let adapter = ctx.adapter.to_string();
@@ -405,9 +406,10 @@ impl Simulation {
         }
     }
 
-    /// Poses the scene's moving colliders at simulated time `t` (before a step).
-    fn pose_colliders(&mut self, scene: &SceneDescription, t: f64) -> Result<(), String> {
-        let posed: Vec<_> = scene.colliders.iter().map(|c| c.at_time(t)).collect();
+    /// Poses the scene's moving colliders at simulated time `t` and the floating bodies where
+    /// `bodies` are (before a step; the App backend's plugin moves its bodies itself).
+    fn pose_colliders(&mut self, scene: &SceneDescription, bodies: &[FloatingBody], t: f64) -> Result<(), String> {
+        let posed: Vec<_> = scene.colliders.iter().map(|c| c.at_time(t)).chain(bodies.iter().map(|b| b.collider.clone())).collect();
         match self {
             Simulation::Cpu(s) => s.set_colliders(posed).map_err(|e| e.to_string()),
             Simulation::Gpu { ctx, sim, .. } => sim.set_colliders(ctx, &posed).map_err(|e| e.to_string()),
@@ -415,6 +417,16 @@ impl Simulation {
                 app.pose_colliders(t);
                 Ok(())
             }
+        }
+    }
+
+    /// The fluid's force on each collider over the last step (the CPU and GPU backends; none for
+    /// the App backend, whose plugin moves its bodies).
+    fn collider_forces(&self) -> Vec<bevy_adaptive_sph::collider::ColliderForce> {
+        match self {
+            Simulation::Cpu(s) => s.collider_forces().to_vec(),
+            Simulation::Gpu { ctx, sim, .. } => sim.read_collider_forces(ctx),
+            Simulation::App { .. } => Vec::new(),
         }
     }
 
@@ -478,6 +490,18 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let mut last: Option<StepReport> = None;
     let mut monitor = AdaptivityMonitor::default();
     let moving = scene.colliders.iter().any(|c| c.motion.is_some());
+    // The floating bodies, integrated here after every step from the fluid's force on them (the
+    // App backend's plugin integrates its own); their track goes to bodies.csv.
+    let mut bodies = if matches!(sim, Simulation::App { .. }) { Vec::new() } else { scene.bodies.clone() };
+    let mut bodies_csv = if bodies.is_empty() {
+        None
+    } else {
+        let path = dir.join("bodies.csv");
+        let mut w = LineWriter::new(File::create(&path).map_err(|e| format!("cannot create {}: {e}", path.display()))?);
+        writeln!(w, "step,time,body,x,y,z,vx,vy,vz,fx,fy,fz").map_err(|e| format!("cannot write bodies.csv: {e}"))?;
+        Some(w)
+    };
+    let mut body_forces = vec![bevy_adaptive_sph::collider::ColliderForce::default(); bodies.len()];
     loop {
         let done = match args.duration {
             Duration::Time(t) => sim.time() >= t - 1e-12,
@@ -486,10 +510,28 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         if done {
             break;
         }
-        if moving {
-            sim.pose_colliders(scene, sim.time())?;
+        if moving || !bodies.is_empty() {
+            sim.pose_colliders(scene, &bodies, sim.time())?;
         }
+        let before = sim.time();
         let report = sim.step()?;
+        if !bodies.is_empty() {
+            let forces = sim.collider_forces();
+            let dt = (report.time - before) as f32;
+            for (k, body) in bodies.iter_mut().enumerate() {
+                body_forces[k] = forces.get(scene.colliders.len() + k).copied().unwrap_or_default();
+                body.integrate(&body_forces[k], scene.sph.gravity, dt, &scene.domain);
+            }
+        }
+        if let Some(w) = bodies_csv.as_mut()
+            && report.step % args.stats_every == 0
+        {
+            for (k, (b, f)) in bodies.iter().zip(&body_forces).enumerate() {
+                let (x, v, f) = (b.collider.translation, b.collider.linear_velocity, f.force);
+                writeln!(w, "{},{},{k},{},{},{},{},{},{},{},{},{}", report.step, report.time, x.x, x.y, x.z, v.x, v.y, v.z, f.x, f.y, f.z)
+                    .map_err(|e| format!("cannot write bodies.csv: {e}"))?;
+            }
+        }
         min_n = min_n.min(report.particles);
         max_n = max_n.max(report.particles);
         total_splits += report.splits as u64;

@@ -168,7 +168,7 @@ impl ReferenceSolver {
     pub fn new(scene: &SceneDescription) -> Result<Self, SolverError> {
         let particles = scene.spawn_particles()?;
         let mut solver = Self::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles)?;
-        solver.set_colliders(scene.colliders.clone())?;
+        solver.set_colliders(scene.solids().cloned().collect())?;
         solver.set_emitters(scene.emitters.clone())?;
         solver.set_drains(scene.drains.clone())?;
         Ok(solver)

@@ -152,6 +152,72 @@ pub fn follow_collider_paths(stats: Res<crate::stats::FluidStats>, mut paths: Qu
     }
 }
 
+/// A [`FluidCollider`] that the water moves, without a physics engine: a free rigid body of
+/// uniform `density` (kg/m^3) whose pose and [`FluidColliderVelocity`] the plugin integrates each
+/// frame from its [`FluidForces`] and gravity over the fluid's simulated time since the last frame
+/// ([`FloatingBody::integrate`](crate::body::FloatingBody::integrate): explicit, a frame apart,
+/// kept inside the domain; no contacts with other solids). What a scene file's `bodies` become
+/// (`SceneDescription::spawn`). It stands while the fluid is paused or its statistics are off
+/// (`SimulationControl::stats`: the forces and the time come with them). A cuboid, sphere, capsule
+/// or cylinder; another shape, or a bad density, is refused with a warning naming the entity (it
+/// stays a still collider). The entity should have no parent. With a physics engine use its
+/// rigid bodies instead (the `avian` feature): do not put both on one entity.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
+#[reflect(Component)]
+#[require(FluidColliderVelocity)]
+pub struct FluidFloatingBody {
+    /// Uniform density (kg/m^3): below the water's rest density it floats.
+    pub density: f32,
+}
+
+/// Integrates each [`FluidFloatingBody`] over the fluid time that passed since the last frame.
+#[allow(clippy::type_complexity)]
+pub fn integrate_floating_bodies(
+    stats: Res<crate::stats::FluidStats>,
+    params: Res<crate::params::SphParams>,
+    domains: Query<&crate::scene::FluidDomain>,
+    mut bodies: Query<(Entity, &FluidCollider, &FluidFloatingBody, &FluidForces, &mut Transform, &mut FluidColliderVelocity)>,
+    mut last_time: Local<Option<f64>>,
+    mut refused: Local<std::collections::HashSet<Entity>>,
+) {
+    let previous = last_time.replace(stats.time);
+    // Nothing passed (paused, stats off) or the fluid restarted (its time went back).
+    let Some(t0) = previous else { return };
+    let dt = (stats.time - t0) as f32;
+    if !(dt > 0.0) {
+        return;
+    }
+    let Ok(domain) = domains.single() else { return };
+    for (entity, collider, spec, forces, mut transform, mut velocity) in &mut bodies {
+        let mut body = crate::body::FloatingBody {
+            collider: PosedCollider {
+                shape: collider.shape.clone(),
+                rotation: transform.rotation,
+                translation: transform.translation,
+                linear_velocity: velocity.linear,
+                angular_velocity: velocity.angular,
+                friction: collider.friction,
+                restitution: collider.restitution,
+                motion: None,
+            },
+            density: spec.density,
+        };
+        if let Err(e) = body.validate() {
+            if refused.insert(entity) {
+                warn!("FluidFloatingBody on {entity}: {e}; it stays where it is");
+            }
+            continue;
+        }
+        let force = crate::collider::ColliderForce { force: forces.force, torque: forces.torque };
+        if body.integrate(&force, params.gravity, dt, domain) {
+            transform.translation = body.collider.translation;
+            transform.rotation = body.collider.rotation;
+            velocity.linear = body.collider.linear_velocity;
+            velocity.angular = body.collider.angular_velocity;
+        }
+    }
+}
+
 /// The poses of the last frame, by entity (the velocities are differences of them).
 #[derive(Default)]
 pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);

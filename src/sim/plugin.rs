@@ -139,6 +139,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<FluidDrain>()
             .register_type::<FluidCollider>()
             .register_type::<FluidMeshCollider>()
+            .register_type::<super::collider_sync::FluidFloatingBody>()
             .register_type::<FluidForces>()
             .register_type::<super::collider_sync::FluidColliderVelocity>()
             .register_type::<super::collider_sync::FluidColliderPath>()
@@ -168,6 +169,9 @@ impl Plugin for AdaptiveSphPlugin {
                     // Scripted colliders are moved before the transforms propagate, so that
                     // sync_colliders poses them where they are this frame.
                     super::collider_sync::follow_collider_paths.in_set(SphSystems::Scene).before(bevy::transform::TransformSystems::Propagate),
+                    // Floating bodies are moved before the transforms propagate, so that
+                    // sync_colliders poses them where they are this frame.
+                    super::collider_sync::integrate_floating_bodies.in_set(SphSystems::Scene).before(bevy::transform::TransformSystems::Propagate),
                     // A mesh collider is built from the propagated scale, and inserted before
                     // sync_colliders collects the colliders (the same frame).
                     build_mesh_colliders.in_set(SphSystems::Scene).before(sync_colliders).after(bevy::transform::TransformSystems::Propagate),
@@ -388,6 +392,8 @@ fn sync_scene(
         // Emitters and drains go to the render world on their own (SphEmitters, SphDrains).
         emitters: Vec::new(),
         drains: Vec::new(),
+        // The floating bodies are among the colliders (FluidCollider entities).
+        bodies: Vec::new(),
     };
     match scene.spawn_particles() {
         Ok(particles) => {

@@ -4,7 +4,7 @@
 //! thrown at a box loses nothing into it or out of the domain; a degenerate collider and the
 //! weakly compressible solver are refused with the reason; a scene file carries its colliders.
 
-use bevy::math::Vec3;
+use bevy::math::{Quat, Vec3};
 use bevy_adaptive_sph::collider::{ColliderShape, PosedCollider};
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::reference::SolverError;
@@ -399,35 +399,32 @@ fn a_moving_paddle_pushes_the_water_and_leaks_nothing_on_both_backends() {
     assert!(((gpu_stats.mass - mass as f32) / mass as f32).abs() < 1e-5, "GPU mass");
 }
 
-/// Two-way coupling, the physics of it (what the avian feature will do with `FluidForces`): a
-/// free cube (side 0.08 m, moving only up and down) in the buoyancy tank, integrated each step
-/// from the fluid's force on it and its weight, its pose and velocity set before the next step. A
-/// cube of 500 kg/m^3 floats with half its height under the surface (+- 10% of it, averaged over
-/// 0.8-1.5 s); one of 2,000 kg/m^3 sinks to the floor.
+/// Two-way coupling, the physics of it (what the avian feature does with `FluidForces`, and what
+/// the runner and `FluidFloatingBody` do without a physics engine): a free cube (side 0.08 m) in
+/// the buoyancy tank, a `FloatingBody` integrated each step in all six degrees of freedom from the
+/// fluid's force and torque on it and its weight (`FloatingBody::integrate`, the domain's walls
+/// its only contacts), its pose and velocity set before the next step. A cube of 500 kg/m^3 floats
+/// with half its height under the surface (+- 10% of it, averaged over 0.8-1.5 s) and stays
+/// upright; one of 2,000 kg/m^3 sinks to the floor.
 #[test]
 fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
     let side = 0.08f32;
     let run = |density: f32| {
         let mut scene = square_tank("floating", 0.35, 0.16);
         // Dropped from just above the surface (its bottom 1 cm above the water).
-        let mut cube = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) }, Vec3::new(0.1, 0.16 + 0.01 + 0.5 * side, 0.1));
-        scene.colliders.push(cube.clone());
+        let shape = ColliderShape::Cuboid { half_extents: Vec3::splat(0.5 * side) };
+        let mut body = FloatingBody::new(shape, Vec3::new(0.1, 0.16 + 0.01 + 0.5 * side, 0.1), density);
+        scene.bodies.push(body.clone());
         let mut solver = ReferenceSolver::new(&scene).unwrap();
-        let mass = density * side.powi(3);
-        let (mut y, mut vy) = (cube.translation.y, 0.0f32);
-        let (mut submerged, mut samples, mut lowest) = (0.0f64, 0u32, f32::INFINITY);
+        let (mut submerged, mut samples, mut lowest, mut tilt) = (0.0f64, 0u32, f32::INFINITY, 0.0f32);
         while solver.time() < 1.5 {
             let stats = solver.step().unwrap();
-            let f = solver.collider_forces()[0].force.y;
-            // Semi-implicit Euler over the step just taken; the floor stops the cube.
-            vy += stats.dt * (f / mass - 9.81);
-            y += stats.dt * vy;
-            if y < 0.5 * side {
-                (y, vy) = (0.5 * side, 0.0);
-            }
+            // Over the step just taken; the domain's floor stops the cube.
+            assert!(body.integrate(&solver.collider_forces()[0], scene.sph.gravity, stats.dt, &scene.domain));
+            let y = body.collider.translation.y;
             lowest = lowest.min(y);
-            cube.translation.y = y;
-            cube.linear_velocity = Vec3::new(0.0, vy, 0.0);
+            tilt = tilt.max(body.collider.rotation.angle_between(Quat::IDENTITY));
+            let cube = body.collider.clone();
             solver.set_colliders(vec![cube.clone()]).unwrap();
             assert!(solver.particles().iter().all(|p| cube.distance(p.position).0 > -0.5 * p.h), "t = {:.3}: particles deep inside the cube", solver.time());
             if solver.time() >= 0.8 {
@@ -443,7 +440,9 @@ fn a_light_cube_floats_half_submerged_and_a_heavy_one_sinks() {
                 samples += 1;
             }
         }
-        (submerged / samples as f64, y, lowest)
+        println!("cube of {density} kg/m^3: largest tilt {:.2} degrees, drift in x-z {:.4} m", tilt.to_degrees(), (body.collider.translation - Vec3::new(0.1, body.collider.translation.y, 0.1)).length());
+        assert!(tilt < 0.2, "the cube must stay upright: {tilt} rad");
+        (submerged / samples as f64, body.collider.translation.y, lowest)
     };
     let (floating, y_light, _) = run(500.0);
     let (sinking, y_heavy, lowest) = run(2000.0);

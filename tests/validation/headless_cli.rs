@@ -351,14 +351,15 @@ fn the_pour_example_fills_the_basin_headless() {
     assert!(run.status.success(), "pour failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
 }
 
-/// The built-in `level` scene (stairs, pillar, a paddle swinging in simulated time, nozzle and
-/// drain) runs on both backends with the same counts, and no particle is inside a solid at the
-/// end (the paddle taken where the runner posed it).
+/// The built-in `level` scene (stairs, pillar, a paddle swinging in simulated time, nozzle, drain
+/// and two floating crates) runs on both backends with the same counts and the same crate tracks
+/// (bodies.csv), and no particle is inside a solid or a crate at the end (the paddle taken where
+/// the runner posed it).
 #[test]
 fn the_level_scene_runs_on_both_backends() {
     use bevy_adaptive_sph::prelude::SceneDescription;
     let dir = temp_dir("level");
-    let mut counts = Vec::new();
+    let (mut counts, mut tracks) = (Vec::new(), Vec::new());
     for backend in ["gpu", "cpu"] {
         let out = dir.join(backend);
         let run = headless().args(["--scene", "level", "--particles", "1500", "--steps", "8", "--backend", backend, "--out"]).arg(&out).output().unwrap();
@@ -376,8 +377,25 @@ fn the_level_scene_runs_on_both_backends() {
             assert_eq!(inside, 0, "{backend}: {inside} particles inside {:?} at {}", c.shape, c.translation);
         }
         counts.push(csv.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().to_string()).collect::<Vec<_>>());
+        // The two crates (the scene's floating bodies), integrated after every step: their track
+        // in bodies.csv (step, time, body, position, velocity, force), pushed up by the water
+        // they start in, no particle inside them at the end.
+        let rows: Vec<Vec<f64>> = std::fs::read_to_string(out.join("bodies.csv")).unwrap().lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+        assert_eq!(rows.len(), 2 * 8, "{backend}: a row per body and step");
+        for (k, body) in recorded.bodies.iter().enumerate() {
+            let last = rows.iter().rfind(|r| r[2] as usize == k).unwrap();
+            let at = bevy::math::Vec3::new(last[3] as f32, last[4] as f32, last[5] as f32);
+            assert!(last[10] > 0.0, "{backend}: the water pushes crate {k} up: {last:?}");
+            let c = bevy_adaptive_sph::collider::PosedCollider { translation: at, ..body.collider.clone() };
+            let inside = particles.iter().filter(|p| c.distance(p.position).0 < -1e-3).count();
+            assert_eq!(inside, 0, "{backend}: {inside} particles inside crate {k} at {at}");
+        }
+        tracks.push(rows);
     }
     assert_eq!(counts[0], counts[1], "particle counts, GPU vs CPU");
+    for (g, c) in tracks[0].iter().zip(&tracks[1]) {
+        assert!((3..6).all(|i| (g[i] - c[i]).abs() < 1e-4), "crate track, GPU {g:?} vs CPU {c:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -109,6 +109,66 @@ fn a_dam_break_thrown_at_a_box_leaks_nothing() {
     assert!(drift < 1e-6, "mass drift {drift}");
 }
 
+/// Every analytic shape in the surge's path at once: the adaptive dam break (2,000 particles)
+/// thrown at a ball, a pillar (a vertical cylinder), a capsule lying across the tank and, at the
+/// far end, a slope (a half-space tilted by 0.5 rad), on both backends. At every check (every CPU
+/// step, every 5 GPU steps) no particle is inside any of them or outside the domain; the water
+/// reaches each; mass is kept. (The box: `the_obstacle_scene_climbs_the_box_on_both_backends`;
+/// the mesh: `a_dam_break_thrown_at_a_mesh_ramp_leaks_nothing_on_both_backends`.)
+#[test]
+fn a_dam_break_thrown_at_every_shape_leaks_nothing_on_both_backends() {
+    use bevy_adaptive_sph::sim::context::GpuContext;
+    use bevy_adaptive_sph::sim::engine::GpuSimulation;
+    let mut scene = SceneDescription::dam_break(Some(2000));
+    let z = 0.025;
+    scene.colliders = vec![
+        // Each solid clear of the walls or through them, never touching one: a solid tangent to a
+        // wall (a ball of r = 0.025 here, a capsule or a cylinder resting on the floor) traps
+        // particles at the contact, where the walls, resolved last, leave them 1e-6 m inside
+        // (seen; the README says to sink solids into the walls they stand on).
+        PosedCollider::fixed(ColliderShape::Sphere { radius: 0.02 }, Vec3::new(0.17, 0.03, z)),
+        PosedCollider::fixed(ColliderShape::Cylinder { radius: 0.015, half_height: 0.04 }, Vec3::new(0.26, 0.035, z)),
+        PosedCollider { rotation: Quat::from_rotation_x(std::f32::consts::FRAC_PI_2), ..PosedCollider::fixed(ColliderShape::Capsule { radius: 0.015, half_height: 0.03 }, Vec3::new(0.35, 0.01, z)) },
+        PosedCollider { rotation: Quat::from_rotation_z(0.5), ..PosedCollider::fixed(ColliderShape::HalfSpace, Vec3::new(0.45, 0.0, z)) },
+    ];
+    let names = ["sphere", "cylinder", "capsule", "half-space"];
+    let (domain, colliders) = (scene.domain, scene.colliders.clone());
+    let t_end = 0.4;
+    let check = |particles: &[Particle], what: &str, t: f64, touching: &mut [usize; 4]| {
+        for (k, c) in colliders.iter().enumerate() {
+            let inside: Vec<(f32, &Particle)> = particles.iter().map(|p| (c.distance(p.position).0, p)).filter(|(d, _)| *d < 0.0).collect();
+            assert!(inside.is_empty(), "{what} at t = {t:.3}: particles inside the {}: {inside:?}", names[k]);
+            touching[k] = touching[k].max(particles.iter().filter(|p| c.distance(p.position).0 < 2.0 * p.h).count());
+        }
+        assert!(particles.iter().all(|p| p.is_finite() && domain.contains(p.position)), "{what} at t = {t:.3}: a particle left the domain");
+    };
+    let mut cpu = ReferenceSolver::new(&scene).unwrap();
+    let mass = cpu.stats().mass;
+    let mut cpu_touching = [0usize; 4];
+    run_until(&mut cpu, t_end, |s, _| check(s.particles(), "CPU", s.time(), &mut cpu_touching));
+    let drift = ((cpu.stats().mass - mass) / mass).abs();
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let mut gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_384).unwrap();
+    gpu.set_colliders(&ctx, &scene.colliders).unwrap();
+    let mut gpu_touching = [0usize; 4];
+    loop {
+        gpu.step(&ctx, 5);
+        let state = gpu.read_state(&ctx);
+        assert_eq!(state.suppressed, 0, "capacity");
+        check(&gpu.read_particles(&ctx, 0), "GPU", state.time(), &mut gpu_touching);
+        if state.time() >= t_end {
+            break;
+        }
+    }
+    let gpu_drift = ((gpu.read_stats(&ctx).mass as f64 - mass) / mass).abs();
+    println!("dam break at a sphere, cylinder, capsule and slope (adaptive, 0.4 s): none inside, none outside; most particles within 2h of each {cpu_touching:?} (CPU) / {gpu_touching:?} (GPU); mass drift {drift:.1e} / {gpu_drift:.1e}");
+    for k in 0..4 {
+        assert!(cpu_touching[k] > 20 && gpu_touching[k] > 20, "the water must reach the {}: {cpu_touching:?} / {gpu_touching:?}", names[k]);
+    }
+    assert!(drift < 1e-6 && gpu_drift < 1e-5, "mass drift {drift} / {gpu_drift}");
+}
+
 /// A mesh collider (issue 11 item 1): the adaptive dam break thrown at a ramp given as a closed
 /// triangle mesh (a prism rising along +x from the floor to 0.07 m, through both side walls), on
 /// both backends. At every check (every CPU step, every 5 GPU steps) no particle is inside the

@@ -184,7 +184,7 @@ pub fn integrate_floating_bodies(
     // Nothing passed (paused, stats off) or the fluid restarted (its time went back).
     let Some(t0) = previous else { return };
     let dt = (stats.time - t0) as f32;
-    if !(dt > 0.0) {
+    if dt.is_nan() || dt <= 0.0 {
         return;
     }
     let Ok(domain) = domains.single() else { return };

@@ -106,7 +106,7 @@ fn setup(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials
             // The paddle's mesh moves with its collider entity.
             commands.entity(entity).insert(visual);
         } else {
-            commands.spawn((visual, Transform::from_translation(at)));
+            commands.spawn((visual, Transform::from_translation(at).with_rotation(c.rotation)));
         }
     }
     // The floating crates (the scene's bodies, spawned last): meshes on their entities, which move.

@@ -139,7 +139,7 @@ pub mod prelude {
     pub use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
     pub use crate::render::{FluidMaterial, FluidRenderPlugin, FluidSurface};
     pub use crate::sim::plugin::{AdaptiveSphPlugin, AdaptiveSphPlugins, SphRenderSystems, SphSystems};
-    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidColliderVelocity, FluidFloatingBody, FluidForces, FluidMeshCollider};
+    pub use crate::sim::collider_sync::{FluidCollider, FluidColliderPath, FluidColliderVelocity, FluidFloatingBody, FluidForces, FluidMeshCollider, FluidMeshColliderRefused};
     pub use crate::body::FloatingBody;
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};

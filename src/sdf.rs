@@ -19,6 +19,9 @@ use rayon::prelude::*;
 /// triangle).
 pub const MAX_BUILD_WORK: u64 = 4_000_000_000;
 
+/// Most nodes one grid may have (2^25: 128 MiB of `f32`, the default storage binding limit).
+pub const MAX_GRID_NODES: u64 = 1 << 25;
+
 /// A triangle mesh: vertices and counter-clockwise (or consistently clockwise) index triples.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TriangleMesh {
@@ -68,6 +71,16 @@ pub enum MeshError {
     NoPositions,
     /// An OBJ file that cannot be read or parsed (the message names the file and the line).
     Obj(String),
+    /// A Bevy `Mesh` whose vertex data went to the render world only (its `asset_usage` lacks
+    /// `MAIN_WORLD`).
+    NoMainWorldData,
+    /// A scale with a zero or non-finite component.
+    BadScale(Vec3),
+    /// The grid would have more than [`MAX_GRID_NODES`] nodes.
+    TooManyNodes {
+        /// Nodes it would have.
+        nodes: u64,
+    },
     /// The grid would take more than [`MAX_BUILD_WORK`] node-triangle measurements.
     TooLarge {
         /// Grid nodes.
@@ -89,6 +102,9 @@ impl std::fmt::Display for MeshError {
             Self::NotATriangleList => write!(f, "mesh is not a triangle list"),
             Self::NoPositions => write!(f, "mesh has no Float32x3 positions"),
             Self::Obj(message) => write!(f, "OBJ mesh {message}"),
+            Self::NoMainWorldData => write!(f, "mesh data is in the render world only: give the Mesh asset RenderAssetUsages::MAIN_WORLD"),
+            Self::BadScale(s) => write!(f, "mesh scale {s} has a zero or non-finite component"),
+            Self::TooManyNodes { nodes } => write!(f, "the distance grid would have {nodes} nodes, more than {MAX_GRID_NODES}: use a coarser cell"),
             Self::TooLarge { nodes, triangles } => {
                 write!(f, "{nodes} grid nodes x {triangles} triangles exceed {MAX_BUILD_WORK} measurements: use a coarser cell or fewer triangles")
             }
@@ -256,6 +272,9 @@ impl SdfGrid {
         let dims = nodes_per_axis.max(Vec3::splat(2.0)).as_uvec3();
         let nodes = dims.x as u64 * dims.y as u64 * dims.z as u64;
         let triangles = mesh.triangles.len() as u64;
+        if nodes > MAX_GRID_NODES {
+            return Err(MeshError::TooManyNodes { nodes });
+        }
         if nodes.saturating_mul(triangles) > MAX_BUILD_WORK {
             return Err(MeshError::TooLarge { nodes, triangles });
         }
@@ -331,7 +350,10 @@ mod tests {
         flat.vertices[1] = flat.vertices[0];
         assert!(matches!(flat.validate(), Err(MeshError::Degenerate { .. })));
         assert_eq!(SdfGrid::build(&cube, 0.0, 0.1), Err(MeshError::BadCell(0.0)));
-        assert!(matches!(SdfGrid::build(&cube, 1e-4, 0.1), Err(MeshError::TooLarge { .. })));
+        assert!(matches!(SdfGrid::build(&cube, 1e-4, 0.1), Err(MeshError::TooManyNodes { .. })));
+        // 796 triangles (a 200-sided prism) at 8e6 nodes: too much work, though the grid would fit.
+        let round: Vec<bevy::math::Vec2> = (0..200).map(|k| 0.1 * bevy::math::Vec2::from_angle(k as f32 * std::f32::consts::TAU / 200.0)).collect();
+        assert!(matches!(SdfGrid::build(&TriangleMesh::prism(&round, 0.1), 2e-3, 0.1), Err(MeshError::TooLarge { .. })));
     }
 
     #[test]

@@ -376,6 +376,7 @@ fn apply_scene(
         commands.spawn((
             FluidCollider { shape: c.shape.clone(), friction: c.friction, restitution: c.restitution },
             FluidFloatingBody { density: b.density },
+            crate::sim::collider_sync::FluidColliderVelocity { linear: c.linear_velocity, angular: c.angular_velocity },
             Transform::from_translation(c.translation).with_rotation(c.rotation),
             PresetEntity,
         ));

@@ -53,6 +53,15 @@ impl AppBackend {
         for (entity, path) in paths {
             world.entity_mut(entity).remove::<FluidColliderPath>().insert(RunnerPath(path));
         }
+        // Floating bodies need the fluid's forces, which this backend does not read back (its
+        // statistics are the runner's): they are held still, and said so.
+        let bodies: Vec<Entity> = world.query_filtered::<Entity, With<FluidFloatingBody>>().iter(world).collect();
+        if !bodies.is_empty() {
+            eprintln!("warning: rendered runs (--render-every) hold the scene's {} floating bodies still (their forces are not read back); run without --render-every to move them (bodies.csv)", bodies.len());
+        }
+        for entity in bodies {
+            world.entity_mut(entity).remove::<FluidFloatingBody>();
+        }
         app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.5).looking_at(Vec3::ZERO, Vec3::Y)));
         spawn_tank(app.world_mut(), &scene.domain);
         let (w, h) = options.size;

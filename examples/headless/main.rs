@@ -407,7 +407,7 @@ impl Simulation {
     }
 
     /// Poses the scene's moving colliders at simulated time `t` and the floating bodies where
-    /// `bodies` are (before a step; the App backend's plugin moves its bodies itself).
+    /// `bodies` are (before a step; the App backend holds its bodies still).
     fn pose_colliders(&mut self, scene: &SceneDescription, bodies: &[FloatingBody], t: f64) -> Result<(), String> {
         let posed: Vec<_> = scene.colliders.iter().map(|c| c.at_time(t)).chain(bodies.iter().map(|b| b.collider.clone())).collect();
         match self {
@@ -421,7 +421,7 @@ impl Simulation {
     }
 
     /// The fluid's force on each collider over the last step (the CPU and GPU backends; none for
-    /// the App backend, whose plugin moves its bodies).
+    /// the App backend, which holds its bodies still).
     fn collider_forces(&self) -> Vec<bevy_adaptive_sph::collider::ColliderForce> {
         match self {
             Simulation::Cpu(s) => s.collider_forces().to_vec(),
@@ -491,7 +491,8 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let mut monitor = AdaptivityMonitor::default();
     let moving = scene.colliders.iter().any(|c| c.motion.is_some());
     // The floating bodies, integrated here after every step from the fluid's force on them (the
-    // App backend's plugin integrates its own); their track goes to bodies.csv.
+    // App backend holds them still: it does not read the forces back); their track goes to
+    // bodies.csv.
     let mut bodies = if matches!(sim, Simulation::App { .. }) { Vec::new() } else { scene.bodies.clone() };
     let mut bodies_csv = if bodies.is_empty() {
         None

@@ -15,15 +15,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use bevy::math::{UVec3, Vec3};
-use bevy::reflect::Reflect;
+use bevy::reflect::{Reflect, ReflectDeserialize, ReflectSerialize};
 use serde::{Deserialize, Serialize};
 
 use crate::sdf::{MeshError, SdfGrid, TriangleMesh};
 
 /// How far the distance grid reaches beyond the mesh's bounds, in cells (at a cell of the
-/// particle spacing `dx`, 4 `dx`: beyond the kernel support `2h ~ 2.6 dx` of a base particle;
-/// past the grid the distance is still an upper bound that grows with the gap, see
-/// [`SdfGrid::sample`]).
+/// particle spacing `dx`, 4 `dx`: beyond the kernel support `2h ~ 2.6 dx` of a base particle,
+/// not that of a merged one, nor at a finer cell; past the grid the distance is an upper bound
+/// that grows with the gap, exact straight out from a face of the grid's box, so near the mesh's
+/// corners such a particle counts a little less solid than there is, see [`SdfGrid::sample`]).
 pub const MESH_BAND_CELLS: f32 = 4.0;
 
 /// Words before a mesh's grid values in `ColliderSet::sdf` (WGSL): the origin (3), the cell, the
@@ -39,7 +40,7 @@ pub const MESH_HEADER_WORDS: usize = 8;
 /// resolved); the grid is built as the file is read.
 #[derive(Clone, Reflect, Serialize, Deserialize)]
 #[reflect(opaque)]
-#[reflect(Debug, PartialEq, Clone)]
+#[reflect(Debug, PartialEq, Clone, Serialize, Deserialize)]
 #[serde(try_from = "MeshSource", into = "MeshSource")]
 pub struct ColliderMesh(Arc<MeshData>);
 
@@ -81,6 +82,8 @@ impl TryFrom<MeshSource> for ColliderMesh {
     type Error = MeshError;
     fn try_from(s: MeshSource) -> Result<Self, MeshError> {
         match s.obj {
+            // A scene file is text: a path that is not UTF-8 could not be written back.
+            Some(path) if path.to_str().is_none() => Err(MeshError::Obj(format!("{}: the path is not UTF-8", path.display()))),
             Some(path) => {
                 if !s.vertices.is_empty() || !s.triangles.is_empty() {
                     return Err(MeshError::Obj(format!("{}: a mesh is given by its triangles or an OBJ file, not both", path.display())));
@@ -149,21 +152,32 @@ impl ColliderMesh {
     /// A Bevy `Mesh` (a triangle list with `Float32x3` positions, indexed or not) as a collider:
     /// vertices at the same position (to a millionth of the mesh's size) are welded, since Bevy's
     /// meshes repeat a corner for each face's normal, and triangles that the weld collapses are
-    /// dropped; the result must be closed.
+    /// dropped; the result must be closed. A mesh whose data went to the render world only
+    /// (`RenderAssetUsages::RENDER_WORLD`) is refused ([`MeshError::NoMainWorldData`]).
     pub fn from_mesh(mesh: &bevy::mesh::Mesh, cell: f32) -> Result<Self, MeshError> {
-        use bevy::mesh::{Indices, PrimitiveTopology, VertexAttributeValues};
+        Self::from_scaled_mesh(mesh, Vec3::ONE, cell)
+    }
+
+    /// [`ColliderMesh::from_mesh`] with the positions multiplied by `scale` (an entity's scale; every
+    /// component finite and non-zero, else [`MeshError::BadScale`]).
+    pub fn from_scaled_mesh(mesh: &bevy::mesh::Mesh, scale: Vec3, cell: f32) -> Result<Self, MeshError> {
+        use bevy::mesh::{Indices, MeshAccessError, PrimitiveTopology, VertexAttributeValues};
+        if !(scale.is_finite() && scale.cmpne(Vec3::ZERO).all()) {
+            return Err(MeshError::BadScale(scale));
+        }
         if mesh.primitive_topology() != PrimitiveTopology::TriangleList {
             return Err(MeshError::NotATriangleList);
         }
-        let Some(VertexAttributeValues::Float32x3(positions)) = mesh.attribute(bevy::mesh::Mesh::ATTRIBUTE_POSITION) else {
+        let extracted = |_: MeshAccessError| MeshError::NoMainWorldData;
+        let Some(VertexAttributeValues::Float32x3(positions)) = mesh.try_attribute_option(bevy::mesh::Mesh::ATTRIBUTE_POSITION).map_err(extracted)? else {
             return Err(MeshError::NoPositions);
         };
-        let indices: Vec<u32> = match mesh.indices() {
+        let indices: Vec<u32> = match mesh.try_indices_option().map_err(extracted)? {
             Some(Indices::U16(i)) => i.iter().map(|&k| k as u32).collect(),
             Some(Indices::U32(i)) => i.clone(),
             None => (0..positions.len() as u32).collect(),
         };
-        let points: Vec<Vec3> = positions.iter().map(|&p| Vec3::from(p)).collect();
+        let points: Vec<Vec3> = positions.iter().map(|&p| scale * Vec3::from(p)).collect();
         Self::new(weld(&points, &indices), cell)
     }
 
@@ -268,7 +282,9 @@ fn parse_obj(text: &str) -> Result<(Vec<Vec3>, Vec<u32>), String> {
 /// The mesh of `points` and the index triples in `indices` with coincident points welded and the
 /// triangles the weld collapses dropped.
 fn weld(points: &[Vec3], indices: &[u32]) -> TriangleMesh {
-    let (lo, hi) = points.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    // The bounds of the finite points (a NaN or infinite one is left for validate() to name).
+    let (lo, hi) = points.iter().filter(|v| v.is_finite()).fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (Vec3::ZERO, Vec3::ONE) };
     let quantum = ((hi - lo).max_element() * 1e-6).max(f32::MIN_POSITIVE);
     let mut ids: HashMap<[i64; 3], u32> = HashMap::new();
     let mut vertices = Vec::new();
@@ -322,10 +338,23 @@ mod tests {
             assert!((d - (p.length() - 0.1)).abs() < 0.003, "{p}: {d}");
         }
         // Not a triangle list, no positions, an open mesh: refused with the reason.
+        // Scaled (an entity's scale), and a degenerate scale refused.
+        let scaled = ColliderMesh::from_scaled_mesh(&Cuboid::new(1.0, 1.0, 1.0).mesh().build(), Vec3::new(0.2, 0.1, 0.16), 0.01).unwrap();
+        assert!((scaled.sample(Vec3::new(0.0, 0.07, 0.0)).0 - 0.02).abs() < 1e-5);
+        assert!(matches!(ColliderMesh::from_scaled_mesh(&mesh, Vec3::new(1.0, 0.0, 1.0), 0.01), Err(MeshError::BadScale(_))));
+        // A mesh whose data went to the render world only: refused, not a panic.
+        let mut gone = mesh.clone();
+        gone.take_gpu_data().unwrap();
+        assert_eq!(ColliderMesh::from_mesh(&gone, 0.01).unwrap_err(), MeshError::NoMainWorldData);
         let lines = bevy::mesh::Mesh::new(bevy::mesh::PrimitiveTopology::LineList, Default::default());
         assert_eq!(ColliderMesh::from_mesh(&lines, 0.01).unwrap_err(), MeshError::NotATriangleList);
         let empty = bevy::mesh::Mesh::new(bevy::mesh::PrimitiveTopology::TriangleList, Default::default());
         assert_eq!(ColliderMesh::from_mesh(&empty, 0.01).unwrap_err(), MeshError::NoPositions);
+        // An infinite vertex is named as such (not lost in the weld).
+        let mut infinite = TriangleMesh::cuboid(half);
+        infinite.vertices[2].x = f32::INFINITY;
+        let indices: Vec<u32> = infinite.triangles.iter().flatten().copied().collect();
+        assert_eq!(ColliderMesh::new(weld(&infinite.vertices, &indices), 0.01).unwrap_err(), MeshError::NotFinite { index: 2 });
         let mut open = TriangleMesh::cuboid(half);
         open.triangles.truncate(10);
         assert!(matches!(ColliderMesh::new(open, 0.01), Err(MeshError::OpenEdge { .. })));

@@ -1,4 +1,5 @@
-//! **Collider geometry**: the analytic solids the water flows around, as signed distance
+//! **Collider geometry**: the solids the water flows around (analytic shapes and closed
+//! triangle meshes, [`mesh`]), as signed distance
 //! functions, their solid share of a particle's kernel support ([`PosedCollider::volume`]) and
 //! its surface measures ([`PosedCollider::support_moments`]), validation, the contact projection
 //! and the force they feel ([`ColliderForce`]). How they enter the DFSPH passes is
@@ -67,7 +68,8 @@ pub const BOUNDARY_OFFSET: f32 = 0.15;
 /// The WGSL twin of this module: `GpuCollider`, `ColliderSet`, `collider_distance`,
 /// `collider_velocity_at`, `collider_volume` (with `boundary_volume`, `ball_share`,
 /// `slab_volume`), `collider_support_moments`, `collider_contain` and `collider_resolve`; it needs
-/// the generated prelude and `common.wgsl` (`sim::shader::with_common`).
+/// the generated prelude and `common.wgsl`, and the including pass must bind a `ColliderSet` named
+/// `colliders` (a mesh's grid is read from it): `sim::shader::with_colliders`.
 pub const WGSL: &str = include_str!("../../shaders/collider.wgsl");
 
 /// A solid in its own frame (m): an analytic shape or a closed triangle mesh.

@@ -42,10 +42,13 @@ impl FluidCollider {
 /// moment, samples its distance grid at `cell`
 /// ([`ColliderMesh::from_mesh`](crate::collider::ColliderMesh::from_mesh); on the main thread,
 /// once: nodes x triangles distance measurements) and inserts the [`FluidCollider`] of
-/// [`ColliderShape::Mesh`]. A mesh that is not closed, or a bad cell, is refused with a warning
-/// naming the entity and the reason, and no collider is made (the rest of the scene runs). A later
-/// change of the asset or the scale is not followed: remove the entity's `FluidCollider` to build
-/// it again.
+/// [`ColliderShape::Mesh`]. While one is still waiting for its asset, the plugin holds back
+/// sampling a new scene's water (so that none is spawned inside the level geometry). A mesh that
+/// is not closed, a bad cell or scale, or one whose data is in the render world only, is refused
+/// with a warning naming the entity and the reason and a [`FluidMeshColliderRefused`] on the
+/// entity, and no collider is made (the rest of the scene runs). A later change of the asset or
+/// the scale is not followed: remove the entity's `FluidCollider` (or its
+/// `FluidMeshColliderRefused`) to build it again.
 #[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
 #[reflect(Component)]
 pub struct FluidMeshCollider {
@@ -64,31 +67,31 @@ impl FluidMeshCollider {
     }
 }
 
+/// Why a [`FluidMeshCollider`] made no collider (set by the plugin; remove it to try again).
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct FluidMeshColliderRefused(pub crate::sdf::MeshError);
+
+/// The [`FluidMeshCollider`]s still waiting for their mesh asset.
+pub type PendingMeshColliders<'w, 's> = Query<'w, 's, (), (With<FluidMeshCollider>, Without<FluidCollider>, Without<FluidMeshColliderRefused>)>;
+
 /// Builds the [`FluidCollider`] of each [`FluidMeshCollider`] whose mesh has loaded (see there).
+#[allow(clippy::type_complexity)]
 pub fn build_mesh_colliders(
     mut commands: Commands,
-    pending: Query<(Entity, &FluidMeshCollider, &Mesh3d, &GlobalTransform), Without<FluidCollider>>,
+    pending: Query<(Entity, &FluidMeshCollider, &Mesh3d, &GlobalTransform), (Without<FluidCollider>, Without<FluidMeshColliderRefused>)>,
     meshes: Option<Res<Assets<Mesh>>>,
-    mut refused: Local<std::collections::HashSet<Entity>>,
 ) {
     let Some(meshes) = meshes else { return };
     for (entity, spec, mesh3d, transform) in &pending {
-        if refused.contains(&entity) {
-            continue;
-        }
         let Some(mesh) = meshes.get(&mesh3d.0) else { continue };
         let scale = transform.to_scale_rotation_translation().0;
-        let mut scaled = mesh.clone();
-        if scale != Vec3::ONE {
-            scaled = scaled.scaled_by(scale);
-        }
-        match crate::collider::ColliderMesh::from_mesh(&scaled, spec.cell) {
+        match crate::collider::ColliderMesh::from_scaled_mesh(mesh, scale, spec.cell) {
             Ok(m) => {
                 commands.entity(entity).insert(FluidCollider { shape: ColliderShape::Mesh(m), friction: spec.friction, restitution: spec.restitution });
             }
             Err(e) => {
                 warn!("FluidMeshCollider on {entity}: {e}; the entity gets no collider");
-                refused.insert(entity);
+                commands.entity(entity).insert(FluidMeshColliderRefused(e));
             }
         }
     }

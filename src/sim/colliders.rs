@@ -39,9 +39,11 @@ pub struct GpuColliderHeader {
 /// fixed-point sum ([`FORCE_SCALE`] per N or N m) in two words, low first.
 pub const FORCE_WORDS: usize = 12;
 
-/// The collider buffer and what it holds.
+/// The collider buffer and what it holds (a clone shares the buffers: the engine keeps one to
+/// roll back to).
+#[derive(Clone)]
 pub struct GpuColliders {
-    /// `ColliderSet`: the header, then [`MAX_COLLIDERS`] slots.
+    /// `ColliderSet`: the header, [`MAX_COLLIDERS`] slots, then the mesh grids (at least four words).
     pub buffer: wgpu::Buffer,
     /// The fluid's force and torque on each collider ([`FORCE_WORDS`] words per collider, summed
     /// by `dfsph_predict` and `dfsph_finish`): over the last step, or summed over the steps since

@@ -347,21 +347,34 @@ impl GpuSimulation {
         if !colliders.is_empty() && self.solver != PressureSolver::Dfsph {
             return Err(GpuSimError::CollidersNeedDfsph);
         }
+        // On a growth the old buffer is left as it was, still bound by the old passes: if a
+        // rebuild fails, everything goes back to it.
+        let previous = self.colliders.clone();
         if self.colliders.set(ctx, colliders)? {
-            self.rebuild_dfsph(ctx, self.dfsph.max_iterations, self.dfsph.list_slots())?;
-            let drains = self.split.drains().to_vec();
-            self.split = GpuSplit::new(
-                ctx,
-                &self.params_buffer,
-                &self.adaptive_buffer,
-                &self.state,
-                &self.particles[1],
-                &self.interactions,
-                &self.particles[0],
-                &self.colliders.buffer,
-                self.merge.compaction.clone(),
-            )?;
-            self.split.set_drains(ctx, &drains);
+            let rebuilt = self.new_dfsph(ctx, self.dfsph.max_iterations, self.dfsph.list_slots()).and_then(|dfsph| {
+                let split = GpuSplit::new(
+                    ctx,
+                    &self.params_buffer,
+                    &self.adaptive_buffer,
+                    &self.state,
+                    &self.particles[1],
+                    &self.interactions,
+                    &self.particles[0],
+                    &self.colliders.buffer,
+                    self.merge.compaction.clone(),
+                )?;
+                Ok((dfsph, split))
+            });
+            match rebuilt {
+                Ok((dfsph, mut split)) => {
+                    split.set_drains(ctx, self.split.drains());
+                    (self.dfsph, self.split) = (dfsph, split);
+                }
+                Err(e) => {
+                    self.colliders = previous;
+                    return Err(e);
+                }
+            }
         }
         Ok(())
     }
@@ -437,7 +450,13 @@ impl GpuSimulation {
     /// Rebuilds the DFSPH passes with `list_slots` pair-list slots per particle (0: the solves walk
     /// the grid); the state between steps is in the particles, so nothing is lost.
     pub fn rebuild_dfsph(&mut self, ctx: &GpuContext, max_iterations: u32, list_slots: u32) -> Result<(), GpuSimError> {
-        self.dfsph = GpuDfsph::new(
+        self.dfsph = self.new_dfsph(ctx, max_iterations, list_slots)?;
+        Ok(())
+    }
+
+    /// The DFSPH passes over this simulation's buffers and colliders.
+    fn new_dfsph(&self, ctx: &GpuContext, max_iterations: u32, list_slots: u32) -> Result<GpuDfsph, GpuSimError> {
+        GpuDfsph::new(
             ctx,
             &self.params_buffer,
             &self.adaptive_buffer,
@@ -451,8 +470,7 @@ impl GpuSimulation {
             self.capacity,
             max_iterations,
             list_slots,
-        )?;
-        Ok(())
+        )
     }
 
     /// The pressure solver the steps run.

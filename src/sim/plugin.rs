@@ -351,13 +351,22 @@ fn sync_scene(
     mut status: ResMut<SimulationStatus>,
     pipelines: Res<FluidPipelines>,
     colliders: Res<SphColliders>,
+    pending_meshes: super::collider_sync::PendingMeshColliders,
     mut last_blocks: Local<usize>,
+    mut held: Local<bool>,
 ) {
     let removed = removed_domains.read().count() > 0;
     let changed = removed || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
-    if !(changed || control.reset) {
+    if !(changed || control.reset || *held) {
         return;
     }
+    // A mesh collider still waiting for its asset: sample the water once it is there (none
+    // spawned inside the level geometry), remembering that a new scene is due.
+    if !removed && !pending_meshes.is_empty() {
+        *held = true;
+        return;
+    }
+    *held = false;
     control.reset = false;
     *last_blocks = blocks.iter().len();
     let domain = match domains.iter().len() {

@@ -386,14 +386,21 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     app.world_mut().spawn(scene.blocks[0]);
     // A box through the tank's depth, 0.07-0.13 m up: held under water.
     let half = Vec3::new(0.03, 0.03, 0.04);
-    let cube = app.world_mut().resource_mut::<Assets<Mesh>>().add(Cuboid::new(1.0, 1.0, 1.0));
+    // The cube's asset arrives late (as a loaded level's would): the water waits for it.
+    let cube = app.world().resource::<Assets<Mesh>>().reserve_handle();
     let plane = app.world_mut().resource_mut::<Assets<Mesh>>().add(Plane3d::default().mesh().size(0.05, 0.05));
-    let held = app.world_mut().spawn((Mesh3d(cube), FluidMeshCollider::new(0.005), Transform::from_xyz(0.1, 0.1, 0.025).with_scale(2.0 * half))).id();
+    let held = app.world_mut().spawn((Mesh3d(cube.clone()), FluidMeshCollider::new(0.005), Transform::from_xyz(0.1, 0.1, 0.025).with_scale(2.0 * half))).id();
     let open = app.world_mut().spawn((Mesh3d(plane), FluidMeshCollider::new(0.005), Transform::from_xyz(0.15, 0.25, 0.025))).id();
     // A ball above the water, moved along x by 2 mm a frame.
     let ball = app.world_mut().spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.01 }), Transform::from_xyz(0.05, 0.27, 0.025))).id();
     app.finish();
     app.cleanup();
+    for _ in 0..3 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<FluidStats>().particles, 0, "no water sampled while a mesh collider waits for its asset");
+    assert!(app.world().get::<FluidMeshColliderRefused>(open).is_some(), "the open mesh is refused at once");
+    app.world_mut().resource_mut::<Assets<Mesh>>().insert(cube.id(), Cuboid::new(1.0, 1.0, 1.0).into()).unwrap();
     let expected = scene.sph.rest_density * 9.81 * (2.0 * half.x) * (2.0 * half.y) * 0.05;
     let mut late = Vec::new();
     for frame in 0..50 {

@@ -8,7 +8,7 @@
 //!
 //! ```text
 //! cargo run --release --features egui,avian --example level [-- --particles N]
-//! cargo run --release --features egui,avian --example level -- --frames 30   # headless check
+//! cargo run --release --features egui,avian --example level -- --frames 60   # headless check
 //! ```
 
 use bevy::core_pipeline::tonemapping::Tonemapping;
@@ -61,18 +61,20 @@ fn main() -> AppExit {
     app.run()
 }
 
-/// The headless check after `frames` frames: running, water poured and drained, the paddle moved.
+/// The headless check: it passes at the first frame where the simulation runs, water has been
+/// drained and the paddle has moved (the statistics arrive a frame or two late, later on a busy
+/// machine), and fails if that has not happened after `frames` frames.
 fn check(frames: u32, mut n: Local<u32>, stats: &FluidStats, status: &SimulationStatus, paths: &Query<(&FluidColliderPath, &Transform)>, mut exit: MessageWriter<AppExit>) {
     *n += 1;
-    if *n < frames {
+    let moved = paths.iter().map(|(p, t)| (t.translation - p.rest).length()).fold(0.0, f32::max);
+    let ok = *status == SimulationStatus::Running && stats.step > 0 && stats.total_drained > 0 && moved > 0.0;
+    if !ok && *n < frames {
         return;
     }
-    let moved = paths.iter().map(|(p, t)| (t.translation - p.rest).length()).fold(0.0, f32::max);
     println!(
-        "level: {frames} frames, {status:?}, step {}, t = {:.3} s, {} particles, {} drained ({:.4} kg), paddle {:.4} m from rest",
-        stats.step, stats.time, stats.particles, stats.total_drained, stats.removed_mass, moved
+        "level: {} frames (at most {frames}), {status:?}, step {}, t = {:.3} s, {} particles, {} drained ({:.4} kg), paddle {:.4} m from rest",
+        *n, stats.step, stats.time, stats.particles, stats.total_drained, stats.removed_mass, moved
     );
-    let ok = *status == SimulationStatus::Running && stats.step > 0 && stats.total_drained > 0 && moved > 0.0;
     exit.write(if ok { AppExit::Success } else { AppExit::error() });
 }
 

@@ -97,6 +97,26 @@
 //! Both solves stop on the GPU once converged (no readback); iterations and the error reach
 //! `FluidStats`.
 //!
+//! ## Solids (docs/architecture.md, "Colliders", "Triangle meshes", "Floating bodies")
+//! Under DFSPH the water flows around [`FluidCollider`](sim::collider_sync::FluidCollider)
+//! entities (a cuboid, sphere, capsule, cylinder, half-space or closed triangle mesh,
+//! [`collider::ColliderShape`]; a mesh from the entity's `Mesh3d` through
+//! [`FluidMeshCollider`](sim::collider_sync::FluidMeshCollider), from raw triangles or an OBJ
+//! file through [`collider::ColliderMesh`]). Each is a volume boundary: its solid share of a
+//! particle's kernel support counts as water at rest density,
+//! ```text
+//! density    rho_a += rho0 V_c(x_a, h_a)    V_c: the solid's share of the support (0 beyond 2h)
+//! stiffness  v_a   -= scale (k_a / rho_a) rho0 grad V_c
+//! force      F_c    = sum_a m_a (k'_a / dt + k_a) / rho_a rho0 grad V_c + contacts' -m_a dv_a / dt
+//! ```
+//! and a particle closer than `CONTACT_MARGIN h` is put back along the normal. A mesh is read
+//! from a signed distance grid sampled once ([`sdf`]). The force on each collider comes back in
+//! [`FluidForces`](sim::collider_sync::FluidForces); the `avian` feature couples rigid bodies
+//! with it, and without a physics engine a [`FluidFloatingBody`](sim::collider_sync::FluidFloatingBody)
+//! (or a scene file's `bodies`, [`body::FloatingBody`]) is integrated from it by the plugin and
+//! the runner. [`FluidEmitter`](scene::FluidEmitter) pours water in and
+//! [`FluidDrain`](drain::FluidDrain) takes it out, its mass counted in `FluidStats::removed_mass`.
+//!
 //! ## Feature flags
 //! The simulation and the material are always built (bevy features `bevy_render`,
 //! `bevy_core_pipeline`, `bevy_pbr`, `bevy_window`).

@@ -406,9 +406,10 @@ fn the_level_example_runs_headless() {
     if let Err(e) = bevy_adaptive_sph::gpu::probe_adapter() {
         panic!("{e}");
     }
-    let run = example("level").args(["--frames", "30"]).output().unwrap();
+    // At most 60 frames: it exits as soon as the water has been drained and the paddle moved.
+    let run = example("level").args(["--frames", "60"]).output().unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
     println!("{}", stdout.trim());
     assert!(run.status.success(), "level failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
-    assert!(stdout.contains("level: 30 frames, Running"), "{stdout}");
+    assert!(stdout.contains("(at most 60), Running"), "{stdout}");
 }

@@ -142,8 +142,7 @@ impl FloatingBody {
         c.linear_velocity += dt * (force.force / m + gravity);
         // The world inertia R I R^T and its inverse.
         let r = Mat3::from_quat(c.rotation);
-        let body_inertia = self.inertia_matrix();
-        let world = r * body_inertia * r.transpose();
+        let world = r * Mat3::from_diagonal(self.inertia()) * r.transpose();
         let w = self.collider.angular_velocity;
         let dw = world.inverse() * (force.torque - w.cross(world * w));
         let c = &mut self.collider;
@@ -166,10 +165,6 @@ impl FloatingBody {
             }
         }
         true
-    }
-
-    fn inertia_matrix(&self) -> Mat3 {
-        Mat3::from_diagonal(self.inertia())
     }
 }
 

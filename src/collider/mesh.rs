@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bevy::math::{UVec3, Vec3};
+use bevy::math::Vec3;
 use bevy::reflect::{Reflect, ReflectDeserialize, ReflectSerialize};
 use serde::{Deserialize, Serialize};
 
@@ -128,9 +128,13 @@ impl ColliderMesh {
     /// it. Costs nodes x triangles distance measurements (rayon; at most
     /// [`crate::sdf::MAX_BUILD_WORK`]).
     pub fn new(mesh: TriangleMesh, cell: f32) -> Result<Self, MeshError> {
+        Self::build(mesh, cell, None)
+    }
+
+    fn build(mesh: TriangleMesh, cell: f32, source: Option<PathBuf>) -> Result<Self, MeshError> {
         let grid = SdfGrid::build(&mesh, cell, MESH_BAND_CELLS * cell)?;
         let radius = mesh.vertices.iter().map(|v| v.length()).fold(0.0, f32::max);
-        Ok(Self(Arc::new(MeshData { mesh, cell, grid, radius, source: None })))
+        Ok(Self(Arc::new(MeshData { mesh, cell, grid, radius, source })))
     }
 
     /// A Wavefront OBJ file's mesh (its `v` and `f` lines; polygons split into fans; texture and
@@ -139,9 +143,7 @@ impl ColliderMesh {
     pub fn from_obj(path: &Path, cell: f32) -> Result<Self, MeshError> {
         let text = std::fs::read_to_string(path).map_err(|e| MeshError::Obj(format!("cannot read {}: {e}", path.display())))?;
         let (points, indices) = parse_obj(&text).map_err(|e| MeshError::Obj(format!("{}: {e}", path.display())))?;
-        let mesh = Self::new(weld(&points, &indices), cell)?;
-        let data = Arc::into_inner(mesh.0).expect("a new mesh is not shared");
-        Ok(Self(Arc::new(MeshData { source: Some(path.to_path_buf()), ..data })))
+        Self::build(weld(&points, &indices), cell, Some(path.to_path_buf()))
     }
 
     /// The OBJ file the mesh was read from, if any.
@@ -308,11 +310,6 @@ fn weld(points: &[Vec3], indices: &[u32]) -> TriangleMesh {
     TriangleMesh { vertices, triangles }
 }
 
-/// Node count of a grid (for sizes and messages).
-pub fn grid_nodes(dims: UVec3) -> usize {
-    dims.x as usize * dims.y as usize * dims.z as usize
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -368,7 +365,8 @@ mod tests {
         assert_eq!(back, m);
         assert!(!back.same_grid(&m) && m.clone().same_grid(&m));
         let words = m.gpu_words();
-        assert_eq!(words.len(), MESH_HEADER_WORDS + grid_nodes(m.grid().dims));
+        let d = m.grid().dims;
+        assert_eq!(words.len(), MESH_HEADER_WORDS + (d.x * d.y * d.z) as usize);
         assert_eq!(f32::from_bits(words[3]), 0.02);
         let bad = "(vertices: [(0, 0, 0), (1, 0, 0), (0, 1, 0)], triangles: [(0, 1, 2)], cell: 0.1)";
         let e = ron::from_str::<ColliderMesh>(bad).unwrap_err().to_string();

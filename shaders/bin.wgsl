@@ -5,7 +5,7 @@
 // bucket by (voxel key, index), so that a voxel's particles are one run in index order.
 
 @group(0) @binding(0) var<uniform> grid: BucketGrid;
-@group(0) @binding(1) var<storage, read> particles: array<Particle>;
+@group(0) @binding(1) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(2) var<storage, read> live: array<u32>;
 @group(0) @binding(3) var<storage, read_write> bucket_counts: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read_write> particle_bucket: array<u32>;
@@ -19,7 +19,7 @@ fn count_voxels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     if i >= live[0] {
         return;
     }
-    let v = voxel_of(grid, particles[i]);
+    let v = voxel_of(grid, load_particle(particles[i]));
     let b = voxel_bucket(v, live[STATE_BIN_TABLE]);
     particle_bucket[i] = b;
     particle_key[i] = voxel_key(v);

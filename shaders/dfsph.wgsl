@@ -19,8 +19,8 @@
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<storage, read> state: array<u32>;
-@group(0) @binding(2) var<storage, read> particles: array<Particle>;
-@group(0) @binding(5) var<storage, read_write> interactions: array<Interaction>;
+@group(0) @binding(2) var<storage, read> particles: array<ParticleRecord>;
+@group(0) @binding(5) var<storage, read_write> interactions: array<InteractionRecord>;
 @group(0) @binding(6) var<storage, read_write> fields: array<DfsphField>;
 @group(0) @binding(8) var<storage, read_write> solver: array<atomic<u32>>;
 // The gather's neighbours, `solver[SOLVER_LIST_SLOTS]` slots per particle (0: no lists), each
@@ -109,7 +109,7 @@ fn for_each_listed_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAc
         var off: vec3<f32>;
         // Listed by the gather, so within reach: only the reflection is wanted.
         boundary_mirror(bd, mi, a.position, 3.4e38, &sign, &off);
-        let b = particles[j];
+        let b = load_particle(particles[j]);
         let xb = sign * b.position + off;
         let r_vec = a.position - xb;
         visit_neighbour(acc, Neighbour(j, b, xb, sign * b.velocity, r_vec, dot(r_vec, r_vec), sign, mi));
@@ -166,7 +166,7 @@ fn finish_gather(i: u32, g: NeighbourAcc, counts: vec2<u32>) {
     out.neighbours = g.neighbours;
     out.candidates = counts.x;
     out.slots = counts.y;
-    interactions[i] = out;
+    interactions[i] = store_interaction(out);
 }
 
 // The Jacobi update of one particle (MODE 1): returns its error in fixed point.
@@ -183,7 +183,7 @@ fn finish_rates(i: u32, rate: f32) -> u32 {
         let aim = predicted - (1.0 - DFSPH_STATIC_RELEASE) * max(start - rho0, 0.0);
         target_increment = f.alpha * (aim - rho0) * (1.0 / (dt * dt));
         error = max(predicted - rho0, 0.0) / rho0;
-    } else if interactions[i].neighbours < DFSPH_SPARSE_NEIGHBOURS {
+    } else if load_interaction(interactions[i]).neighbours < DFSPH_SPARSE_NEIGHBOURS {
         // No correction for a sparse particle: the projection takes its stiffness to zero.
         target_increment = -3.4e38;
         error = 0.0;
@@ -215,7 +215,7 @@ fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     if in_range {
         var g: NeighbourAcc;
         g.i = i;
-        g.a = particles[i];
+        g.a = load_particle(particles[i]);
         g.va = vec3<f32>(0.0);
         g.ka = 0.0;
         g.rho = g.a.mass * kernel_w(0.0, g.a.h) * params.lattice_norm;
@@ -237,8 +237,8 @@ fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
             g.ka = fields[i].increment / fields[i].density;
         }
         var counts = vec2<u32>(0u);
-        if MODE != 0u && interactions[i].neighbours <= g.list_slots {
-            for_each_listed_neighbour(i, g.a, &g, interactions[i].neighbours);
+        if MODE != 0u && load_interaction(interactions[i]).neighbours <= g.list_slots {
+            for_each_listed_neighbour(i, g.a, &g, load_interaction(interactions[i]).neighbours);
         } else {
             counts = for_each_neighbour(i, g.a, &g);
         }

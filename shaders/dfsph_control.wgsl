@@ -17,8 +17,8 @@
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
 @group(0) @binding(2) var<storage, read_write> state: array<atomic<u32>>;
-@group(0) @binding(3) var<storage, read_write> particles: array<Particle>;
-@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(3) var<storage, read_write> particles: array<ParticleRecord>;
+@group(0) @binding(4) var<storage, read> interactions: array<InteractionRecord>;
 @group(0) @binding(5) var<storage, read_write> fields: array<DfsphField>;
 @group(0) @binding(6) var<storage, read_write> solver: array<u32>;
 @group(0) @binding(7) var<storage, read> particle_args: array<u32>;
@@ -62,7 +62,7 @@ fn add_collider_force(c: u32, f: vec3<f32>, at: vec3<f32>) {
 // m (k / rho) g_c / scale (dfsph::step_with_colliders): the divergence solve with scale dt, the
 // constant-density solve with scale 1.
 fn add_solve_forces(i: u32, k: f32, scale: f32) {
-    let p = particles[i];
+    let p = load_particle(particles[i]);
     let share = p.mass / fields[i].density * k / scale;
     if share == 0.0 {
         return;
@@ -153,7 +153,7 @@ fn dfsph_reduce_flow(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgrou
         return;
     }
     atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(fields[i].velocity)));
-    atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(interactions[i].acceleration + params.gravity)));
+    atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(load_interaction(interactions[i]).acceleration + params.gravity)));
 }
 
 // The time step from the flow and the colliders' speed, not the speed of sound (dfsph::step),
@@ -197,8 +197,8 @@ fn dfsph_predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
         // The divergence solve's final stiffness, before the density solve takes the field.
         add_solve_forces(i, fields[i].stiffness, dt);
     }
-    let k = DFSPH_WARM_START * max(particles[i].warm_start.x, 0.0);
-    fields[i].velocity = fields[i].velocity + dt * (interactions[i].acceleration + params.gravity);
+    let k = DFSPH_WARM_START * max(load_particle(particles[i]).warm_start.x, 0.0);
+    fields[i].velocity = fields[i].velocity + dt * (load_interaction(interactions[i]).acceleration + params.gravity);
     fields[i].stiffness = k;
     fields[i].increment = k;
 }
@@ -213,9 +213,9 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         return;
     }
     let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
-    var p = particles[i];
+    var p = load_particle(particles[i]);
     let f = fields[i];
-    let kind = classify(p, interactions[i], adaptive);
+    let kind = classify(p, load_interaction(interactions[i]), adaptive);
     var v = f.velocity;
     var x = p.position + dt * v;
     let bd = domain_boundary(params);
@@ -240,7 +240,7 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     p.density = clamp(f.density, 0.5 * rho0, 2.0 * rho0);
     p.h = params.sigma * pow(p.mass / rho0, 1.0 / 3.0);
     p.warm_start = vec2<f32>(f.stiffness, f.tolerated);
-    particles[i] = p;
+    particles[i] = store_particle(p);
 }
 
 // The constant-density solve's report into the step state.
@@ -273,9 +273,9 @@ fn dfsph_leave(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
-    var p = particles[i];
+    var p = load_particle(particles[i]);
     p.density = max(p.density, params.rest_density);
     p.h = params.sigma * pow(p.mass / p.density, 1.0 / 3.0);
     p.warm_start = vec2<f32>(0.0);
-    particles[i] = p;
+    particles[i] = store_particle(p);
 }

@@ -27,7 +27,7 @@ struct Emitter {
 
 @group(0) @binding(0) var<uniform> emitter: Emitter;
 @group(0) @binding(1) var<storage, read_write> state: array<u32>;
-@group(0) @binding(2) var<storage, read_write> particles: array<Particle>;
+@group(0) @binding(2) var<storage, read_write> particles: array<ParticleRecord>;
 // [next emission time (f32 bits), particles emitted so far]
 @group(0) @binding(3) var<storage, read_write> emit_state: array<u32>;
 // Layer offsets in the (axis_u, axis_w) plane (m).
@@ -76,6 +76,6 @@ fn emit_layer(@builtin(local_invocation_index) lid: u32) {
         p.h = emitter.h;
         p.flags = 0u;
         p.warm_start = vec2<f32>(0.0);
-        particles[base + k] = p;
+        particles[base + k] = store_particle(p);
     }
 }

@@ -17,7 +17,7 @@ struct GridBounds {
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> bounds: GridBounds;
-@group(0) @binding(2) var<storage, read> particles: array<Particle>;
+@group(0) @binding(2) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read_write> cell_counts: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> particle_cell: array<u32>;
@@ -69,7 +69,7 @@ fn reduce_levels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
-    let h = particles[i].h;
+    let h = load_particle(particles[i]).h;
     atomicMax(&level_words[level_of(h) * LEVEL_WORDS + 1u], bitcast<u32>(h));
 }
 
@@ -106,7 +106,7 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
-    let p = particles[i];
+    let p = load_particle(particles[i]);
     let l = level_of(p.h);
     let c = neighbour_cell(p.position, params.domain_min, load_level(l));
     let b = neighbour_bucket(l, c, atomicLoad(&state[STATE_CELLS]));

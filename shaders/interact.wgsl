@@ -6,8 +6,8 @@
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<storage, read> state: array<u32>;
-@group(0) @binding(2) var<storage, read> particles: array<Particle>;
-@group(0) @binding(5) var<storage, read_write> interactions: array<Interaction>;
+@group(0) @binding(2) var<storage, read> particles: array<ParticleRecord>;
+@group(0) @binding(5) var<storage, read_write> interactions: array<InteractionRecord>;
 @group(0) @binding(6) var<storage, read> pressure_terms: array<f32>;
 
 // Specialised per pipeline: false = the density gather, true = the force gather. Both gathers
@@ -61,7 +61,7 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
         return;
     }
     var g: NeighbourAcc;
-    g.a = particles[i];
+    g.a = load_particle(particles[i]);
     g.pa = 0.0;
     if FORCES {
         g.pa = pressure_terms[i];
@@ -73,7 +73,9 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
     g.neighbours = 0u;
     let counts = for_each_neighbour(i, g.a, &g);
     if FORCES {
-        interactions[i].acceleration = g.acc;
+        var forces = load_interaction(interactions[i]);
+        forces.acceleration = g.acc;
+        interactions[i] = store_interaction(forces);
         return;
     }
     var out: Interaction;
@@ -87,5 +89,5 @@ fn gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
     out.neighbours = g.neighbours;
     out.candidates = counts.x;
     out.slots = counts.y;
-    interactions[i] = out;
+    interactions[i] = store_interaction(out);
 }

@@ -20,8 +20,8 @@ struct MergeParams {
 @group(0) @binding(3) var<storage, read> particle_key: array<vec2<u32>>;
 // Head flags, then (after the scan) the output slot of each run's head.
 @group(0) @binding(4) var<storage, read_write> head_slot: array<u32>;
-@group(0) @binding(5) var<storage, read> particles_in: array<Particle>;
-@group(0) @binding(6) var<storage, read_write> particles_out: array<Particle>;
+@group(0) @binding(5) var<storage, read> particles_in: array<ParticleRecord>;
+@group(0) @binding(6) var<storage, read_write> particles_out: array<ParticleRecord>;
 
 @compute @workgroup_size(256)
 fn mark_heads(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -84,14 +84,14 @@ fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
             survivor = next;
         }
         last = next;
-        let p = particles_in[next];
+        let p = load_particle(particles_in[next]);
         m += p.mass;
         mx += p.mass * p.position;
         mv += p.mass * p.velocity;
         mrho += p.mass * p.density;
         mwarm += p.mass * p.warm_start;
     }
-    var out = particles_in[survivor];
+    var out = load_particle(particles_in[survivor]);
     out.mass = m;
     out.position = mx / m;
     out.velocity = mv / m;
@@ -100,5 +100,5 @@ fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     out.warm_start = mwarm / m;
     out.h = params.sigma * pow(m / out.density, 1.0 / 3.0);
     out.flags = (out.flags & ~FLAG_SPLIT) | FLAG_MERGED;
-    particles_out[dst] = out;
+    particles_out[dst] = store_particle(out);
 }

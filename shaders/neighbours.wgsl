@@ -1,7 +1,7 @@
 // The neighbour iteration shared by every gather (CPU twin: reference::interact::for_each_neighbour
 // over reference::neighbors::NeighbourGrid; geometry: src/neighbours.rs). Prepended to a pass by
 // sim::shader::with_neighbours; the pass declares `params` (SphParams), `state` (array<u32>) and
-// `particles` (array<Particle>), and provides the visitor:
+// `particles` (array<ParticleRecord>), and provides the visitor:
 //
 //     struct NeighbourAcc { ... }                                  // what the gather sums
 //     fn visit_neighbour(acc: ptr<function, NeighbourAcc>, nb: Neighbour) { ... }
@@ -131,7 +131,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         let j = cell_sorted[s];
                         s++;
                         slots++;
-                        let b = particles[j];
+                        let b = load_particle(particles[j]);
                         // Particles of other cells that share the bucket are not candidates.
                         if level_of_h(b.h, t) != level {
                             continue;

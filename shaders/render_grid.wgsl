@@ -41,7 +41,7 @@ struct RenderGrid {
 @group(0) @binding(0) var<uniform> grid: RenderGrid;
 @group(0) @binding(1) var<storage, read> state: array<u32>;
 @group(0) @binding(2) var<storage, read> surface: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> particles: array<Particle>;
+@group(0) @binding(3) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(4) var<storage, read_write> items: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> item_flags: array<u32>;
 @group(0) @binding(6) var<storage, read_write> counts: array<atomic<u32>>;
@@ -71,7 +71,7 @@ fn collect_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if i >= state[STATE_LIVE] {
         return;
     }
-    let p = particles[i];
+    let p = load_particle(particles[i]);
     if grid.debug != 0u {
         items[i] = vec4<f32>(p.position, grid.radius_scale * p.h);
         item_flags[i] = p.flags;

@@ -10,10 +10,10 @@
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
 @group(0) @binding(2) var<storage, read_write> state: array<u32>;
-@group(0) @binding(3) var<storage, read> particles_in: array<Particle>;
-@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(3) var<storage, read> particles_in: array<ParticleRecord>;
+@group(0) @binding(4) var<storage, read> interactions: array<InteractionRecord>;
 @group(0) @binding(5) var<storage, read_write> split_rank: array<u32>;
-@group(0) @binding(6) var<storage, read_write> particles_out: array<Particle>;
+@group(0) @binding(6) var<storage, read_write> particles_out: array<ParticleRecord>;
 @group(0) @binding(7) var<storage, read> split_total: array<u32>;
 @group(0) @binding(8) var<storage, read> colliders: ColliderSet;
 @group(0) @binding(9) var<uniform> drains: DrainSet;
@@ -32,7 +32,7 @@ fn mark_splits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= state[STATE_LIVE] {
         return;
     }
-    let p = particles_in[i];
+    let p = load_particle(particles_in[i]);
     let gone = drains.count != 0u && drained(drains, p.position);
     split_rank[i] = select(0u, 1u, wants_split(p) && !gone);
     if drains.count != 0u {
@@ -80,7 +80,7 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     if i >= state[STATE_LIVE] {
         return;
     }
-    let p = particles_in[i];
+    let p = load_particle(particles_in[i]);
     let allowed = allowed_splits();
     let rank = split_rank[i];
     var before = 0u;
@@ -89,18 +89,18 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
         if drained(drains, p.position) {
             // Past the new live count n + 3 allowed - drained (sum_drained reads them there).
             let n = state[STATE_LIVE];
-            particles_out[n + 3u * allowed - drained_total() + before] = p;
+            particles_out[n + 3u * allowed - drained_total() + before] = store_particle(p);
             return;
         }
     }
     let slot = i + 3u * min(rank, allowed) - before;
     if !(wants_split(p) && rank < allowed) {
-        particles_out[slot] = p;
+        particles_out[slot] = store_particle(p);
         return;
     }
     // Frame: Z = normalize(x - chi), X = normalize(-Z.z, 0, Z.x), Y = cross(X, Z).
     // (split::split_frame: the paper's X, or the world x axis near vertical Z)
-    let z = normalize_or(interactions[i].centre_offset, vec3<f32>(0.0, 1.0, 0.0));
+    let z = normalize_or(load_interaction(interactions[i]).centre_offset, vec3<f32>(0.0, 1.0, 0.0));
     let horizontal = vec3<f32>(-z.z, 0.0, z.x);
     var x: vec3<f32>;
     if length(horizontal) >= 0.25 {
@@ -123,7 +123,7 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
             at = collider_contain(colliders.items[k], at, COLLIDER_CONTACT_MARGIN * child.h);
         }
         child.position = boundary_contain(bd, at);
-        particles_out[slot + c] = child;
+        particles_out[slot + c] = store_particle(child);
     }
 }
 
@@ -148,7 +148,7 @@ fn sum_drained(@builtin(local_invocation_index) lid: u32) {
     let base = state[STATE_LIVE];
     var m = 0.0;
     for (var k = lid; k < count; k += 256u) {
-        m += particles_out[base + k].mass;
+        m += load_particle(particles_out[base + k]).mass;
     }
     drained_mass[lid] = m;
     workgroupBarrier();

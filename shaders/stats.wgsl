@@ -39,7 +39,7 @@ struct Stats {
 }
 
 @group(0) @binding(0) var<storage, read> state: array<u32>;
-@group(0) @binding(1) var<storage, read> particles: array<Particle>;
+@group(0) @binding(1) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(2) var<storage, read_write> partials: array<Partial>;
 @group(0) @binding(3) var<storage, read_write> stats: Stats;
 
@@ -92,7 +92,7 @@ fn partial_stats(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let i = block * 256u + lid;
     var p = empty_partial();
     if i < state[STATE_LIVE] {
-        let q = particles[i];
+        let q = load_particle(particles[i]);
         p.surface = select(0u, 1u, (q.flags & FLAG_SURFACE) != 0u);
         p.inner = select(0u, 1u, (q.flags & FLAG_INNER) != 0u);
         p.rho_min = q.density;

@@ -14,7 +14,7 @@ struct StepBounds {
 
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> bounds: StepBounds;
-@group(0) @binding(2) var<storage, read> particles: array<Particle>;
+@group(0) @binding(2) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
 
 // Clears the reductions before `reduce_h`.
@@ -67,7 +67,7 @@ fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: 
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
-    let p = particles[i];
+    let p = load_particle(particles[i]);
     atomicMax(&state[STATE_H_MAX], bitcast<u32>(p.h));
     atomicMin(&state[STATE_H_MIN], bitcast<u32>(p.h));
     atomicMax(&state[STATE_V_MAX], bitcast<u32>(length(p.velocity)));

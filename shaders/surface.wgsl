@@ -4,13 +4,13 @@
 // scatters, `finish_surface` (one thread) stores the count in the step state.
 
 @group(0) @binding(0) var<storage, read_write> state: array<u32>;
-@group(0) @binding(1) var<storage, read> particles: array<Particle>;
+@group(0) @binding(1) var<storage, read> particles: array<ParticleRecord>;
 @group(0) @binding(2) var<storage, read_write> surface_rank: array<u32>;
 @group(0) @binding(3) var<storage, read_write> surface: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> surface_total: array<u32>;
 
 fn is_surface(i: u32) -> bool {
-    return (particles[i].flags & FLAG_SURFACE) != 0u;
+    return (load_particle(particles[i]).flags & FLAG_SURFACE) != 0u;
 }
 
 @compute @workgroup_size(256)
@@ -30,7 +30,7 @@ fn write_surface(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     if i >= state[STATE_LIVE] || !is_surface(i) {
         return;
     }
-    let p = particles[i];
+    let p = load_particle(particles[i]);
     surface[surface_rank[i]] = vec4<f32>(p.position, p.h);
 }
 

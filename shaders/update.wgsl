@@ -8,8 +8,8 @@
 @group(0) @binding(0) var<uniform> params: SphParams;
 @group(0) @binding(1) var<uniform> adaptive: AdaptiveParams;
 @group(0) @binding(2) var<storage, read_write> state: array<atomic<u32>>;
-@group(0) @binding(3) var<storage, read_write> particles: array<Particle>;
-@group(0) @binding(4) var<storage, read> interactions: array<Interaction>;
+@group(0) @binding(3) var<storage, read_write> particles: array<ParticleRecord>;
+@group(0) @binding(4) var<storage, read> interactions: array<InteractionRecord>;
 @group(0) @binding(5) var<storage, read_write> pressure_terms: array<f32>;
 
 @compute @workgroup_size(256)
@@ -20,10 +20,10 @@ fn advance_density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
         return;
     }
     let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
-    var p = particles[i];
-    p.density = clamp(p.density + dt * interactions[i].density_rate, 0.5 * params.rest_density, 2.0 * params.rest_density);
+    var p = load_particle(particles[i]);
+    p.density = clamp(p.density + dt * load_interaction(interactions[i]).density_rate, 0.5 * params.rest_density, 2.0 * params.rest_density);
     p.h = params.sigma * pow(p.mass / p.density, 1.0 / 3.0);
-    particles[i] = p;
+    particles[i] = store_particle(p);
     pressure_terms[i] = tait_pressure(p.density, params) / (p.density * p.density);
 }
 
@@ -35,8 +35,8 @@ fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
         return;
     }
     let dt = bitcast<f32>(atomicLoad(&state[STATE_DT]));
-    var p = particles[i];
-    let inter = interactions[i];
+    var p = load_particle(particles[i]);
+    let inter = load_interaction(interactions[i]);
     let kind = classify(p, inter, adaptive);
     let a = inter.acceleration + params.gravity;
     atomicMax(&state[STATE_A_MAX], bitcast<u32>(length(a)));
@@ -46,5 +46,5 @@ fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     p.position = x;
     p.velocity = v;
     p.flags = (p.flags & ~(FLAG_SURFACE | FLAG_INNER)) | kind;
-    particles[i] = p;
+    particles[i] = store_particle(p);
 }

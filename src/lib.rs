@@ -153,6 +153,7 @@ pub mod ui;
 /// The types most users need.
 pub mod prelude {
     pub use crate::params::{AdaptiveParams, MetaballParams, ParamError, ParamWarning, PressureSolver, SphParams};
+    pub use crate::sim::precision::Precision;
     pub use crate::particle::{Particle, ParticleFlags};
     pub use crate::reference::{ReferenceSolver, SolverError};
     pub use crate::scene::{BlockSampling, FluidBlock, FluidDomain, FluidEmitter, SceneDescription, SceneError};

@@ -14,6 +14,7 @@ mod validation {
     mod gpu_physics;
     mod headless_cli;
     mod panel;
+    mod precision;
     mod render;
     pub mod hydrostatic;
     mod stability;

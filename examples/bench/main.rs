@@ -17,6 +17,9 @@
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
 //! alone (which includes submission overhead); the output says which.
 //!
+//! The Table 2 configurations run in both precisions (`sim::precision`: FP32, then FP16 with the
+//! half-precision records; `precision` in the JSON), the others in FP32.
+//!
 //! Every configuration runs with each pressure solver (`SphParams::solver`, `wcsph` and `dfsph`)
 //! on the GPU and the CPU. Each JSON entry names its `solver` and gives `dt_ms`, the
 //! mean time step of the GPU run, and `cpu_dt_ms`, that of the CPU run (both simulated
@@ -71,6 +74,7 @@ const CONFIGS: [Config; 12] = [
 struct Row {
     name: String,
     solver: PressureSolver,
+    precision: Precision,
     adaptive: bool,
     initial: u32,
     avg: f64,
@@ -321,6 +325,8 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    // The FP16 runs share the device; their context compiles the FP16 pipeline set.
+    let ctx16 = GpuContext::from_device(ctx.device.clone(), ctx.queue.clone(), ctx.adapter.clone()).with_precision(Precision::Fp16);
     let device = ctx.adapter.to_string();
     println!("device: {device}");
     let (gpu_steps, cpu_steps) = if quick { (20, 3) } else { (100, 10) };
@@ -348,18 +354,22 @@ fn main() -> ExitCode {
             let e = scene(config).domain.extent();
             e.x as f64 * e.y as f64 * e.z as f64
         };
-        for solver in [PressureSolver::Wcsph, PressureSolver::Dfsph] {
-            let gpu = match bench_gpu(&ctx, config, solver, steps) {
+        // The paper's Table 2 sizes run in both precisions (FP32 first), the others in FP32.
+        let precisions: &[Precision] = if config.name.starts_with("table2-") { &[Precision::Fp32, Precision::Fp16] } else { &[Precision::Fp32] };
+        for (solver, &precision) in [PressureSolver::Wcsph, PressureSolver::Dfsph].into_iter().flat_map(|s| precisions.iter().map(move |p| (s, p))) {
+            let on = if precision == Precision::Fp16 { &ctx16 } else { &ctx };
+            let gpu = match bench_gpu(on, config, solver, steps) {
                 Ok(r) => r,
                 Err(e) => {
-                    eprintln!("error: {} with {solver}: {e}", config.name);
+                    eprintln!("error: {} with {solver} in {precision}: {e}", config.name);
                     return ExitCode::from(1);
                 }
             };
             if gpu.suppressed > 0 {
                 eprintln!("  note: {} splits suppressed by the capacity in {} with {solver}", gpu.suppressed, config.name);
             }
-            let cpu = if no_cpu || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
+            // The CPU reference computes in f32 only: FP16 rows have no CPU figures.
+            let cpu = if no_cpu || precision == Precision::Fp16 || (quick && config.particles > 7_000) || matches!(config.setup, Setup::Level) {
                 None
             } else {
                 match bench_cpu(config, solver, cpu_steps) {
@@ -374,6 +384,7 @@ fn main() -> ExitCode {
             rows.push(Row {
                 name: config.name.to_string(),
                 solver,
+                precision,
                 adaptive: config.adaptive,
                 initial: config.particles,
                 avg: gpu.avg_particles,
@@ -398,8 +409,8 @@ fn main() -> ExitCode {
         "phase times: {}",
         if timestamped { "GPU timestamps around each phase" } else { "wall clock of each phase submitted alone (no timestamp queries)" }
     );
-    println!("| configuration | solver | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | record ms/step | domain m^3 |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| configuration | solver | precision | adaptive | initial | avg particles | GPU steps/s | CPU steps/s | GPU/CPU | paper steps/s | GPU real time x | CPU real time x | candidates/neighbour | merge / interact / update / split ms | GPU MiB | bytes/particle | dispatches/step | record ms/step | domain m^3 |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // A figure the row does not have (the GPU columns of a dfsph row): `-`.
     let cell = |v: f64, digits: usize| if v.is_nan() { "-".to_string() } else { format!("{v:.digits$}") };
     for r in &rows {
@@ -410,9 +421,10 @@ fn main() -> ExitCode {
         let gpu_mib = if r.gpu_bytes > 0 { format!("{:.1}", r.gpu_bytes as f64 / (1 << 20) as f64) } else { "-".to_string() };
         let dispatches = if r.dispatches_per_step > 0 { r.dispatches_per_step.to_string() } else { "-".to_string() };
         println!(
-            "| {} | {} | {} | {} | {} | {} | {cpu} | {ratio} | {paper} | {} | {cpu_rtf} | {} | {} / {} / {} / {} | {gpu_mib} | {} | {dispatches} | {} | {:.4} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {cpu} | {ratio} | {paper} | {} | {cpu_rtf} | {} | {} / {} / {} / {} | {gpu_mib} | {} | {dispatches} | {} | {:.4} |",
             r.name,
             r.solver,
+            r.precision,
             if r.adaptive { "yes" } else { "no" },
             r.initial,
             cell(r.avg, 0),
@@ -427,6 +439,18 @@ fn main() -> ExitCode {
             cell(r.encode_ms, 3),
             r.domain_volume
         );
+    }
+    for r in rows.iter().filter(|r| r.precision == Precision::Fp16) {
+        if let Some(f32_row) = rows.iter().find(|o| o.name == r.name && o.solver == r.solver && o.precision == Precision::Fp32) {
+            println!(
+                "{} {}: FP16 / FP32 steps/s {:.2}, bytes/particle {:.0} / {:.0}",
+                r.name,
+                r.solver,
+                r.steps_per_s / f32_row.steps_per_s,
+                r.bytes_per_particle,
+                f32_row.bytes_per_particle
+            );
+        }
     }
     for r in &rows {
         if let Some(p) = r.plugin {
@@ -444,7 +468,7 @@ fn main() -> ExitCode {
                 let num = |v: f64, digits: usize| if v.is_nan() { "null".to_string() } else { format!("{v:.digits$}") };
                 let dt_ms = |rtf: f64, steps: f64| num(1e3 * rtf / steps, 5);
                 format!(
-                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"fp32\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"plugin_recorded_iterations\": {}, \"plugin_dispatches_per_step\": {}, \"plugin_steps_per_s\": {}, \"domain_volume\": {:.6}}}",
+                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"{}\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"plugin_recorded_iterations\": {}, \"plugin_dispatches_per_step\": {}, \"plugin_steps_per_s\": {}, \"domain_volume\": {:.6}}}",
                     r.name,
                     r.solver,
                     r.adaptive,
@@ -462,6 +486,7 @@ fn main() -> ExitCode {
                         (Some(rtf), Some(steps)) => dt_ms(rtf, steps),
                         _ => "null".to_string(),
                     },
+                    r.precision,
                     num(r.bytes_per_particle, 1),
                     r.gpu_bytes,
                     r.dispatches_per_step,

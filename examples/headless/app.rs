@@ -21,6 +21,7 @@ pub struct RenderOptions {
     pub every: u64,
     pub size: (u32, u32),
     pub camera: Option<([f32; 3], [f32; 3])>,
+    pub precision: Precision,
 }
 
 pub struct AppBackend {
@@ -40,6 +41,8 @@ impl AppBackend {
         app.insert_resource(scene.sph.clone())
         .insert_resource(scene.adaptive.clone())
         .insert_resource(metaball.clone())
+        // Read when the plugin is finished (below): the pipeline set is compiled for it.
+        .insert_resource(options.precision)
         // Paused until the first statistics row (step 0) is written.
         .insert_resource(SimulationControl { paused: true, stats: false, adaptive_recording: false, ..SimulationControl::fixed(1) });
         // The domain, blocks, colliders, emitters and drains as entities.

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release --example headless -- --scene <name|file.ron> --backend <gpu|cpu>
-//!     [--solver wcsph|dfsph] --particles N --adaptive <on|off> (--time SECONDS | --steps N) --out DIR
+//!     [--solver wcsph|dfsph] [--precision fp32|fp16] --particles N --adaptive <on|off> (--time SECONDS | --steps N) --out DIR
 //!     [--snapshot-every K] [--stats-every K] [--set key=value ...]
 //!     [--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]
 //! ```
@@ -18,7 +18,9 @@
 //! engine (`bevy_adaptive_sph::sim`) directly on a wgpu device, or, when rendering, inside a
 //! headless Bevy app with `AdaptiveSphPlugins` (one frame per step); `--backend cpu` the reference
 //! solver. `--solver` picks the pressure solver (`SphParams::solver`; default: the crate's
-//! default, `dfsph`) on either backend.
+//! default, `dfsph`) on either backend. `--precision fp16` stores the GPU particle records in
+//! half precision where it is safe (`sim::precision`; the default `fp32`); the CPU reference
+//! computes in `f32` only.
 
 mod app;
 
@@ -35,7 +37,7 @@ use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::{GpuSimulation, GpuStepState};
 
-const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--solver wcsph|dfsph] [--particles N] [--adaptive on|off] \
+const USAGE: &str = "usage: headless --scene <name|file.ron> [--backend gpu|cpu] [--solver wcsph|dfsph] [--precision fp32|fp16] [--particles N] [--adaptive on|off] \
 (--time SECONDS | --steps N) [--out DIR] [--snapshot-every K] [--stats-every K] [--set key=value ...] \
 [--render-every K [--size WxH] [--camera EX,EY,EZ,TX,TY,TZ] [--debug-view]]";
 
@@ -56,6 +58,7 @@ struct Args {
     scene: String,
     backend: Backend,
     solver: Option<PressureSolver>,
+    precision: Precision,
     particles: Option<u32>,
     adaptive: Option<bool>,
     duration: Duration,
@@ -81,6 +84,7 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
         scene: "dam_break".into(),
         backend: Backend::Gpu,
         solver: None,
+        precision: Precision::Fp32,
         particles: None,
         adaptive: None,
         duration: Duration::Steps(100),
@@ -110,6 +114,10 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
             "--solver" => {
                 let v = value()?;
                 args.solver = Some(v.parse::<PressureSolver>().map_err(|e| format!("--solver: {e}"))?);
+            }
+            "--precision" => {
+                let v = value()?;
+                args.precision = v.parse::<Precision>().map_err(|e| format!("--precision: {e}"))?;
             }
             "--particles" => {
                 let v = value()?;
@@ -194,6 +202,9 @@ fn parse_args(raw: Vec<String>) -> Result<Args, String> {
         (None, Some(n)) => Duration::Steps(n),
         (None, None) => Duration::Steps(100),
     };
+    if args.precision == Precision::Fp16 && args.backend == Backend::Cpu {
+        return Err("--precision fp16 stores the GPU's particle records in half precision; the CPU reference computes in f32: use --backend gpu".into());
+    }
     match render_every {
         Some(every) => {
             if args.backend == Backend::Cpu {
@@ -316,14 +327,14 @@ impl Simulation {
             return Err(SolverError::CollidersNeedDfsph.to_string());
         }
         if let Some(render) = &args.render {
-            let options = app::RenderOptions { every: render.every, size: render.size, camera: render.camera };
+            let options = app::RenderOptions { every: render.every, size: render.size, camera: render.camera, precision: args.precision };
             let app = app::AppBackend::new(scene, metaball, &options, dir)?;
             return Ok(Simulation::App { app: Box::new(app), time: 0.0, step: 0 });
         }
         match args.backend {
             Backend::Cpu => Ok(Simulation::Cpu(Box::new(ReferenceSolver::new(scene).map_err(|e| e.to_string())?))),
             Backend::Gpu => {
-                let ctx = GpuContext::new().map_err(|e| e.to_string())?;
+                let ctx = GpuContext::new().map_err(|e| e.to_string())?.with_precision(args.precision);
                 let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
                 // Room for the splits of the first steps; splits beyond it are suppressed and counted.
                 let capacity = scene.adaptive.particle_capacity.min((8 * particles.len() as u32).max(65_536));
@@ -342,6 +353,7 @@ impl Simulation {
     fn describe(&self) -> String {
         match self {
             Simulation::Cpu(_) => "the CPU reference".to_string(),
+            Simulation::Gpu { adapter, ctx, .. } if ctx.precision() == Precision::Fp16 => format!("the GPU ({adapter}; fp16 records)"),
             Simulation::Gpu { adapter, .. } => format!("the GPU ({adapter})"),
             Simulation::App { app, .. } => format!("the GPU in a Bevy app, rendering ({})", app.adapter),
         }

@@ -261,7 +261,7 @@ for (var i = lid; i < total; i += 256u) {
 }
 }
 "#;
-    let source = crate::sim::shader::with_colliders(probe);
+    let source = crate::sim::shader::with_colliders(probe, ctx.precision());
     let pipeline = ctx.compute_pipeline("sph:test:collider", &source, "main").unwrap_or_else(|e| panic!("{e}"));
     let c_buf = &set.buffer;
     let p_buf = ctx.storage_init("sph:test:points", &points);

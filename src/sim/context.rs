@@ -6,6 +6,7 @@ use std::sync::{Arc, OnceLock};
 use wgpu::util::DeviceExt;
 
 use super::pipelines::{PipelineError, SphPipelines};
+use super::precision::Precision;
 use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
 
 /// Compute dispatches recorded by the engine since the start (every dispatch site calls
@@ -39,6 +40,8 @@ pub struct GpuContext {
     pipelines_created: AtomicU64,
     /// The pipeline set of this device, compiled once (see [`GpuContext::pipelines`]).
     pipelines: OnceLock<Result<Arc<SphPipelines>, PipelineError>>,
+    /// How the particle buffers store their records (see [`GpuContext::with_precision`]).
+    precision: Precision,
 }
 
 /// How a buffer is bound in a compute shader.
@@ -97,7 +100,27 @@ impl GpuContext {
 
     /// A context over an existing device (the render world's).
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, adapter: AdapterSummary) -> Self {
-        Self { device, queue, adapter, allocated: AtomicU64::new(0), pipelines_created: AtomicU64::new(0), pipelines: OnceLock::new() }
+        Self {
+            device,
+            queue,
+            adapter,
+            allocated: AtomicU64::new(0),
+            pipelines_created: AtomicU64::new(0),
+            pipelines: OnceLock::new(),
+            precision: Precision::Fp32,
+        }
+    }
+
+    /// This context storing particle records in `precision` ([`Precision::Fp32`] by default):
+    /// every simulation, emitter and render grid made on it uses that precision, and its pipeline
+    /// set is compiled for it (a set compiled before is dropped).
+    pub fn with_precision(self, precision: Precision) -> Self {
+        Self { precision, pipelines: OnceLock::new(), ..self }
+    }
+
+    /// The precision of the particle records on this context.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// The pipeline set of this device: compiled on the first call (or taken from

@@ -207,7 +207,7 @@ impl GpuSimulation {
         grown.colliders.set_accumulate(ctx, self.colliders.accumulates());
         grown.split.set_drains(ctx, self.split.drains());
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
-        encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * std::mem::size_of::<Particle>() as u64);
+        encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * ctx.precision().particle_bytes());
         encoder.copy_buffer_to_buffer(&self.state, 0, &grown.state, 0, std::mem::size_of::<GpuStepState>() as u64);
         for (old, new) in self.emitters.iter().zip(&grown.emitters) {
             encoder.copy_buffer_to_buffer(&old.emit_state, 0, &new.emit_state, 0, 16);
@@ -232,7 +232,8 @@ impl GpuSimulation {
         let check = |what: &'static str, bytes: u64| {
             if bytes > limit { Err(GpuSimError::BufferTooLarge { what, bytes, limit }) } else { Ok(()) }
         };
-        let particle_bytes = capacity as u64 * std::mem::size_of::<Particle>() as u64;
+        let precision = ctx.precision();
+        let particle_bytes = capacity as u64 * precision.particle_bytes();
         check("particle", particle_bytes)?;
         let bucket = BucketGrid::new(domain, capacity);
         check("binning table", bucket.table as u64 * 4)?;
@@ -241,11 +242,11 @@ impl GpuSimulation {
 
         let mut initial = particles.to_vec();
         initial.resize(capacity as usize, Particle::default());
-        let a = ctx.storage_init("sph:buffer:particles-a", &initial);
+        let a = ctx.storage_init("sph:buffer:particles-a", &precision.pack_particles(&initial));
         let b = ctx.storage("sph:buffer:particles-b", particle_bytes, wgpu::BufferUsages::empty());
         let state0 = GpuStepState { live: particles.len() as u32, ..Default::default() };
         let state = ctx.storage_init("sph:buffer:state", &[state0]);
-        let interactions = ctx.storage("sph:buffer:interactions", capacity as u64 * std::mem::size_of::<Interaction>() as u64, wgpu::BufferUsages::empty());
+        let interactions = ctx.storage("sph:buffer:interactions", capacity as u64 * precision.interaction_bytes(), wgpu::BufferUsages::empty());
         let pressure_terms = ctx.storage("sph:buffer:pressure-terms", capacity as u64 * 4, wgpu::BufferUsages::empty());
         let params_buffer = ctx.uniform("sph:buffer:sph-params", &GpuSphParams::new(sph, adaptive, domain));
         let gpu_adaptive = GpuAdaptiveParams::new(adaptive, sph, domain.cell_size, capacity);
@@ -609,7 +610,8 @@ impl GpuSimulation {
     /// Reads the live particles of `particles[buffer]` back (blocking; tools and tests only).
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;
-        ctx.read_back(&self.particles[buffer], n)
+        let precision = ctx.precision();
+        precision.unpack_particles(&ctx.read_back::<u8>(&self.particles[buffer], n * precision.particle_bytes() as usize))
     }
 
     /// The DFSPH passes (their fields and solver words, for tests and tools).
@@ -620,7 +622,12 @@ impl GpuSimulation {
     /// Reads the interaction results of the live particles back (tests only).
     pub fn read_interactions(&self, ctx: &GpuContext) -> Vec<Interaction> {
         let n = self.read_state(ctx).live as usize;
-        ctx.read_back(&self.interactions, n)
+        match ctx.precision() {
+            super::precision::Precision::Fp32 => ctx.read_back(&self.interactions, n),
+            super::precision::Precision::Fp16 => {
+                ctx.read_back::<super::precision::PackedInteraction>(&self.interactions, n).iter().map(|r| r.to_interaction()).collect()
+            }
+        }
     }
 }
 

@@ -47,6 +47,7 @@ pub mod pacing;
 pub mod params;
 pub mod pipelines;
 pub mod plugin;
+pub mod precision;
 pub mod render;
 pub mod scan;
 pub mod shader;

@@ -388,7 +388,8 @@ pub struct GridKernels {
 impl SphPipelines {
     /// Compiles the whole set on `ctx`'s device (every WGSL module once, then its entry points).
     pub fn new(ctx: &GpuContext) -> Result<Self, PipelineError> {
-        let common = |label, src: &str| module(ctx, label, &with_common(src));
+        let precision = ctx.precision();
+        let common = |label, src: &str| module(ctx, label, &with_common(src, precision));
         let dispatch = module(ctx, "sph:shader:dispatch", include_str!("../../shaders/dispatch.wgsl"))?;
         let scan = module(ctx, "sph:shader:scan", include_str!("../../shaders/scan.wgsl"))?;
         let bin = common("sph:shader:bin", include_str!("../../shaders/bin.wgsl"))?;
@@ -398,15 +399,15 @@ impl SphPipelines {
         let copy = common("sph:shader:copy", include_str!("../../shaders/copy.wgsl"))?;
         let step = common("sph:shader:step", include_str!("../../shaders/step.wgsl"))?;
         let grid = common("sph:shader:grid", include_str!("../../shaders/grid.wgsl"))?;
-        let interact = module(ctx, "sph:shader:interact", &with_neighbours(include_str!("../../shaders/interact.wgsl"), false))?;
+        let interact = module(ctx, "sph:shader:interact", &with_neighbours(include_str!("../../shaders/interact.wgsl"), false, precision))?;
         let update = common("sph:shader:update", include_str!("../../shaders/update.wgsl"))?;
-        let split = module(ctx, "sph:shader:split", &with_colliders(&super::shader::split_source()))?;
+        let split = module(ctx, "sph:shader:split", &with_colliders(&super::shader::split_source(), precision))?;
         let stats = common("sph:shader:stats", include_str!("../../shaders/stats.wgsl"))?;
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
         let render = common("sph:shader:render-grid", include_str!("../../shaders/render_grid.wgsl"))?;
-        let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true))?;
-        let dfsph_control = module(ctx, "sph:shader:dfsph-control", &with_colliders(include_str!("../../shaders/dfsph_control.wgsl")))?;
+        let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true, precision))?;
+        let dfsph_control = module(ctx, "sph:shader:dfsph-control", &with_colliders(include_str!("../../shaders/dfsph_control.wgsl"), precision))?;
 
         let [scan_blocks, scan_add]: [Kernel; 2] =
             sharing_layout(ctx, &scan, &[("sph:pipeline:scan-blocks", "scan_blocks"), ("sph:pipeline:scan-add", "add_block_sums")])?

@@ -14,6 +14,7 @@ use super::render::{finish_readback, prepare_simulation, run_simulation, RenderS
 use crate::control::{FluidPipelines, ParamRejection, SimulationControl, SimulationStatus, StepPacing};
 use super::pacing::Pacer;
 use crate::params::{AdaptiveParams, MetaballParams, SphParams};
+use super::precision::Precision;
 use crate::drain::FluidDrain;
 use crate::scene::{FluidBlock, FluidDomain, FluidEmitter, SceneDescription};
 use crate::stats::{AdaptivityMonitor, FluidStats};
@@ -119,10 +120,12 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<MetaballParams>()
             .register_type::<SimulationControl>()
             .register_type::<StepPacing>()
+            .register_type::<Precision>()
             .register_type::<FluidStats>()
             .register_type::<FluidDomain>()
             .register_type::<FluidBlock>()
             .init_resource::<SphParams>()
+            .init_resource::<Precision>()
             .init_resource::<AdaptiveParams>()
             .init_resource::<MetaballParams>()
             .init_resource::<SimulationControl>()
@@ -158,6 +161,7 @@ impl Plugin for AdaptiveSphPlugin {
                 PostUpdate,
                 (
                     validate_params.in_set(SphSystems::Params),
+                    warn_precision_change.in_set(SphSystems::Params),
                     sync_scene.in_set(SphSystems::Scene),
                     // Emitters are checked against the domain the scene system settled.
                     sync_emitters.in_set(SphSystems::Scene).after(sync_scene),
@@ -196,6 +200,8 @@ impl Plugin for AdaptiveSphPlugin {
 
     fn finish(&self, app: &mut App) {
         let feedback = app.world().resource::<SphFeedback>().clone();
+        // Read once: the pipeline set is compiled for it.
+        let precision = app.world().get_resource::<Precision>().copied().unwrap_or_default();
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
             warn!("AdaptiveSphPlugin: no render app (RenderPlugin missing); the fluid is not simulated");
             app.insert_resource(SimulationStatus::Unsupported("no render app: add RenderPlugin (DefaultPlugins)".into()));
@@ -219,7 +225,7 @@ impl Plugin for AdaptiveSphPlugin {
         let world = render_app.world();
         if let (Some(queue), Some(info)) = (world.get_resource::<RenderQueue>(), world.get_resource::<RenderAdapterInfo>()) {
             // The pipeline set compiles from here on, on its own thread, while the app starts.
-            sph.start(device, queue, info);
+            sph.start(device, queue, info, precision);
         }
         render_app
             .insert_resource(sph)
@@ -246,6 +252,17 @@ impl Plugin for AdaptiveSphPlugin {
             .add_systems(Render, prepare_simulation.in_set(SphRenderSystems::Prepare))
             .add_systems(RenderGraph, run_simulation.in_set(SphRenderSystems::Steps))
             .add_systems(RenderGraph, finish_readback.in_set(SphRenderSystems::Readback));
+    }
+}
+
+/// [`Precision`] is read once, when the plugin is finished: a later change is logged and ignored.
+fn warn_precision_change(precision: Res<Precision>, mut seen: Local<Option<Precision>>) {
+    match *seen {
+        None => *seen = Some(*precision),
+        Some(first) if precision.is_changed() && *precision != first => {
+            warn!("AdaptiveSphPlugin: Precision changed to {} after start-up; the simulation keeps {first} (insert the resource before the app runs)", *precision);
+        }
+        Some(_) => {}
     }
 }
 

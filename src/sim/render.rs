@@ -8,6 +8,7 @@ use std::sync::Arc;
 use bevy::prelude::*;
 use bevy::render::renderer::{RenderAdapterInfo, RenderContext, RenderDevice, RenderQueue};
 
+use super::precision::Precision;
 use super::context::{GpuContext, TIMESTAMP_FEATURES};
 use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
@@ -133,7 +134,7 @@ impl RenderSph {
     /// Creates the device context and starts compiling the pipeline set on a background thread
     /// (called from the plugin's `finish`, before the first frame): frames go on meanwhile, and the
     /// first scene waits only for what is left of the compilation.
-    pub fn start(&mut self, device: &RenderDevice, queue: &RenderQueue, info: &RenderAdapterInfo) {
+    pub fn start(&mut self, device: &RenderDevice, queue: &RenderQueue, info: &RenderAdapterInfo, precision: Precision) {
         let info = &info.0;
         let adapter = AdapterSummary {
             name: info.name.clone(),
@@ -159,8 +160,8 @@ impl RenderSph {
             })
             .collect();
         self.timer = StepTimer::new(&wgpu_device, &wgpu_queue);
-        let compiler = GpuContext::from_device(wgpu_device.clone(), wgpu_queue.clone(), adapter.clone());
-        self.ctx = Some(GpuContext::from_device(wgpu_device, wgpu_queue, adapter));
+        let compiler = GpuContext::from_device(wgpu_device.clone(), wgpu_queue.clone(), adapter.clone()).with_precision(precision);
+        self.ctx = Some(GpuContext::from_device(wgpu_device, wgpu_queue, adapter).with_precision(precision));
         let spawned = std::thread::Builder::new().name("sph:pipelines".into()).spawn(move || {
             let start = std::time::Instant::now();
             let set = SphPipelines::new(&compiler);
@@ -232,7 +233,7 @@ pub fn prepare_simulation(
     let sph = &mut *sph;
     if sph.ctx.is_none() {
         // The plugin's `finish` starts this; here for a render app set up without it.
-        sph.start(&device, &queue, &info);
+        sph.start(&device, &queue, &info, Precision::default());
     }
     let new_scene = upload.as_ref().is_some_and(|u| u.generation != sph.upload_generation && u.domain.is_some());
     // A new scene needs the set: it waits for what is left of the compilation (frames without a

@@ -7,6 +7,7 @@ use std::mem::{offset_of, size_of};
 use std::sync::OnceLock;
 
 use super::engine::GpuStepState;
+use super::precision::Precision;
 
 /// `shaders/common.wgsl`: the `Particle` struct, the bucket-grid and kernel functions.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
@@ -121,25 +122,30 @@ pub fn prelude() -> &'static str {
     })
 }
 
-/// A pass's source with the prelude, the common library and the boundary seam (the walls) in
-/// front of it.
-pub fn with_common(pass: &str) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{pass}", prelude())
+/// A pass's source with the prelude, the common library, the storage records of `precision`
+/// and the boundary seam (the walls) in front of it.
+pub fn with_common(pass: &str, precision: Precision) -> String {
+    format!("{}\n{COMMON}\n{}\n{BOUNDARY}\n{pass}", prelude(), precision.records_wgsl())
 }
 
 /// [`with_common`] with the colliders' geometry too, for the passes that bind a `ColliderSet`
 /// named `colliders` (its mesh grids are read from that binding).
-pub fn with_colliders(pass: &str) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude())
+pub fn with_colliders(pass: &str, precision: Precision) -> String {
+    format!("{}\n{COMMON}\n{}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude(), precision.records_wgsl())
 }
 
 /// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
 pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
 
-/// A gather's source with the common library and the neighbour iteration in front of it (and the
-/// colliders' geometry where it binds them).
-pub fn with_neighbours(pass: &str, colliders: bool) -> String {
-    format!("{}\n{COMMON}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}", prelude(), if colliders { COLLIDER } else { "" })
+/// A gather's source with the common library, the storage records and the neighbour iteration
+/// in front of it (and the colliders' geometry where it binds them).
+pub fn with_neighbours(pass: &str, colliders: bool, precision: Precision) -> String {
+    format!(
+        "{}\n{COMMON}\n{}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}",
+        prelude(),
+        precision.records_wgsl(),
+        if colliders { COLLIDER } else { "" }
+    )
 }
 
 #[cfg(test)]
@@ -148,8 +154,8 @@ mod tests {
     use wgpu::naga;
 
     /// Every compute pass as the engine compiles it (the source given to the device).
-    fn passes() -> Vec<(&'static str, String)> {
-        let common = |name, src: &str| (name, with_common(src));
+    fn passes(precision: Precision) -> Vec<(&'static str, String)> {
+        let common = |name, src: &str| (name, with_common(src, precision));
         vec![
             common("bin", include_str!("../../shaders/bin.wgsl")),
             common("sort", include_str!("../../shaders/sort.wgsl")),
@@ -160,13 +166,13 @@ mod tests {
             common("step", include_str!("../../shaders/step.wgsl")),
             common("render_grid", include_str!("../../shaders/render_grid.wgsl")),
             common("merge", include_str!("../../shaders/merge.wgsl")),
-            ("split", with_colliders(&split_source())),
+            ("split", with_colliders(&split_source(), precision)),
             common("stats", include_str!("../../shaders/stats.wgsl")),
             common("surface", include_str!("../../shaders/surface.wgsl")),
             common("update", include_str!("../../shaders/update.wgsl")),
-            ("dfsph_control", with_colliders(include_str!("../../shaders/dfsph_control.wgsl"))),
-            ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true)),
-            ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"), false)),
+            ("dfsph_control", with_colliders(include_str!("../../shaders/dfsph_control.wgsl"), precision)),
+            ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true, precision)),
+            ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"), false, precision)),
             ("scan", include_str!("../../shaders/scan.wgsl").to_string()),
             ("dispatch", include_str!("../../shaders/dispatch.wgsl").to_string()),
         ]
@@ -192,7 +198,15 @@ mod tests {
     #[test]
     fn every_pass_validates_and_every_mirror_has_the_wgsl_size() {
         use std::mem::size_of;
-        let modules: Vec<(&str, naga::Module)> = passes().into_iter().map(|(name, src)| (name, parse(name, &src))).collect();
+        // Both precisions' records validate in every pass; the FP16 records have their mirrors' sizes.
+        for (name, src) in passes(Precision::Fp16) {
+            let module = parse(name, &src);
+            if name == "grid" {
+                assert_eq!(struct_size(&module, "ParticleRecord"), size_of::<super::super::precision::PackedParticle>());
+                assert_eq!(struct_size(&module, "InteractionRecord"), size_of::<super::super::precision::PackedInteraction>());
+            }
+        }
+        let modules: Vec<(&str, naga::Module)> = passes(Precision::Fp32).into_iter().map(|(name, src)| (name, parse(name, &src))).collect();
         let module = |name: &str| &modules.iter().find(|(n, _)| *n == name).expect("pass").1;
         let common = module("grid");
         assert_eq!(struct_size(common, "Particle"), size_of::<crate::particle::Particle>());

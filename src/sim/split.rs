@@ -100,7 +100,7 @@ impl GpuSplit {
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let (split_rank, total) = (&compaction.slots, compaction.total());
-        let capacity = (particles_in.size() / std::mem::size_of::<crate::particle::Particle>() as u64) as u32;
+        let capacity = (particles_in.size() / ctx.precision().particle_bytes()) as u32;
         let drain_compaction = GpuCompaction::new(ctx, "drain", capacity, state)?;
         let drains_buffer = ctx.uniform("sph:buffer:drains", &GpuDrainSet::new(&[]));
         let buffers = [

@@ -136,8 +136,10 @@ fn an_interrupted_run_keeps_its_rows_and_whole_snapshots() {
 
 #[test]
 fn bad_arguments_exit_non_zero_with_one_line() {
-    let cases: [&[&str]; 17] = [
+    let cases: [&[&str]; 19] = [
         &["--solver", "pcisph"],
+        &["--precision", "fp8"],
+        &["--precision", "fp16", "--backend", "cpu"],
         &["--backend", "cpu", "--solver", "dfsph", "--set", "solver_tolerance=0"],
         &["--backend", "cpu", "--solver", "dfsph", "--set", "solver_max_iterations=0"],
         &["--solver", "dfsph", "--set", "divergence_tolerance=nan"],
@@ -317,6 +319,38 @@ fn rendering_runs_write_frames_and_the_same_statistics() {
         let _ = std::fs::remove_dir_all(&out);
     }
     assert_eq!(counts[0], counts[1], "the rendering run simulates differently");
+}
+
+/// `--precision fp16`: the GPU engine with half-precision records, alone and inside the Bevy app
+/// (the `Precision` resource read by the plugin), simulating alike; frames drawn.
+#[test]
+fn fp16_runs_plain_and_rendered_with_the_same_statistics() {
+    let mut counts = Vec::new();
+    for render in [false, true] {
+        let out = temp_dir(&format!("fp16-{render}"));
+        let mut cmd = headless();
+        cmd.args(["--scene", "dam_break", "--precision", "fp16", "--particles", "1500", "--steps", "10", "--out"]).arg(&out);
+        if render {
+            cmd.args(["--render-every", "10", "--size", "96x64"]);
+        }
+        let run = cmd.output().unwrap();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(run.status.success(), "render {render}: {stderr}");
+        if !render {
+            assert!(stderr.contains("fp16 records"), "the progress header names the precision: {stderr}");
+        }
+        let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+        let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), 11);
+        counts.push(rows.iter().map(|r| (r[0].to_string(), r[2].to_string(), r[5].to_string(), r[6].to_string())).collect::<Vec<_>>());
+        if render {
+            let (w, h, rgba) = read_png(&out.join("frame_000010.png"));
+            let other = rgba.chunks(4).filter(|p| *p != &rgba[..4]).count();
+            assert!(other > 100, "the fp16 frame is empty ({other} of {} pixels)", w * h);
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert_eq!(counts[0], counts[1], "the rendering run simulates differently in fp16");
 }
 
 /// An example binary that `cargo test` builds next to this test binary.

@@ -455,8 +455,8 @@ fn main() -> ExitCode {
     for r in &rows {
         if let Some(p) = r.plugin {
             println!(
-                "{} {}, recorded as the plugin does ({} iterations per solve instead of the cap): {} dispatches/step (cap: {}), {:.2} GPU steps/s (cap: {:.2}), {} truncated solves",
-                r.name, r.solver, p.iterations, p.dispatches, r.dispatches_per_step, p.steps_per_s, r.steps_per_s, p.truncated
+                "{} {} {}, recorded as the plugin does ({} iterations per solve instead of the cap): {} dispatches/step (cap: {}), {:.2} GPU steps/s (cap: {:.2}), {} truncated solves",
+                r.name, r.solver, r.precision, p.iterations, p.dispatches, r.dispatches_per_step, p.steps_per_s, r.steps_per_s, p.truncated
             );
         }
     }

@@ -256,7 +256,8 @@ impl Plugin for AdaptiveSphPlugin {
 }
 
 /// [`Precision`] is read once, when the plugin is finished: a later change is logged and ignored.
-fn warn_precision_change(precision: Res<Precision>, mut seen: Local<Option<Precision>>) {
+fn warn_precision_change(precision: Option<Res<Precision>>, mut seen: Local<Option<Precision>>) {
+    let Some(precision) = precision else { return };
     match *seen {
         None => *seen = Some(*precision),
         Some(first) if precision.is_changed() && *precision != first => {

@@ -146,7 +146,13 @@ fn gpu_steps_track_the_reference() {
 
 #[test]
 fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
-    let ctx = context();
+    // In both precisions: growth copies whole records, whatever their size.
+    for precision in [Precision::Fp32, Precision::Fp16] {
+        capacity_and_growth(context().with_precision(precision));
+    }
+}
+
+fn capacity_and_growth(ctx: GpuContext) {
     let cpu = evolved_solver(2000, 0);
     let gpu = gpu_for(&ctx, &cpu, 2300);
     gpu.step(&ctx, 3);
@@ -164,16 +170,22 @@ fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
     assert!(after.live > state.live, "the grown buffers take the suppressed splits");
     assert_eq!(after.step, state.step + 2);
     let (m1, _) = mass_and_momentum(&grown.read_particles(&ctx, 0));
-    println!("capacity 2300: {} splits suppressed; grown to 8000: {} -> {} particles", state.suppressed, state.live, after.live);
+    println!("{}: capacity 2300: {} splits suppressed; grown to 8000: {} -> {} particles", ctx.precision(), state.suppressed, state.live, after.live);
     assert!((m1 - m0).abs() < 1e-6 * m0);
     let _ = p0;
 }
 
 #[test]
 fn emitters_pour_layers_on_the_gpu_within_the_capacity() {
+    // In both precisions: the emitter writes its layers through the records' store.
+    for precision in [Precision::Fp32, Precision::Fp16] {
+        emitters_pour(context().with_precision(precision));
+    }
+}
+
+fn emitters_pour(ctx: GpuContext) {
     use bevy::math::Vec3;
     use bevy_adaptive_sph::sim::emit::GpuEmitterPass;
-    let ctx = context();
     let mut scene = wcsph(SceneDescription::dam_break(Some(1500)));
     scene.adaptive.enabled = false; // the count then changes by emission only
     let particles = scene.spawn_particles().unwrap();
@@ -208,7 +220,7 @@ fn emitters_pour_layers_on_the_gpu_within_the_capacity() {
     let stats = sim.read_stats(&ctx).to_fluid_stats();
     let m0: f64 = particles.iter().map(|p| p.mass as f64).sum();
     let expected = m0 + (layers * layer) as f64 * m_e as f64;
-    println!("emitter: {layer} particles per layer, {layers} layers in {time:.4} s (capacity for 3), mass {} vs {expected}", stats.mass);
+    println!("{}: emitter: {layer} particles per layer, {layers} layers in {time:.4} s (capacity for 3), mass {} vs {expected}", ctx.precision(), stats.mass);
     assert_eq!(layers, 3, "the capacity bounds the emission");
     assert!(suppressed_seen, "a layer without room is counted as suppressed");
     assert!((stats.mass - expected).abs() < 1e-5 * expected, "mass {} vs {expected}", stats.mass);

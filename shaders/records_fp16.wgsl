@@ -1,7 +1,7 @@
 // The storage records under Precision::Fp16 (src/sim/precision.rs; docs/architecture.md,
 // "Precision"). Half precision (pack2x16float, no device feature) for what is recomputed every step
 // or written once and read once: the smoothing length (Eq 3 each step), the solver's warm start
-// and the whole interaction record. Position, velocity, density and mass stay f32: they accumulate
+// and the interaction record but its density rate. Position, velocity, density and mass stay f32: they accumulate
 // step after step (a velocity rounded to f16 each step stalls a free fall at 2-4 m/s), and mass
 // must stay exact through split and merge. Mirrors: PackedParticle and PackedInteraction.
 
@@ -56,12 +56,16 @@ fn store_particle(p: Particle) -> ParticleRecord {
     return r;
 }
 
-// 24 bytes: four f16 pairs, the counts as two u16 (saturated), the slots.
+// 28 bytes: the acceleration, the Eq 8 offset and the neighbour mass as f16 (the acceleration
+// clamped at 65504 m/s^2, 6,700 g); the density rate f32 (it passes 65504 kg/m^3/s at impacts);
+// the counts as two u16 (saturated), the slots.
 struct InteractionRecord {
     acceleration_xy: u32,
-    acceleration_z_density_rate: u32,
+    acceleration_z_neighbour_mass: u32,
     centre_offset_xy: u32,
-    centre_offset_z_neighbour_mass: u32,
+    // The offset's z in the low half (the high half is zero).
+    centre_offset_z: u32,
+    density_rate: f32,
     // neighbours in the low half, candidates in the high half.
     counts: u32,
     slots: u32,
@@ -69,12 +73,11 @@ struct InteractionRecord {
 
 fn load_interaction(r: InteractionRecord) -> Interaction {
     var x: Interaction;
-    let a = unpack2x16float(r.acceleration_z_density_rate);
+    let a = unpack2x16float(r.acceleration_z_neighbour_mass);
     x.acceleration = vec3<f32>(unpack2x16float(r.acceleration_xy), a.x);
-    x.density_rate = a.y;
-    let c = unpack2x16float(r.centre_offset_z_neighbour_mass);
-    x.centre_offset = vec3<f32>(unpack2x16float(r.centre_offset_xy), c.x);
-    x.neighbour_mass = c.y;
+    x.neighbour_mass = a.y;
+    x.density_rate = r.density_rate;
+    x.centre_offset = vec3<f32>(unpack2x16float(r.centre_offset_xy), unpack2x16float(r.centre_offset_z).x);
     x.neighbours = r.counts & 0xffffu;
     x.candidates = r.counts >> 16u;
     x.slots = r.slots;
@@ -85,9 +88,10 @@ fn load_interaction(r: InteractionRecord) -> Interaction {
 fn store_interaction(x: Interaction) -> InteractionRecord {
     var r: InteractionRecord;
     r.acceleration_xy = pack_half2(x.acceleration.xy);
-    r.acceleration_z_density_rate = pack_half2(vec2<f32>(x.acceleration.z, x.density_rate));
+    r.acceleration_z_neighbour_mass = pack_half2(vec2<f32>(x.acceleration.z, x.neighbour_mass));
     r.centre_offset_xy = pack_half2(x.centre_offset.xy);
-    r.centre_offset_z_neighbour_mass = pack_half2(vec2<f32>(x.centre_offset.z, x.neighbour_mass));
+    r.centre_offset_z = pack_half2(vec2<f32>(x.centre_offset.z, 0.0));
+    r.density_rate = x.density_rate;
     r.counts = min(x.neighbours, 0xffffu) | (min(x.candidates, 0xffffu) << 16u);
     r.slots = x.slots;
     return r;

@@ -1,6 +1,7 @@
 // The storage records under Precision::Fp32 (src/sim/precision.rs): the buffers hold the working
 // structs themselves (Particle, Interaction: 48 bytes each), so loading and storing are identities.
-// Every pass reads and writes particle and interaction buffers only through these four functions.
+// Every pass reads and writes particle and interaction buffers through these four functions, but
+// for whole-record copies (copy.wgsl, the merge's pass-through), which move records as they are.
 
 alias ParticleRecord = Particle;
 alias InteractionRecord = Interaction;

@@ -119,9 +119,9 @@
 //!
 //! ## Precision (docs/architecture.md, "Precision")
 //! [`Precision::Fp16`](sim::precision::Precision) is the paper's FP16 mode where it is safe:
-//! each particle's `h`, flags and solver warm start and the whole per-step interaction record
-//! are stored in half precision (`pack2x16float`, no device feature), so a particle record is 40
-//! bytes instead of 48 and an interaction record 24 instead of 48; position, velocity, density
+//! each particle's `h` and solver warm start and most of the per-step interaction record are
+//! stored in half precision (`pack2x16float`, no device feature; the flags share `h`'s word), so
+//! a particle record is 40 bytes instead of 48 and an interaction record 28 instead of 48; position, velocity, density
 //! and mass stay `f32` (they accumulate; mass stays exact). Insert the resource before the app
 //! runs (`app.insert_resource(Precision::Fp16)`), or use `--precision fp16` in the runner.
 //!

@@ -5,7 +5,8 @@ use bevy::math::Vec3;
 use bytemuck::{Pod, Zeroable};
 
 /// One SPH particle, laid out exactly like the WGSL `struct Particle` (48 bytes: `vec3` + `f32`
-/// pairs, then `h`, `flags` and padding), so buffers can be copied between CPU and GPU unchanged.
+/// pairs, then `h`, `flags` and padding), so FP32 buffers can be copied between CPU and GPU
+/// unchanged (FP16 buffers hold `sim::precision::PackedParticle`s).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Particle {

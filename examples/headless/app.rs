@@ -33,6 +33,7 @@ pub struct AppBackend {
     pending: Vec<(u64, FrameSlot)>,
     pub frames_written: u64,
     pub adapter: String,
+    pub precision: Precision,
 }
 
 impl AppBackend {
@@ -77,7 +78,7 @@ impl AppBackend {
         app.world_mut().get_mut::<Camera>(camera).expect("camera").is_active = false;
         app.finish();
         app.cleanup();
-        let mut backend = Self { app, camera, image, every: options.every, dir: dir.to_path_buf(), pending: Vec::new(), frames_written: 0, adapter: adapter.to_string() };
+        let mut backend = Self { app, camera, image, every: options.every, dir: dir.to_path_buf(), pending: Vec::new(), frames_written: 0, adapter: adapter.to_string(), precision: options.precision };
         // The first frames upload the scene and create the simulation.
         for _ in 0..3 {
             backend.app.update();

@@ -355,6 +355,7 @@ impl Simulation {
             Simulation::Cpu(_) => "the CPU reference".to_string(),
             Simulation::Gpu { adapter, ctx, .. } if ctx.precision() == Precision::Fp16 => format!("the GPU ({adapter}; fp16 records)"),
             Simulation::Gpu { adapter, .. } => format!("the GPU ({adapter})"),
+            Simulation::App { app, .. } if app.precision == Precision::Fp16 => format!("the GPU in a Bevy app, rendering ({}; fp16 records)", app.adapter),
             Simulation::App { app, .. } => format!("the GPU in a Bevy app, rendering ({})", app.adapter),
         }
     }

@@ -202,6 +202,7 @@ impl Plugin for AdaptiveSphPlugin {
         let feedback = app.world().resource::<SphFeedback>().clone();
         // Read once: the pipeline set is compiled for it.
         let precision = app.world().get_resource::<Precision>().copied().unwrap_or_default();
+        app.insert_resource(PrecisionInUse(precision));
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
             warn!("AdaptiveSphPlugin: no render app (RenderPlugin missing); the fluid is not simulated");
             app.insert_resource(SimulationStatus::Unsupported("no render app: add RenderPlugin (DefaultPlugins)".into()));
@@ -222,10 +223,11 @@ impl Plugin for AdaptiveSphPlugin {
             return;
         }
         let mut sph = RenderSph::new(feedback);
+        sph.set_precision(precision);
         let world = render_app.world();
         if let (Some(queue), Some(info)) = (world.get_resource::<RenderQueue>(), world.get_resource::<RenderAdapterInfo>()) {
             // The pipeline set compiles from here on, on its own thread, while the app starts.
-            sph.start(device, queue, info, precision);
+            sph.start(device, queue, info);
         }
         render_app
             .insert_resource(sph)
@@ -255,15 +257,15 @@ impl Plugin for AdaptiveSphPlugin {
     }
 }
 
+/// The [`Precision`] the plugin read in `finish` (the pipeline set's).
+#[derive(Resource, Clone, Copy, Debug)]
+struct PrecisionInUse(Precision);
+
 /// [`Precision`] is read once, when the plugin is finished: a later change is logged and ignored.
-fn warn_precision_change(precision: Option<Res<Precision>>, mut seen: Local<Option<Precision>>) {
-    let Some(precision) = precision else { return };
-    match *seen {
-        None => *seen = Some(*precision),
-        Some(first) if precision.is_changed() && *precision != first => {
-            warn!("AdaptiveSphPlugin: Precision changed to {} after start-up; the simulation keeps {first} (insert the resource before the app runs)", *precision);
-        }
-        Some(_) => {}
+fn warn_precision_change(precision: Option<Res<Precision>>, in_use: Option<Res<PrecisionInUse>>) {
+    let (Some(precision), Some(in_use)) = (precision, in_use) else { return };
+    if precision.is_changed() && *precision != in_use.0 {
+        warn!("AdaptiveSphPlugin: Precision changed to {} after start-up; the simulation keeps {} (insert the resource before the app runs)", *precision, in_use.0);
     }
 }
 

@@ -8,14 +8,16 @@
 //!
 //! Under [`Precision::Fp16`] half precision (`pack2x16float`, no device feature: it runs on
 //! lavapipe) holds what is recomputed every step or written once and read once: the smoothing
-//! length `h` (Eq 3, every step), the pressure solver's warm start and the whole interaction
-//! record (acceleration, density rate, Eq 8 offset, neighbour mass; the counts as `u16`).
+//! length `h` (Eq 3, every step), the pressure solver's warm start and the interaction record
+//! (acceleration, Eq 8 offset, neighbour mass; the counts as `u16`; its density rate stays `f32`:
+//! it passes the `f16` range at impacts). The flags share `h`'s word as a 16-bit integer.
 //! Position, velocity, density and mass stay `f32`: they accumulate step after step (a velocity
 //! rounded to `f16` after each step of 0.06-0.1 ms stalls a free fall at 2-4 m/s; an `f16`
 //! density is 0.5 kg/m^3 coarse near 1000, 10% of the hydrostatic pressure at 0.2 m depth), and
 //! the mass must stay exact through split and merge. The particle record shrinks from 48 to 40
-//! bytes (it is read for every neighbour candidate), the interaction record from 48 to 24
-//! (docs/architecture.md, "Precision").
+//! bytes (it is read for every neighbour candidate), the interaction record from 48 to 28
+//! (docs/architecture.md, "Precision"). Whole-record copies (the fixed-sampling copy, the merge's
+//! pass-through) move records as they are, in either precision.
 //!
 //! The precision belongs to the [`super::context::GpuContext`] (its pipeline set is compiled for
 //! it: [`super::context::GpuContext::with_precision`]); the CPU reference always computes in
@@ -42,7 +44,7 @@ pub enum Precision {
     /// Every attribute in `f32` (48-byte particle and interaction records). The default.
     #[default]
     Fp32,
-    /// `h`, the warm start and the interaction record in `f16` (40- and 24-byte records).
+    /// `h`, the warm start and most of the interaction record in `f16` (40- and 28-byte records).
     Fp16,
 }
 
@@ -120,11 +122,15 @@ impl std::str::FromStr for Precision {
     }
 }
 
+// The flags share a word with `h` as its high 16 bits.
+const _: () = assert!(crate::particle::ParticleFlags::MERGED < 1 << 16, "the FP16 record keeps the flags in 16 bits");
+
 /// The largest finite `f16`; values beyond it are clamped before packing (as the WGSL does).
 pub const HALF_MAX: f32 = 65504.0;
 
 /// `x` rounded to the nearest `f16` (ties to even), as bits; clamped to [`HALF_MAX`] first, NaN
-/// kept NaN. The CPU twin of WGSL's `pack2x16float` after the clamp.
+/// kept NaN. The CPU side of WGSL's `pack2x16float` after the clamp, to one ulp: WGSL leaves the
+/// rounding direction of f32 -> f16 to the implementation.
 pub fn f16_bits(x: f32) -> u16 {
     let x = if x.is_nan() { x } else { x.clamp(-HALF_MAX, HALF_MAX) };
     let b = x.to_bits();
@@ -221,18 +227,20 @@ impl PackedParticle {
     }
 }
 
-/// The FP16 interaction record (WGSL `InteractionRecord`): 24 bytes.
+/// The FP16 interaction record (WGSL `InteractionRecord`): 28 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PackedInteraction {
-    /// Acceleration x, y as `f16`.
+    /// Acceleration x, y as `f16` (clamped at [`HALF_MAX`] m/s^2).
     pub acceleration_xy: u32,
-    /// Acceleration z and the density rate as `f16`.
-    pub acceleration_z_density_rate: u32,
+    /// Acceleration z and the neighbour mass as `f16`.
+    pub acceleration_z_neighbour_mass: u32,
     /// Eq 8 offset x, y as `f16`.
     pub centre_offset_xy: u32,
-    /// Eq 8 offset z and the neighbour mass as `f16`.
-    pub centre_offset_z_neighbour_mass: u32,
+    /// Eq 8 offset z as `f16` (low half).
+    pub centre_offset_z: u32,
+    /// Density rate (kg/m^3/s), `f32`: it passes 65504 at impacts.
+    pub density_rate: f32,
     /// Neighbours (low half) and candidates (high half), saturated at 65535.
     pub counts: u32,
     /// Table slots read.
@@ -243,12 +251,12 @@ impl PackedInteraction {
     /// The interaction this record holds.
     pub fn to_interaction(&self) -> Interaction {
         let [ax, ay] = unpack2(self.acceleration_xy);
-        let [az, rate] = unpack2(self.acceleration_z_density_rate);
+        let [az, mass] = unpack2(self.acceleration_z_neighbour_mass);
         let [cx, cy] = unpack2(self.centre_offset_xy);
-        let [cz, mass] = unpack2(self.centre_offset_z_neighbour_mass);
+        let [cz, _] = unpack2(self.centre_offset_z);
         Interaction {
             acceleration: Vec3::new(ax, ay, az),
-            density_rate: rate,
+            density_rate: self.density_rate,
             centre_offset: Vec3::new(cx, cy, cz),
             neighbour_mass: mass,
             neighbours: self.counts & 0xffff,
@@ -309,7 +317,7 @@ mod tests {
             assert_eq!(back[1].mass, p.mass);
         }
         assert_eq!((Precision::Fp32.particle_bytes(), Precision::Fp16.particle_bytes()), (48, 40));
-        assert_eq!((Precision::Fp32.interaction_bytes(), Precision::Fp16.interaction_bytes()), (48, 24));
+        assert_eq!((Precision::Fp32.interaction_bytes(), Precision::Fp16.interaction_bytes()), (48, 28));
         assert_eq!("FP16".parse::<Precision>(), Ok(Precision::Fp16));
         assert!("fp8".parse::<Precision>().unwrap_err().contains("fp32 or fp16"));
     }

@@ -72,6 +72,8 @@ struct Staging {
 #[derive(Resource)]
 pub struct RenderSph {
     ctx: Option<GpuContext>,
+    /// The precision the context is made with (from the `Precision` resource in `finish`).
+    precision: Precision,
     sim: Option<GpuSimulation>,
     domain: Option<FluidDomain>,
     active: ActiveParams,
@@ -128,13 +130,20 @@ impl RenderSph {
             gpu_ms_per_step: 0.0,
             truncated_seen: 0,
             adaptive_recording: true,
+            precision: Precision::default(),
         }
+    }
+
+    /// The precision the context will be made with (before [`RenderSph::start`]).
+    pub fn set_precision(&mut self, precision: Precision) {
+        self.precision = precision;
     }
 
     /// Creates the device context and starts compiling the pipeline set on a background thread
     /// (called from the plugin's `finish`, before the first frame): frames go on meanwhile, and the
     /// first scene waits only for what is left of the compilation.
-    pub fn start(&mut self, device: &RenderDevice, queue: &RenderQueue, info: &RenderAdapterInfo, precision: Precision) {
+    pub fn start(&mut self, device: &RenderDevice, queue: &RenderQueue, info: &RenderAdapterInfo) {
+        let precision = self.precision;
         let info = &info.0;
         let adapter = AdapterSummary {
             name: info.name.clone(),
@@ -233,7 +242,7 @@ pub fn prepare_simulation(
     let sph = &mut *sph;
     if sph.ctx.is_none() {
         // The plugin's `finish` starts this; here for a render app set up without it.
-        sph.start(&device, &queue, &info, Precision::default());
+        sph.start(&device, &queue, &info);
     }
     let new_scene = upload.as_ref().is_some_and(|u| u.generation != sph.upload_generation && u.domain.is_some());
     // A new scene needs the set: it waits for what is left of the compilation (frames without a

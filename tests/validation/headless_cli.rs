@@ -336,9 +336,7 @@ fn fp16_runs_plain_and_rendered_with_the_same_statistics() {
         let run = cmd.output().unwrap();
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(run.status.success(), "render {render}: {stderr}");
-        if !render {
-            assert!(stderr.contains("fp16 records"), "the progress header names the precision: {stderr}");
-        }
+        assert!(stderr.contains("fp16 records"), "render {render}: the progress header names the precision: {stderr}");
         let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
         let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), 11);

@@ -622,12 +622,8 @@ impl GpuSimulation {
     /// Reads the interaction results of the live particles back (tests only).
     pub fn read_interactions(&self, ctx: &GpuContext) -> Vec<Interaction> {
         let n = self.read_state(ctx).live as usize;
-        match ctx.precision() {
-            super::precision::Precision::Fp32 => ctx.read_back(&self.interactions, n),
-            super::precision::Precision::Fp16 => {
-                ctx.read_back::<super::precision::PackedInteraction>(&self.interactions, n).iter().map(|r| r.to_interaction()).collect()
-            }
-        }
+        let precision = ctx.precision();
+        precision.unpack_interactions(&ctx.read_back::<u8>(&self.interactions, n * precision.interaction_bytes() as usize))
     }
 }
 

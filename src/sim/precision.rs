@@ -103,6 +103,18 @@ impl Precision {
             })
             .collect()
     }
+
+    /// The interactions stored in `bytes` (whole records), like [`Precision::unpack_particles`].
+    pub fn unpack_interactions(self, bytes: &[u8]) -> Vec<Interaction> {
+        let record = self.interaction_bytes() as usize;
+        bytes
+            .chunks_exact(record)
+            .map(|chunk| match self {
+                Precision::Fp32 => bytemuck::pod_read_unaligned::<Interaction>(chunk),
+                Precision::Fp16 => bytemuck::pod_read_unaligned::<PackedInteraction>(chunk).to_interaction(),
+            })
+            .collect()
+    }
 }
 
 impl fmt::Display for Precision {

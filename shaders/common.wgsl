@@ -95,21 +95,7 @@ struct NeighbourLevel {
     pad1: u32,
 }
 
-// neighbours::hash_u32 (lowbias32).
-fn hash_u32(v: u32) -> u32 {
-    var x = v;
-    x ^= x >> 16u;
-    x *= 0x7feb352du;
-    x ^= x >> 15u;
-    x *= 0x846ca68bu;
-    x ^= x >> 16u;
-    return x;
-}
-
-// neighbours::row_hash.
-fn row_hash(level: u32, y: u32, z: u32) -> u32 {
-    return hash_u32((y * 0x9e3779b1u) ^ (z * 0x85ebca77u) ^ (level * 0xc2b2ae3du));
-}
+// hash_u32 and row_hash: shaders/hash.wgsl (compiled in front of this file).
 
 // neighbours::table_size: the buckets of a table for n particles, max(2n, 1024) rounded up to a
 // power of two. The tables in use follow the live count (the buffers are sized by the capacity).

@@ -32,21 +32,8 @@ struct MetaballParams {
     pad1: u32,
 }
 
-// Mirror of `GpuRenderGrid` (src/render/grid.rs), as in render_grid.wgsl.
-struct RenderGrid {
-    origin: vec3<f32>,
-    cell: f32,
-    dims: vec3<u32>,
-    cells: u32,
-    radius_scale: f32,
-    debug: u32,
-    max_entries: u32,
-    wall_contact: u32,
-    wall_lo: vec3<f32>,
-    wall_band: f32,
-    wall_hi: vec3<f32>,
-    pad: u32,
-}
+// struct RenderGrid, render_bucket: shaders/render_cells.wgsl, and the hashes of shaders/hash.wgsl,
+// appended to this file by render::material::metaball_source().
 
 @group(#{MATERIAL_BIND_GROUP}) @binding(0) var<uniform> metaball: MetaballParams;
 @group(#{MATERIAL_BIND_GROUP}) @binding(1) var<uniform> grid: RenderGrid;
@@ -54,6 +41,8 @@ struct RenderGrid {
 @group(#{MATERIAL_BIND_GROUP}) @binding(3) var<storage, read> entries: array<u32>;
 @group(#{MATERIAL_BIND_GROUP}) @binding(4) var<storage, read> items: array<vec4<f32>>;
 @group(#{MATERIAL_BIND_GROUP}) @binding(5) var<storage, read> item_flags: array<u32>;
+// The build's counters and the items' bounding box (render_grid.wgsl).
+@group(#{MATERIAL_BIND_GROUP}) @binding(6) var<storage, read> render_state: array<u32>;
 
 // Particle flags (src/particle.rs).
 const FLAG_SURFACE: u32 = 1u;
@@ -72,14 +61,34 @@ fn grid_max() -> vec3<f32> {
     return grid.origin + vec3<f32>(grid.dims) * grid.cell;
 }
 
-// Entry and exit distances of the ray o + d t through the grid box (slab method).
-fn ray_box(o: vec3<f32>, d: vec3<f32>) -> vec2<f32> {
+// Entry and exit distances of the ray o + d t through the box [box_lo, box_hi] (slab method).
+fn ray_through(o: vec3<f32>, d: vec3<f32>, box_lo: vec3<f32>, box_hi: vec3<f32>) -> vec2<f32> {
     let inv = 1.0 / d;
-    let a = (grid.origin - o) * inv;
-    let b = (grid_max() - o) * inv;
+    let a = (box_lo - o) * inv;
+    let b = (box_hi - o) * inv;
     let lo = min(a, b);
     let hi = max(a, b);
     return vec2<f32>(max(max(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
+}
+
+// Through the grid box (the proxy mesh).
+fn ray_box(o: vec3<f32>, d: vec3<f32>) -> vec2<f32> {
+    return ray_through(o, d, grid.origin, grid_max());
+}
+
+// Through the bounding box of this frame's metaballs, or an empty span when there are none:
+// nothing outside it can be hit, so rays through empty parts of a large box cost nothing.
+fn ray_water(o: vec3<f32>, d: vec3<f32>) -> vec2<f32> {
+    var lo: vec3<f32>;
+    var hi: vec3<f32>;
+    for (var a = 0u; a < 3u; a++) {
+        lo[a] = from_ordered_bits(~render_state[RENDER_BOUNDS_LO + a]);
+        hi[a] = from_ordered_bits(render_state[RENDER_BOUNDS_HI + a]);
+    }
+    if render_state[0] == 0u || !all(lo <= hi) {
+        return vec2<f32>(1.0, 0.0);
+    }
+    return ray_through(o, d, lo, hi);
 }
 
 fn cell_coord(x: vec3<f32>) -> vec3<i32> {
@@ -87,12 +96,7 @@ fn cell_coord(x: vec3<f32>) -> vec3<i32> {
     return clamp(c, vec3<i32>(0), vec3<i32>(grid.dims) - vec3<i32>(1));
 }
 
-fn cell_index(c: vec3<i32>) -> u32 {
-    let u = vec3<u32>(c);
-    return u.x + grid.dims.x * (u.y + grid.dims.y * u.z);
-}
-
-// The entries of cell k (clamped to the entry capacity).
+// The entries of bucket k (clamped to the entry capacity): those of the cells hashed to it.
 fn cell_entries(k: u32) -> vec2<u32> {
     let end = min(starts[k + 1u], grid.max_entries);
     return vec2<u32>(min(starts[k], end), end);
@@ -103,9 +107,10 @@ fn metaball_f(x2: f32) -> f32 {
     return metaball.height * exp(-x2 / (2.0 * metaball.sigma * metaball.sigma));
 }
 
-// F(x) of Eq 11: every metaball whose support holds x is listed in x's cell.
+// F(x) of Eq 11: every metaball whose support holds x is listed, once, in the bucket of x's cell
+// (the bucket's other items lie farther than their radius from x and add nothing).
 fn field(x: vec3<f32>) -> f32 {
-    let range = cell_entries(cell_index(cell_coord(x)));
+    let range = cell_entries(render_bucket(cell_coord(x)));
     var f = 0.0;
     for (var e = range.x; e < range.y; e++) {
         let it = items[entries[e]];
@@ -120,7 +125,7 @@ fn field(x: vec3<f32>) -> f32 {
 
 // grad F(x): sum of f'(x_n) (x - x_p) / (d r_s) = -f (x - x_p) / (sigma^2 r_s^2).
 fn field_gradient(x: vec3<f32>) -> vec3<f32> {
-    let range = cell_entries(cell_index(cell_coord(x)));
+    let range = cell_entries(render_bucket(cell_coord(x)));
     var g = vec3<f32>(0.0);
     for (var e = range.x; e < range.y; e++) {
         let it = items[entries[e]];
@@ -146,6 +151,8 @@ struct Bracket {
 // Walks the grid cells along o + d t from t_start to t_end (3-D DDA) and brackets the ray. The walk
 // stops at the first cell entered after t_high (after t_low when `nearest` asks only for the first
 // sphere): a sphere not yet seen lies in later cells only, so its entry cannot come earlier.
+// A bucket also holds the spheres of the other cells hashed to it: their entries are real
+// entries of the ray into real spheres, so the minima stay those of the spheres along the ray.
 fn bracket(o: vec3<f32>, d: vec3<f32>, t_start: f32, t_end: f32, nearest: bool) -> Bracket {
     var b = Bracket(FAR, 0.0, 0u, FAR);
     let dir_step = vec3<i32>(sign(d));
@@ -163,7 +170,7 @@ fn bracket(o: vec3<f32>, d: vec3<f32>, t_start: f32, t_end: f32, nearest: bool) 
         if t_cell > t_end || t_cell > limit {
             break;
         }
-        let range = cell_entries(cell_index(c));
+        let range = cell_entries(render_bucket(c));
         for (var e = range.x; e < range.y; e++) {
             let index = entries[e];
             let it = items[index];
@@ -294,8 +301,9 @@ fn fragment(in: VertexOutput) -> FragmentOutput {
     let o = position_ndc_to_world(vec3<f32>(ndc.xy, 1.0));
     let d = normalize(position_ndc_to_world(vec3<f32>(ndc.xy, 0.5)) - o);
     let span = ray_box(o, d);
-    let t_start = max(span.x, 0.0);
-    let t_end = span.y;
+    let water = ray_water(o, d);
+    let t_start = max(max(span.x, water.x), 0.0);
+    let t_end = min(span.y, water.y);
     if t_start >= t_end {
         discard;
     }

@@ -1,42 +1,28 @@
 // The render grid (paper section 6.2; driver: src/render/grid.rs): the metaballs of the surface
 // list sorted into a uniform grid of cells, each cell listing every metaball whose support sphere
-// S_p (radius r_s = c1 h) overlaps it. The fragment shader (metaball.wgsl) walks this grid along
-// each ray, so a pixel only ever looks at the metaballs near its ray, and the field F at a point is
-// the sum over the one cell that contains it.
+// S_p (radius r_s = c1 h) overlaps it, through a hashed table of buckets (render_cells.wgsl: its
+// size follows the particles, not the box). The fragment shader (metaball.wgsl) walks this grid
+// along each ray, so a pixel only ever looks at the metaballs near its ray, and the field F at a
+// point is the sum over the bucket of the one cell that contains it (items of other cells in that
+// bucket lie outside their support there and add nothing; no item is listed twice in a bucket).
 //
 //   collect_items   items 0..S = vec4(position, r) of the S entries of the surface list, then the
 //                   non-surface particles touching a wall of the domain (the water's visible face
 //                   against a transparent tank wall: wall neighbours are mirrored in the
 //                   simulation, so they are never classified surface); debug view: every particle
-//   count_items     counts[c] += 1 for every cell c the sphere of item i overlaps
-//   (scan.wgsl)     exclusive prefix sum of counts: counts[c] = first entry of cell c,
-//                   counts[cells] = total
-//   scatter_items   entries[counts[c] + fill[c]++] = i (entries past max_entries are dropped and
+//   count_items     counts[b] += 1 for every bucket b of a cell the sphere of item i overlaps
+//                   (once per bucket: two cells of the item in one bucket count once); the
+//                   items' bounding box into render_state[4..10] (the material casts its rays
+//                   only through it: their cost follows the water, not the box)
+//   (scan.wgsl)     exclusive prefix sum of counts: counts[b] = first entry of bucket b,
+//                   counts[buckets] = total
+//   scatter_items   entries[counts[b] + fill[b]++] = i (entries past max_entries are dropped and
 //                   counted in render_state[1]); render_state[0] = items
+//
+// render_state (RENDER_STATE_WORDS words): [items, dropped entries, wall-contact items, 0,
+// bounds lo (3, as ~ordered_bits), bounds hi (3, as ordered_bits), 0, 0].
 
-// Mirror of `GpuRenderGrid` (src/render/grid.rs): 80 bytes.
-struct RenderGrid {
-    // Lower corner of the grid (m).
-    origin: vec3<f32>,
-    // Edge of a cell (m).
-    cell: f32,
-    dims: vec3<u32>,
-    // dims.x * dims.y * dims.z
-    cells: u32,
-    // Item radius = radius_scale * h: c1 for metaballs (r_s = c1 h), the debug sphere size otherwise.
-    radius_scale: f32,
-    // 0: surface metaballs; 1: every particle (debug view, paper Fig. 9).
-    debug: u32,
-    // Capacity of `entries`.
-    max_entries: u32,
-    // 1: add the particles within wall_band h of a wall (MetaballParams::draw_wall_contact).
-    wall_contact: u32,
-    // The domain box (m) and the band (in units of h).
-    wall_lo: vec3<f32>,
-    wall_band: f32,
-    wall_hi: vec3<f32>,
-    pad: u32,
-}
+// struct RenderGrid and render_bucket: shaders/render_cells.wgsl (compiled in front of this file).
 
 @group(0) @binding(0) var<uniform> grid: RenderGrid;
 @group(0) @binding(1) var<storage, read> state: array<u32>;
@@ -109,9 +95,42 @@ fn sphere_meets_cell(item: vec4<f32>, c: vec3<i32>) -> bool {
     return dot(d, d) <= item.w * item.w;
 }
 
-fn cell_index(c: vec3<i32>) -> u32 {
-    let u = vec3<u32>(c);
-    return u.x + grid.dims.x * (u.y + grid.dims.y * u.z);
+// Whether cell c (which the sphere of `item` overlaps) is the first of the item's cells, in the
+// order (z, y, x) from `lo`, to fall in bucket b: an item is listed once per bucket, whichever
+// of its cells share it (count and scatter visit the cells in the same order, so they agree).
+fn first_in_bucket(item: vec4<f32>, lo: vec3<i32>, c: vec3<i32>, b: u32) -> bool {
+    let hi = cell_hi(item);
+    for (var z = lo.z; z <= hi.z; z++) {
+        for (var y = lo.y; y <= hi.y; y++) {
+            for (var x = lo.x; x <= hi.x; x++) {
+                let e = vec3<i32>(x, y, z);
+                if all(e == c) {
+                    return true;
+                }
+                if sphere_meets_cell(item, e) && render_bucket(e) == b {
+                    return false;
+                }
+            }
+        }
+    }
+    return true;
+}
+
+// An f32 as a u32 of the same order (negative values reversed), for atomic min/max.
+fn ordered_bits(x: f32) -> u32 {
+    let b = bitcast<u32>(x);
+    return select(b | 0x80000000u, ~b, (b & 0x80000000u) != 0u);
+}
+
+// The items' box: render_state[RENDER_BOUNDS_LO + axis] holds ~ordered(lo) (a maximum, so the
+// cleared 0 is the empty start), render_state[RENDER_BOUNDS_HI + axis] ordered(hi).
+fn grow_bounds(item: vec4<f32>) {
+    let lo = item.xyz - vec3<f32>(item.w);
+    let hi = item.xyz + vec3<f32>(item.w);
+    for (var a = 0u; a < 3u; a++) {
+        atomicMax(&render_state[RENDER_BOUNDS_LO + a], ~ordered_bits(lo[a]));
+        atomicMax(&render_state[RENDER_BOUNDS_HI + a], ordered_bits(hi[a]));
+    }
 }
 
 @compute @workgroup_size(256)
@@ -122,6 +141,7 @@ fn count_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
         return;
     }
     let item = items[i];
+    grow_bounds(item);
     let lo = cell_lo(item);
     let hi = cell_hi(item);
     for (var z = lo.z; z <= hi.z; z++) {
@@ -129,7 +149,10 @@ fn count_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
             for (var x = lo.x; x <= hi.x; x++) {
                 let c = vec3<i32>(x, y, z);
                 if sphere_meets_cell(item, c) {
-                    atomicAdd(&counts[cell_index(c)], 1u);
+                    let b = render_bucket(c);
+                    if first_in_bucket(item, lo, c, b) {
+                        atomicAdd(&counts[b], 1u);
+                    }
                 }
             }
         }
@@ -154,12 +177,14 @@ fn scatter_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
             for (var x = lo.x; x <= hi.x; x++) {
                 let c = vec3<i32>(x, y, z);
                 if sphere_meets_cell(item, c) {
-                    let k = cell_index(c);
-                    let slot = atomicLoad(&counts[k]) + atomicAdd(&fill[k], 1u);
-                    if slot < grid.max_entries {
-                        entries[slot] = i;
-                    } else {
-                        atomicAdd(&render_state[1], 1u);
+                    let b = render_bucket(c);
+                    if first_in_bucket(item, lo, c, b) {
+                        let slot = atomicLoad(&counts[b]) + atomicAdd(&fill[b], 1u);
+                        if slot < grid.max_entries {
+                            entries[slot] = i;
+                        } else {
+                            atomicAdd(&render_state[1], 1u);
+                        }
                     }
                 }
             }

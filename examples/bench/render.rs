@@ -26,6 +26,8 @@ struct Measured {
     visible_ms: f64,
     hidden_ms: f64,
     grid_ms: f64,
+    grid_bytes: u64,
+    cell: f32,
 }
 
 struct Bench {
@@ -96,8 +98,9 @@ impl Bench {
         world.entity_mut(surface).insert(if visible { Visibility::Inherited } else { Visibility::Hidden });
     }
 
-    /// The render grid's build alone, on the device, waited for.
-    fn grid_ms(&self) -> (f64, u32) {
+    /// The render grid's build alone, on the device, waited for: milliseconds per build, items,
+    /// the grid's bytes and its cell edge (m).
+    fn grid_ms(&self) -> (f64, u32, u64, f32) {
         let render = self.app.sub_app(RenderApp).world();
         let ctx = render.resource::<RenderSph>().context().expect("context");
         let grid = render.resource::<RenderFluid>().grid().expect("render grid");
@@ -108,12 +111,12 @@ impl Bench {
             ctx.queue.submit([encoder.finish()]);
             let _ = ctx.device.poll(wgpu::PollType::wait_indefinitely());
         }
-        (start.elapsed().as_secs_f64() * 1e3 / FRAMES as f64, grid.read_counts(ctx).0)
+        (start.elapsed().as_secs_f64() * 1e3 / FRAMES as f64, grid.read_counts(ctx).0, grid.bytes(), grid.uniform.cell)
     }
 
     fn measure(&mut self, name: &str) -> Vec<Measured> {
         let stats = *self.app.world().resource::<FluidStats>();
-        let (grid_ms, items) = self.grid_ms();
+        let (grid_ms, items, grid_bytes, cell) = self.grid_ms();
         let mut rows = Vec::new();
         for (k, &size) in SIZES.iter().enumerate() {
             let (camera, image) = self.cameras[k].clone();
@@ -138,6 +141,8 @@ impl Bench {
                 visible_ms,
                 hidden_ms,
                 grid_ms,
+                grid_bytes,
+                cell,
             });
         }
         self.set_fluid_visible(true);
@@ -168,6 +173,19 @@ pub fn run(quick: bool) -> Result<(), String> {
         bench.simulate(steps);
         rows.extend(bench.measure(&format!("dam_break-{particles}")));
     }
+    // The 8,000-particle dam break in a box 16 times as long along each axis (a level 4,096 times
+    // the tank's volume), seen from the same place: the render grid's memory and build follow the
+    // particles, and its cells keep their size (its table is hashed, not dense over the box).
+    {
+        let mut scene = SceneDescription::dam_break(Some(8_000));
+        let tank = scene.domain;
+        scene.domain.max = scene.domain.min + scene.domain.extent() * 16.0;
+        let camera = framing_camera(&FluidDomain { min: Vec3::ZERO, max: scene.blocks[0].max * Vec3::new(2.0, 1.1, 1.0), cell_size: 1.0 }, 16.0 / 9.0);
+        eprintln!("  render: dam break 8000 in a box 4096 times the tank ({:?} m instead of {:?}), {steps} steps ...", scene.domain.extent(), tank.extent());
+        let mut bench = Bench::new(&scene, MetaballParams::default(), camera)?;
+        bench.simulate(steps);
+        rows.extend(bench.measure("dam_break-8000-in-4096x").into_iter().take(1));
+    }
     // The same free surface over 6x the inner particles: a shallow and a deep tank, each seen from
     // the same place relative to its surface.
     for wall_contact in [false, true] {
@@ -183,11 +201,11 @@ pub fn run(quick: bool) -> Result<(), String> {
         }
     }
     println!();
-    println!("| scene | size | particles | surface | drawn metaballs | covered | frame with fluid (ms) | without (ms) | metaball pass (ms) | render grid (ms) |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| scene | size | particles | surface | drawn metaballs | covered | frame with fluid (ms) | without (ms) | metaball pass (ms) | render grid (ms) | render grid (MiB) | render cell (mm) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {}x{} | {} | {} | {} | {:.1}% | {:.1} | {:.1} | {:.1} | {:.2} |",
+            "| {} | {}x{} | {} | {} | {} | {:.1}% | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} | {:.1} |",
             r.scene,
             r.size.0,
             r.size.1,
@@ -198,7 +216,9 @@ pub fn run(quick: bool) -> Result<(), String> {
             r.visible_ms,
             r.hidden_ms,
             r.visible_ms - r.hidden_ms,
-            r.grid_ms
+            r.grid_ms,
+            r.grid_bytes as f64 / (1u64 << 20) as f64,
+            1e3 * r.cell
         );
     }
     Ok(())

@@ -23,6 +23,18 @@ use crate::params::MetaballParams;
 /// The fragment shader, embedded (the crate works as a dependency without an assets folder).
 pub const METABALL_SHADER: Handle<Shader> = uuid_handle!("6c1f5b2e-3f7a-4d0e-9b6d-0a8e5f4c2d71");
 
+/// The fragment shader's source: `shaders/metaball.wgsl` with the render grid's layout
+/// (`shaders/render_cells.wgsl`), the hashes and the row seed appended (a material shader gets no
+/// generated prelude; WGSL declarations may follow their use).
+pub fn metaball_source() -> String {
+    use crate::sim::shader::{HASH, RENDER_CELLS};
+    format!(
+        "{}\nconst RENDER_ROW_SEED: u32 = {}u;\n{HASH}\n{RENDER_CELLS}",
+        include_str!("../../shaders/metaball.wgsl"),
+        super::grid::RENDER_ROW_SEED
+    )
+}
+
 /// Mirror of the WGSL `struct MetaballParams` (metaball.wgsl): the fields of [`MetaballParams`]
 /// the fragment shader reads, with `sigma_m`, `H` and `C` (Eq 11-13) computed once here. 80 bytes.
 #[repr(C)]
@@ -84,14 +96,16 @@ pub struct FluidRenderBuffers {
     pub generation: u64,
     /// The `GpuRenderGrid` uniform.
     pub grid: Buffer,
-    /// Cell starts.
+    /// Bucket starts.
     pub starts: Buffer,
-    /// Entries (item indices by cell).
+    /// Entries (item indices by bucket).
     pub entries: Buffer,
     /// Items `vec4(position, radius)`.
     pub items: Buffer,
     /// Item flags.
     pub item_flags: Buffer,
+    /// The build's counters and the items' bounding box.
+    pub render_state: Buffer,
 }
 
 /// The metaball ray-cast material. The plugin creates one and keeps it in step with
@@ -135,6 +149,7 @@ impl AsBindGroup for FluidMaterial {
             (3, OwnedBindingResource::Buffer(buffers.entries.clone())),
             (4, OwnedBindingResource::Buffer(buffers.items.clone())),
             (5, OwnedBindingResource::Buffer(buffers.item_flags.clone())),
+            (6, OwnedBindingResource::Buffer(buffers.render_state.clone())),
         ];
         Ok(UnpreparedBindGroup { bindings: BindingResources(bindings) })
     }
@@ -154,6 +169,7 @@ impl AsBindGroup for FluidMaterial {
             entry(3, storage),
             entry(4, storage),
             entry(5, storage),
+            entry(6, storage),
         ]
     }
 }
@@ -206,10 +222,10 @@ mod tests {
 
     #[test]
     fn gpu_mirrors_have_the_wgsl_sizes() {
-        let metaball = include_str!("../../shaders/metaball.wgsl");
-        let grid = include_str!("../../shaders/render_grid.wgsl");
-        assert_eq!(wgsl_struct_size(metaball, "MetaballParams") as usize, std::mem::size_of::<GpuMetaballParams>());
-        assert_eq!(wgsl_struct_size(metaball, "RenderGrid") as usize, std::mem::size_of::<GpuRenderGrid>());
-        assert_eq!(wgsl_struct_size(grid, "RenderGrid") as usize, std::mem::size_of::<GpuRenderGrid>());
+        let metaball = metaball_source();
+        assert_eq!(wgsl_struct_size(&metaball, "MetaballParams") as usize, std::mem::size_of::<GpuMetaballParams>());
+        // The build's layout is the material's (one file, render_cells.wgsl, in both).
+        assert_eq!(wgsl_struct_size(&metaball, "RenderGrid") as usize, std::mem::size_of::<GpuRenderGrid>());
+        assert!(crate::sim::shader::render_grid_source().contains(crate::sim::shader::RENDER_CELLS));
     }
 }

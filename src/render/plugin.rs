@@ -65,7 +65,7 @@ impl Plugin for FluidRenderPlugin {
         }
         match app.world_mut().get_resource_mut::<Assets<Shader>>() {
             Some(mut shaders) => {
-                let shader = Shader::from_wgsl(include_str!("../../shaders/metaball.wgsl"), "bevy_adaptive_sph/shaders/metaball.wgsl");
+                let shader = Shader::from_wgsl(super::material::metaball_source(), "bevy_adaptive_sph/shaders/metaball.wgsl");
                 let _ = shaders.insert(&METABALL_SHADER, shader);
             }
             None => warn!("FluidRenderPlugin: no shader assets (add DefaultPlugins first); the fluid is not drawn"),
@@ -234,6 +234,7 @@ fn prepare_render_grid(mut commands: Commands, mut fluid: ResMut<RenderFluid>, s
                     entries: Buffer::from(grid.entries.clone()),
                     items: Buffer::from(grid.items.clone()),
                     item_flags: Buffer::from(grid.item_flags.clone()),
+                    render_state: Buffer::from(grid.render_state.clone()),
                 });
                 sph.feedback().0.lock().expect("feedback lock").render_generation = fluid.buffers_generation;
                 fluid.grid = Some(grid);

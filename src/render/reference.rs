@@ -3,22 +3,24 @@
 
 use bevy::math::{IVec3, Vec3};
 
-use super::grid::GpuRenderGrid;
+use super::grid::{bucket, GpuRenderGrid};
 use super::material::GpuMetaballParams;
 
 const FAR: f32 = 3.4e38;
 
-/// A render grid on the CPU: the same cells, starts and entries as the GPU's (entries in a cell
-/// may come in another order there: the GPU scatters with atomics).
+/// A render grid on the CPU: the same buckets, starts and entries as the GPU's (entries in a
+/// bucket may come in another order there: the GPU scatters with atomics).
 pub struct CpuRenderGrid {
     /// The grid's uniform.
     pub grid: GpuRenderGrid,
-    /// First entry of each cell (`cells + 1`).
+    /// First entry of each bucket (`buckets + 1`).
     pub starts: Vec<u32>,
-    /// Item indices by cell.
+    /// Item indices by bucket.
     pub entries: Vec<u32>,
     /// `(position, radius)` per item.
     pub items: Vec<[f32; 4]>,
+    /// The items' bounding box (`count_items`' bounds; `None` without items).
+    pub bounds: Option<(Vec3, Vec3)>,
 }
 
 /// The bracket of one ray (see `Bracket` in metaball.wgsl).
@@ -33,31 +35,42 @@ pub struct RayBracket {
 }
 
 impl CpuRenderGrid {
-    /// Builds the grid of `items` like `count_items` / scan / `scatter_items`.
+    /// Builds the grid of `items` like `count_items` / scan / `scatter_items`: each item in the
+    /// bucket of every cell its sphere overlaps, once per bucket.
     pub fn build(grid: GpuRenderGrid, items: Vec<[f32; 4]>) -> Self {
-        let cells = grid.cells as usize;
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); cells];
+        let buckets = grid.buckets as usize;
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); buckets];
+        let mut seen = Vec::new();
         for (i, item) in items.iter().enumerate() {
             let (lo, hi) = cell_range(&grid, item);
+            seen.clear();
             for z in lo.z..=hi.z {
                 for y in lo.y..=hi.y {
                     for x in lo.x..=hi.x {
                         let c = IVec3::new(x, y, z);
                         if sphere_meets_cell(&grid, item, c) {
-                            lists[cell_index(&grid, c)].push(i as u32);
+                            let b = cell_index(&grid, c);
+                            if !seen.contains(&b) {
+                                seen.push(b);
+                                lists[b].push(i as u32);
+                            }
                         }
                     }
                 }
             }
         }
-        let mut starts = Vec::with_capacity(cells + 1);
+        let mut starts = Vec::with_capacity(buckets + 1);
         let mut entries = Vec::new();
         for list in &lists {
             starts.push(entries.len() as u32);
             entries.extend_from_slice(list);
         }
         starts.push(entries.len() as u32);
-        Self { grid, starts, entries, items }
+        let bounds = items.iter().fold(None, |b: Option<(Vec3, Vec3)>, it| {
+            let (c, r) = (Vec3::new(it[0], it[1], it[2]), Vec3::splat(it[3]));
+            Some(b.map_or((c - r, c + r), |(lo, hi)| (lo.min(c - r), hi.max(c + r))))
+        });
+        Self { grid, starts, entries, items, bounds }
     }
 
     fn cell_coord(&self, x: Vec3) -> IVec3 {
@@ -87,14 +100,13 @@ impl CpuRenderGrid {
         f
     }
 
-    /// Entry and exit of the ray through the grid box.
+    /// Entry and exit of the ray through the grid box, clipped to the items' box (`ray_box` and
+    /// `ray_water` in metaball.wgsl).
     pub fn ray_box(&self, o: Vec3, d: Vec3) -> (f32, f32) {
-        let max = self.grid.origin + self.grid.dims.as_vec3() * self.grid.cell;
-        let a = (self.grid.origin - o) / d;
-        let b = (max - o) / d;
-        let lo = a.min(b);
-        let hi = a.max(b);
-        (lo.max_element(), hi.min_element())
+        let Some((lo, hi)) = self.bounds else { return (1.0, 0.0) };
+        let (t0, t1) = ray_through(o, d, self.grid.origin, self.grid.origin + self.grid.dims.as_vec3() * self.grid.cell);
+        let (w0, w1) = ray_through(o, d, lo, hi);
+        (t0.max(w0), t1.min(w1))
     }
 
     /// The 3-D DDA bracket of `bracket()` in metaball.wgsl.
@@ -213,6 +225,12 @@ impl CpuRenderGrid {
     }
 }
 
+fn ray_through(o: Vec3, d: Vec3, box_lo: Vec3, box_hi: Vec3) -> (f32, f32) {
+    let a = (box_lo - o) / d;
+    let b = (box_hi - o) / d;
+    (a.min(b).max_element(), a.max(b).min_element())
+}
+
 fn cell_range(grid: &GpuRenderGrid, item: &[f32; 4]) -> (IVec3, IVec3) {
     let p = Vec3::new(item[0], item[1], item[2]);
     let r = Vec3::splat(item[3]);
@@ -229,7 +247,7 @@ fn sphere_meets_cell(grid: &GpuRenderGrid, item: &[f32; 4], c: IVec3) -> bool {
     (p - nearest).length_squared() <= item[3] * item[3]
 }
 
+/// The bucket of cell `c` (`render_bucket`).
 fn cell_index(grid: &GpuRenderGrid, c: IVec3) -> usize {
-    let u = c.as_uvec3();
-    (u.x + grid.dims.x * (u.y + grid.dims.y * u.z)) as usize
+    bucket(c.as_uvec3(), grid.buckets) as usize
 }

@@ -405,7 +405,7 @@ impl SphPipelines {
         let stats = common("sph:shader:stats", include_str!("../../shaders/stats.wgsl"))?;
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
-        let render = common("sph:shader:render-grid", include_str!("../../shaders/render_grid.wgsl"))?;
+        let render = common("sph:shader:render-grid", &super::shader::render_grid_source())?;
         let dfsph = module(ctx, "sph:shader:dfsph", &with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true, precision))?;
         let dfsph_control = module(ctx, "sph:shader:dfsph-control", &with_colliders(include_str!("../../shaders/dfsph_control.wgsl"), precision))?;
 

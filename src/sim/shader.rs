@@ -12,6 +12,19 @@ use super::precision::Precision;
 /// `shaders/common.wgsl`: the `Particle` struct, the bucket-grid and kernel functions.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 
+/// `shaders/hash.wgsl`: the hashes of the hashed tables (in front of every pass and of the
+/// metaball material).
+pub const HASH: &str = include_str!("../../shaders/hash.wgsl");
+
+/// `shaders/render_cells.wgsl`: the render grid's uniform and bucket function (its build and the
+/// metaball material).
+pub const RENDER_CELLS: &str = include_str!("../../shaders/render_cells.wgsl");
+
+/// The render grid's build (`shaders/render_grid.wgsl`) with its layout in front.
+pub fn render_grid_source() -> String {
+    format!("{RENDER_CELLS}\n{}", include_str!("../../shaders/render_grid.wgsl"))
+}
+
 /// `shaders/boundary.wgsl`: the boundary seam (walls today; the twin of [`crate::boundary`]).
 pub const BOUNDARY: &str = include_str!("../../shaders/boundary.wgsl");
 
@@ -74,6 +87,7 @@ pub fn prelude() -> &'static str {
         u("FLAG_SPLIT", ParticleFlags::SPLIT);
         u("FLAG_MERGED", ParticleFlags::MERGED);
         u("BUCKET_ROW_SEED", crate::grid::BUCKET_ROW_SEED);
+        u("RENDER_ROW_SEED", crate::render::grid::RENDER_ROW_SEED);
         u("NEIGHBOUR_LEVELS", crate::neighbours::MAX_LEVELS as u32);
         u("NEIGHBOUR_MAX_CELLS_PER_AXIS", crate::neighbours::MAX_CELLS_PER_AXIS);
         u("MASS_CORRECTION_NEIGHBOURHOOD", super::params::MASS_CORRECTION_NEIGHBOURHOOD);
@@ -125,13 +139,13 @@ pub fn prelude() -> &'static str {
 /// A pass's source with the prelude, the common library, the storage records of `precision`
 /// and the boundary seam (the walls) in front of it.
 pub fn with_common(pass: &str, precision: Precision) -> String {
-    format!("{}\n{COMMON}\n{}\n{BOUNDARY}\n{pass}", prelude(), precision.records_wgsl())
+    format!("{}\n{HASH}\n{COMMON}\n{}\n{BOUNDARY}\n{pass}", prelude(), precision.records_wgsl())
 }
 
 /// [`with_common`] with the colliders' geometry too, for the passes that bind a `ColliderSet`
 /// named `colliders` (its mesh grids are read from that binding).
 pub fn with_colliders(pass: &str, precision: Precision) -> String {
-    format!("{}\n{COMMON}\n{}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude(), precision.records_wgsl())
+    format!("{}\n{HASH}\n{COMMON}\n{}\n{BOUNDARY}\n{COLLIDER}\n{pass}", prelude(), precision.records_wgsl())
 }
 
 /// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
@@ -141,7 +155,7 @@ pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
 /// in front of it (and the colliders' geometry where it binds them).
 pub fn with_neighbours(pass: &str, colliders: bool, precision: Precision) -> String {
     format!(
-        "{}\n{COMMON}\n{}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}",
+        "{}\n{HASH}\n{COMMON}\n{}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}",
         prelude(),
         precision.records_wgsl(),
         if colliders { COLLIDER } else { "" }
@@ -164,7 +178,7 @@ mod tests {
             common("emit", include_str!("../../shaders/emit.wgsl")),
             common("grid", include_str!("../../shaders/grid.wgsl")),
             common("step", include_str!("../../shaders/step.wgsl")),
-            common("render_grid", include_str!("../../shaders/render_grid.wgsl")),
+            common("render_grid", &render_grid_source()),
             common("merge", include_str!("../../shaders/merge.wgsl")),
             ("split", with_colliders(&split_source(), precision)),
             common("stats", include_str!("../../shaders/stats.wgsl")),
@@ -244,7 +258,7 @@ mod tests {
         // (naga would refuse a second definition; this names the file).
         let names: Vec<&str> = prelude().lines().filter_map(|l| l.strip_prefix("const ")).filter_map(|l| l.split(':').next()).collect();
         assert!(names.len() >= 30, "{names:?}");
-        for (file, src) in [("common.wgsl", COMMON), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS), ("collider.wgsl", crate::collider::WGSL)] {
+        for (file, src) in [("common.wgsl", COMMON), ("hash.wgsl", HASH), ("render_cells.wgsl", RENDER_CELLS), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS), ("collider.wgsl", crate::collider::WGSL)] {
             for name in &names {
                 assert!(!src.contains(&format!("const {name}:")), "{file} defines {name}, which the prelude generates");
             }

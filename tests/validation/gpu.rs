@@ -234,10 +234,12 @@ fn emitters_pour(ctx: GpuContext) {
 /// (nothing is proportional to the domain) and the step counts agree exactly.
 #[test]
 fn the_domain_size_costs_no_memory() {
+    use bevy_adaptive_sph::render::grid::{RenderGrid, RenderGridPlan};
+    use bevy_adaptive_sph::render::reference::CpuRenderGrid;
     let ctx = context();
-    let mut bytes = Vec::new();
-    let mut counts = Vec::new();
-    for scale in [1.0f32, 2.0, 4.0] {
+    let metaball = MetaballParams::default();
+    let (mut bytes, mut render_bytes, mut counts, mut cells) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for scale in [1.0f32, 2.0, 4.0, 16.0] {
         let mut scene = wcsph(SceneDescription::dam_break(Some(3000)));
         scene.domain.max = scene.domain.min + scene.domain.extent() * scale;
         let particles = scene.spawn_particles().unwrap();
@@ -247,9 +249,37 @@ fn the_domain_size_costs_no_memory() {
         sim.step(&ctx, 5);
         let state = sim.read_state(&ctx);
         counts.push((state.live, state.step));
+        // The render grid: the same cells (sized by the metaballs, not the box) and the same bytes.
+        let plan = RenderGridPlan::new(&scene.domain, particles.iter().map(|p| p.h).fold(0.0, f32::max), metaball.c1);
+        let before = ctx.bytes_allocated();
+        let grid = RenderGrid::new(&ctx, &sim, &plan, &metaball).unwrap();
+        render_bytes.push(ctx.bytes_allocated() - before);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        grid.encode(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        let (items, dropped, _) = grid.read_counts(&ctx);
+        let (starts, entries) = grid.read_cells(&ctx);
+        assert!(items > 0 && dropped == 0 && entries.len() >= items as usize, "render grid at scale {scale}: {items} items, {dropped} dropped");
+        // The hashed build against its CPU twin, bucket by bucket, and the items' box.
+        let cpu = CpuRenderGrid::build(grid.uniform, grid.read_items(&ctx));
+        assert_eq!(starts, cpu.starts, "bucket starts differ from the CPU twin at scale {scale}");
+        for k in 0..cpu.grid.buckets as usize {
+            let mut g = entries[starts[k] as usize..starts[k + 1] as usize].to_vec();
+            let mut c = cpu.entries[cpu.starts[k] as usize..cpu.starts[k + 1] as usize].to_vec();
+            g.sort_unstable();
+            c.sort_unstable();
+            assert_eq!(g, c, "bucket {k} at scale {scale}");
+        }
+        assert_eq!(grid.read_bounds(&ctx), cpu.bounds, "the items' box at scale {scale}");
+        cells.push((plan.cell, plan.dims));
     }
-    println!("GPU buffers for the tank, 8x and 64x its volume: {bytes:?} bytes; (live, steps) {counts:?}");
+    println!(
+        "GPU buffers for the tank, 8x, 64x and 4096x its volume: simulation {bytes:?} bytes, render grid {render_bytes:?} bytes \
+         (cells {cells:?}); (live, steps) {counts:?}"
+    );
     assert!(bytes.iter().all(|&b| b == bytes[0]), "buffers grew with the domain: {bytes:?}");
+    assert!(render_bytes.iter().all(|&b| b == render_bytes[0]), "the render grid grew with the domain: {render_bytes:?}");
+    assert!(cells.iter().all(|c| c.0 == cells[0].0), "the render cells changed size with the domain: {cells:?}");
     assert!(counts.iter().all(|c| c.1 == 5 && c.0 > 0), "{counts:?}");
 }
 

@@ -334,16 +334,18 @@ fn check_against_cpu_twin(c1: f32) {
         let ctx = render.resource::<RenderSph>().context().expect("context");
         let grid = render.resource::<RenderFluid>().grid().expect("grid");
         let cpu = CpuRenderGrid::build(grid.uniform, grid.read_items(ctx));
+        // The items' box that clips every ray: the same min and max on both sides.
+        assert_eq!(grid.read_bounds(ctx), cpu.bounds, "the items' bounding box differs from the CPU twin's");
         (cpu, grid.read_cells(ctx))
     };
     let (starts, entries) = gpu_lists;
-    assert_eq!(starts, cpu.starts, "cell starts differ from the CPU twin");
-    for k in 0..cpu.grid.cells as usize {
+    assert_eq!(starts, cpu.starts, "bucket starts differ from the CPU twin");
+    for k in 0..cpu.grid.buckets as usize {
         let mut g = entries[starts[k] as usize..starts[k + 1] as usize].to_vec();
         g.sort_unstable();
         let mut c = cpu.entries[cpu.starts[k] as usize..cpu.starts[k + 1] as usize].to_vec();
         c.sort_unstable();
-        assert_eq!(g, c, "cell {k} lists other items than the CPU twin");
+        assert_eq!(g, c, "bucket {k} lists other items than the CPU twin");
     }
     let m = GpuMetaballParams::from(&metaball);
     let (camera, transform) = {
@@ -370,8 +372,8 @@ fn check_against_cpu_twin(c1: f32) {
     }
     let fraction = agree as f64 / (frame.width * frame.height) as f64;
     println!(
-        "c1 = {c1}: render grid {} cells, {} entries equal to the CPU twin; pixels: CPU {cpu_hits} hits, GPU {gpu_hits}, agreement {:.2}% (threshold 99%), first disagreement {first_disagreement:?}",
-        cpu.grid.cells,
+        "c1 = {c1}: render grid {} buckets, {} entries equal to the CPU twin; pixels: CPU {cpu_hits} hits, GPU {gpu_hits}, agreement {:.2}% (threshold 99%), first disagreement {first_disagreement:?}",
+        cpu.grid.buckets,
         cpu.entries.len(),
         100.0 * fraction
     );

@@ -545,7 +545,8 @@ fn avian_bodies_float_and_sink_in_the_water() {
     };
     let (floating, y_light, _, _) = run(500.0, 1.2);
     assert!((floating - 0.5).abs() < 0.1 && y_light > 0.5 * side + 0.02, "the light cube floats half submerged: {:.1}%, centre at {y_light}", 100.0 * floating);
-    let (_, y_heavy, floor_at, start) = run(2000.0, 0.6);
+    // It reaches the floor at about 0.22 s; 0.4 s shows it stays there.
+    let (_, y_heavy, floor_at, start) = run(2000.0, 0.4);
     assert!(y_heavy < 0.5 * side + 0.005, "the heavy cube sinks to the floor: centre at {y_heavy}");
     // Through air it would reach the floor after sqrt(2 d / g); the water slows it.
     let free_fall = (2.0 * (start - 0.5 * side) as f64 / 9.81).sqrt();

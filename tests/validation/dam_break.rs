@@ -27,7 +27,12 @@ pub fn interpolate(curve: &[(f32, f32)], t: f32) -> Option<f32> {
 
 /// The dam-break scene of the test (fixed sampling, 8,000 particles).
 pub fn column() -> SceneDescription {
-    let mut scene = wcsph(SceneDescription::dam_break(Some(8000)));
+    column_of(8000)
+}
+
+/// [`column`] at about `particles` particles.
+pub fn column_of(particles: u32) -> SceneDescription {
+    let mut scene = wcsph(SceneDescription::dam_break(Some(particles)));
     scene.adaptive.enabled = false;
     scene
 }

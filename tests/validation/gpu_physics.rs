@@ -6,8 +6,8 @@ use bevy_adaptive_sph::reference::merge::{mass_and_momentum, momentum_scale};
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
 
-use super::dam_break::{check_front, column, front_of, time_scale};
-use super::hydrostatic::{check_settled, tank, SETTLE_TIME};
+use super::dam_break::{check_front, column_of, front_of, time_scale};
+use super::hydrostatic::{check_settled, tank_of, SETTLE_TIME};
 use super::common::wcsph;
 
 fn context() -> GpuContext {
@@ -58,8 +58,10 @@ fn gpu_split_and_merge_conserve_mass_and_momentum() {
 
 #[test]
 fn gpu_hydrostatic_tank_settles() {
+    // The reference test's tank at half its particles (1,000: lavapipe steps the 2,000-particle
+    // tank at about 13 steps/s, 455 s for the 1.2 s), the same settling time and tolerances.
     let ctx = context();
-    let (scene, height) = tank();
+    let (scene, height) = tank_of(1000);
     let sim = gpu(&ctx, &scene, 4096);
     while sim.read_state(&ctx).time() < SETTLE_TIME {
         sim.step(&ctx, 50);
@@ -73,8 +75,10 @@ fn gpu_hydrostatic_tank_settles() {
 
 #[test]
 fn gpu_surge_front_follows_martin_and_moyce() {
+    // The reference test's column at half its particles (4,000: lavapipe steps 8,000 at about 4
+    // steps/s, 670 s for the 0.28 s), the same tolerances.
     let ctx = context();
-    let scene = column();
+    let scene = column_of(4000);
     let (dx, t_scale) = (scene.min_spacing(), time_scale(&scene));
     let sim = gpu(&ctx, &scene, 16_384);
     let mut front: Vec<(f32, f32)> = vec![(0.0, 1.0)];
@@ -86,7 +90,7 @@ fn gpu_surge_front_follows_martin_and_moyce() {
             break;
         }
     }
-    println!("dam break (GPU, {}, 8000 particles): {}", ctx.adapter.name, check_front(&front));
+    println!("dam break (GPU, {}, 4000 particles): {}", ctx.adapter.name, check_front(&front));
 }
 
 #[test]

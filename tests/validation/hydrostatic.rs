@@ -12,7 +12,12 @@ use super::common::{run_until, wcsph};
 /// slowly (about +-2% of rho0 g H in the bottom layer, over ~0.5 s), so a single snapshot's layer
 /// error depends on when it is taken; at 1.2 s and 0.1 it lies inside the tolerance.
 pub fn tank() -> (SceneDescription, f32) {
-    let mut scene = wcsph(SceneDescription::hydrostatic(Some(2000)));
+    tank_of(2000)
+}
+
+/// [`tank`] at about `particles` particles.
+pub fn tank_of(particles: u32) -> (SceneDescription, f32) {
+    let mut scene = wcsph(SceneDescription::hydrostatic(Some(particles)));
     scene.sph.viscosity = 0.1;
     scene.adaptive.enabled = false;
     let height = scene.blocks[0].max.y - scene.blocks[0].min.y;

@@ -85,7 +85,8 @@ impl StillTank {
 
 #[test]
 fn adaptive_still_tank_stays_still_on_the_reference() {
-    let (scene, height) = adaptive_tank(6000);
+    // 3,000 particles (6,000 until 2026-12-18: 890 s of the suite's tail for the same criteria).
+    let (scene, height) = adaptive_tank(3000);
     let mut solver = ReferenceSolver::new(&scene).unwrap();
     let mut check = StillTank::default();
     let (mut splits, mut merges) = (0u64, 0u64);
@@ -109,10 +110,10 @@ fn adaptive_still_tank_stays_still_on_the_reference() {
 
 #[test]
 fn adaptive_still_tank_stays_still_on_the_gpu() {
-    // Smaller than the reference test (lavapipe runs this scene at ~13 steps/s at 6,000
-    // particles): 2,000 particles for 1 s, the same criteria after 0.5 s.
+    // Smaller than the reference test (lavapipe: 2,000 particles took 830 s): 1,000 particles
+    // for 1 s, the same criteria after 0.5 s.
     let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
-    let (scene, height) = adaptive_tank(2000);
+    let (scene, height) = adaptive_tank(1000);
     let particles = scene.spawn_particles().unwrap();
     let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 8192).unwrap();
     while sim.read_state(&ctx).time() < SETTLED_AFTER {
@@ -140,7 +141,7 @@ fn adaptive_still_tank_stays_still_on_the_gpu() {
     assert_eq!(totals(&end) - start_totals, check.events, "cumulative counters disagree with the per-step ones");
     assert!(end.total_splits > 0, "the first steps split the surface layer");
     let report = check.check(&scene.sph, height);
-    println!("adaptive still tank (GPU, {}, 2000 particles): {report}", ctx.adapter.name);
+    println!("adaptive still tank (GPU, {}, 1000 particles): {report}", ctx.adapter.name);
 }
 
 #[test]
@@ -197,7 +198,8 @@ fn adaptive_dam_break_keeps_the_kinetic_energy_of_the_fixed_one() {
 fn adaptive_surge_front_follows_martin_and_moyce() {
     // The fixed test's scene and tolerances (dam_break::surge_front_follows_martin_and_moyce) with
     // adaptivity on.
-    let scene = wcsph(SceneDescription::dam_break(Some(8000)));
+    // 4,000 particles (the fixed test's 8,000 until 2026-12-18: 560 s of the suite's tail).
+    let scene = wcsph(SceneDescription::dam_break(Some(4000)));
     assert!(scene.adaptive.enabled);
     let (dx, t_scale) = (scene.min_spacing(), time_scale(&scene));
     let mut solver = ReferenceSolver::new(&scene).unwrap();
@@ -209,7 +211,7 @@ fn adaptive_surge_front_follows_martin_and_moyce() {
         front.push((stats.time as f32 * t_scale, front_of(s.particles(), dx)));
     });
     println!(
-        "adaptive dam break (CPU reference, 8000 -> {} particles, {splits} splits, {merges} merges): {}",
+        "adaptive dam break (CPU reference, 4000 -> {} particles, {splits} splits, {merges} merges): {}",
         solver.particles().len(),
         check_front(&front)
     );

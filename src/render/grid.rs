@@ -45,10 +45,14 @@ pub fn bucket(c: UVec3, buckets: u32) -> u32 {
     c.x.wrapping_add(crate::neighbours::row_hash(RENDER_ROW_SEED, c.y, c.z)) & (buckets - 1)
 }
 
-/// Buckets of the render table for a simulation of `capacity` particles: two per particle (a
-/// power of two, at least 1024), whatever the box.
-pub fn buckets_for(capacity: u32) -> u32 {
-    crate::neighbours::table_size(capacity)
+/// Buckets of the render table for a simulation of `capacity` particles on `plan`: two to four
+/// per particle of capacity (a power of two, at least 1024), whatever the box, or fewer when the
+/// box has fewer cells (a small tank keeps the table, and its clearing and scan each frame, the
+/// size of its grid: on lavapipe a 262,144-bucket table cost the dam-break tank's frame 25-30 ms).
+pub fn buckets_for(capacity: u32, plan: &RenderGridPlan) -> u32 {
+    let cells = plan.dims.x as u64 * plan.dims.y as u64 * plan.dims.z as u64;
+    let by_cells = cells.max(1024).next_power_of_two().min(1 << 31) as u32;
+    crate::neighbours::table_size(capacity).min(by_cells)
 }
 
 /// Wall-contact particles (see [`MetaballParams::draw_wall_contact`]) lie within this many `h` of
@@ -117,7 +121,7 @@ pub struct GpuRenderGrid {
     pub cell: f32,
     /// Cells per axis.
     pub dims: UVec3,
-    /// Buckets of the table ([`buckets_for`] the capacity; a power of two).
+    /// Buckets of the table ([`buckets_for`] the capacity and the box; a power of two).
     pub buckets: u32,
     /// Item radius over `h`: `c1` (metaball support `r_s = c1 h`) or the debug sphere size.
     pub radius_scale: f32,
@@ -189,7 +193,7 @@ impl RenderGrid {
     /// The render grid of `sim` laid out by `plan`.
     pub fn new(ctx: &GpuContext, sim: &GpuSimulation, plan: &RenderGridPlan, params: &MetaballParams) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let buckets = buckets_for(sim.capacity);
+        let buckets = buckets_for(sim.capacity, plan);
         let binding_words = ctx.device.limits().max_storage_buffer_binding_size / 4;
         let max_entries = (sim.capacity as u64 * ENTRIES_PER_PARTICLE).min(binding_words).min(u32::MAX as u64) as u32;
         let uniform = GpuRenderGrid::new(plan, params, buckets, max_entries);

@@ -278,7 +278,10 @@ fn the_domain_size_costs_no_memory() {
          (cells {cells:?}); (live, steps) {counts:?}"
     );
     assert!(bytes.iter().all(|&b| b == bytes[0]), "buffers grew with the domain: {bytes:?}");
-    assert!(render_bytes.iter().all(|&b| b == render_bytes[0]), "the render grid grew with the domain: {render_bytes:?}");
+    // Its table is the smaller of the box's cells and the capacity's buckets: it stops growing
+    // once the box has more cells than the capacity has buckets (64x and 4096x here).
+    let n = render_bytes.len();
+    assert!(render_bytes.windows(2).all(|w| w[0] <= w[1]) && render_bytes[n - 1] == render_bytes[n - 2], "the render grid grew with the domain: {render_bytes:?}");
     assert!(cells.iter().all(|c| c.0 == cells[0].0), "the render cells changed size with the domain: {cells:?}");
     assert!(counts.iter().all(|c| c.1 == 5 && c.0 > 0), "{counts:?}");
 }

@@ -38,11 +38,12 @@ pub const RENDER_BOUNDS_HI: usize = 7;
 /// Seed of the render table's row hash (the bucket grid and the neighbour levels use others).
 pub const RENDER_ROW_SEED: u32 = 0x7e4d;
 
-/// Bucket of render cell `c` in a table of `buckets` (a power of two) buckets: a row of cells
-/// along `x` is a run of buckets (`render_bucket` in `shaders/render_cells.wgsl`).
+/// Bucket of render cell `c` in a table of `buckets` (a power of two) buckets: the neighbour
+/// table's bucket function with the render seed, so a row of cells along `x` is a run of buckets
+/// (`render_bucket` in `shaders/render_cells.wgsl`).
 #[inline]
 pub fn bucket(c: UVec3, buckets: u32) -> u32 {
-    c.x.wrapping_add(crate::neighbours::row_hash(RENDER_ROW_SEED, c.y, c.z)) & (buckets - 1)
+    crate::neighbours::bucket(RENDER_ROW_SEED, c, buckets)
 }
 
 /// Buckets of the render table for a simulation of `capacity` particles on `plan`: two to four

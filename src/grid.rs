@@ -94,10 +94,12 @@ pub struct MergeRule {
 }
 
 impl MergeRule {
-    /// The rule in effect for these parameters and domain.
+    /// The rule in effect for these parameters and domain. With adaptivity off nothing merges (a
+    /// cap of 0 kg): the fixed mode's reorder ([`AdaptiveParams::reorder_fixed`]) bins every
+    /// particle to its closest voxel.
     pub fn new(adaptive: &AdaptiveParams, sph: &SphParams, domain: &FluidDomain) -> Self {
         Self {
-            cap: adaptive.merge_mass_cap(sph, domain.cell_size),
+            cap: if adaptive.enabled { adaptive.merge_mass_cap(sph, domain.cell_size) } else { 0.0 },
             wall_min: domain.min,
             wall_max: domain.max,
             wall_clearance: adaptive.merge_wall_clearance,

@@ -115,6 +115,7 @@ pub const FIELDS: &[FieldSpec] = &[
     spec(Group::Adaptive, "mass_correction_in_dynamics", "-", Widget::Toggle),
     slider(Group::Adaptive, "merge_wall_clearance", "h", 0.0, 4.0),
     spec(Group::Adaptive, "particle_capacity", "particles", Widget::Drag(1000.0)),
+    spec(Group::Adaptive, "reorder_fixed", "-", Widget::Toggle),
     slider(Group::Metaball, "c1", "-", 0.5, 4.0),
     slider(Group::Metaball, "c2", "-", 0.05, 0.99),
     log_slider(Group::Metaball, "c3", "-", 1.1, 100.0),

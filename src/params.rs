@@ -217,6 +217,14 @@ pub struct AdaptiveParams {
     /// Most particles the simulation holds; splits that would exceed it are suppressed and counted.
     /// Default: 1,048,576.
     pub particle_capacity: u32,
+    /// With adaptivity off, still bin the particles into the bucket grid each step and store them
+    /// in its order (bucket, voxel, index), as the merge pass does in adaptive mode, where this
+    /// order comes free: neighbours then lie close in memory for every later pass, whatever order
+    /// the particles were spawned or emitted in. Nothing merges. Off keeps every particle at its
+    /// index for the whole run (what a comparison of two runs particle by particle needs, since
+    /// round-off can put a particle into a neighbouring voxel in one run and not in the other).
+    /// No effect with adaptivity on. Default: true.
+    pub reorder_fixed: bool,
 }
 
 /// Default of [`AdaptiveParams::merge_wall_clearance`]: `2^(1/3)`, the `h` ratio of a two-particle merge.
@@ -236,6 +244,7 @@ impl Default for AdaptiveParams {
             mass_correction_in_dynamics: false,
             merge_wall_clearance: MERGE_WALL_CLEARANCE,
             particle_capacity: 1 << 20,
+            reorder_fixed: true,
         }
     }
 }

@@ -2,7 +2,7 @@
 //! on the CPU reference, printed beside the paper's figures (8800 GTX, 2008).
 //!
 //! ```text
-//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...]
+//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--set KEY=VALUE]...
 //! cargo run --release --example bench -- --render [--quick]
 //! ```
 //!
@@ -16,6 +16,10 @@
 //! Phase times come from GPU timestamp queries around each phase where the device supports them
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
 //! alone (which includes submission overhead); the output says which.
+//!
+//! `--set KEY=VALUE` (repeatable; the keys of the headless runner's `--set`) changes a parameter
+//! of every configuration, e.g. `--set adaptive.reorder_fixed=false` to time fixed sampling
+//! without its reorder.
 //!
 //! The Table 2 configurations run in both precisions (`sim::precision`: FP32, then FP16 with the
 //! half-precision records; `precision` in the JSON), the others in FP32.
@@ -114,8 +118,16 @@ fn scene(config: &Config) -> SceneDescription {
         }
     };
     scene.adaptive.enabled = config.adaptive;
+    let mut metaball = MetaballParams::default();
+    let mut set = bevy_adaptive_sph::overrides::ParamSet { sph: &mut scene.sph, adaptive: &mut scene.adaptive, metaball: &mut metaball };
+    for (key, value) in SETS.get().map(Vec::as_slice).unwrap_or_default() {
+        set.set(key, value).expect("checked in main");
+    }
     scene
 }
+
+/// `--set KEY=VALUE` overrides (as in the headless runner), applied to every configuration's scene.
+static SETS: std::sync::OnceLock<Vec<(String, String)>> = std::sync::OnceLock::new();
 
 /// What one GPU configuration measured.
 struct GpuFigures {
@@ -304,12 +316,36 @@ fn main() -> ExitCode {
     }
     let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
     let only: Option<Vec<String>> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).map(|v| v.split(',').map(str::to_string).collect());
+    let takes_value = |a: &str| a == "--json" || a == "--only" || a == "--set";
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
-        !["--quick", "--no-cpu", "--million", "--json", "--only"].contains(&a.as_str()) && (*i == 0 || (args[i - 1] != "--json" && args[i - 1] != "--only"))
+        !["--quick", "--no-cpu", "--million", "--json", "--only", "--set"].contains(&a.as_str()) && (*i == 0 || !takes_value(&args[i - 1]))
     }) {
-        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME])", unknown.1);
+        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME], --set KEY=VALUE)", unknown.1);
         return ExitCode::from(2);
     }
+    let mut sets = Vec::new();
+    for (i, a) in args.iter().enumerate() {
+        if a != "--set" {
+            continue;
+        }
+        let Some((key, value)) = args.get(i + 1).and_then(|v| v.split_once('=')) else {
+            eprintln!("error: --set needs KEY=VALUE (for example --set adaptive.reorder_fixed=false)");
+            return ExitCode::from(2);
+        };
+        // Checked once here on a scene of every setup, so that scene() cannot fail later.
+        let mut probe = SceneDescription::paper(Some(1000));
+        let mut metaball = MetaballParams::default();
+        let mut set = bevy_adaptive_sph::overrides::ParamSet { sph: &mut probe.sph, adaptive: &mut probe.adaptive, metaball: &mut metaball };
+        if let Err(e) = set.set(key, value).and_then(|_| probe.validate().map_err(|e| e.to_string())) {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+        sets.push((key.to_string(), value.to_string()));
+    }
+    if !sets.is_empty() {
+        println!("overrides: {}", sets.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" "));
+    }
+    SETS.set(sets).expect("set once");
     let json = match json {
         Some(Some(path)) => Some(path),
         Some(None) => {

@@ -361,15 +361,23 @@ impl ReferenceSolver {
         self.pending.emit_suppressed = emit::emit(&mut self.particles, &mut self.emitters, self.time as f32, self.adaptive.particle_capacity);
     }
 
-    /// Phase 1-2: bin into the bucket grid and merge co-located particles (adaptive mode only).
+    /// Phase 1-2: bin into the bucket grid and merge co-located particles (adaptive mode); with
+    /// adaptivity off, bin and put the particles in the binning's order
+    /// ([`AdaptiveParams::reorder_fixed`]) or leave them as they are.
     pub fn merge_phase(&mut self) -> MergeCounts {
-        if !self.adaptive.enabled {
-            self.pending.merge = MergeCounts::default();
+        self.pending.merge = MergeCounts::default();
+        if !self.adaptive.enabled && !self.adaptive.reorder_fixed {
             return self.pending.merge;
         }
         // The table for the live count, as on the GPU (STATE_BIN_TABLE): the same particle order.
         let grid = BucketGrid::new(&self.domain, self.particles.len() as u32);
         let binning = bin::bin(&self.particles, &grid, &bin::MergeRule::new(&self.adaptive, &self.sph, &self.domain));
+        if !self.adaptive.enabled {
+            // Fixed sampling: nothing merges (the rule's cap is 0), the particles only take the
+            // binning's order (AdaptiveParams::reorder_fixed; copy.wgsl `copy_sorted`).
+            self.particles = binning.order.iter().map(|&i| self.particles[i as usize]).collect();
+            return self.pending.merge;
+        }
         let (merged, counts) = merge::merge(&self.particles, &binning, self.sph.sigma);
         self.particles = merged;
         self.pending.merge = counts;

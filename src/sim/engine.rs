@@ -2,7 +2,7 @@
 //! [`ReferenceSolver::step`](crate::reference::ReferenceSolver::step)):
 //!
 //! ```text
-//! adaptive: bin A -> merge A into B        fixed: copy A to B
+//! adaptive: bin A -> merge A into B        fixed: bin A -> copy A to B in the bin order (or as is)
 //! reduce h, v -> time step -> neighbour grid -> density gather
 //! advance density (Eq 4), h (Eq 3) -> reduce h -> neighbour grid -> force gather
 //! integrate, walls, classify B -> split B into A (nothing splits in fixed mode)
@@ -155,11 +155,15 @@ pub struct GpuSimulation {
     params_buffer: wgpu::Buffer,
     adaptive_buffer: wgpu::Buffer,
     adaptive_enabled: bool,
+    /// `AdaptiveParams::reorder_fixed`: fixed sampling bins and copies in the binning's order.
+    reorder_fixed: bool,
     dispatch: ParticleDispatch,
     bin: GpuBin,
     merge: GpuMerge,
     copy: wgpu::ComputePipeline,
     copy_group: wgpu::BindGroup,
+    copy_sorted: wgpu::ComputePipeline,
+    copy_sorted_group: wgpu::BindGroup,
     step_control: GpuStepControl,
     grid: GpuGrid,
     interact: GpuInteract,
@@ -257,7 +261,10 @@ impl GpuSimulation {
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity)?;
         let pipes = ctx.pipelines()?;
         let copy = pipes.copy.pipeline().clone();
-        let copy_group = pipes.copy.bind(ctx, 0, &[("state", &state), ("particles_in", &a), ("particles_out", &b)])?;
+        let copy_buffers = [("state", &state), ("particles_in", &a), ("particles_out", &b), ("sorted", &bin.sort.sorted)];
+        let copy_group = pipes.copy.bind(ctx, 0, &copy_buffers)?;
+        let copy_sorted = pipes.copy_sorted.pipeline().clone();
+        let copy_sorted_group = pipes.copy_sorted.bind(ctx, 0, &copy_buffers)?;
         let step_control = GpuStepControl::new(ctx, &params_buffer, &state, &b, bucket.table)?;
         // The neighbour grid's counting sort shares the binning's buffers: the binning's order is
         // dead once the merge has run, before the grid is built.
@@ -282,11 +289,14 @@ impl GpuSimulation {
             params_buffer,
             adaptive_buffer,
             adaptive_enabled: adaptive.enabled,
+            reorder_fixed: adaptive.reorder_fixed,
             dispatch,
             bin,
             merge,
             copy,
             copy_group,
+            copy_sorted,
+            copy_sorted_group,
             step_control,
             grid,
             interact,
@@ -425,6 +435,7 @@ impl GpuSimulation {
         self.bin.set_merge_rule(ctx, &MergeRule::new(adaptive, sph, domain));
         self.merge.set_sigma(ctx, sph.sigma);
         self.adaptive_enabled = adaptive.enabled;
+        self.reorder_fixed = adaptive.reorder_fixed;
         if self.solver == PressureSolver::Dfsph && sph.solver == PressureSolver::Wcsph {
             let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:solver-switch") });
             self.dispatch.encode(&mut encoder);
@@ -503,7 +514,8 @@ impl GpuSimulation {
         self.step_control.encode_finish_step(encoder);
     }
 
-    /// Phase 1-2: bin and merge `particles[0]` into `particles[1]` (a plain copy in fixed mode).
+    /// Phase 1-2: bin and merge `particles[0]` into `particles[1]`; in fixed mode bin and copy in
+    /// the binning's order (`AdaptiveParams::reorder_fixed`), or copy as they are.
     pub fn encode_merge_phase(&self, encoder: &mut wgpu::CommandEncoder) {
         self.dispatch.encode(encoder);
         self.step_control.encode_step_start(encoder);
@@ -513,6 +525,12 @@ impl GpuSimulation {
             self.merge.encode(encoder, &self.dispatch, &self.state);
             self.step_control.encode_count_merges(encoder);
             self.dispatch.encode(encoder);
+        } else if self.reorder_fixed {
+            // The merge rule of fixed mode merges nothing (MergeRule::new): every particle keeps
+            // its closest voxel, and the copy only permutes.
+            self.step_control.encode_bin_table(encoder);
+            self.bin.encode(encoder, &self.dispatch);
+            GpuContext::pass(encoder, "sph:pass:copy-sorted", &self.copy_sorted, &self.copy_sorted_group, Some(&self.dispatch.args));
         } else {
             GpuContext::pass(encoder, "sph:pass:copy", &self.copy, &self.copy_group, Some(&self.dispatch.args));
         }

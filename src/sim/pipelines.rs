@@ -240,6 +240,8 @@ pub struct SphPipelines {
     pub merge_runs: Kernel,
     /// `copy.wgsl`: the fixed-sampling copy in place of the merge.
     pub copy: Kernel,
+    /// `copy.wgsl`: the fixed-sampling copy into the binning's order (`AdaptiveParams::reorder_fixed`).
+    pub copy_sorted: Kernel,
     /// `step.wgsl`: step control.
     pub step: StepKernels,
     /// `grid.wgsl`, in build order.
@@ -432,6 +434,7 @@ impl SphPipelines {
             merge_heads: kernel(ctx, &merge, "sph:pipeline:merge-heads", "mark_heads")?,
             merge_runs: kernel(ctx, &merge, "sph:pipeline:merge-runs", "merge_runs")?,
             copy: kernel(ctx, &copy, "sph:pipeline:copy", "copy_particles")?,
+            copy_sorted: kernel(ctx, &copy, "sph:pipeline:copy-sorted", "copy_sorted")?,
             step: StepKernels {
                 reset_reductions: st("sph:pipeline:step-reset-reductions", "reset_reductions")?,
                 reduce_h: st("sph:pipeline:step-reduce-h", "reduce_h")?,
@@ -508,6 +511,7 @@ impl SphPipelines {
             &self.merge_heads,
             &self.merge_runs,
             &self.copy,
+            &self.copy_sorted,
             &st.reset_reductions,
             &st.reduce_h,
             &st.choose_dt,

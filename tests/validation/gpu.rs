@@ -144,6 +144,78 @@ fn gpu_steps_track_the_reference() {
     assert!(worst_position < 1e-3, "positions drifted apart: {worst_position} h");
 }
 
+/// Fixed sampling puts the particles in the binning's order every step
+/// (`AdaptiveParams::reorder_fixed`, on by default), as the merge pass does in adaptive mode. From
+/// a shuffled start: each step's output is the step's input in (bucket, voxel, index) order (the
+/// reference's binning of the input), the GPU permutes exactly as the reference does (compared
+/// particle by particle), and the particles are those of the same run without the reorder, in
+/// another order (tracked through the permutations): nothing lost, duplicated or changed beyond
+/// round-off.
+#[test]
+fn fixed_sampling_reorders_the_particles_like_the_reference() {
+    use bevy_adaptive_sph::reference::bin::{bin, BucketGrid, MergeRule};
+    let ctx = context();
+    let mut scene = wcsph(SceneDescription::dam_break(Some(2000)));
+    scene.adaptive.enabled = false;
+    assert!(scene.adaptive.reorder_fixed, "on by default");
+    let mut particles = scene.spawn_particles().unwrap();
+    let n = particles.len();
+    // A deterministic shuffle (Fisher-Yates, an LCG): the spawn order is already a lattice order.
+    let mut s = 7u64;
+    for i in (1..n).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        particles.swap(i, (s >> 33) as usize % (i + 1));
+    }
+    let mut cpu = ReferenceSolver::from_particles(scene.domain, scene.sph.clone(), scene.adaptive.clone(), particles.clone()).unwrap();
+    let gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
+    let kept_params = AdaptiveParams { reorder_fixed: false, ..scene.adaptive.clone() };
+    let kept = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &kept_params, &particles, 4096).unwrap();
+    let rule = MergeRule::new(&scene.adaptive, &scene.sph, &scene.domain);
+    assert_eq!(rule.cap, 0.0, "nothing merges in fixed mode");
+    // origin[i]: the starting index of the particle now in slot i.
+    let mut origin: Vec<usize> = (0..n).collect();
+    let (mut worst_twin, mut worst_kept, mut moved_slots) = (0.0f32, 0.0f32, 0usize);
+    for step in 1..=10 {
+        let before = cpu.particles().to_vec();
+        let order = bin(&before, &BucketGrid::new(&scene.domain, n as u32), &rule).order;
+        if step == 1 {
+            moved_slots = order.iter().enumerate().filter(|&(i, &j)| i != j as usize).count();
+        }
+        cpu.step().unwrap();
+        gpu.step(&ctx, 1);
+        kept.step(&ctx, 1);
+        origin = order.iter().map(|&j| origin[j as usize]).collect();
+        let after = cpu.particles();
+        assert_eq!(after.len(), n, "step {step}: fixed sampling keeps the count");
+        for (i, (a, &j)) in after.iter().zip(&order).enumerate() {
+            let d = (a.position - before[j as usize].position).length() / a.h;
+            assert!(d < 0.1, "step {step}: slot {i} holds a particle {d} h from input particle {j}: not the binning's order");
+        }
+        let g = gpu.read_particles(&ctx, 0);
+        let k = kept.read_particles(&ctx, 0);
+        assert_eq!((g.len(), k.len()), (n, n), "step {step}: counts");
+        for (i, (a, b)) in g.iter().zip(after).enumerate() {
+            worst_twin = worst_twin.max((a.position - b.position).length() / b.h);
+            assert_eq!(a.mass, b.mass, "step {step}: slot {i}: another particle than the reference's");
+        }
+        for (a, &o) in g.iter().zip(&origin) {
+            worst_kept = worst_kept.max((a.position - k[o].position).length() / a.h);
+        }
+    }
+    let (gs, ks) = (gpu.read_stats(&ctx).to_fluid_stats(), kept.read_stats(&ctx).to_fluid_stats());
+    println!(
+        "10 fixed steps from a shuffled start ({n} particles): the first step moved {moved_slots} slots; GPU vs reference worst {worst_twin:e} h; reordered vs kept order worst {worst_kept:e} h; \
+         rho_avg {} vs {}, kinetic energy {} vs {}",
+        gs.rho_avg, ks.rho_avg, gs.kinetic_energy, ks.kinetic_energy
+    );
+    assert!(moved_slots > n / 2, "the shuffled start must be reordered: {moved_slots} of {n} slots moved");
+    assert!(worst_twin < 1e-3, "the GPU's order or positions differ from the reference's: {worst_twin} h");
+    assert!(worst_kept < 1e-3, "the reordered run is not the kept-order run: {worst_kept} h");
+    assert_eq!(gs.particles, ks.particles);
+    assert!((gs.mass - ks.mass).abs() <= 1e-6 * ks.mass, "mass {} vs {}", gs.mass, ks.mass);
+    assert!((gs.rho_avg - ks.rho_avg).abs() < 1e-3 && (gs.kinetic_energy - ks.kinetic_energy).abs() < 1e-3 * ks.kinetic_energy);
+}
+
 #[test]
 fn capacity_suppresses_splits_and_growing_keeps_every_particle() {
     // In both precisions: growth copies whole records, whatever their size.

@@ -13,6 +13,8 @@ fn dam_break(precision: Precision, adaptive: bool, steps: u32) -> (Vec<Particle>
     let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}")).with_precision(precision);
     let mut scene = SceneDescription::dam_break(Some(2000));
     scene.adaptive.enabled = adaptive;
+    // Fixed runs are compared particle by particle: every particle keeps its index.
+    scene.adaptive.reorder_fixed = false;
     let particles = scene.spawn_particles().unwrap();
     let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 16_000).unwrap();
     // Batches of 50 steps: one submission each.

@@ -47,10 +47,17 @@ struct Neighbour {
     mirror: u32,
 }
 
-// NeighbourLevels::level_of with the thresholds of levels 1..3 (increasing): how many h reaches.
-// Written for NEIGHBOUR_LEVELS = 4 (a test checks it against neighbours::MAX_LEVELS).
-fn level_of_h(h: f32, t: vec3<f32>) -> u32 {
-    return u32(h >= t.x) + u32(h >= t.y) + u32(h >= t.z);
+// The range of h of a level, [lo, hi): NeighbourLevels::level_of(h) == level exactly when
+// lo <= h < hi (the thresholds increase; the first level is open below, the last above).
+fn level_h_range(level: u32) -> vec2<f32> {
+    var range = vec2<f32>(0.0, 3.4e38);
+    if level > 0u {
+        range.x = neighbour_levels[level].threshold;
+    }
+    if level + 1u < NEIGHBOUR_LEVELS {
+        range.y = neighbour_levels[level + 1u].threshold;
+    }
+    return range;
 }
 
 // SphereRows::slab2.
@@ -70,7 +77,6 @@ fn bucket_end(b: u32, table: u32, live: u32) -> u32 {
 fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> vec2<u32> {
     let table = state[STATE_CELLS];
     let live = state[STATE_LIVE];
-    let t = vec3<f32>(neighbour_levels[1].threshold, neighbour_levels[2].threshold, neighbour_levels[3].threshold);
     var candidates = 0u;
     var slots = 0u;
     let bd = domain_boundary(params);
@@ -79,6 +85,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
         if lv.h_hi <= 0.0 {
             continue;
         }
+        let h_range = level_h_range(level);
         let radius = SUPPORT * max(a.h, lv.h_hi);
         let inv = 1.0 / lv.cell;
         let rc = radius * NEIGHBOUR_CELL_SLACK * inv;
@@ -133,7 +140,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         slots++;
                         let b = load_particle(particles[j]);
                         // Particles of other cells that share the bucket are not candidates.
-                        if level_of_h(b.h, t) != level {
+                        if b.h < h_range.x || b.h >= h_range.y {
                             continue;
                         }
                         let c = vec3<i32>(neighbour_cell(b.position, params.domain_min, lv));

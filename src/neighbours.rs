@@ -40,6 +40,31 @@
 //! On the CPU a row costs about ten candidates (a hash, a square root, two offset reads and
 //! unpredictable branches), so finer levels and cells, which visit fewer candidates, are slower
 //! there; on the GPU cells of `R/2` and `R/2.5` are equally fast and the fastest: `R/2` is chosen.
+//!
+//! **Measured again over a whole adaptive dam break** (8,000 particles, DFSPH, CPU snapshots at
+//! t = 0.075 / 0.206 / 0.355 / 0.494 s with `h_max / h_min` 2.4 / 4.7 / 5.0 / 5.0; the candidates
+//! are the same on both engines, the GPU steps/s are `bench --quick --no-cpu --only
+//! dam-break-8000` on lavapipe, two interleaved rounds, WCSPH and DFSPH; the CPU ms are one
+//! build and density gather at the last snapshot):
+//!
+//! | levels, cells | candidates / neighbour over the run | GPU WCSPH steps/s | GPU DFSPH steps/s | CPU ms |
+//! |---|---|---|---|---|
+//! | **4 x2, `R/2` (chosen)** | 2.73, 4.10, 3.93, 4.21 | 3.23, 3.91 | 1.76, 2.24 | 61 |
+//! | 6 x1.41, `R/2` | 2.59, 2.86, 2.80, 2.93 | 2.50, 3.31 | 1.54, 1.83 | 82 |
+//! | 6 x1.41, `R/2.5` | 2.23, 2.48, 2.45, 2.57 | 2.59, 2.64 | 1.49, 1.71 | 112 |
+//! | 6 x1.41, `R/3` | 2.00, 2.24, 2.23, 2.34 | 2.57, 2.04 | 1.79, 1.59 | 126 |
+//! | 9 x1.26, `R/2` | 2.51, 2.49, 2.44, 2.52 | 1.77, 1.87 | 1.31, 1.29 | 108 |
+//! | 9 x1.26, `R/2.5` | 2.16, 2.16, 2.14, 2.21 | 1.80, 1.64 | 1.50, 1.35 | 119 |
+//!
+//! Finer levels and cells bring the candidates below 2.5 at every stage (6 x1.41 with `R/3`, 9
+//! x1.26 with `R/2.5`), but on lavapipe, which runs the passes on the same two CPU cores, each
+//! level costs its rows' loop overhead and every such scheme is slower than the chosen one
+//! (0.52-0.80x under WCSPH, 0.71-1.02x under DFSPH, whose solves walk pair lists). A GPU whose
+//! gathers are bound by memory reads rather than by loop overhead may rank them the other way:
+//! the level count and ratio are constants here ([`MAX_LEVELS`], [`LEVEL_RATIO`],
+//! [`CELLS_PER_RADIUS`]; the WGSL reads them from the generated prelude and works for any count:
+//! with 6 levels x1.41 and `R/3` the lib tests and the GPU-against-reference contract tests pass,
+//! counts exact), to be measured there.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};
@@ -255,12 +280,16 @@ mod tests {
 
     #[test]
     fn levels_split_h_by_the_ratio() {
+        // Written for any level count and ratio (the constants are chosen by measurement).
         let levels = NeighbourLevels::from_h_min(0.01);
+        let t = |l: usize| levels.levels[l].threshold;
+        assert_eq!(t(0), 0.01);
+        assert!((t(2) - 0.01 * LEVEL_RATIO * LEVEL_RATIO).abs() < 1e-6);
         assert_eq!(levels.level_of(0.01), 0);
-        assert_eq!(levels.level_of(0.0199), 0);
-        assert_eq!(levels.level_of(0.02), 1);
-        assert_eq!(levels.level_of(0.0399), 1);
-        assert_eq!(levels.level_of(0.0401), 2);
+        assert_eq!(levels.level_of(t(1) * 0.999), 0);
+        assert_eq!(levels.level_of(t(1)), 1);
+        assert_eq!(levels.level_of(t(2) * 0.999), 1);
+        assert_eq!(levels.level_of(t(2) * 1.001), 2);
         assert_eq!(levels.level_of(1.0), MAX_LEVELS - 1);
     }
 

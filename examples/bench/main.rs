@@ -2,7 +2,7 @@
 //! on the CPU reference, printed beside the paper's figures (8800 GTX, 2008).
 //!
 //! ```text
-//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--set KEY=VALUE]...
+//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--set KEY=VALUE]... [--shuffle]
 //! cargo run --release --example bench -- --render [--quick]
 //! ```
 //!
@@ -19,7 +19,8 @@
 //!
 //! `--set KEY=VALUE` (repeatable; the keys of the headless runner's `--set`) changes a parameter
 //! of every configuration, e.g. `--set adaptive.reorder_fixed=false` to time fixed sampling
-//! without its reorder.
+//! without its reorder. `--shuffle` starts the GPU runs from the particles in a random memory
+//! order (as emitters and long mixing leave them), which the reorder undoes at the first step.
 //!
 //! The Table 2 configurations run in both precisions (`sim::precision`: FP32, then FP16 with the
 //! half-precision records; `precision` in the JSON), the others in FP32.
@@ -126,6 +127,19 @@ fn scene(config: &Config) -> SceneDescription {
     scene
 }
 
+/// `--shuffle`: the GPU runs start from the particles in a random memory order.
+static SHUFFLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+
+/// A deterministic Fisher-Yates shuffle (an LCG): particles in no spatial order, as emitters and
+/// long mixing leave them without a reorder.
+fn shuffle(particles: &mut [Particle]) {
+    let mut s = 7u64;
+    for i in (1..particles.len()).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        particles.swap(i, (s >> 33) as usize % (i + 1));
+    }
+}
+
 /// `--set KEY=VALUE` overrides (as in the headless runner), applied to every configuration's scene.
 static SETS: std::sync::OnceLock<Vec<(String, String)>> = std::sync::OnceLock::new();
 
@@ -161,7 +175,10 @@ struct PluginRecording {
 fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, steps: u32) -> Result<GpuFigures, String> {
     let mut scene = scene(config);
     scene.sph.solver = solver_kind;
-    let particles = scene.spawn_particles().map_err(|e| e.to_string())?;
+    let mut particles = scene.spawn_particles().map_err(|e| e.to_string())?;
+    if SHUFFLE.get().copied().unwrap_or(false) {
+        shuffle(&mut particles);
+    }
     let capacity = scene.adaptive.particle_capacity.min((6 * particles.len() as u32).max(65_536));
     let allocated = ctx.bytes_allocated();
     let sim = GpuSimulation::new(ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity).map_err(|e| e.to_string())?;
@@ -318,9 +335,9 @@ fn main() -> ExitCode {
     let only: Option<Vec<String>> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).map(|v| v.split(',').map(str::to_string).collect());
     let takes_value = |a: &str| a == "--json" || a == "--only" || a == "--set";
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
-        !["--quick", "--no-cpu", "--million", "--json", "--only", "--set"].contains(&a.as_str()) && (*i == 0 || !takes_value(&args[i - 1]))
+        !["--quick", "--no-cpu", "--million", "--json", "--only", "--set", "--shuffle"].contains(&a.as_str()) && (*i == 0 || !takes_value(&args[i - 1]))
     }) {
-        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME], --set KEY=VALUE)", unknown.1);
+        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME], --set KEY=VALUE, --shuffle)", unknown.1);
         return ExitCode::from(2);
     }
     let mut sets = Vec::new();
@@ -346,6 +363,7 @@ fn main() -> ExitCode {
         println!("overrides: {}", sets.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" "));
     }
     SETS.set(sets).expect("set once");
+    SHUFFLE.set(args.iter().any(|a| a == "--shuffle")).expect("set once");
     let json = match json {
         Some(Some(path)) => Some(path),
         Some(None) => {

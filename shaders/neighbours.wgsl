@@ -47,8 +47,9 @@ struct Neighbour {
     mirror: u32,
 }
 
-// The range of h of a level, [lo, hi): NeighbourLevels::level_of(h) == level exactly when
-// lo <= h < hi (the thresholds increase; the first level is open below, the last above).
+// The range of h of a level, [lo, hi): for every finite h >= 0, NeighbourLevels::level_of(h) ==
+// level exactly when lo <= h < hi (the thresholds increase; the first level starts at 0, the
+// last ends at the largest finite f32).
 fn level_h_range(level: u32) -> vec2<f32> {
     var range = vec2<f32>(0.0, 3.4e38);
     if level > 0u {

@@ -62,7 +62,8 @@
 //! (0.52-0.80x under WCSPH, 0.71-1.02x under DFSPH, whose solves walk pair lists). A GPU whose
 //! gathers are bound by memory reads rather than by loop overhead may rank them the other way:
 //! the level count and ratio are constants here ([`MAX_LEVELS`], [`LEVEL_RATIO`],
-//! [`CELLS_PER_RADIUS`]; the WGSL reads them from the generated prelude and works for any count:
+//! [`CELLS_PER_RADIUS`]; the WGSL reads them from the generated prelude and works for any count up
+//! to 16, the level's bits in [`cell_key`]:
 //! with 6 levels x1.41 and `R/3` the lib tests and the GPU-against-reference contract tests pass,
 //! counts exact), to be measured there.
 

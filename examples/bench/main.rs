@@ -124,6 +124,10 @@ fn scene(config: &Config) -> SceneDescription {
     for (key, value) in SETS.get().map(Vec::as_slice).unwrap_or_default() {
         set.set(key, value).expect("checked in main");
     }
+    if let Err(e) = scene.validate() {
+        eprintln!("error: --set makes the {} scene invalid: {e}", config.name);
+        std::process::exit(2);
+    }
     scene
 }
 
@@ -349,7 +353,12 @@ fn main() -> ExitCode {
             eprintln!("error: --set needs KEY=VALUE (for example --set adaptive.reorder_fixed=false)");
             return ExitCode::from(2);
         };
-        // Checked once here on a scene of every setup, so that scene() cannot fail later.
+        // The configuration decides these (its name, row and JSON say which).
+        if ["enabled", "adaptive.enabled", "solver", "sph.solver"].contains(&key) {
+            eprintln!("error: --set {key}: the bench's configurations set this themselves (use --only to choose them)");
+            return ExitCode::from(2);
+        }
+        // Checked here on the paper scene; scene() applies it to every setup.
         let mut probe = SceneDescription::paper(Some(1000));
         let mut metaball = MetaballParams::default();
         let mut set = bevy_adaptive_sph::overrides::ParamSet { sph: &mut probe.sph, adaptive: &mut probe.adaptive, metaball: &mut metaball };

@@ -79,6 +79,14 @@ pub enum ParamErrorKind {
         /// The rule that is broken.
         rule: &'static str,
     },
+    /// A choice (an enum field) that the current state does not allow; shown by its name
+    /// (`ParamError::value` is not used).
+    ChoiceRefused {
+        /// The choice as it is written, e.g. `"Wcsph"`.
+        choice: &'static str,
+        /// Why it is refused.
+        reason: &'static str,
+    },
 }
 
 /// A rejected parameter: which resource and field, the value, and why.
@@ -88,7 +96,7 @@ pub struct ParamError {
     pub resource: &'static str,
     /// The field name, e.g. `"speed_of_sound"`.
     pub field: &'static str,
-    /// The offending value.
+    /// The offending value (numeric fields; see [`ParamErrorKind::ChoiceRefused`] for choices).
     pub value: f64,
     /// Why it was rejected.
     pub kind: ParamErrorKind,
@@ -96,7 +104,12 @@ pub struct ParamError {
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}.{} = {}: ", self.resource, self.field, Typed(self.value))?;
+        let typed = Typed(self.value);
+        let value: &dyn fmt::Display = match &self.kind {
+            ParamErrorKind::ChoiceRefused { choice, .. } => choice,
+            _ => &typed,
+        };
+        write!(f, "{}.{} = {value}: ", self.resource, self.field)?;
         match &self.kind {
             ParamErrorKind::NotFinite => write!(f, "must be a finite number"),
             ParamErrorKind::OutOfRange(allowed) => write!(f, "must lie in {allowed}"),
@@ -107,6 +120,7 @@ impl fmt::Display for ParamError {
             ParamErrorKind::Contradicts { other, other_value, rule } => {
                 write!(f, "contradicts {other} = {} ({rule})", Typed(*other_value))
             }
+            ParamErrorKind::ChoiceRefused { reason, .. } => write!(f, "{reason}"),
         }
     }
 }
@@ -369,6 +383,17 @@ mod tests {
             mutate(&mut p);
             assert_eq!(err_field(p.validate()), field);
         }
+    }
+
+    #[test]
+    fn a_refused_choice_is_named_not_numbered() {
+        let e = ParamError {
+            resource: "SphParams",
+            field: "solver",
+            value: 0.0,
+            kind: ParamErrorKind::ChoiceRefused { choice: "Wcsph", reason: "refused while FluidColliders exist" },
+        };
+        assert_eq!(e.to_string(), "SphParams.solver = Wcsph: refused while FluidColliders exist");
     }
 
     #[test]

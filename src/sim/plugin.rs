@@ -320,10 +320,9 @@ fn validate_params(
                 resource: "SphParams",
                 field: "solver",
                 value: 0.0,
-                kind: crate::params::ParamErrorKind::Contradicts {
-                    other: "the FluidColliders",
-                    other_value: colliders.list.len() as f64,
-                    rule: "the weakly compressible solver has no collider term: colliders need solver = Dfsph",
+                kind: crate::params::ParamErrorKind::ChoiceRefused {
+                    choice: "Wcsph",
+                    reason: "refused while FluidColliders exist (the weakly compressible solver has no collider term: colliders need solver = Dfsph)",
                 },
             });
         }

@@ -440,7 +440,7 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     app.world_mut().resource_mut::<SphParams>().solver = PressureSolver::Wcsph;
     app.update();
     let refused = app.world().resource::<ParamRejection>().sph.clone();
-    assert!(refused.as_deref().is_some_and(|m| m.contains("collider")), "{refused:?}");
+    assert!(refused.as_deref().is_some_and(|m| m.contains("SphParams.solver = Wcsph: refused while FluidColliders exist")), "{refused:?}");
     assert_eq!(app.world().resource::<SphParams>().solver, PressureSolver::Dfsph, "reverted");
 }
 

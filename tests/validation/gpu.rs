@@ -195,8 +195,9 @@ fn fixed_sampling_reorders_the_particles_like_the_reference() {
         let k = kept.read_particles(&ctx, 0);
         assert_eq!((g.len(), k.len()), (n, n), "step {step}: counts");
         for (i, (a, b)) in g.iter().zip(after).enumerate() {
-            worst_twin = worst_twin.max((a.position - b.position).length() / b.h);
-            assert_eq!(a.mass, b.mass, "step {step}: slot {i}: another particle than the reference's");
+            let d = (a.position - b.position).length() / b.h;
+            worst_twin = worst_twin.max(d);
+            assert!(d < 1e-3, "step {step}: slot {i} holds a particle {d} h from the reference's: another order");
         }
         for (a, &o) in g.iter().zip(&origin) {
             worst_kept = worst_kept.max((a.position - k[o].position).length() / a.h);

@@ -26,7 +26,8 @@ fn dam_break(precision: Precision, adaptive: bool, steps: u32) -> (Vec<Particle>
     (sim.read_particles(&ctx, 0), state.time(), particles)
 }
 
-/// Fixed sampling keeps every particle in its place in the buffers, so the two runs compare
+/// Fixed sampling without its reorder (`reorder_fixed` off above) keeps every particle in its
+/// place in the buffers, so the two runs compare
 /// particle by particle: the mean distance between a particle's FP16 and FP32 positions after 500
 /// steps, in units of its h. Mass is untouched in both.
 #[test]

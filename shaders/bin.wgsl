@@ -12,10 +12,10 @@
 @group(0) @binding(5) var<storage, read_write> particle_rank: array<u32>;
 @group(0) @binding(6) var<storage, read_write> particle_key: array<vec2<u32>>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn count_voxels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= live[0] {
         return;
     }

@@ -13,10 +13,10 @@ fn before(a: u32, b: u32) -> bool {
     return key_less(ka, kb) || (all(ka == kb) && a < b);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn sort_buckets(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let b = linear_workgroup(wg, nwg) * 256u + lid;
+    let b = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     let table = live[STATE_BIN_TABLE];
     if b >= table {
         return;

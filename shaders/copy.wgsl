@@ -10,20 +10,20 @@
 // The bin pass's order (bin_sort.wgsl): particle indices by (bucket, voxel key, index).
 @group(0) @binding(3) var<storage, read> sorted: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn copy_particles(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= state[STATE_LIVE] {
         return;
     }
     particles_out[i] = particles_in[i];
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn copy_sorted(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let s = linear_workgroup(wg, nwg) * 256u + lid;
+    let s = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if s >= state[STATE_LIVE] {
         return;
     }

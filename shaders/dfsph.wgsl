@@ -206,10 +206,10 @@ fn divergence_dt() -> f32 {
     return params.time_step;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn dfsph_gather(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     let in_range = i < state[STATE_LIVE];
     var quantised = 0u;
     if in_range {

@@ -145,10 +145,10 @@ fn dfsph_check() {
 }
 
 // The flow's v_max and a_max = max |g + viscosity| (at least |g|) for the time step.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn dfsph_reduce_flow(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -185,10 +185,10 @@ fn dfsph_choose_dt() {
 }
 
 // v* = v + dt (g + viscosity); the constant-density solve's warm start as its first increment.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn dfsph_predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -205,10 +205,10 @@ fn dfsph_predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
 
 // Positions, walls, classification, the summed density, h = sigma (m / rho0)^(1/3) and the warm
 // start for the next step.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -266,10 +266,10 @@ fn dfsph_report() {
 // Leaving DFSPH for the weakly compressible solver (ReferenceSolver::set_params): the summed
 // densities of the surface are lifted to rho0 (the continuity equation would read a deficit as
 // tension), the warm starts cleared.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn dfsph_leave(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }

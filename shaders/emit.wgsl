@@ -36,7 +36,7 @@ struct Emitter {
 var<workgroup> emit_base: u32;
 var<workgroup> emit_go: u32;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn emit_layer(@builtin(local_invocation_index) lid: u32) {
     if lid == 0u {
         emit_go = 0u;
@@ -66,7 +66,7 @@ fn emit_layer(@builtin(local_invocation_index) lid: u32) {
         return;
     }
     let base = workgroupUniformLoad(&emit_base);
-    for (var k = lid; k < emitter.layer; k += 256u) {
+    for (var k = lid; k < emitter.layer; k += WORKGROUP) {
         let o = offsets[k];
         var p: Particle;
         p.position = emitter.position + emitter.axis_u * o.x + emitter.axis_w * o.y;

@@ -62,10 +62,10 @@ fn setup_levels() {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn reduce_levels(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -99,10 +99,10 @@ fn setup_grid() {
     atomicStore(&state[STATE_CELLS], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.table));
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -121,10 +121,10 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
 @group(1) @binding(0) var<storage, read> sort_offsets: array<u32>;
 @group(1) @binding(1) var<storage, read_write> sort_indices: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let c = linear_workgroup(wg, nwg) * 256u + lid;
+    let c = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     let cells = atomicLoad(&state[STATE_CELLS]);
     if c >= cells {
         return;

@@ -23,10 +23,10 @@ struct MergeParams {
 @group(0) @binding(5) var<storage, read> particles_in: array<ParticleRecord>;
 @group(0) @binding(6) var<storage, read_write> particles_out: array<ParticleRecord>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn mark_heads(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let s = linear_workgroup(wg, nwg) * 256u + lid;
+    let s = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if s >= live[0] {
         return;
     }
@@ -41,11 +41,11 @@ fn is_head(s: u32) -> bool {
     return s == 0u || any(particle_key[sorted[s - 1u]] != particle_key[sorted[s]]);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn merge_runs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
     let n = live[0];
-    let s = linear_workgroup(wg, nwg) * 256u + lid;
+    let s = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if s >= n || !is_head(s) {
         return;
     }

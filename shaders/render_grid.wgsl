@@ -50,10 +50,10 @@ fn touches_wall(p: Particle) -> bool {
     return any(p.position - grid.wall_lo < vec3<f32>(band)) || any(grid.wall_hi - p.position < vec3<f32>(band));
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn collect_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= state[STATE_LIVE] {
         return;
     }
@@ -133,10 +133,10 @@ fn grow_bounds(item: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn count_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= item_count() {
         return;
     }
@@ -159,10 +159,10 @@ fn count_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn scatter_items(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i == 0u {
         atomicStore(&render_state[0], item_count());
     }

@@ -5,7 +5,7 @@
 // level 0 is `params.static_len`, or, when `params.dynamic_len != 0`, the GPU-resident value
 // `length[params.length_index]` (e.g. the live particle count): nothing is read back.
 
-const BLOCK: u32 = 256u;
+const BLOCK: u32 = WORKGROUP;
 
 struct ScanParams {
     // Level of this dispatch (0 = the input array).
@@ -40,7 +40,7 @@ fn block_index(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wg.x + wg.y * nwg.x;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
@@ -70,7 +70,7 @@ fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
     let n = level_len();

@@ -25,7 +25,7 @@ struct SortParams {
 // Indirect arguments for one thread per bucket in use (2-D beyond 65,535 workgroups).
 @compute @workgroup_size(1)
 fn write_bucket_args() {
-    let groups = max((live[sort.table_word] + 255u) / 256u, 1u);
+    let groups = max((live[sort.table_word] + WORKGROUP - 1u) / WORKGROUP, 1u);
     let x = min(groups, 65535u);
     bucket_args[0] = x;
     bucket_args[1] = (groups + x - 1u) / x;
@@ -33,20 +33,20 @@ fn write_bucket_args() {
 }
 
 // Zeroes the counts of the buckets in use (dispatched by bucket_args).
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn clear_buckets(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let b = linear_workgroup(wg, nwg) * 256u + lid;
+    let b = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if b < live[sort.table_word] {
         bucket_offsets[b] = 0u;
     }
 }
 
 // sorted[offset[bucket] + rank] = particle index.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn scatter(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= live[STATE_LIVE] {
         return;
     }

@@ -25,10 +25,10 @@ fn wants_split(p: Particle) -> bool {
     return (p.flags & FLAG_SURFACE) != 0u && p.mass > adaptive.split_mass;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn mark_splits(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= state[STATE_LIVE] {
         return;
     }
@@ -73,10 +73,10 @@ fn normalize_or(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
     return fallback;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= state[STATE_LIVE] {
         return;
     }
@@ -137,17 +137,17 @@ fn finish_split() {
     state[STATE_LIVE] = state[STATE_LIVE] + 3u * allowed - drained_total();
 }
 
-var<workgroup> drained_mass: array<f32, 256>;
+var<workgroup> drained_mass: array<f32, WORKGROUP>;
 
 // Sums the drained particles' masses (written past the new live count), each thread a strided
 // part then a tree: a fixed order, so the sum is deterministic. The total since the start is a
 // compensated (Kahan) f32 sum in the step state, like the simulated time.
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn sum_drained(@builtin(local_invocation_index) lid: u32) {
     let count = drained_total();
     let base = state[STATE_LIVE];
     var m = 0.0;
-    for (var k = lid; k < count; k += 256u) {
+    for (var k = lid; k < count; k += WORKGROUP) {
         m += load_particle(particles_out[base + k]).mass;
     }
     drained_mass[lid] = m;

@@ -43,7 +43,7 @@ struct Stats {
 @group(0) @binding(2) var<storage, read_write> partials: array<Partial>;
 @group(0) @binding(3) var<storage, read_write> stats: Stats;
 
-var<workgroup> tile: array<Partial, 256>;
+var<workgroup> tile: array<Partial, WORKGROUP>;
 
 fn empty_partial() -> Partial {
     var p: Partial;
@@ -85,11 +85,11 @@ fn reduce_tile(lid: u32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn partial_stats(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
     let block = linear_workgroup(wg, nwg);
-    let i = block * 256u + lid;
+    let i = block * WORKGROUP + lid;
     var p = empty_partial();
     if i < state[STATE_LIVE] {
         let q = load_particle(particles[i]);
@@ -110,12 +110,12 @@ fn partial_stats(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn final_stats(@builtin(local_invocation_index) lid: u32) {
     let n = state[STATE_LIVE];
-    let blocks = (n + 255u) / 256u;
+    let blocks = (n + WORKGROUP - 1u) / WORKGROUP;
     var acc = empty_partial();
-    for (var b = lid; b < blocks; b += 256u) {
+    for (var b = lid; b < blocks; b += WORKGROUP) {
         acc = combine(acc, partials[b]);
     }
     tile[lid] = acc;

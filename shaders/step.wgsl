@@ -60,10 +60,10 @@ fn count_merges() {
     atomicAdd(&state[STATE_TOTAL_MERGED], merged);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn reduce_h(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
             @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }

@@ -12,10 +12,10 @@
 @group(0) @binding(4) var<storage, read> interactions: array<InteractionRecord>;
 @group(0) @binding(5) var<storage, read_write> pressure_terms: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn advance_density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }
@@ -27,10 +27,10 @@ fn advance_density(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
     pressure_terms[i] = tait_pressure(p.density, params) / (p.density * p.density);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP)
 fn integrate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
-    let i = linear_workgroup(wg, nwg) * 256u + lid;
+    let i = linear_workgroup(wg, nwg) * WORKGROUP + lid;
     if i >= atomicLoad(&state[STATE_LIVE]) {
         return;
     }

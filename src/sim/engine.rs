@@ -18,6 +18,8 @@ use super::bin::{GpuBin, GpuBucketGrid};
 use super::colliders::GpuColliders;
 use super::context::GpuContext;
 pub use super::error::GpuSimError;
+// The collider limits and the force readback's layout, for users of the engine directly.
+pub use super::colliders::{decode_forces, FORCE_WORDS, MAX_COLLIDERS};
 use super::dfsph::{GpuDfsph, PAIR_LIST_SLOTS};
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
@@ -350,7 +352,7 @@ impl GpuSimulation {
 
     /// Replaces the colliders for the following steps (each validated here; on an error nothing
     /// changes). They need the DFSPH solver ([`GpuSimError::CollidersNeedDfsph`]); at most
-    /// [`super::colliders::MAX_COLLIDERS`]. Moving colliders are set again each frame with their
+    /// [`MAX_COLLIDERS`]. Moving colliders are set again each frame with their
     /// new pose and velocity (one buffer write; a mesh's grid is uploaded when the set of meshes
     /// changes, and when the grids outgrow the collider buffer the DFSPH and split bind groups
     /// are rebuilt around the new one: no pipeline is compiled).
@@ -391,8 +393,9 @@ impl GpuSimulation {
     }
 
     /// Sums the collider forces over the steps until [`GpuSimulation::clear_collider_forces`]
-    /// (`true`), or over each step alone (`false`, the default). See
-    /// [`super::colliders::GpuColliders::set_accumulate`].
+    /// (`true`; the plugin's mode: the mean over a frame's steps, the added-mass impulses of the
+    /// frame's first step included), or over each step alone (`false`, the default; the contract
+    /// tests'). Writes the colliders' header only on a change.
     pub fn set_collider_force_accumulation(&mut self, ctx: &GpuContext, accumulate: bool) {
         self.colliders.set_accumulate(ctx, accumulate);
     }
@@ -413,8 +416,8 @@ impl GpuSimulation {
         self.colliders.read_forces(ctx)
     }
 
-    /// The buffer of the collider forces ([`super::colliders::FORCE_WORDS`] words per collider,
-    /// [`super::colliders::decode_forces`]), for an asynchronous copy.
+    /// The buffer of the collider forces ([`FORCE_WORDS`] words per collider,
+    /// [`decode_forces`]), for an asynchronous copy.
     pub fn collider_forces_buffer(&self) -> &wgpu::Buffer {
         &self.colliders.forces
     }

@@ -100,7 +100,7 @@ pub enum GpuSimError {
     TooManyColliders {
         /// Colliders given.
         colliders: usize,
-        /// [`super::colliders::MAX_COLLIDERS`].
+        /// [`MAX_COLLIDERS`](super::engine::MAX_COLLIDERS).
         max: usize,
     },
     /// A collider that fails [`crate::collider::PosedCollider::validate`].

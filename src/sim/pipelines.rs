@@ -392,8 +392,8 @@ impl SphPipelines {
     pub fn new(ctx: &GpuContext) -> Result<Self, PipelineError> {
         let precision = ctx.precision();
         let common = |label, src: &str| module(ctx, label, &with_common(src, precision));
-        let dispatch = module(ctx, "sph:shader:dispatch", include_str!("../../shaders/dispatch.wgsl"))?;
-        let scan = module(ctx, "sph:shader:scan", include_str!("../../shaders/scan.wgsl"))?;
+        let dispatch = module(ctx, "sph:shader:dispatch", &super::shader::with_prelude(include_str!("../../shaders/dispatch.wgsl")))?;
+        let scan = module(ctx, "sph:shader:scan", &super::shader::with_prelude(include_str!("../../shaders/scan.wgsl")))?;
         let bin = common("sph:shader:bin", include_str!("../../shaders/bin.wgsl"))?;
         let bin_sort = common("sph:shader:bin-sort", include_str!("../../shaders/bin_sort.wgsl"))?;
         let sort = common("sph:shader:sort", include_str!("../../shaders/sort.wgsl"))?;

@@ -284,8 +284,9 @@ pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
             limits.max_storage_buffer_binding_size
         ));
     }
-    if limits.max_compute_workgroup_size_x < 256 || limits.max_compute_invocations_per_workgroup < 256 {
-        return Err("the GPU does not support compute workgroups of 256 invocations".into());
+    let workgroup = super::dispatch::WORKGROUP;
+    if limits.max_compute_workgroup_size_x < workgroup || limits.max_compute_invocations_per_workgroup < workgroup {
+        return Err(format!("the GPU does not support compute workgroups of {workgroup} invocations"));
     }
     if limits.max_compute_workgroup_storage_size < 12_288 {
         return Err(format!(
@@ -364,6 +365,7 @@ fn sync_scene(
     domains: Query<Ref<FluidDomain>>,
     blocks: Query<Ref<FluidBlock>>,
     mut removed_domains: RemovedComponents<FluidDomain>,
+    mut removed_blocks: RemovedComponents<FluidBlock>,
     active: Res<ActiveParams>,
     mut control: ResMut<SimulationControl>,
     mut upload: ResMut<SphUpload>,
@@ -371,11 +373,12 @@ fn sync_scene(
     pipelines: Res<FluidPipelines>,
     colliders: Res<SphColliders>,
     pending_meshes: super::collider_sync::PendingMeshColliders,
-    mut last_blocks: Local<usize>,
     mut held: Local<bool>,
 ) {
+    // Both removal readers are read every frame (their messages expire).
     let removed = removed_domains.read().count() > 0;
-    let changed = removed || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
+    let removed_block = removed_blocks.read().count() > 0;
+    let changed = removed || removed_block || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed());
     if !(changed || control.reset || *held) {
         return;
     }
@@ -387,7 +390,6 @@ fn sync_scene(
     }
     *held = false;
     control.reset = false;
-    *last_blocks = blocks.iter().len();
     let domain = match domains.iter().len() {
         0 => {
             // The level that held the water is gone: stop, and let the render world free the
@@ -443,12 +445,13 @@ fn sync_scene(
 
 /// Validates the emitter entities against the domain when they or the domain change; invalid ones
 /// are left out with an error in the log.
-fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDomain>>, mut out: ResMut<SphEmitters>, mut last: Local<usize>) {
-    let changed = emitters.iter().any(|e| e.is_changed()) || domains.iter().any(|d| d.is_changed()) || emitters.iter().len() != *last;
+fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDomain>>, mut removed: RemovedComponents<FluidEmitter>, mut out: ResMut<SphEmitters>) {
+    // Read every frame (the removals are messages that expire): an emitter despawned or taken off.
+    let removed = removed.read().count() > 0;
+    let changed = removed || emitters.iter().any(|e| e.is_changed()) || domains.iter().any(|d| d.is_changed());
     if !changed {
         return;
     }
-    *last = emitters.iter().len();
     let Some(domain) = domains.iter().next() else { return };
     out.list = emitters
         .iter()
@@ -467,14 +470,14 @@ fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDom
 /// Validates the drain entities against the domain and the accepted emitters when any of them
 /// change; invalid ones (degenerate, wholly outside the domain, overlapping an emitter, beyond
 /// [`MAX_DRAINS`](crate::drain::MAX_DRAINS)) are left out with an error naming the entity.
-fn sync_drains(drains: Query<(Entity, Ref<FluidDrain>)>, domains: Query<Ref<FluidDomain>>, emitters: Res<SphEmitters>, mut out: ResMut<SphDrains>, mut last: Local<(usize, u64)>) {
-    let changed = drains.iter().any(|(_, d)| d.is_changed())
-        || domains.iter().any(|d| d.is_changed())
-        || (drains.iter().len(), emitters.generation) != *last;
+fn sync_drains(drains: Query<(Entity, Ref<FluidDrain>)>, domains: Query<Ref<FluidDomain>>, emitters: Res<SphEmitters>, mut removed: RemovedComponents<FluidDrain>, mut out: ResMut<SphDrains>) {
+    // Read every frame, as in sync_emitters; `emitters` changes when sync_emitters (before this
+    // system) accepted a new list.
+    let removed = removed.read().count() > 0;
+    let changed = removed || emitters.is_changed() || drains.iter().any(|(_, d)| d.is_changed()) || domains.iter().any(|d| d.is_changed());
     if !changed {
         return;
     }
-    *last = (drains.iter().len(), emitters.generation);
     let Some(domain) = domains.iter().next() else { return };
     let mut list = Vec::new();
     for (entity, drain) in &drains {
@@ -610,5 +613,70 @@ mod tests {
         world.insert_resource(SphEmitters { generation: 2, list: Vec::new() });
         world.run_system_once(sync_drains).unwrap();
         assert_eq!(world.resource::<SphDrains>().list, [good, over_nozzle]);
+    }
+
+    /// The emitter and drain lists follow their entities through change detection: a frame
+    /// without changes leaves them (and their generations) alone, a despawned emitter leaves the
+    /// list, and the drain it blocked is checked again and accepted in the same frame.
+    #[test]
+    fn emitter_and_drain_lists_follow_spawns_and_despawns() {
+        let mut world = World::new();
+        world.init_resource::<SphEmitters>();
+        world.init_resource::<SphDrains>();
+        world.spawn(FluidDomain::new(Vec3::ZERO, Vec3::ONE));
+        let emitter = FluidEmitter::new(Vec3::new(0.5, 0.8, 0.5), Vec3::new(0.0, -1.0, 0.0), 0.05, 0.02);
+        let over_nozzle = FluidDrain::sphere(Vec3::new(0.5, 0.7, 0.5), 0.1);
+        let e = world.spawn(emitter).id();
+        world.spawn(over_nozzle);
+        let mut schedule = Schedule::default();
+        schedule.add_systems((sync_emitters, sync_drains.after(sync_emitters)));
+        schedule.run(&mut world);
+        let lists = |world: &World| {
+            let (emitters, drains) = (world.resource::<SphEmitters>(), world.resource::<SphDrains>());
+            (emitters.list.len(), emitters.generation, drains.list.len(), drains.generation)
+        };
+        assert_eq!(lists(&world), (1, 1, 0, 1), "the emitter accepted, the drain over its nozzle refused");
+        schedule.run(&mut world);
+        assert_eq!(lists(&world), (1, 1, 0, 1), "nothing changed: nothing validated again");
+        world.despawn(e);
+        schedule.run(&mut world);
+        assert_eq!(lists(&world), (0, 2, 1, 2), "the emitter gone, the drain accepted");
+        assert_eq!(world.resource::<SphDrains>().list, [over_nozzle]);
+        schedule.run(&mut world);
+        assert_eq!(lists(&world), (0, 2, 1, 2));
+    }
+
+    /// The scene is sampled again when a block is despawned (removal detection, not a count: a
+    /// block despawned and another spawned in the same frame would keep the count), and not on a
+    /// frame without changes.
+    #[test]
+    fn a_despawned_block_resamples_the_scene() {
+        let mut world = World::new();
+        world.init_resource::<ActiveParams>();
+        world.init_resource::<SphUpload>();
+        world.init_resource::<SphColliders>();
+        world.init_resource::<SimulationControl>();
+        world.init_resource::<SimulationStatus>();
+        world.init_resource::<FluidPipelines>();
+        world.spawn(FluidDomain::new(Vec3::ZERO, Vec3::ONE));
+        let a = world.spawn(FluidBlock::new(Vec3::ZERO, Vec3::splat(0.2)).with_spacing(0.05)).id();
+        world.spawn(FluidBlock::new(Vec3::new(0.6, 0.0, 0.6), Vec3::new(0.8, 0.2, 0.8)).with_spacing(0.05));
+        let mut schedule = Schedule::default();
+        schedule.add_systems(sync_scene);
+        schedule.run(&mut world);
+        let upload = |world: &World| {
+            let u = world.resource::<SphUpload>();
+            (u.generation, u.particles.len())
+        };
+        let (generation, both) = upload(&world);
+        assert_eq!(generation, 1, "{:?}", world.resource::<SimulationStatus>());
+        assert!(both > 0);
+        schedule.run(&mut world);
+        assert_eq!(upload(&world), (1, both), "nothing changed: no new upload");
+        world.despawn(a);
+        schedule.run(&mut world);
+        let (generation, one) = upload(&world);
+        assert_eq!(generation, 2, "the despawned block starts the scene afresh");
+        assert!(0 < one && one < both, "{one} of {both} particles");
     }
 }

@@ -12,7 +12,8 @@ use super::context::GpuContext;
 use super::error::{BindingError, GpuSimError};
 use super::pipelines::ScanKernels;
 
-const BLOCK: u32 = 256;
+/// The scan's block: one workgroup (`BLOCK` in scan.wgsl is the prelude's `WORKGROUP` too).
+const BLOCK: u32 = super::dispatch::WORKGROUP;
 
 /// Mirror of the WGSL `ScanParams`.
 #[repr(C)]

@@ -97,6 +97,7 @@ pub fn prelude() -> &'static str {
         u("COLLIDER_MESH_PUSHES", crate::collider::MESH_PUSHES);
         u("MESH_HEADER_WORDS", crate::collider::mesh::MESH_HEADER_WORDS as u32);
         u("MAX_DRAINS", crate::drain::MAX_DRAINS as u32);
+        u("WORKGROUP", super::dispatch::WORKGROUP);
         u("DRAIN_CUBOID", super::split::DRAIN_CUBOID);
         u("DRAIN_SPHERE", super::split::DRAIN_SPHERE);
         for (name, word) in state_words() {
@@ -134,6 +135,11 @@ pub fn prelude() -> &'static str {
         }
         s
     })
+}
+
+/// A pass that needs no record or library (dispatch, scan) with the prelude alone in front.
+pub fn with_prelude(pass: &str) -> String {
+    format!("{}{pass}", prelude())
 }
 
 /// A pass's source with the prelude, the common library, the storage records of `precision`
@@ -187,8 +193,8 @@ mod tests {
             ("dfsph_control", with_colliders(include_str!("../../shaders/dfsph_control.wgsl"), precision)),
             ("dfsph", with_neighbours(include_str!("../../shaders/dfsph.wgsl"), true, precision)),
             ("interact", with_neighbours(include_str!("../../shaders/interact.wgsl"), false, precision)),
-            ("scan", include_str!("../../shaders/scan.wgsl").to_string()),
-            ("dispatch", include_str!("../../shaders/dispatch.wgsl").to_string()),
+            ("scan", with_prelude(include_str!("../../shaders/scan.wgsl"))),
+            ("dispatch", with_prelude(include_str!("../../shaders/dispatch.wgsl"))),
         ]
     }
 

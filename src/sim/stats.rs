@@ -53,7 +53,7 @@ pub struct GpuFluidStats {
 
 impl GpuFluidStats {
     /// Into the `FluidStats` resource (step counter, time and wall time are the caller's).
-    pub fn to_fluid_stats(&self) -> FluidStats {
+    pub fn to_fluid_stats(self) -> FluidStats {
         FluidStats {
             particles: self.particles,
             surface: self.surface,
@@ -90,7 +90,7 @@ impl GpuStats {
     /// Statistics of `particles` (capacity `capacity`).
     pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(256).max(1) as u64 * 48, wgpu::BufferUsages::empty());
+        let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(super::dispatch::WORKGROUP).max(1) as u64 * 48, wgpu::BufferUsages::empty());
         let buffer = ctx.storage("sph:buffer:stats", std::mem::size_of::<GpuFluidStats>() as u64, wgpu::BufferUsages::empty());
         let buffers = [("state", state), ("particles", particles), ("partials", &partials), ("stats", &buffer)];
         let partial_group = pipes.stats_partial.bind(ctx, 0, &buffers)?;

@@ -189,7 +189,16 @@ impl GpuDfsph {
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let list_bytes = capacity as u64 * list_slots as u64 * 4;
-        let list_slots = if list_bytes <= ctx.device.limits().max_storage_buffer_binding_size { list_slots } else { 0 };
+        let limit = ctx.device.limits().max_storage_buffer_binding_size;
+        let list_slots = if list_bytes <= limit {
+            list_slots
+        } else {
+            // Same neighbours in the same order, so the same steps; only slower.
+            bevy::log::warn!(
+                "sph: the DFSPH pair lists for {capacity} particles ({list_bytes} bytes) exceed the device's storage-binding limit ({limit} bytes); the solves walk the neighbour grid instead"
+            );
+            0
+        };
         let pair_lists = ctx.storage("sph:buffer:dfsph-pair-lists", if list_slots > 0 { list_bytes } else { 16 }, wgpu::BufferUsages::empty());
         let fields = ctx.storage("sph:buffer:dfsph-fields", capacity as u64 * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
         let solver = ctx.storage_init("sph:buffer:dfsph-solver", &[GpuSolverState { list_slots, ..Default::default() }]);

@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Builds, on this machine, what a session lent a GPU machine (the tool `device`) needs to take
+# every GPU figure the open issues ask for in one call of at most 10 minutes: the device machine
+# has no Rust toolchain and no network, so the binaries travel ready-made.
+#
+#   scripts/device-kit.sh            # here: ~10 min (three builds of the crate, warm target dir)
+#   device run, carry [".device-kit"], command "bash scripts/device-run.sh", timeout_s 600
+#
+# It writes .device-kit/ (ignored through .git/info/exclude, ~40 MiB):
+# - debs/: the Vulkan loader (libvulkan1), which that machine lacks; its NVIDIA driver is there.
+# - bench-<scheme>.xz, stripped and compressed: `bench` built with each neighbour-search scheme
+#   that the issue-10 measurement left to a hardware GPU (src/neighbours.rs: MAX_LEVELS,
+#   LEVEL_RATIO, CELLS_PER_RADIUS), from the working tree as it is (uncommitted edits included).
+# - headless.xz: the runner, for the plugin's real-time factor on that GPU (issue 12).
+# Everything is built with the test suite's features (egui,avian): the dependencies are then the
+# ones CI keeps warm in the target dir.
+# scripts/device-run.sh (tracked, so it travels without being carried) runs them there.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+KIT=.device-kit
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/bevy_adaptive_sph-target}"
+mkdir -p .git/info
+grep -qx "/$KIT/" .git/info/exclude 2>/dev/null || echo "/$KIT/" >> .git/info/exclude
+rm -rf "$KIT"
+mkdir -p "$KIT/debs"
+(cd "$KIT/debs" && { apt-get download libvulkan1 >/dev/null 2>&1 || { apt-get update -qq && apt-get download libvulkan1; }; })
+
+# name, levels, ratio, cells per radius; the first is the crate's own (checked against the source).
+SCHEMES=("main 4 2.0 2.0" "l6r141c3 6 1.41421356 3.0" "l9r126c25 9 1.25992105 2.5")
+read -r _ levels ratio cells <<<"${SCHEMES[0]}"
+grep -q "^pub const MAX_LEVELS: usize = $levels;" src/neighbours.rs || { echo "device-kit: src/neighbours.rs no longer has MAX_LEVELS = $levels: update SCHEMES" >&2; exit 1; }
+
+pack() { # built binary, kit name
+  strip -o "$KIT/$2" "$CARGO_TARGET_DIR/release/examples/$1"
+  xz -T0 -6 "$KIT/$2"
+}
+
+for scheme in "${SCHEMES[@]}"; do
+  read -r name levels ratio cells <<<"$scheme"
+  if [ "$name" = main ]; then
+    dir=$ROOT
+  else
+    # A copy of the working tree with the scheme's three constants (cargo rebuilds only the crate).
+    dir=/tmp/sph-device-kit-$name
+    rm -rf "$dir"
+    mkdir -p "$dir"
+    git ls-files -co --exclude-standard -z | xargs -0 cp --parents -t "$dir"
+    sed -i -e "s/^pub const MAX_LEVELS: usize = .*;/pub const MAX_LEVELS: usize = $levels;/" \
+           -e "s/^pub const LEVEL_RATIO: f32 = .*;/pub const LEVEL_RATIO: f32 = $ratio;/" \
+           -e "s/^pub const CELLS_PER_RADIUS: f32 = .*;/pub const CELLS_PER_RADIUS: f32 = $cells;/" "$dir/src/neighbours.rs"
+  fi
+  echo "device-kit: building bench ($name: $levels levels x$ratio, R/$cells cells)" >&2
+  if [ "$name" = main ]; then
+    (cd "$dir" && cargo build -q --release --features egui,avian --example bench --example headless)
+    pack headless headless
+  else
+    (cd "$dir" && cargo build -q --release --features egui,avian --example bench)
+  fi
+  pack bench "bench-$name"
+  [ "$dir" = "$ROOT" ] || rm -rf "$dir"
+done
+du -sh "$KIT"
+echo "device-kit: ready; carry .device-kit and run scripts/device-run.sh there" >&2

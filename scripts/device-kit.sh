@@ -6,7 +6,7 @@
 #   scripts/device-kit.sh            # here: ~10 min (three builds of the crate, warm target dir)
 #   device run, carry [".device-kit"], command "bash scripts/device-run.sh", timeout_s 600
 #
-# It writes .device-kit/ (ignored through .git/info/exclude, ~40 MiB):
+# It writes .device-kit/ (ignored through .git/info/exclude, ~48 MiB):
 # - debs/: the Vulkan loader (libvulkan1), which that machine lacks; its NVIDIA driver is there.
 # - bench-<scheme>.xz, stripped and compressed: `bench` built with each neighbour-search scheme
 #   that the issue-10 measurement left to a hardware GPU (src/neighbours.rs: MAX_LEVELS,
@@ -28,8 +28,16 @@ mkdir -p "$KIT/debs"
 
 # name, levels, ratio, cells per radius; the first is the crate's own (checked against the source).
 SCHEMES=("main 4 2.0 2.0" "l6r141c3 6 1.41421356 3.0" "l9r126c25 9 1.25992105 2.5")
+# The three lines of src/neighbours.rs that a scheme rewrites.
+consts() { # levels ratio cells
+  printf '%s\n' "pub const MAX_LEVELS: usize = $1;" "pub const LEVEL_RATIO: f32 = $2;" "pub const CELLS_PER_RADIUS: f32 = $3;"
+}
+has_scheme() { # file levels ratio cells
+  local line
+  while IFS= read -r line; do grep -qxF "$line" "$1" || return 1; done < <(consts "$2" "$3" "$4")
+}
 read -r _ levels ratio cells <<<"${SCHEMES[0]}"
-grep -q "^pub const MAX_LEVELS: usize = $levels;" src/neighbours.rs || { echo "device-kit: src/neighbours.rs no longer has MAX_LEVELS = $levels: update SCHEMES" >&2; exit 1; }
+has_scheme src/neighbours.rs "$levels" "$ratio" "$cells" || { echo "device-kit: src/neighbours.rs is not the scheme '${SCHEMES[0]}': update SCHEMES" >&2; exit 1; }
 
 pack() { # built binary, kit name
   strip -o "$KIT/$2" "$CARGO_TARGET_DIR/release/examples/$1"
@@ -45,10 +53,13 @@ for scheme in "${SCHEMES[@]}"; do
     dir=/tmp/sph-device-kit-$name
     rm -rf "$dir"
     mkdir -p "$dir"
-    git ls-files -co --exclude-standard -z | xargs -0 cp --parents -t "$dir"
+    # Existing files only (a tracked file deleted here is not copied); Cargo.lock is tracked, so
+    # the copy builds against the same dependency versions.
+    git ls-files -co --exclude-standard -z | while IFS= read -r -d '' f; do [ -e "$f" ] && printf '%s\0' "$f"; done | xargs -0 cp --parents -t "$dir"
     sed -i -e "s/^pub const MAX_LEVELS: usize = .*;/pub const MAX_LEVELS: usize = $levels;/" \
            -e "s/^pub const LEVEL_RATIO: f32 = .*;/pub const LEVEL_RATIO: f32 = $ratio;/" \
            -e "s/^pub const CELLS_PER_RADIUS: f32 = .*;/pub const CELLS_PER_RADIUS: f32 = $cells;/" "$dir/src/neighbours.rs"
+    has_scheme "$dir/src/neighbours.rs" "$levels" "$ratio" "$cells" || { echo "device-kit: the scheme $name was not written into the copy's src/neighbours.rs" >&2; exit 1; }
   fi
   echo "device-kit: building bench ($name: $levels levels x$ratio, R/$cells cells)" >&2
   if [ "$name" = main ]; then

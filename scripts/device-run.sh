@@ -19,6 +19,7 @@ OUT=${OUT:-/tmp/device-out}
 mkdir -p "$OUT"
 LOG=$OUT/log
 exec > >(tee -a "$LOG") 2>&1
+TEE=$!
 [ -d "$KIT" ] || { echo "device-run: no $KIT: run scripts/device-kit.sh here first and carry .device-kit"; exit 2; }
 
 echo "== setup $(date -u +%T)"
@@ -42,7 +43,7 @@ stage() { # limit in seconds, label, command...
   shift 2
   echo "== $label $(date -u +%T): $*"
   local start=$SECONDS
-  timeout "$limit" "$@"
+  timeout -k 10 "$limit" "$@"
   local rc=$?
   echo "== $label: exit $rc after $((SECONDS - start)) s"
 }
@@ -63,3 +64,6 @@ for n in 8000 20000; do
   cp "/tmp/headless-$n/stats.csv" "$OUT/stats-$n.csv" 2>/dev/null
 done
 echo "== done $(date -u +%T)"
+# Let tee write the end of the log before $OUT is collected.
+exec >&- 2>&-
+wait "$TEE"

@@ -1,6 +1,6 @@
 // Exclusive prefix sum of u32, one level of a multi-level scan (Rust driver: src/sim/scan.rs).
 //
-// Level k scans its array in place in blocks of 256 and writes each block's total to `sums`;
+// Level k scans its array in place in blocks of WORKGROUP (256) and writes each block's total to `sums`;
 // the next level scans `sums`, and `add_block_sums` adds the scanned totals back. The length of
 // level 0 is `params.static_len`, or, when `params.dynamic_len != 0`, the GPU-resident value
 // `length[params.length_index]` (e.g. the live particle count): nothing is read back.
@@ -81,7 +81,7 @@ fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     }
 }
 
-// Writes the indirect dispatch arguments (x, y, 1) of every level: blocks = ceil(len_k / 256),
+// Writes the indirect dispatch arguments (x, y, 1) of every level: blocks = ceil(len_k / BLOCK),
 // split into x <= 65,535 and y. Run as a single invocation before the scan.
 @group(0) @binding(4) var<storage, read_write> args: array<u32>;
 

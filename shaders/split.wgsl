@@ -152,7 +152,7 @@ fn sum_drained(@builtin(local_invocation_index) lid: u32) {
     }
     drained_mass[lid] = m;
     workgroupBarrier();
-    for (var stride = 128u; stride > 0u; stride >>= 1u) {
+    for (var stride = WORKGROUP / 2u; stride > 0u; stride >>= 1u) {
         if lid < stride {
             drained_mass[lid] += drained_mass[lid + stride];
         }

@@ -76,7 +76,7 @@ fn combine(a: Partial, b: Partial) -> Partial {
 }
 
 fn reduce_tile(lid: u32) {
-    for (var stride = 128u; stride > 0u; stride = stride >> 1u) {
+    for (var stride = WORKGROUP / 2u; stride > 0u; stride = stride >> 1u) {
         workgroupBarrier();
         if lid < stride {
             tile[lid] = combine(tile[lid], tile[lid + stride]);

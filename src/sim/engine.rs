@@ -20,6 +20,8 @@ use super::context::GpuContext;
 pub use super::error::GpuSimError;
 // The collider limits and the force readback's layout, for users of the engine directly.
 pub use super::colliders::{decode_forces, FORCE_WORDS, MAX_COLLIDERS};
+// What `read_stats` returns.
+pub use super::stats::GpuFluidStats;
 use super::dfsph::{GpuDfsph, PAIR_LIST_SLOTS};
 use super::dispatch::ParticleDispatch;
 use super::emit::GpuEmitterPass;
@@ -29,7 +31,7 @@ use super::interact::GpuInteract;
 use super::merge::GpuMerge;
 use super::params::{GpuAdaptiveParams, GpuSphParams};
 use super::split::GpuSplit;
-use super::stats::{GpuFluidStats, GpuStats};
+use super::stats::GpuStats;
 use super::step::GpuStepControl;
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;

@@ -213,7 +213,7 @@ fn sharing_layout(ctx: &GpuContext, module: &Module, kernels: &[(&'static str, &
 /// The prefix sum's kernels (`scan.wgsl`): block scan and add share one layout.
 #[derive(Clone, Debug)]
 pub struct ScanKernels {
-    /// Scans one level in blocks of 256.
+    /// Scans one level in blocks of `WORKGROUP` (256).
     pub scan: Kernel,
     /// Adds the scanned block sums back.
     pub add: Kernel,

@@ -288,9 +288,11 @@ pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
     if limits.max_compute_workgroup_size_x < workgroup || limits.max_compute_invocations_per_workgroup < workgroup {
         return Err(format!("the GPU does not support compute workgroups of {workgroup} invocations"));
     }
-    if limits.max_compute_workgroup_storage_size < 12_288 {
+    // The statistics pass keeps one `Partial` per invocation in workgroup memory.
+    let tile = workgroup * super::stats::PARTIAL_BYTES;
+    if limits.max_compute_workgroup_storage_size < tile {
         return Err(format!(
-            "the GPU offers {} bytes of workgroup memory, the statistics pass needs 12288",
+            "the GPU offers {} bytes of workgroup memory, the statistics pass needs {tile}",
             limits.max_compute_workgroup_storage_size
         ));
     }
@@ -365,7 +367,6 @@ fn sync_scene(
     domains: Query<Ref<FluidDomain>>,
     blocks: Query<Ref<FluidBlock>>,
     mut removed_domains: RemovedComponents<FluidDomain>,
-    mut removed_blocks: RemovedComponents<FluidBlock>,
     active: Res<ActiveParams>,
     mut control: ResMut<SimulationControl>,
     mut upload: ResMut<SphUpload>,
@@ -373,12 +374,12 @@ fn sync_scene(
     pipelines: Res<FluidPipelines>,
     colliders: Res<SphColliders>,
     pending_meshes: super::collider_sync::PendingMeshColliders,
+    mut last_blocks: Local<usize>,
     mut held: Local<bool>,
 ) {
-    // Both removal readers are read every frame (their messages expire).
+    // Blocks as emitters in sync_emitters: changes and the count.
     let removed = removed_domains.read().count() > 0;
-    let removed_block = removed_blocks.read().count() > 0;
-    let changed = removed || removed_block || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed());
+    let changed = removed || domains.iter().any(|d| d.is_changed()) || blocks.iter().any(|b| b.is_changed()) || blocks.iter().len() != *last_blocks;
     if !(changed || control.reset || *held) {
         return;
     }
@@ -390,6 +391,7 @@ fn sync_scene(
     }
     *held = false;
     control.reset = false;
+    *last_blocks = blocks.iter().len();
     let domain = match domains.iter().len() {
         0 => {
             // The level that held the water is gone: stop, and let the render world free the
@@ -445,13 +447,15 @@ fn sync_scene(
 
 /// Validates the emitter entities against the domain when they or the domain change; invalid ones
 /// are left out with an error in the log.
-fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDomain>>, mut removed: RemovedComponents<FluidEmitter>, mut out: ResMut<SphEmitters>) {
-    // Read every frame (the removals are messages that expire): an emitter despawned or taken off.
-    let removed = removed.read().count() > 0;
-    let changed = removed || emitters.iter().any(|e| e.is_changed()) || domains.iter().any(|d| d.is_changed());
+fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDomain>>, mut out: ResMut<SphEmitters>, mut last: Local<usize>) {
+    // A new emitter is a change; one gone shows in the count, which also catches an entity
+    // disabled or enabled (bevy's `Disabled` sends neither a removal nor a change). A removal and
+    // a spawn in the same frame keep the count, but the spawn is a change.
+    let changed = emitters.iter().any(|e| e.is_changed()) || domains.iter().any(|d| d.is_changed()) || emitters.iter().len() != *last;
     if !changed {
         return;
     }
+    *last = emitters.iter().len();
     let Some(domain) = domains.iter().next() else { return };
     out.list = emitters
         .iter()
@@ -470,14 +474,20 @@ fn sync_emitters(emitters: Query<Ref<FluidEmitter>>, domains: Query<Ref<FluidDom
 /// Validates the drain entities against the domain and the accepted emitters when any of them
 /// change; invalid ones (degenerate, wholly outside the domain, overlapping an emitter, beyond
 /// [`MAX_DRAINS`](crate::drain::MAX_DRAINS)) are left out with an error naming the entity.
-fn sync_drains(drains: Query<(Entity, Ref<FluidDrain>)>, domains: Query<Ref<FluidDomain>>, emitters: Res<SphEmitters>, mut removed: RemovedComponents<FluidDrain>, mut out: ResMut<SphDrains>) {
-    // Read every frame, as in sync_emitters; `emitters` changes when sync_emitters (before this
-    // system) accepted a new list.
-    let removed = removed.read().count() > 0;
-    let changed = removed || emitters.is_changed() || drains.iter().any(|(_, d)| d.is_changed()) || domains.iter().any(|d| d.is_changed());
+fn sync_drains(
+    drains: Query<(Entity, Ref<FluidDrain>)>,
+    domains: Query<Ref<FluidDomain>>,
+    emitters: Res<SphEmitters>,
+    mut out: ResMut<SphDrains>,
+    mut last: Local<usize>,
+) {
+    // Changes and the count as in sync_emitters; `emitters` changes when sync_emitters (before
+    // this system) accepted a new list.
+    let changed = emitters.is_changed() || drains.iter().any(|(_, d)| d.is_changed()) || domains.iter().any(|d| d.is_changed()) || drains.iter().len() != *last;
     if !changed {
         return;
     }
+    *last = drains.iter().len();
     let Some(domain) = domains.iter().next() else { return };
     let mut list = Vec::new();
     for (entity, drain) in &drains {
@@ -646,9 +656,7 @@ mod tests {
         assert_eq!(lists(&world), (0, 2, 1, 2));
     }
 
-    /// The scene is sampled again when a block is despawned (removal detection, not a count: a
-    /// block despawned and another spawned in the same frame would keep the count), and not on a
-    /// frame without changes.
+    /// The scene is sampled again when a block is despawned, and not on a frame without changes.
     #[test]
     fn a_despawned_block_resamples_the_scene() {
         let mut world = World::new();

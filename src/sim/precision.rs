@@ -3,7 +3,7 @@
 //!
 //! Every pass reads and writes those buffers through `load_particle` / `store_particle` and
 //! `load_interaction` / `store_interaction` (`shaders/records_fp32.wgsl`,
-//! `shaders/records_fp16.wgsl`), compiled in front of it by [`super::shader`], so a pass works
+//! `shaders/records_fp16.wgsl`), compiled in front of it by `sim/shader.rs`, so a pass works
 //! on the same `Particle` and `Interaction` structs in registers whatever the storage.
 //!
 //! Under [`Precision::Fp16`] half precision (`pack2x16float`, no device feature: it runs on

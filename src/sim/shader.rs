@@ -245,6 +245,7 @@ mod tests {
         assert_eq!(struct_size(module("split"), "Drain"), size_of::<super::super::split::GpuDrain>());
         assert_eq!(struct_size(module("split"), "DrainSet"), size_of::<super::super::split::GpuDrainSet>());
         assert_eq!(struct_size(module("stats"), "Stats"), size_of::<super::super::stats::GpuFluidStats>());
+        assert_eq!(struct_size(module("stats"), "Partial"), super::super::stats::PARTIAL_BYTES as usize);
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
         assert_eq!(struct_size(module("split"), "GpuCollider"), size_of::<crate::collider::GpuCollider>());
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).

@@ -9,6 +9,9 @@ use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use crate::stats::FluidStats;
 
+/// Bytes of the WGSL `Partial` (one per workgroup of the first reduction; checked against naga).
+pub const PARTIAL_BYTES: u32 = 48;
+
 /// Mirror of the WGSL `Stats` (80 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -90,7 +93,7 @@ impl GpuStats {
     /// Statistics of `particles` (capacity `capacity`).
     pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(super::dispatch::WORKGROUP).max(1) as u64 * 48, wgpu::BufferUsages::empty());
+        let partials = ctx.storage("sph:buffer:stats-partials", capacity.div_ceil(super::dispatch::WORKGROUP).max(1) as u64 * PARTIAL_BYTES as u64, wgpu::BufferUsages::empty());
         let buffer = ctx.storage("sph:buffer:stats", std::mem::size_of::<GpuFluidStats>() as u64, wgpu::BufferUsages::empty());
         let buffers = [("state", state), ("particles", particles), ("partials", &partials), ("stats", &buffer)];
         let partial_group = pipes.stats_partial.bind(ctx, 0, &buffers)?;

@@ -625,8 +625,9 @@ mod tests {
         assert_eq!(world.resource::<SphDrains>().list, [good, over_nozzle]);
     }
 
-    /// The emitter and drain lists follow their entities through change detection: a frame
-    /// without changes leaves them (and their generations) alone, a despawned emitter leaves the
+    /// The emitter and drain lists follow their entities (their changes and counts, and the
+    /// accepted emitters' change for the drains): a frame without changes leaves them (and their
+    /// generations) alone, a despawned emitter leaves the
     /// list, and the drain it blocked is checked again and accepted in the same frame.
     #[test]
     fn emitter_and_drain_lists_follow_spawns_and_despawns() {

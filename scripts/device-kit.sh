@@ -11,7 +11,8 @@
 # - bench-<scheme>.xz, stripped and compressed: `bench` built with each neighbour-search scheme
 #   that the issue-10 measurement left to a hardware GPU (src/neighbours.rs: MAX_LEVELS,
 #   LEVEL_RATIO, CELLS_PER_RADIUS), from the working tree as it is (uncommitted edits included).
-# - headless.xz: the runner, for the plugin's real-time factor on that GPU (issue 12).
+#   The main one also takes `bench --interactive` there: the plugin in a Bevy app, drawn every
+#   frame at 1280x720 under the default frame-budget pacing (issue 12: real time on a GPU).
 # Everything is built with the test suite's features (egui,avian): the dependencies are then the
 # ones CI keeps warm in the target dir.
 # scripts/device-run.sh (tracked, so it travels without being carried) runs them there.
@@ -62,12 +63,7 @@ for scheme in "${SCHEMES[@]}"; do
     has_scheme "$dir/src/neighbours.rs" "$levels" "$ratio" "$cells" || { echo "device-kit: the scheme $name was not written into the copy's src/neighbours.rs" >&2; exit 1; }
   fi
   echo "device-kit: building bench ($name: $levels levels x$ratio, R/$cells cells)" >&2
-  if [ "$name" = main ]; then
-    (cd "$dir" && cargo build -q --release --features egui,avian --example bench --example headless)
-    pack headless headless
-  else
-    (cd "$dir" && cargo build -q --release --features egui,avian --example bench)
-  fi
+  (cd "$dir" && cargo build -q --release --features egui,avian --example bench)
   pack bench "bench-$name"
   [ "$dir" = "$ROOT" ] || rm -rf "$dir"
 done

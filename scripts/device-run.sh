@@ -8,8 +8,9 @@
 #   cores (issue 10: GPU/CPU at table2-61336 and table2-127452, FP16 against FP32 at every Table 2
 #   size, domain scaling, bytes per particle, dispatches per step; issue 12: real-time factor per
 #   solver);
-# - stats-<n>.csv: the headless runner's plugin run of the adaptive dam break (issue 12: the
-#   real-time factor the app sees on that GPU).
+# - interactive.json: `bench --interactive --quick`, the plugin in a Bevy app drawing the adaptive
+#   dam break (8,000 and 20,000 particles) every frame at 1280x720 under frame-budget pacing
+#   (issue 12: frames per second and the real-time factor an app sees on that GPU).
 # The neighbour-search schemes (issue 10 item 2) run the adaptive dam break in two interleaved
 # rounds; their tables are in the log.
 set -uo pipefail
@@ -58,11 +59,8 @@ for round in 1 2; do
     stage 25 "neighbours-$(basename "$b")-round$round" "$b" --no-cpu --only dam-break-8000
   done
 done
-# 3. The plugin's real-time factor in a headless app (issue 12), 1 s of the adaptive dam break.
-for n in 8000 20000; do
-  stage 50 "headless-$n" "$BIN/headless" --scene dam_break --particles "$n" --time 1.0 --out "/tmp/headless-$n"
-  cp "/tmp/headless-$n/stats.csv" "$OUT/stats-$n.csv" 2>/dev/null
-done
+# 3. The plugin in an app, drawn every frame (issue 12): 4 runs of 6 s of frames and their start.
+stage 100 interactive "$BIN/bench-main" --interactive --quick --json "$OUT/interactive.json"
 echo "== done $(date -u +%T)"
 # Let tee write the end of the log before $OUT is collected.
 exec >&- 2>&-

@@ -4,11 +4,17 @@
 //! ```text
 //! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--set KEY=VALUE]... [--shuffle]
 //! cargo run --release --example bench -- --render [--quick]
+//! cargo run --release --example bench -- --interactive [--quick] [--json FILE]
 //! ```
 //!
 //! `--render` measures the metaball material instead (see `render.rs`): frame times with and
 //! without the fluid for the dam break at 8,000 and 20,000 particles at 640x360 and 1280x720, and
 //! a shallow and a deep tank with the same free surface.
+//!
+//! `--interactive` measures the water as an app shows it (see `interactive.rs`): the adaptive dam
+//! break at 8,000 and 20,000 particles in a Bevy app with the default frame-budget pacing, drawn
+//! every frame at 1280x720, for 20 s of frames per scene and budget (`--quick`: 6 s); it prints
+//! frames per second, steps per frame and the real-time factor (JSON with `--json`).
 //!
 //! Each configuration is the `paper` scene (a column of water at 1 cm spacing) with the given
 //! initial particle count, adaptive (Table 1) or fixed (Table 2). Steps are submitted in batches
@@ -30,6 +36,7 @@
 //! mean time step of the GPU run, and `cpu_dt_ms`, that of the CPU run (both simulated
 //! milliseconds per step: the real-time factor over steps/s).
 
+mod interactive;
 mod render;
 
 use std::fs;
@@ -317,11 +324,48 @@ fn bench_cpu(config: &Config, solver_kind: PressureSolver, steps: u32) -> Result
     Ok((steps as f64 / elapsed, (solver.time() - sim_start) / elapsed))
 }
 
+/// `--interactive [--quick] [--json FILE]`.
+fn interactive_main(args: &[String], quick: bool) -> ExitCode {
+    let json = match args.iter().position(|a| a == "--json") {
+        Some(i) => match args.get(i + 1) {
+            Some(path) if !path.starts_with("--") => Some(path.clone()),
+            _ => {
+                eprintln!("error: --json needs a file name");
+                return ExitCode::from(2);
+            }
+        },
+        None => None,
+    };
+    let unknown = args.iter().enumerate().find(|(i, a)| !["--interactive", "--quick", "--json"].contains(&a.as_str()) && (*i == 0 || args[i - 1] != "--json"));
+    if let Some((_, other)) = unknown {
+        eprintln!("error: --interactive takes only --quick and --json FILE, got '{other}'");
+        return ExitCode::from(2);
+    }
+    let (rows, device) = match interactive::run(if quick { 6.0 } else { 20.0 }) {
+        Ok(done) => done,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    if let Some(path) = json {
+        if let Err(e) = fs::write(&path, interactive::json(&rows, &device)) {
+            eprintln!("error: cannot write {path}: {e}");
+            return ExitCode::from(1);
+        }
+        println!("\nwrote {path}");
+    }
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let quick = args.iter().any(|a| a == "--quick");
     let no_cpu = args.iter().any(|a| a == "--no-cpu");
     let million = args.iter().any(|a| a == "--million");
+    if args.iter().any(|a| a == "--interactive") {
+        return interactive_main(&args, quick);
+    }
     if args.iter().any(|a| a == "--render") {
         if let Some(other) = args.iter().find(|a| *a != "--render" && *a != "--quick") {
             eprintln!("error: --render takes only --quick, got '{other}'");

@@ -23,12 +23,15 @@ use crate::sim::plugin::AdaptiveSphPlugins;
 /// compiled synchronously (a frame is complete when `update` returns), pipelined rendering off
 /// (the render world can be read between frames), no winit when the crate's `window` feature
 /// compiled it in (enable that feature when your own bevy features include `bevy_winit`). `log`
-/// sets the log level. Fails with the fix when no adapter exists, instead of a panic deep inside
-/// the renderer.
+/// sets the log level of the first such app in a process: the log is global, so later apps (a
+/// bench or a test binary makes several) leave bevy's `LogPlugin` out instead of having it report
+/// an error that the logger is already set. Fails with the fix when no adapter exists, instead of
+/// a panic deep inside the renderer.
 pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAdapter> {
     let adapter = probe_adapter()?;
     let mut app = App::new();
-    let plugins = DefaultPlugins.build();
+    let plugins = DefaultPlugins.build().set(bevy::log::LogPlugin { level: log, ..default() });
+    let plugins = if bevy::log::tracing::dispatcher::has_been_set() { plugins.disable::<bevy::log::LogPlugin>() } else { plugins };
     #[cfg(feature = "window")]
     let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     app.add_plugins(
@@ -39,7 +42,6 @@ pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAd
                 synchronous_pipeline_compilation: true,
                 ..default()
             })
-            .set(bevy::log::LogPlugin { level: log, ..default() })
             .disable::<PipelinedRenderingPlugin>(),
     )
     .add_plugins(AdaptiveSphPlugins);

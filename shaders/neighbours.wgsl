@@ -1,7 +1,8 @@
 // The neighbour iteration shared by every gather (CPU twin: reference::interact::for_each_neighbour
 // over reference::neighbors::NeighbourGrid; geometry: src/neighbours.rs). Prepended to a pass by
-// sim::shader::with_neighbours; the pass declares `params` (SphParams), `state` (array<u32>) and
-// `particles` (array<ParticleRecord>), and provides the visitor:
+// sim::shader::with_neighbours (after the records' `neighbour_probe`, records_fp*_probe.wgsl); the
+// pass declares `params` (SphParams), `state` (array<u32>) and `particles` (array<ParticleRecord>),
+// and provides the visitor:
 //
 //     struct NeighbourAcc { ... }                                  // what the gather sums
 //     fn visit_neighbour(acc: ptr<function, NeighbourAcc>, nb: Neighbour) { ... }
@@ -139,12 +140,13 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         let j = cell_sorted[s];
                         s++;
                         slots++;
-                        let b = load_particle(particles[j]);
+                        // Position and h only: most slots fail one of the tests below.
+                        let probe = neighbour_probe(j);
                         // Particles of other cells that share the bucket are not candidates.
-                        if b.h < h_range.x || b.h >= h_range.y {
+                        if probe.w < h_range.x || probe.w >= h_range.y {
                             continue;
                         }
-                        let c = vec3<i32>(neighbour_cell(b.position, params.domain_min, lv));
+                        let c = vec3<i32>(neighbour_cell(probe.xyz, params.domain_min, lv));
                         if c.y != y || c.z != z || c.x < x0 || c.x > x1 {
                             continue;
                         }
@@ -152,13 +154,15 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         if mi == 0u && j == i {
                             continue;
                         }
-                        let xb = sign * b.position + off;
+                        let xb = sign * probe.xyz + off;
                         let r_vec = a.position - xb;
                         let r2 = dot(r_vec, r_vec);
-                        let support = SUPPORT * max(a.h, b.h);
+                        let support = SUPPORT * max(a.h, probe.w);
                         if r2 >= support * support || r2 == 0.0 {
                             continue;
                         }
+                        // The whole record for a neighbour (its position and h are the probe's).
+                        let b = load_particle(particles[j]);
                         visit_neighbour(acc, Neighbour(j, b, xb, sign * b.velocity, r_vec, r2, sign, mi));
                     }
                 }

@@ -24,6 +24,7 @@ use bevy::render::RenderApp;
 use bevy_adaptive_sph::params::MetaballParams;
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::render::offscreen::{framing_camera, headless_app, spawn_offscreen_camera};
+use bevy_adaptive_sph::sim::context::TIMESTAMP_FEATURES;
 use bevy_adaptive_sph::sim::render::RenderSph;
 
 /// The camera's image, a common window size.
@@ -43,6 +44,8 @@ pub struct Measured {
     pub steps: u64,
     pub simulated_s: f64,
     pub particles: u32,
+    /// The plugin's smoothed GPU time of one step at the end of the measured frames
+    /// (`FluidStats::gpu_ms_per_step`, what the budget is spent against).
     pub gpu_ms_per_step: f32,
     pub solver: PressureSolver,
 }
@@ -84,16 +87,21 @@ impl Interactive {
         Ok(Self { app, device: adapter.to_string() })
     }
 
+    /// An error unless the simulation runs (or, before its first step, is still to be created).
     fn status(&self) -> Result<(), String> {
+        let started = self.app.world().resource::<FluidStats>().step > 0;
         match self.app.world().resource::<SimulationStatus>() {
-            SimulationStatus::Running | SimulationStatus::NoScene => Ok(()),
+            SimulationStatus::Running => Ok(()),
+            SimulationStatus::NoScene if !started => Ok(()),
             other => Err(format!("the simulation is not running: {other:?}")),
         }
     }
 
+    /// Whether the plugin times its steps with timestamp queries (else the pacing reads the frame
+    /// time).
     fn timestamps(&self) -> bool {
         let render = self.app.sub_app(RenderApp).world();
-        render.resource::<RenderSph>().context().is_some_and(|ctx| ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS))
+        render.resource::<RenderSph>().context().is_some_and(|ctx| ctx.device.features().contains(TIMESTAMP_FEATURES))
     }
 
     /// One frame, waited for on the device.
@@ -101,7 +109,7 @@ impl Interactive {
         self.app.update();
         let render = self.app.sub_app(RenderApp).world();
         if let Some(ctx) = render.resource::<RenderSph>().context() {
-            let _ = ctx.device.poll(wgpu::PollType::wait_indefinitely());
+            ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| format!("waiting for the device: {e}"))?;
         }
         self.status()
     }
@@ -173,8 +181,9 @@ impl Interactive {
     }
 }
 
-/// The measurements, `wall_s` seconds of frames each, and the device.
-pub fn run(wall_s: f64) -> Result<(Vec<Measured>, String), String> {
+/// The measurements, `wall_s` seconds of frames each, and the device. With `json`, the file is
+/// rewritten after each run (a run cut short keeps the rows before it).
+pub fn run(wall_s: f64, json: Option<&str>) -> Result<(Vec<Measured>, String), String> {
     let mut rows = Vec::new();
     let mut device = String::new();
     for particles in [8_000u32, 20_000] {
@@ -188,13 +197,19 @@ pub fn run(wall_s: f64) -> Result<(Vec<Measured>, String), String> {
             }
             let row = app.measure(&format!("dam-break-{particles}"), budget, wall_s, scene.sph.solver)?;
             eprintln!(
-                "    {:.1} frames/s (slowest {:.0} ms), {:.1} steps/frame, real time x {:.5}",
+                "    {:.1} frames/s (slowest {:.0} ms), {:.1} steps/frame, {:.3} GPU ms/step, dt {:.3} ms, {} particles, real time x {:.5}",
                 row.fps(),
                 row.slowest_frame_ms,
                 row.steps_per_frame(),
+                row.gpu_ms_per_step,
+                row.dt_ms(),
+                row.particles,
                 row.real_time_factor()
             );
             rows.push(row);
+            if let Some(path) = json {
+                std::fs::write(path, self::json(&rows, &device)).map_err(|e| format!("cannot write {path}: {e}"))?;
+            }
         }
     }
     println!();

@@ -341,21 +341,18 @@ fn interactive_main(args: &[String], quick: bool) -> ExitCode {
         eprintln!("error: --interactive takes only --quick and --json FILE, got '{other}'");
         return ExitCode::from(2);
     }
-    let (rows, device) = match interactive::run(if quick { 6.0 } else { 20.0 }) {
-        Ok(done) => done,
+    match interactive::run(if quick { 6.0 } else { 20.0 }, json.as_deref()) {
+        Ok(_) => {
+            if let Some(path) = json {
+                println!("\nwrote {path}");
+            }
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(1);
+            ExitCode::from(1)
         }
-    };
-    if let Some(path) = json {
-        if let Err(e) = fs::write(&path, interactive::json(&rows, &device)) {
-            eprintln!("error: cannot write {path}: {e}");
-            return ExitCode::from(1);
-        }
-        println!("\nwrote {path}");
     }
-    ExitCode::SUCCESS
 }
 
 fn main() -> ExitCode {

@@ -31,7 +31,8 @@ pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAd
     let adapter = probe_adapter()?;
     let mut app = App::new();
     let plugins = DefaultPlugins.build().set(bevy::log::LogPlugin { level: log, ..default() });
-    let plugins = if bevy::log::tracing::dispatcher::has_been_set() { plugins.disable::<bevy::log::LogPlugin>() } else { plugins };
+    let logging = bevy::log::tracing::dispatcher::get_default(|d| !d.is::<bevy::log::tracing::subscriber::NoSubscriber>());
+    let plugins = if logging { plugins.disable::<bevy::log::LogPlugin>() } else { plugins };
     #[cfg(feature = "window")]
     let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     app.add_plugins(

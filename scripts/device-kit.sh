@@ -6,7 +6,7 @@
 #   scripts/device-kit.sh            # here: ~10 min (three builds of the crate, warm target dir)
 #   device run, carry [".device-kit"], command "bash scripts/device-run.sh", timeout_s 600
 #
-# It writes .device-kit/ (ignored through .git/info/exclude, ~48 MiB):
+# It writes .device-kit/ (ignored through .git/info/exclude, ~37 MiB):
 # - debs/: the Vulkan loader (libvulkan1), which that machine lacks; its NVIDIA driver is there.
 # - bench-<scheme>.xz, stripped and compressed: `bench` built with each neighbour-search scheme
 #   that the issue-10 measurement left to a hardware GPU (src/neighbours.rs: MAX_LEVELS,

@@ -9,7 +9,8 @@ use super::error::GpuSimError;
 use super::dispatch::ParticleDispatch;
 use crate::stats::FluidStats;
 
-/// Bytes of the WGSL `Partial` (one per workgroup of the first reduction; checked against naga).
+/// Bytes of the WGSL `Partial` (checked against naga): the first reduction keeps one per
+/// invocation in workgroup memory (`tile`) and writes one per workgroup to `partials`.
 pub const PARTIAL_BYTES: u32 = 48;
 
 /// Mirror of the WGSL `Stats` (80 bytes).

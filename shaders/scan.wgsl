@@ -1,11 +1,16 @@
 // Exclusive prefix sum of u32, one level of a multi-level scan (Rust driver: src/sim/scan.rs).
 //
-// Level k scans its array in place in blocks of WORKGROUP (256) and writes each block's total to `sums`;
-// the next level scans `sums`, and `add_block_sums` adds the scanned totals back. The length of
+// Level k scans its array in place in blocks of WORKGROUP * SCAN_ITEMS (1,024) and writes each block's
+// total to `sums`; the next level scans `sums`, and `add_block_sums` adds the scanned totals back.
+// Within a block each invocation scans SCAN_ITEMS consecutive elements on its own and the
+// workgroup scans the invocations' totals: a quarter of the workgroups and barriers per element of
+// a block of WORKGROUP (on lavapipe the scans took 7-10% of a step with blocks of 256). The length of
 // level 0 is `params.static_len`, or, when `params.dynamic_len != 0`, the GPU-resident value
 // `length[params.length_index]` (e.g. the live particle count): nothing is read back.
 
-const BLOCK: u32 = WORKGROUP;
+const BLOCK: u32 = WORKGROUP * SCAN_ITEMS;
+// Most workgroups along x in one dispatch row (write_args).
+const MAX_X: u32 = 16384u;
 
 struct ScanParams {
     // Level of this dispatch (0 = the input array).
@@ -23,6 +28,7 @@ struct ScanParams {
 @group(0) @binding(3) var<storage, read> length: array<u32>;
 
 var<workgroup> tile: array<u32, BLOCK>;
+var<workgroup> totals: array<u32, WORKGROUP>;
 
 fn level_len() -> u32 {
     var n = params.static_len;
@@ -45,28 +51,50 @@ fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
                @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
     let block = block_index(wg, nwg);
-    let i = block * BLOCK + lid;
-    var v = 0u;
-    if i < n {
-        v = data[i];
+    let base = block * BLOCK;
+    // Coalesced loads: element k * WORKGROUP + lid of the block.
+    for (var k = 0u; k < SCAN_ITEMS; k++) {
+        let i = base + k * WORKGROUP + lid;
+        var v = 0u;
+        if i < n {
+            v = data[i];
+        }
+        tile[k * WORKGROUP + lid] = v;
     }
-    tile[lid] = v;
     workgroupBarrier();
-    // Hillis-Steele inclusive scan in workgroup memory.
-    for (var offset = 1u; offset < BLOCK; offset = offset << 1u) {
+    // Each invocation's SCAN_ITEMS consecutive elements, scanned in place (exclusive).
+    var sum = 0u;
+    for (var k = 0u; k < SCAN_ITEMS; k++) {
+        let t = lid * SCAN_ITEMS + k;
+        let v = tile[t];
+        tile[t] = sum;
+        sum = sum + v;
+    }
+    totals[lid] = sum;
+    workgroupBarrier();
+    // Hillis-Steele inclusive scan of the invocations' totals in workgroup memory.
+    for (var offset = 1u; offset < WORKGROUP; offset = offset << 1u) {
         var add = 0u;
         if lid >= offset {
-            add = tile[lid - offset];
+            add = totals[lid - offset];
         }
         workgroupBarrier();
-        tile[lid] = tile[lid] + add;
+        totals[lid] = totals[lid] + add;
         workgroupBarrier();
     }
-    if i < n {
-        data[i] = tile[lid] - v; // exclusive
+    let before = totals[lid] - sum;
+    for (var k = 0u; k < SCAN_ITEMS; k++) {
+        tile[lid * SCAN_ITEMS + k] = tile[lid * SCAN_ITEMS + k] + before;
     }
-    if lid == BLOCK - 1u && block * BLOCK < max(n, 1u) {
-        sums[block] = tile[lid];
+    workgroupBarrier();
+    for (var k = 0u; k < SCAN_ITEMS; k++) {
+        let i = base + k * WORKGROUP + lid;
+        if i < n {
+            data[i] = tile[k * WORKGROUP + lid];
+        }
+    }
+    if lid == WORKGROUP - 1u && base < max(n, 1u) {
+        sums[block] = totals[lid];
     }
 }
 
@@ -75,14 +103,20 @@ fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
                   @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
     let block = block_index(wg, nwg);
-    let i = block * BLOCK + lid;
-    if i < n {
-        data[i] = data[i] + sums[block];
+    let add = sums[block];
+    for (var k = 0u; k < SCAN_ITEMS; k++) {
+        let i = block * BLOCK + k * WORKGROUP + lid;
+        if i < n {
+            data[i] = data[i] + add;
+        }
     }
 }
 
 // Writes the indirect dispatch arguments (x, y, 1) of every level: blocks = ceil(len_k / BLOCK),
-// split into x <= 65,535 and y. Run as a single invocation before the scan.
+// as y = ceil(blocks / MAX_X) rows of x = ceil(blocks / y) workgroups (fewer than y spare ones,
+// which find no elements). MAX_X is well under the 65,535 a dimension allows so that a test on
+// lavapipe (128 MiB per storage binding) reaches the 2-D path. Run as a single invocation before
+// the scan.
 @group(0) @binding(4) var<storage, read_write> args: array<u32>;
 
 @compute @workgroup_size(1)
@@ -93,9 +127,9 @@ fn write_args() {
     }
     for (var k = 0u; k < params.level; k++) {
         let blocks = max((n + BLOCK - 1u) / BLOCK, 1u);
-        let x = min(blocks, 65535u);
-        args[3u * k] = x;
-        args[3u * k + 1u] = (blocks + x - 1u) / x;
+        let y = (blocks + MAX_X - 1u) / MAX_X;
+        args[3u * k] = (blocks + y - 1u) / y;
+        args[3u * k + 1u] = y;
         args[3u * k + 2u] = 1u;
         n = (n + BLOCK - 1u) / BLOCK;
     }

@@ -2,7 +2,7 @@
 //! on the CPU reference, printed beside the paper's figures (8800 GTX, 2008).
 //!
 //! ```text
-//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--set KEY=VALUE]... [--shuffle]
+//! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--solver wcsph|dfsph] [--set KEY=VALUE]... [--shuffle]
 //! cargo run --release --example bench -- --render [--quick]
 //! cargo run --release --example bench -- --interactive [--quick] [--json FILE]
 //! ```
@@ -21,7 +21,10 @@
 //! and timed to the device's completion; the average particle count is sampled after each batch.
 //! Phase times come from GPU timestamp queries around each phase where the device supports them
 //! (`TIMESTAMP_QUERY_INSIDE_ENCODERS`), otherwise from the wall clock of each phase submitted
-//! alone (which includes submission overhead); the output says which.
+//! alone (which includes submission overhead); the output says which. Where the device has
+//! timestamp queries, each GPU run also times every compute pass of three steps
+//! (`GpuSimulation::profile_step`) and prints the passes that take the most time ("where the
+//! time goes"; JSON: `pass_ms`, each pass label's mean GPU milliseconds per step).
 //!
 //! `--set KEY=VALUE` (repeatable; the keys of the headless runner's `--set`) changes a parameter
 //! of every configuration, e.g. `--set adaptive.reorder_fixed=false` to time fixed sampling
@@ -32,7 +35,7 @@
 //! half-precision records; `precision` in the JSON), the others in FP32.
 //!
 //! Every configuration runs with each pressure solver (`SphParams::solver`, `wcsph` and `dfsph`)
-//! on the GPU and the CPU. Each JSON entry names its `solver` and gives `dt_ms`, the
+//! on the GPU and the CPU (`--solver` keeps one). Each JSON entry names its `solver` and gives `dt_ms`, the
 //! mean time step of the GPU run, and `cpu_dt_ms`, that of the CPU run (both simulated
 //! milliseconds per step: the real-time factor over steps/s).
 
@@ -104,6 +107,7 @@ struct Row {
     encode_ms: f64,
     plugin: Option<PluginRecording>,
     domain_volume: f64,
+    passes: Vec<(String, f64)>,
 }
 
 fn scene(config: &Config) -> SceneDescription {
@@ -172,6 +176,9 @@ struct GpuFigures {
     encode_ms: f64,
     /// DFSPH with the plugin's recording.
     plugin: Option<PluginRecording>,
+    /// Mean GPU ms per step of each pass label (timestamp queries per pass), in recording order;
+    /// empty without timestamp queries.
+    passes: Vec<(String, f64)>,
 }
 
 /// DFSPH steps recorded as the plugin records them (`GpuDfsph::set_recorded_iterations`).
@@ -272,6 +279,20 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
             }
         }
     }
+    // Where the time goes: every pass of a few steps timed on its own (the steps are real).
+    let mut passes: Vec<(String, f64)> = Vec::new();
+    if timestamped {
+        let profiles = 3;
+        for _ in 0..profiles {
+            let profile = sim.profile_step(ctx).map_err(|e| e.to_string())?;
+            for p in profile.passes {
+                match passes.iter_mut().find(|(label, _)| *label == p.label) {
+                    Some((_, ms)) => *ms += p.ms / profiles as f64,
+                    None => passes.push((p.label, p.ms / profiles as f64)),
+                }
+            }
+        }
+    }
     // DFSPH as the plugin records it: about twice the iterations the solves take (at least 8)
     // instead of the cap; the same number of steps again, timed the same way.
     let plugin = if solver_kind == PressureSolver::Dfsph {
@@ -305,6 +326,7 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
         bytes_per_particle: gpu_bytes as f64 / sim.capacity as f64,
         dispatches_per_step,
         encode_ms,
+        passes,
     })
 }
 
@@ -378,13 +400,22 @@ fn main() -> ExitCode {
     }
     let json = args.iter().position(|a| a == "--json").map(|i| args.get(i + 1).cloned());
     let only: Option<Vec<String>> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).map(|v| v.split(',').map(str::to_string).collect());
-    let takes_value = |a: &str| a == "--json" || a == "--only" || a == "--set";
+    let takes_value = |a: &str| a == "--json" || a == "--only" || a == "--set" || a == "--solver";
     if let Some(unknown) = args.iter().enumerate().find(|(i, a)| {
-        !["--quick", "--no-cpu", "--million", "--json", "--only", "--set", "--shuffle"].contains(&a.as_str()) && (*i == 0 || !takes_value(&args[i - 1]))
+        !["--quick", "--no-cpu", "--million", "--json", "--only", "--solver", "--set", "--shuffle"].contains(&a.as_str()) && (*i == 0 || !takes_value(&args[i - 1]))
     }) {
-        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME], --set KEY=VALUE, --shuffle)", unknown.1);
+        eprintln!("error: unknown argument '{}' (use --quick, --json FILE, --no-cpu, --million, --only NAME[,NAME], --solver wcsph|dfsph, --set KEY=VALUE, --shuffle)", unknown.1);
         return ExitCode::from(2);
     }
+    let solvers: Vec<PressureSolver> = match args.iter().position(|a| a == "--solver").map(|i| args.get(i + 1).map(String::as_str)) {
+        None => vec![PressureSolver::Wcsph, PressureSolver::Dfsph],
+        Some(Some("wcsph")) => vec![PressureSolver::Wcsph],
+        Some(Some("dfsph")) => vec![PressureSolver::Dfsph],
+        Some(other) => {
+            eprintln!("error: --solver takes wcsph or dfsph, got '{}'", other.unwrap_or(""));
+            return ExitCode::from(2);
+        }
+    };
     let mut sets = Vec::new();
     for (i, a) in args.iter().enumerate() {
         if a != "--set" {
@@ -460,7 +491,7 @@ fn main() -> ExitCode {
         };
         // The paper's Table 2 sizes run in both precisions (FP32 first), the others in FP32.
         let precisions: &[Precision] = if config.name.starts_with("table2-") { &[Precision::Fp32, Precision::Fp16] } else { &[Precision::Fp32] };
-        for (solver, &precision) in [PressureSolver::Wcsph, PressureSolver::Dfsph].into_iter().flat_map(|s| precisions.iter().map(move |p| (s, p))) {
+        for (solver, &precision) in solvers.iter().copied().flat_map(|s| precisions.iter().map(move |p| (s, p))) {
             let on = if precision == Precision::Fp16 { &ctx16 } else { &ctx };
             let gpu = match bench_gpu(on, config, solver, steps) {
                 Ok(r) => r,
@@ -505,6 +536,7 @@ fn main() -> ExitCode {
                 encode_ms: gpu.encode_ms,
                 plugin: gpu.plugin,
                 domain_volume,
+                passes: gpu.passes,
             });
         }
     }
@@ -564,6 +596,20 @@ fn main() -> ExitCode {
             );
         }
     }
+    if rows.iter().any(|r| !r.passes.is_empty()) {
+        println!("\nwhere the time goes (GPU timestamps around every pass, mean of three steps; the passes with the most time):");
+        for r in rows.iter().filter(|r| !r.passes.is_empty()) {
+            let total: f64 = r.passes.iter().map(|(_, ms)| ms).sum();
+            let mut by_time: Vec<&(String, f64)> = r.passes.iter().collect();
+            by_time.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let top: Vec<String> = by_time
+                .iter()
+                .take(6)
+                .map(|(label, ms)| format!("{} {ms:.2} ms ({:.0}%)", label.trim_start_matches("sph:pass:"), 100.0 * ms / total.max(1e-12)))
+                .collect();
+            println!("  {} {} {}: {total:.2} ms in {} pass labels; {}", r.name, r.solver, r.precision, r.passes.len(), top.join(", "));
+        }
+    }
     if let Some(path) = json {
         let entries: Vec<String> = rows
             .iter()
@@ -572,7 +618,7 @@ fn main() -> ExitCode {
                 let num = |v: f64, digits: usize| if v.is_nan() { "null".to_string() } else { format!("{v:.digits$}") };
                 let dt_ms = |rtf: f64, steps: f64| num(1e3 * rtf / steps, 5);
                 format!(
-                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"{}\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"plugin_recorded_iterations\": {}, \"plugin_dispatches_per_step\": {}, \"plugin_steps_per_s\": {}, \"domain_volume\": {:.6}}}",
+                    "  {{\"name\": \"{}\", \"solver\": \"{}\", \"adaptive\": {}, \"initial_particles\": {}, \"avg_particles\": {}, \"steps_per_s\": {}, \"cpu_steps_per_s\": {}, \"device\": \"{}\", \"paper_steps_per_s\": {}, \"candidates_per_neighbour\": {}, \"real_time_factor\": {}, \"cpu_real_time_factor\": {}, \"dt_ms\": {}, \"cpu_dt_ms\": {}, \"precision\": \"{}\", \"bytes_per_particle\": {}, \"gpu_bytes\": {}, \"dispatches_per_step\": {}, \"encode_ms_per_step\": {}, \"plugin_recorded_iterations\": {}, \"plugin_dispatches_per_step\": {}, \"plugin_steps_per_s\": {}, \"domain_volume\": {:.6}, \"pass_ms\": {}}}",
                     r.name,
                     r.solver,
                     r.adaptive,
@@ -598,7 +644,12 @@ fn main() -> ExitCode {
                     r.plugin.map_or("null".to_string(), |p| p.iterations.to_string()),
                     r.plugin.map_or("null".to_string(), |p| p.dispatches.to_string()),
                     r.plugin.map_or("null".to_string(), |p| format!("{:.4}", p.steps_per_s)),
-                    r.domain_volume
+                    r.domain_volume,
+                    if r.passes.is_empty() {
+                        "null".to_string()
+                    } else {
+                        format!("{{{}}}", r.passes.iter().map(|(label, ms)| format!("\"{}\": {ms:.4}", label.replace('"', "'"))).collect::<Vec<_>>().join(", "))
+                    }
                 )
             })
             .collect();

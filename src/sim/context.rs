@@ -220,7 +220,7 @@ impl GpuContext {
     /// Records one compute pass with one dispatch: indirect from `args` (at byte 0), or a single
     /// workgroup when `args` is `None`.
     pub fn pass(encoder: &mut wgpu::CommandEncoder, label: &str, pipeline: &wgpu::ComputePipeline, group: &wgpu::BindGroup, args: Option<&wgpu::Buffer>) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        let mut pass = super::profile::begin_pass(encoder, label);
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, group, &[]);
         count_dispatch();

@@ -263,7 +263,7 @@ impl GpuDfsph {
         // record a step).
         {
             // Divergence solve (cold start).
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:dfsph-divergence-solve"), timestamp_writes: None });
+            let mut pass = super::profile::begin_pass(encoder, "sph:pass:dfsph-divergence-solve");
             self.begin_divergence.dispatch(&mut pass, None);
             for _ in 0..iterations {
                 self.divergence_rates.dispatch(&mut pass, solve);
@@ -275,7 +275,7 @@ impl GpuDfsph {
         self.choose_dt.pass(encoder, "sph:pass:dfsph-choose-dt", None);
         {
             // Constant-density solve, warm-started.
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:dfsph-density-solve"), timestamp_writes: None });
+            let mut pass = super::profile::begin_pass(encoder, "sph:pass:dfsph-density-solve");
             self.begin_density.dispatch(&mut pass, None);
             self.predict.dispatch(&mut pass, particles);
             self.density_apply.dispatch(&mut pass, solve);

@@ -26,7 +26,7 @@ impl ParticleDispatch {
 
     /// Records the argument pass (its own compute pass: the arguments are then used as INDIRECT).
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:particle-args"), timestamp_writes: None });
+        let mut pass = super::profile::begin_pass(encoder, "sph:pass:particle-args");
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
         super::context::count_dispatch();

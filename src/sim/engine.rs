@@ -505,6 +505,13 @@ impl GpuSimulation {
         super::context::dispatches_recorded() - before
     }
 
+    /// Runs one step with a timestamp pair around each of its compute passes and returns each
+    /// pass label's GPU time ([`super::profile::profile`]): where a step's time goes. The step is
+    /// real (the simulation advances by it). Blocking; tools and the bench only.
+    pub fn profile_step(&self, ctx: &GpuContext) -> Result<super::profile::StepProfile, super::profile::ProfileError> {
+        super::profile::profile(ctx, |encoder| self.encode_step(encoder))
+    }
+
     /// Records one whole step.
     pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
         // Emission first: the step then records its live count and dispatches over the new ones.

@@ -75,7 +75,7 @@ impl GpuMerge {
     /// Records the pass after the bin pass; `live` is the buffer given to [`GpuMerge::new`].
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, dispatch: &ParticleDispatch, live: &wgpu::Buffer) {
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:merge-heads"), timestamp_writes: None });
+            let mut pass = super::profile::begin_pass(encoder, "sph:pass:merge-heads");
             pass.set_pipeline(&self.mark);
             pass.set_bind_group(0, &self.mark_group, &[]);
             super::context::count_dispatch();
@@ -83,7 +83,7 @@ impl GpuMerge {
         }
         self.compaction.encode_scan(encoder);
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:merge-runs"), timestamp_writes: None });
+            let mut pass = super::profile::begin_pass(encoder, "sph:pass:merge-runs");
             pass.set_pipeline(&self.runs);
             pass.set_bind_group(0, &self.runs_group, &[]);
             super::context::count_dispatch();

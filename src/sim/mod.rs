@@ -27,7 +27,7 @@
 //! The pass drivers are `pub(crate)`: a pass's buffers and bind groups are the engine's business.
 //! The public surface is [`engine::GpuSimulation`] (step, read back, set emitters, drains and
 //! colliders), [`context::GpuContext`] (device, queue, pipeline set), [`error`], [`pipelines`],
-//! [`precision`], the Bevy glue ([`plugin`], [`extract`], [`render`], [`collider_sync`]), and the
+//! [`precision`], [`profile`] (GPU time per pass), the Bevy glue ([`plugin`], [`extract`], [`render`], [`collider_sync`]), and the
 //! two passes whose figures tests read ([`emit`]'s layer mass, [`dfsph`]'s recording rule).
 //!
 //! The engine works on a plain `wgpu::Device`, so it runs in Bevy's render world (whose
@@ -54,6 +54,7 @@ pub(crate) mod params;
 pub mod pipelines;
 pub mod plugin;
 pub mod precision;
+pub mod profile;
 pub mod render;
 pub(crate) mod scan;
 pub(crate) mod shader;

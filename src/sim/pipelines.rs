@@ -109,7 +109,7 @@ impl Kernel {
     /// Records one compute pass with one dispatch of this kernel: indirect from `args` (at byte
     /// 0), or a single workgroup when `args` is `None`.
     pub fn pass(&self, encoder: &mut wgpu::CommandEncoder, label: &str, groups: &[&wgpu::BindGroup], args: Option<&wgpu::Buffer>) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        let mut pass = super::profile::begin_pass(encoder, label);
         self.dispatch(&mut pass, groups, args);
     }
 

@@ -1,6 +1,6 @@
 //! GPU exclusive prefix sum (`shaders/scan.wgsl`): the twin of [`crate::reference::scan`].
 //!
-//! A multi-level scan in blocks of 256: level `k` scans `A_k` in place and writes block totals to
+//! A multi-level scan in blocks of 1,024 (256 invocations, four elements each): level `k` scans `A_k` in place and writes block totals to
 //! `A_(k+1)`; the totals are scanned in turn and added back. The last level holds the grand total,
 //! readable on the GPU by later passes ([`GpuScan::total_buffer`]). The length may be a
 //! GPU-resident value (the live particle count); the dispatch sizes then come from indirect
@@ -12,8 +12,11 @@ use super::context::GpuContext;
 use super::error::{BindingError, GpuSimError};
 use super::pipelines::ScanKernels;
 
-/// The scan's block: one workgroup (`BLOCK` in scan.wgsl is the prelude's `WORKGROUP` too).
-const BLOCK: u32 = super::dispatch::WORKGROUP;
+/// Elements each invocation of a block scans on its own (WGSL `SCAN_ITEMS`, from the prelude).
+pub(crate) const SCAN_ITEMS: u32 = 4;
+/// The scan's block: one workgroup of `WORKGROUP` invocations, [`SCAN_ITEMS`] elements each
+/// (`BLOCK` in scan.wgsl).
+const BLOCK: u32 = super::dispatch::WORKGROUP * SCAN_ITEMS;
 
 /// Mirror of the WGSL `ScanParams`.
 #[repr(C)]
@@ -114,13 +117,13 @@ impl GpuScan {
     /// Records the scan into `encoder`.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, bindings: &ScanBindings) {
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan-args"), timestamp_writes: None });
+            let mut pass = super::profile::begin_pass(encoder, "sph:pass:scan-args");
             pass.set_pipeline(self.kernels.args.pipeline());
             pass.set_bind_group(0, &bindings.args, &[]);
             super::context::count_dispatch();
             pass.dispatch_workgroups(1, 1, 1);
         }
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:pass:scan"), timestamp_writes: None });
+        let mut pass = super::profile::begin_pass(encoder, "sph:pass:scan");
         pass.set_pipeline(self.kernels.scan.pipeline());
         for (k, bg) in bindings.levels.iter().enumerate() {
             pass.set_bind_group(0, bg, &[]);
@@ -158,7 +161,7 @@ mod tests {
     #[test]
     fn gpu_scan_matches_cpu_on_odd_lengths() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
-        for n in [1usize, 255, 256, 257, 15_071, 65_537, 1_000_003] {
+        for n in [1usize, 255, 256, 257, 1_023, 1_024, 1_025, 15_071, 65_537, 1_048_577, 1_000_003] {
             let input: Vec<u32> = (0..n as u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 28) & 7).collect();
             let (expect, expect_total) = exclusive_scan(&input);
             let (out, total) = run(&ctx, &input, ScanLength::Static(n as u32), n as u32);
@@ -168,10 +171,11 @@ mod tests {
     }
 
     #[test]
-    fn gpu_scan_beyond_65535_workgroups() {
-        // 17M elements need 66,407 workgroups in the first level: the 2-D dispatch path.
+    fn gpu_scan_in_more_than_one_dispatch_row() {
+        // 16.8M elements need 16,399 workgroups of 1,024 in the first level, more than a row of
+        // 16,384 (scan.wgsl's MAX_X): the 2-D dispatch path (two rows of 8,200).
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
-        let n = 65_535usize * 256 + 15_071;
+        let n = 16_384usize * BLOCK as usize + 15_071;
         let input: Vec<u32> = (0..n as u32).map(|i| i & 1).collect();
         let (expect, expect_total) = exclusive_scan(&input);
         let (out, total) = run(&ctx, &input, ScanLength::Static(n as u32), n as u32);

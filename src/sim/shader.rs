@@ -98,6 +98,7 @@ pub fn prelude() -> &'static str {
         u("MESH_HEADER_WORDS", crate::collider::mesh::MESH_HEADER_WORDS as u32);
         u("MAX_DRAINS", crate::drain::MAX_DRAINS as u32);
         u("WORKGROUP", super::dispatch::WORKGROUP);
+        u("SCAN_ITEMS", super::scan::SCAN_ITEMS);
         u("DRAIN_CUBOID", super::split::DRAIN_CUBOID);
         u("DRAIN_SPHERE", super::split::DRAIN_SPHERE);
         for (name, word) in state_words() {

@@ -116,10 +116,13 @@ fn count_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
 
 // Sorts each bucket's particle indices ascending (one thread per bucket, insertion sort), so that
 // the gathers visit neighbours in the same order as the CPU twin and the GPU result is
-// deterministic.
+// deterministic; then writes each slot's probe (position and h, as load_particle gives them).
 // Bound separately: the scanned offsets and the scattered indices.
 @group(1) @binding(0) var<storage, read> sort_offsets: array<u32>;
 @group(1) @binding(1) var<storage, read_write> sort_indices: array<u32>;
+// The position and h of the particle in each slot (the gathers' candidate test reads them in slot
+// order, without going through the index: neighbours.wgsl).
+@group(1) @binding(2) var<storage, read_write> cell_probes: array<vec4<f32>>;
 
 @compute @workgroup_size(WORKGROUP)
 fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -142,5 +145,9 @@ fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
             j--;
         }
         sort_indices[j] = v;
+    }
+    for (var s = start; s < end; s++) {
+        let p = load_particle(particles[sort_indices[s]]);
+        cell_probes[s] = vec4<f32>(p.position, p.h);
     }
 }

@@ -1,7 +1,6 @@
 // The neighbour iteration shared by every gather (CPU twin: reference::interact::for_each_neighbour
 // over reference::neighbors::NeighbourGrid; geometry: src/neighbours.rs). Prepended to a pass by
-// sim::shader::with_neighbours (after the records' `neighbour_probe`, records_fp*_probe.wgsl); the
-// pass declares `params` (SphParams), `state` (array<u32>) and `particles` (array<ParticleRecord>),
+// sim::shader::with_neighbours; the pass declares `params` (SphParams), `state` (array<u32>) and `particles` (array<ParticleRecord>),
 // and provides the visitor:
 //
 //     struct NeighbourAcc { ... }                                  // what the gather sums
@@ -17,6 +16,9 @@
 @group(0) @binding(3) var<storage, read> cell_offsets: array<u32>;
 @group(0) @binding(4) var<storage, read> cell_sorted: array<u32>;
 @group(0) @binding(7) var<storage, read> neighbour_levels: array<NeighbourLevel>;
+// Position and h of the particle in each slot of `cell_sorted` (grid.wgsl's sort_cells writes
+// them), read in slot order: most slots fail the level, cell or distance test and need no more.
+@group(0) @binding(11) var<storage, read> cell_probes: array<vec4<f32>>;
 
 // Every gather's pair factors, from the pass's `params`. The pair factor of Eq 2 and Eq 4 (interact::dynamics_correction).
 fn dynamics_correction(ha: f32, hb: f32, r: f32) -> f32 {
@@ -137,11 +139,11 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                             }
                             break;
                         }
-                        let j = cell_sorted[s];
+                        // Position and h only, in slot order: most slots fail a test below.
+                        let probe = cell_probes[s];
+                        let slot = s;
                         s++;
                         slots++;
-                        // Position and h only: most slots fail one of the tests below.
-                        let probe = neighbour_probe(j);
                         // Particles of other cells that share the bucket are not candidates.
                         if probe.w < h_range.x || probe.w >= h_range.y {
                             continue;
@@ -151,6 +153,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                             continue;
                         }
                         candidates++;
+                        let j = cell_sorted[slot];
                         if mi == 0u && j == i {
                             continue;
                         }

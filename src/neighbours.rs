@@ -66,6 +66,27 @@
 //! to 16, the level's bits in [`cell_key`]:
 //! with 6 levels x1.41 and `R/3` the lib tests and the GPU-against-reference contract tests pass,
 //! counts exact), to be measured there.
+//!
+//! **Tried and not adopted: levels fitted to the distribution of `h`, and a model of the ways
+//! below 2.5.** `h` clusters by mass (split children, the spawn mass, merges of 2 to 16). In the
+//! adaptive dam break (8,000 particles, DFSPH, CPU snapshots at t = 0.06 / 0.17 / 0.36 / 0.50 s)
+//! the spawn cluster sits just below `2 h_min`, at the top of level 0, so the children in that
+//! level search a sphere sized for twice their `h`. Cutting the four levels at the gaps of a
+//! histogram of `h` (64 bins of 1/16 octave from the float bits, a dynamic program over the cuts)
+//! brought the CPU twin from 2.96 / 4.07 / 4.06 / 4.22 to 2.72 / 2.91 / 3.04 / 3.12 candidates per
+//! neighbour, but it uses all four levels where the fixed ratio uses three, and every particle
+//! visits the rows of every level: one build and density gather took 1.2-1.45x as long. Six fitted
+//! levels gave 2.54-2.57 (cells `R/2`) and 2.19-2.27 (`R/2.5`) at 1.6-2x the time. The cost is in
+//! rows: a large particle searching a fine level visits about `(2 h_a / cell)^2` of its rows. A
+//! model of the search (the t = 0.36 s snapshot, no wall mirrors, the table simulated; per particle
+//! and per real neighbour): the chosen scheme 3.30 candidates, 66 rows, 4.43 table slots; four
+//! fitted levels 2.47 candidates, 104 rows; a grid per level that also holds the finer levels'
+//! particles (a particle searches its own level's grid and the coarser levels only, so nobody
+//! searches finer cells) 2.89 candidates, 68 rows, 3.74 slots, with 3.9 grid entries per particle;
+//! the same with cells of `R/8` along `x` alone (a row is still one contiguous range, so rows are
+//! unchanged) and 8 buckets per entry: 2.41 candidates, 68 rows, 3.76 slots. That last design
+//! reaches 2.5 without more rows, for a grid build about four times larger; it is the next
+//! candidate to build and measure.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};

@@ -147,7 +147,8 @@ pub struct GpuDfsph {
     finish: Bound,
     report: Bound,
     leave: Bound,
-    /// Per-particle fields (`GpuDfsphField`, same order as the particles of the step).
+    /// Per-particle fields (`GpuDfsphField`, same order as the particles of the step); one field
+    /// while the steps are weakly compressible ([`GpuDfsph::is_active`]).
     pub fields: wgpu::Buffer,
     /// The solver's words (`GpuSolverState`).
     pub solver: wgpu::Buffer,
@@ -161,6 +162,7 @@ pub struct GpuDfsph {
     /// The gather's pair lists (`PAIR_LIST_SLOTS` per particle), or a stub without lists.
     pub pair_lists: wgpu::Buffer,
     list_slots: u32,
+    active: bool,
 }
 
 impl GpuDfsph {
@@ -170,7 +172,9 @@ impl GpuDfsph {
     /// it). With `list_slots` > 0 (the engine asks for
     /// [`PAIR_LIST_SLOTS`]), the gather lists up to that many neighbours per particle for the
     /// solves (4 bytes a slot); with 0, or when that buffer would exceed the device's binding
-    /// limit, every pass walks the grid.
+    /// limit, every pass walks the grid. Not `active` (the steps are weakly compressible), the
+    /// fields and the pair lists are stubs and the passes must not be recorded.
+    /// (The bind groups are whole either way, so switching the solver rebuilds this, no pipeline.)
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,
@@ -186,8 +190,10 @@ impl GpuDfsph {
         capacity: u32,
         max_iterations: u32,
         list_slots: u32,
+        active: bool,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
+        let list_slots = if active { list_slots } else { 0 };
         let list_bytes = capacity as u64 * list_slots as u64 * 4;
         let limit = ctx.device.limits().max_storage_buffer_binding_size;
         let list_slots = if list_bytes <= limit {
@@ -200,7 +206,8 @@ impl GpuDfsph {
             0
         };
         let pair_lists = ctx.storage("sph:buffer:dfsph-pair-lists", if list_slots > 0 { list_bytes } else { 16 }, wgpu::BufferUsages::empty());
-        let fields = ctx.storage("sph:buffer:dfsph-fields", capacity as u64 * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
+        let field_count = if active { capacity as u64 } else { 1 };
+        let fields = ctx.storage("sph:buffer:dfsph-fields", field_count * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
         let solver = ctx.storage_init("sph:buffer:dfsph-solver", &[GpuSolverState { list_slots, ..Default::default() }]);
         let args = ctx.storage("sph:buffer:dfsph-args", 12, wgpu::BufferUsages::INDIRECT);
         let buffers = [
@@ -210,6 +217,7 @@ impl GpuDfsph {
             ("particles", particles),
             ("cell_offsets", &grid.sort.offsets),
             ("cell_sorted", &grid.sort.sorted),
+            ("cell_probes", &grid.cell_probes),
             ("neighbour_levels", &grid.levels),
             ("interactions", interactions),
             ("fields", &fields),
@@ -249,7 +257,14 @@ impl GpuDfsph {
             recorded: std::sync::atomic::AtomicU32::new(u32::MAX),
             pair_lists,
             list_slots,
+            active,
         })
+    }
+
+    /// Whether the buffers are sized for DFSPH steps (false: built for weakly compressible steps,
+    /// with stub fields and no pair lists).
+    pub fn is_active(&self) -> bool {
+        self.active
     }
 
     /// Records phases 3-4a (after the reduction of `h` and the neighbour grid build).
@@ -591,6 +606,7 @@ mod tests {
         assert_eq!(gpu.dfsph().list_slots(), PAIR_LIST_SLOTS, "DFSPH walks pair lists");
         gpu.set_params(&ctx, &scene.domain, &wcsph, &AdaptiveParams { ..scene.adaptive.clone() });
         assert_eq!(gpu.dfsph().list_slots(), 0, "the pair lists are freed under WCSPH");
+        assert!(!gpu.dfsph().is_active() && gpu.dfsph().fields.size() == std::mem::size_of::<GpuDfsphField>() as u64, "and the fields");
         let after = gpu.read_particles(&ctx, 0);
         assert!(after.iter().all(|p| p.density >= rho0 && p.warm_start == [0.0; 2]), "the switch leaves no deficit and no warm start");
         let before = gpu.read_state(&ctx).step;
@@ -601,6 +617,7 @@ mod tests {
         // And back: the lists are allocated again and the solves run.
         gpu.set_params(&ctx, &scene.domain, &scene.sph, &scene.adaptive);
         assert_eq!(gpu.dfsph().list_slots(), PAIR_LIST_SLOTS, "the pair lists are allocated again");
+        assert!(gpu.dfsph().is_active() && gpu.dfsph().fields.size() == 4096 * std::mem::size_of::<GpuDfsphField>() as u64, "and the fields");
         gpu.step(&ctx, 2);
         let state = gpu.read_state(&ctx);
         assert_eq!((state.step, state.solver_iterations), (before + 5, 1), "{state:?}");

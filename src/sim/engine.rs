@@ -278,7 +278,7 @@ impl GpuSimulation {
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
         let colliders = GpuColliders::new(ctx);
-        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, &colliders, capacity, sph.solver_max_iterations, if sph.solver == PressureSolver::Dfsph { PAIR_LIST_SLOTS } else { 0 })?;
+        let dfsph = GpuDfsph::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &grid, &interactions, &dispatch, &a, &colliders, capacity, sph.solver_max_iterations, PAIR_LIST_SLOTS, sph.solver == PressureSolver::Dfsph)?;
         // The merge's, the split's and the surface's compactions run one after the other: one
         // block serves them all.
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, &colliders.buffer, merge.compaction.clone())?;
@@ -366,7 +366,7 @@ impl GpuSimulation {
         // rebuild fails, everything goes back to it.
         let previous = self.colliders.clone();
         if self.colliders.set(ctx, colliders)? {
-            let rebuilt = self.new_dfsph(ctx, self.dfsph.max_iterations, self.dfsph.list_slots()).and_then(|dfsph| {
+            let rebuilt = self.new_dfsph(ctx, self.dfsph.max_iterations, self.dfsph.list_slots(), self.dfsph.is_active()).and_then(|dfsph| {
                 let split = GpuSplit::new(
                     ctx,
                     &self.params_buffer,
@@ -446,33 +446,40 @@ impl GpuSimulation {
             self.dispatch.encode(&mut encoder);
             self.dfsph.encode_leave(&mut encoder, &self.dispatch);
             ctx.queue.submit([encoder.finish()]);
-            // WCSPH walks no pair lists: give their memory back (a switch to DFSPH allocates
-            // them again, below).
-            if self.dfsph.list_slots() > 0
-                && let Err(e) = self.rebuild_dfsph(ctx, sph.solver_max_iterations, 0)
-            {
-                bevy::log::warn!("DFSPH pair lists not freed ({e})");
+            // WCSPH reads neither the pair lists nor the fields: give their memory back (a switch
+            // to DFSPH allocates them again, below).
+            match self.new_dfsph(ctx, sph.solver_max_iterations, 0, false) {
+                Ok(dfsph) => self.dfsph = dfsph,
+                Err(e) => bevy::log::warn!("DFSPH buffers not freed ({e})"),
             }
         }
-        if sph.solver == PressureSolver::Dfsph && self.dfsph.list_slots() == 0 {
-            // Built for WCSPH: the pair lists are allocated now.
+        let mut solver = sph.solver;
+        if sph.solver == PressureSolver::Dfsph && (!self.dfsph.is_active() || self.dfsph.list_slots() == 0) {
+            // Built for WCSPH (or without pair lists): the fields and the lists are allocated now.
             if let Err(e) = self.rebuild_dfsph(ctx, sph.solver_max_iterations, PAIR_LIST_SLOTS) {
-                bevy::log::warn!("DFSPH pair lists not allocated ({e}): the solves walk the neighbour grid");
+                if self.dfsph.is_active() {
+                    bevy::log::warn!("DFSPH pair lists not allocated ({e}): the solves walk the neighbour grid");
+                } else {
+                    bevy::log::warn!("DFSPH buffers not allocated ({e}): the steps stay weakly compressible");
+                    solver = PressureSolver::Wcsph;
+                }
             }
         }
-        self.solver = sph.solver;
+        self.solver = solver;
         self.dfsph.max_iterations = sph.solver_max_iterations;
     }
 
-    /// Rebuilds the DFSPH passes with `list_slots` pair-list slots per particle (0: the solves walk
-    /// the grid); the state between steps is in the particles, so nothing is lost.
+    /// Rebuilds the DFSPH passes, sized for DFSPH steps, with `list_slots` pair-list slots per
+    /// particle (0: the solves walk the grid); the state between steps is in the particles, so
+    /// nothing is lost.
     pub fn rebuild_dfsph(&mut self, ctx: &GpuContext, max_iterations: u32, list_slots: u32) -> Result<(), GpuSimError> {
-        self.dfsph = self.new_dfsph(ctx, max_iterations, list_slots)?;
+        self.dfsph = self.new_dfsph(ctx, max_iterations, list_slots, true)?;
         Ok(())
     }
 
-    /// The DFSPH passes over this simulation's buffers and colliders.
-    fn new_dfsph(&self, ctx: &GpuContext, max_iterations: u32, list_slots: u32) -> Result<GpuDfsph, GpuSimError> {
+    /// The DFSPH passes over this simulation's buffers and colliders (`active`: sized for DFSPH
+    /// steps; otherwise stubs for weakly compressible ones, [`GpuDfsph::is_active`]).
+    fn new_dfsph(&self, ctx: &GpuContext, max_iterations: u32, list_slots: u32, active: bool) -> Result<GpuDfsph, GpuSimError> {
         GpuDfsph::new(
             ctx,
             &self.params_buffer,
@@ -487,6 +494,7 @@ impl GpuSimulation {
             self.capacity,
             max_iterations,
             list_slots,
+            active,
         )
     }
 

@@ -38,6 +38,9 @@ pub struct GpuGrid {
     pub sort: GpuCountingSort,
     /// The levels of the current build (`NeighbourLevel` x `MAX_LEVELS`).
     pub levels: wgpu::Buffer,
+    /// Position and `h` (`vec4<f32>`) of the particle in each slot of `sort.sorted`, written by
+    /// `sort_cells`: the gathers test a slot on them in slot order, without the index.
+    pub cell_probes: wgpu::Buffer,
 }
 
 impl GpuGrid {
@@ -49,6 +52,8 @@ impl GpuGrid {
         let table = sort.table();
         let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
         let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
+        // One probe per slot of the sorted indices (one per particle of capacity).
+        let cell_probes = ctx.storage("sph:buffer:neighbour-probes", sort.sorted.size() / 4 * 16, wgpu::BufferUsages::empty());
         // grid.wgsl's names: it counts into the sort's offsets; `sort_cells` orders each bucket
         // by index (group 1: the offsets and the sorted indices).
         let buffers = [
@@ -62,6 +67,7 @@ impl GpuGrid {
             ("particle_rank", &sort.rank),
             ("sort_indices", &sort.sorted),
             ("level_words", &levels),
+            ("cell_probes", &cell_probes),
         ];
         Ok(Self {
             setup_levels: k.setup_levels.bind(ctx, 0, &buffers)?,
@@ -72,6 +78,7 @@ impl GpuGrid {
             pipes: pipes.clone(),
             sort,
             levels,
+            cell_probes,
         })
     }
 

@@ -33,6 +33,7 @@ impl GpuInteract {
             ("particles", particles),
             ("cell_offsets", &grid.sort.offsets),
             ("cell_sorted", &grid.sort.sorted),
+            ("cell_probes", &grid.cell_probes),
             ("interactions", interactions),
             ("pressure_terms", pressure_terms),
             ("neighbour_levels", &grid.levels),

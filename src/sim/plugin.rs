@@ -103,9 +103,9 @@ pub mod diagnostics {
 /// automatic capacity (65,536 particles of 48 bytes).
 pub const REQUIRED_STORAGE_BINDING_BYTES: u64 = 65_536 * 48;
 
-/// Storage buffers per compute stage the widest passes bind (the DFSPH gather: 10; checked
-/// against every kernel in `sim::pipelines` tests).
-pub const REQUIRED_STORAGE_BUFFERS: u32 = 10;
+/// Storage buffers per compute stage the widest passes bind (the DFSPH gather: 11, with the
+/// neighbour table's probes; checked against every kernel in `sim::pipelines` tests).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = 11;
 
 pub use super::extract::{ActiveParams, Feedback, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::collider_sync::{build_mesh_colliders, receive_forces, sync_colliders, FluidCollider, FluidForces, FluidMeshCollider};

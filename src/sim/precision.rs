@@ -65,15 +65,6 @@ impl Precision {
         }
     }
 
-    /// The WGSL of `neighbour_probe(j)`, the position and `h` of particle `j` read alone (the
-    /// gathers' candidate test; the pass declares `particles`).
-    pub fn probe_wgsl(self) -> &'static str {
-        match self {
-            Precision::Fp32 => include_str!("../../shaders/records_fp32_probe.wgsl"),
-            Precision::Fp16 => include_str!("../../shaders/records_fp16_probe.wgsl"),
-        }
-    }
-
     /// Bytes of one particle record in the particle buffers.
     pub fn particle_bytes(self) -> u64 {
         match self {

@@ -158,16 +158,14 @@ pub fn with_colliders(pass: &str, precision: Precision) -> String {
 /// `shaders/neighbours.wgsl`: the neighbour iteration every gather uses.
 pub const NEIGHBOURS: &str = include_str!("../../shaders/neighbours.wgsl");
 
-/// A gather's source with the common library, the storage records, the records' candidate probe
-/// (`neighbour_probe`) and the neighbour iteration in front of it (and the colliders' geometry
-/// where it binds them).
+/// A gather's source with the common library, the storage records and the neighbour iteration
+/// in front of it (and the colliders' geometry where it binds them).
 pub fn with_neighbours(pass: &str, colliders: bool, precision: Precision) -> String {
     format!(
-        "{}\n{HASH}\n{COMMON}\n{}\n{BOUNDARY}\n{}\n{}\n{NEIGHBOURS}\n{pass}",
+        "{}\n{HASH}\n{COMMON}\n{}\n{BOUNDARY}\n{}\n{NEIGHBOURS}\n{pass}",
         prelude(),
         precision.records_wgsl(),
-        if colliders { COLLIDER } else { "" },
-        precision.probe_wgsl()
+        if colliders { COLLIDER } else { "" }
     )
 }
 

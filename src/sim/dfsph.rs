@@ -172,9 +172,9 @@ impl GpuDfsph {
     /// it). With `list_slots` > 0 (the engine asks for
     /// [`PAIR_LIST_SLOTS`]), the gather lists up to that many neighbours per particle for the
     /// solves (4 bytes a slot); with 0, or when that buffer would exceed the device's binding
-    /// limit, every pass walks the grid. Not `active` (the steps are weakly compressible), the
-    /// fields and the pair lists are stubs and the passes must not be recorded.
-    /// (The bind groups are whole either way, so switching the solver rebuilds this, no pipeline.)
+    /// limit, every pass walks the grid. Built not `active` (for weakly compressible steps), the
+    /// fields and the pair lists are one-element stubs and the passes must not be recorded; a
+    /// switch of solver builds the passes again (buffers and bind groups, no pipeline).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &GpuContext,

@@ -78,15 +78,15 @@
 //! visits the rows of every level: one build and density gather took 1.2-1.45x as long. Six fitted
 //! levels gave 2.54-2.57 (cells `R/2`) and 2.19-2.27 (`R/2.5`) at 1.6-2x the time. The cost is in
 //! rows: a large particle searching a fine level visits about `(2 h_a / cell)^2` of its rows. A
-//! model of the search (the t = 0.36 s snapshot, no wall mirrors, the table simulated; per particle
-//! and per real neighbour): the chosen scheme 3.30 candidates, 66 rows, 4.43 table slots; four
-//! fitted levels 2.47 candidates, 104 rows; a grid per level that also holds the finer levels'
-//! particles (a particle searches its own level's grid and the coarser levels only, so nobody
-//! searches finer cells) 2.89 candidates, 68 rows, 3.74 slots, with 3.9 grid entries per particle;
-//! the same with cells of `R/8` along `x` alone (a row is still one contiguous range, so rows are
-//! unchanged) and 8 buckets per entry: 2.41 candidates, 68 rows, 3.76 slots. That last design
-//! reaches 2.5 without more rows, for a grid build about four times larger; it is the next
-//! candidate to build and measure.
+//! model of the search (`scripts/neighbour_model.py` on the t = 0.36 s snapshot: no wall mirrors,
+//! the table simulated; per particle and per real neighbour): the chosen scheme 3.30 candidates,
+//! 66 rows, 4.71 table slots; four fitted levels 2.47 candidates, 104 rows, 4.50 slots; a grid per
+//! level that also holds the finer levels' particles (a particle searches its own level's grid and
+//! the coarser levels only, so nobody searches finer cells) 2.89 candidates, 68 rows, 4.30 slots,
+//! with 3.9 grid entries per particle; the same with cells of `R/8` along `x` alone (a row is still
+//! one contiguous range, so rows are unchanged) and 8 buckets per entry: 2.41 candidates, 68 rows,
+//! 3.31 slots. That last design reaches 2.5 with no more rows and fewer slots, for a grid build
+//! about four times larger; it is the next candidate to build and measure.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};

@@ -103,6 +103,10 @@ fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
                   @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
     let block = block_index(wg, nwg);
+    // A spare workgroup of the last dispatch row has no block (and no total to read).
+    if block * BLOCK >= n {
+        return;
+    }
     let add = sums[block];
     for (var k = 0u; k < SCAN_ITEMS; k++) {
         let i = block * BLOCK + k * WORKGROUP + lid;

@@ -119,7 +119,9 @@ impl Drop for Installed {
 
 /// Records what `record` encodes with a timestamp pair around every pass begun by
 /// [`begin_pass`], submits it, waits for the device and returns each label's GPU time. The work
-/// is real: a recorded step advances the simulation. Blocking; tools and tests only.
+/// is real: a recorded step advances the simulation. Blocking; tools and tests only. Every pass
+/// begun on this thread meanwhile takes a query pair, also one recorded into another encoder
+/// (whose times mean nothing unless that encoder runs first).
 pub fn profile(ctx: &GpuContext, record: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<StepProfile, ProfileError> {
     if !ctx.device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
         return Err(ProfileError::NoTimestamps);

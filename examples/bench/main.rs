@@ -49,6 +49,7 @@ use std::time::Instant;
 use bevy_adaptive_sph::prelude::*;
 use bevy_adaptive_sph::sim::context::GpuContext;
 use bevy_adaptive_sph::sim::engine::GpuSimulation;
+use bevy_adaptive_sph::sim::profile::{PassTime, StepProfile};
 
 /// Which scene a configuration runs.
 #[derive(Clone, Copy)]
@@ -107,7 +108,7 @@ struct Row {
     encode_ms: f64,
     plugin: Option<PluginRecording>,
     domain_volume: f64,
-    passes: Vec<(String, f64)>,
+    passes: StepProfile,
 }
 
 fn scene(config: &Config) -> SceneDescription {
@@ -178,7 +179,7 @@ struct GpuFigures {
     plugin: Option<PluginRecording>,
     /// Mean GPU ms per step of each pass label (timestamp queries per pass), in recording order;
     /// empty without timestamp queries.
-    passes: Vec<(String, f64)>,
+    passes: StepProfile,
 }
 
 /// DFSPH steps recorded as the plugin records them (`GpuDfsph::set_recorded_iterations`).
@@ -280,15 +281,15 @@ fn bench_gpu(ctx: &GpuContext, config: &Config, solver_kind: PressureSolver, ste
         }
     }
     // Where the time goes: every pass of a few steps timed on its own (the steps are real).
-    let mut passes: Vec<(String, f64)> = Vec::new();
+    let mut passes = StepProfile::default();
     if timestamped {
         let profiles = 3;
         for _ in 0..profiles {
-            let profile = sim.profile_step(ctx).map_err(|e| e.to_string())?;
-            for p in profile.passes {
-                match passes.iter_mut().find(|(label, _)| *label == p.label) {
-                    Some((_, ms)) => *ms += p.ms / profiles as f64,
-                    None => passes.push((p.label, p.ms / profiles as f64)),
+            for p in sim.profile_step(ctx).map_err(|e| e.to_string())?.passes {
+                let ms = p.ms / profiles as f64;
+                match passes.passes.iter_mut().find(|q| q.label == p.label) {
+                    Some(q) => q.ms += ms,
+                    None => passes.passes.push(PassTime { ms, ..p }),
                 }
             }
         }
@@ -596,18 +597,18 @@ fn main() -> ExitCode {
             );
         }
     }
-    if rows.iter().any(|r| !r.passes.is_empty()) {
+    if rows.iter().any(|r| !r.passes.passes.is_empty()) {
         println!("\nwhere the time goes (GPU timestamps around every pass, mean of three steps; the passes with the most time):");
-        for r in rows.iter().filter(|r| !r.passes.is_empty()) {
-            let total: f64 = r.passes.iter().map(|(_, ms)| ms).sum();
-            let mut by_time: Vec<&(String, f64)> = r.passes.iter().collect();
-            by_time.sort_by(|a, b| b.1.total_cmp(&a.1));
-            let top: Vec<String> = by_time
+        for r in rows.iter().filter(|r| !r.passes.passes.is_empty()) {
+            let total = r.passes.total_ms();
+            let top: Vec<String> = r
+                .passes
+                .by_time()
                 .iter()
                 .take(6)
-                .map(|(label, ms)| format!("{} {ms:.2} ms ({:.0}%)", label.trim_start_matches("sph:pass:"), 100.0 * ms / total.max(1e-12)))
+                .map(|p| format!("{} {:.2} ms ({:.0}%)", p.label.trim_start_matches("sph:pass:"), p.ms, 100.0 * p.ms / total.max(1e-12)))
                 .collect();
-            println!("  {} {} {}: {total:.2} ms in {} pass labels; {}", r.name, r.solver, r.precision, r.passes.len(), top.join(", "));
+            println!("  {} {} {}: {total:.2} ms in {} pass labels; {}", r.name, r.solver, r.precision, r.passes.passes.len(), top.join(", "));
         }
     }
     if let Some(path) = json {
@@ -645,10 +646,10 @@ fn main() -> ExitCode {
                     r.plugin.map_or("null".to_string(), |p| p.dispatches.to_string()),
                     r.plugin.map_or("null".to_string(), |p| format!("{:.4}", p.steps_per_s)),
                     r.domain_volume,
-                    if r.passes.is_empty() {
+                    if r.passes.passes.is_empty() {
                         "null".to_string()
                     } else {
-                        format!("{{{}}}", r.passes.iter().map(|(label, ms)| format!("\"{}\": {ms:.4}", label.replace('"', "'"))).collect::<Vec<_>>().join(", "))
+                        format!("{{{}}}", r.passes.passes.iter().map(|p| format!("\"{}\": {:.4}", p.label.replace('"', "'"), p.ms)).collect::<Vec<_>>().join(", "))
                     }
                 )
             })

@@ -104,6 +104,18 @@ fn table_for(n: u32) -> u32 {
     return 1u << (32u - countLeadingZeros(m - 1u));
 }
 
+// neighbours::neighbour_table_size: the neighbour table for n particles, max(k n, 1024) rounded
+// up to a power of two (k = NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE).
+fn neighbour_table_for(n: u32) -> u32 {
+    let m = max(NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE * n, 1024u);
+    return 1u << (32u - countLeadingZeros(m - 1u));
+}
+
+// neighbours::cell_sizes: cells along x are NEIGHBOUR_X_CELLS_PER_CELL times narrower.
+fn neighbour_cell_sizes(cell: f32) -> vec3<f32> {
+    return vec3<f32>(cell / f32(NEIGHBOUR_X_CELLS_PER_CELL), cell, cell);
+}
+
 // neighbours::bucket (table is a power of two).
 fn neighbour_bucket(level: u32, c: vec3<u32>, table: u32) -> u32 {
     return (c.x + row_hash(level, c.y, c.z)) & (table - 1u);
@@ -111,14 +123,14 @@ fn neighbour_bucket(level: u32, c: vec3<u32>, table: u32) -> u32 {
 
 // neighbours::cell_of.
 fn neighbour_cell(x: vec3<f32>, origin: vec3<f32>, lv: NeighbourLevel) -> vec3<u32> {
-    let c = clamp(floor((x - origin) / lv.cell), vec3<f32>(0.0), vec3<f32>(lv.dims - vec3<u32>(1u)));
+    let c = clamp(floor((x - origin) / neighbour_cell_sizes(lv.cell)), vec3<f32>(0.0), vec3<f32>(lv.dims - vec3<u32>(1u)));
     return vec3<u32>(c);
 }
 
-// neighbours::level_cells: the cell size of a level whose largest h is h_hi.
+// neighbours::level_cells: the cell size (along y and z) of a level whose largest h is h_hi.
 fn neighbour_level_cell(h_hi: f32, extent: vec3<f32>) -> f32 {
     var cell = max(SUPPORT * h_hi * NEIGHBOUR_CELL_SLACK / NEIGHBOUR_CELLS_PER_RADIUS, 1e-6);
-    let needed = extent / f32(NEIGHBOUR_MAX_CELLS_PER_AXIS);
+    let needed = extent * vec3<f32>(f32(NEIGHBOUR_X_CELLS_PER_CELL), 1.0, 1.0) / f32(NEIGHBOUR_MAX_CELLS_PER_AXIS);
     return max(cell, max(needed.x, max(needed.y, needed.z)));
 }
 

@@ -1,6 +1,6 @@
 // Neighbour grid for the interaction (CPU twin: src/reference/neighbors.rs; geometry:
 // src/neighbours.rs; driver: src/sim/grid.rs): particles in levels by h, each level's cells hashed
-// into one table of STATE_CELLS buckets (table_for the live count), built by counting sort like the bucket grid.
+// into one table of STATE_CELLS buckets (neighbour_table_for the live count), built by counting sort like the bucket grid.
 // The reductions of h and v it starts from are step control (step.wgsl); `setup_levels` (one
 // thread) sets the level thresholds from h_min, `reduce_levels` each level's largest h, `setup_grid` (one thread) each level's cell
 // size and dims, `count_cells` counts with ranks, `sort_cells` orders each bucket by index; the
@@ -8,7 +8,7 @@
 
 struct GridBounds {
     // Buckets allocated for the neighbour table (a power of two, from the capacity); the table in
-    // use follows the live count (table_for).
+    // use follows the live count (neighbour_table_for).
     table: u32,
     pad0: u32,
     pad1: u32,
@@ -82,7 +82,7 @@ fn setup_grid() {
         let h_hi = bitcast<f32>(atomicLoad(&level_words[w + 1u]));
         if h_hi > 0.0 {
             let cell = neighbour_level_cell(h_hi, extent);
-            let dims = clamp(vec3<u32>(ceil(extent / cell)), vec3<u32>(1u), vec3<u32>(NEIGHBOUR_MAX_CELLS_PER_AXIS));
+            let dims = clamp(vec3<u32>(ceil(extent / neighbour_cell_sizes(cell))), vec3<u32>(1u), vec3<u32>(NEIGHBOUR_MAX_CELLS_PER_AXIS));
             atomicStore(&level_words[w + 2u], bitcast<u32>(cell));
             atomicStore(&level_words[w + 4u], dims.x);
             atomicStore(&level_words[w + 5u], dims.y);
@@ -96,7 +96,7 @@ fn setup_grid() {
             }
         }
     }
-    atomicStore(&state[STATE_CELLS], min(table_for(atomicLoad(&state[STATE_LIVE])), bounds.table));
+    atomicStore(&state[STATE_CELLS], min(neighbour_table_for(atomicLoad(&state[STATE_LIVE])), bounds.table));
 }
 
 @compute @workgroup_size(WORKGROUP)

@@ -101,10 +101,11 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
             if !boundary_mirror(bd, mi, a.position, radius, &sign, &off) {
                 continue;
             }
-            // SphereRows::new: the centre in cells and the box of rows.
+            // SphereRows::new: the centre in cells (of y and z) and the box of rows (x: narrow cells).
             let p = (sign * a.position + off - params.domain_min) * inv;
-            let lo = max(vec3<i32>(floor(p - vec3<f32>(rc))), vec3<i32>(0));
-            let hi = min(vec3<i32>(floor(p + vec3<f32>(rc))), dims - vec3<i32>(1));
+            let xs = vec3<f32>(f32(NEIGHBOUR_X_CELLS_PER_CELL), 1.0, 1.0);
+            let lo = max(vec3<i32>(floor((p - vec3<f32>(rc)) * xs)), vec3<i32>(0));
+            let hi = min(vec3<i32>(floor((p + vec3<f32>(rc)) * xs)), dims - vec3<i32>(1));
             for (var z = lo.z; z <= hi.z; z++) {
                 let dz2 = slab2(p.z, z);
                 for (var y = lo.y; y <= hi.y; y++) {
@@ -114,8 +115,8 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                         continue;
                     }
                     let w = sqrt(rc2 - d2);
-                    let x0 = max(i32(floor(p.x - w)), lo.x);
-                    let x1 = min(i32(floor(p.x + w)), dims.x - 1);
+                    let x0 = max(i32(floor((p.x - w) * xs.x)), lo.x);
+                    let x1 = min(i32(floor((p.x + w) * xs.x)), dims.x - 1);
                     if x0 > x1 {
                         continue;
                     }

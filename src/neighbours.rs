@@ -6,7 +6,8 @@
 //! real neighbour on the adaptive dam break, 8,000 particles at 0.2 s). Particles are therefore
 //! grouped into [`MAX_LEVELS`] levels by `h`: level `l` holds `h_min r^l <= h < h_min r^(l+1)`
 //! with `r =` [`LEVEL_RATIO`] (the last level is open above). Each level has its own grid with
-//! cells of `2 * 1.02 h_hi / CELLS_PER_RADIUS` (`R/2`), `h_hi` its largest `h`. A particle `a` looks for
+//! cells of `2 * 1.02 h_hi / CELLS_PER_RADIUS` (`R/2`) along `y` and `z` and
+//! [`X_CELLS_PER_CELL`] times narrower along `x` (`R/8`), `h_hi` its largest `h`. A particle `a` looks for
 //! neighbours of level `l` within `R = 2 max(h_a, h_hi)` (every pair `|x_a - x_b| < 2 max(h_a,
 //! h_b)` is found), visiting only the cells of each row of the level's grid that the sphere of
 //! radius `R` touches.
@@ -86,7 +87,40 @@
 //! with 3.9 grid entries per particle; the same with cells of `R/8` along `x` alone (a row is still
 //! one contiguous range, so rows are unchanged) and 8 buckets per entry: 2.41 candidates, 68 rows,
 //! 3.31 slots. That last design reaches 2.5 with no more rows and fewer slots, for a grid build
-//! about four times larger; it is the next candidate to build and measure.
+//! about four times larger.
+//!
+//! **Narrow cells along `x` (built and chosen).** Of that design, the part that costs no grid
+//! entries: cells [`X_CELLS_PER_CELL`] times narrower along `x` than along `y` and `z`. A row is
+//! one contiguous run of buckets however many cells it holds (two offset reads), so the ends of
+//! each row's span are cut finer without a single extra row; the rows then span more buckets, so
+//! the table has [`TABLE_BUCKETS_PER_PARTICLE`] buckets per particle (was 2) to keep other rows'
+//! particles out of them. Measured on the CPU twin (`neighbour_probe` on runner snapshots of the
+//! adaptive dam break, 8,000 particles, DFSPH, t = 0.06 / 0.17 / 0.36 / 0.50 s, `h_max / h_min`
+//! 3.1 / 4.7 / 5.0 / 5.0) and on lavapipe (ms per step summed over every pass's GPU timestamps,
+//! `bench --quick --no-cpu --only dam-break-8000,table2-19964 --solver wcsph`, two rounds, the
+//! builds interleaved; the machine drifted by up to 30% between rounds, so compare within a
+//! round; a second set of rounds for the last two rows, with the chosen-cells-R/1.5 row's base 280, 208):
+//!
+//! | levels; cells `y, z`; cells `x`; buckets per particle | candidates / neighbour (CPU twin) | CPU ms (build + density) | GPU dam-break-8000 ms | GPU table2-19964 ms | bytes / particle |
+//! |---|---|---|---|---|---|
+//! | 4 x2; `R/2`; `R/2`; 2 (before) | 2.96, 4.07, 4.06, 4.22 | 28, 38, 41, 51 | 250, 270 | 461, 458 | 217 |
+//! | **4 x2; `R/2`; `R/8`; 4 (chosen)** | **2.42, 3.32, 3.34, 3.50** | 26, 35, 39, 52 | 248, 259 | 440, 452 | 226 |
+//! | 4 x2; `R/2`; `R/16`; 8 | 2.33, 3.19, 3.21, 3.37 | 29, 47, 52, 49 | 256, 249 | 461, 449 | 244 |
+//! | 4 x2; `R/1.5`; `R/6`; 4 | 2.91, 3.94, 3.94, 4.15 | 22, 27, 33, 45 | 205, 244 | 438, 425 | 226 |
+//! | 6 x1.41; `R/1.5`; `R/6`; 4 | 2.58, 2.77, 2.81, 2.84 | 28, 38, 45, 59 | 297, 303 | 441, 440 | 226 |
+//! | 6 x1.41; `R/2`; `R/8`; 4 | 2.14, 2.33, 2.39, 2.41 | 44, 57, 65, 79 | 321, 312 | 445, 376 | 226 |
+//! | 4 x2; `R/1.5`; `R/12`; 8 | 2.77, 3.74, 3.75, 3.97 | 25, 36, 39, 50 | 211, 241 | 468, 363 | 244 |
+//! | 4 x2; `R/1.5`; `R/12`; 4 | 2.77, 3.74, 3.75, 3.97 | 26, 42, 48, 62 | 203, 231 | 451, 438 | 226 |
+//!
+//! The chosen cells visit 18-20% fewer candidates over the whole run at the same rows, the same
+//! CPU time and 0.96-0.99x the GPU time (within this machine's noise); the bench's
+//! `candidates_per_neighbour` (its first 20 steps) goes from 2.67 to 2.16 on `dam-break-8000` and
+//! from 2.39 to 1.91 on `table2-19964`. DFSPH (one round, `--solver dfsph`): the gather before
+//! the solves 148 -> 145 ms, the step's passes 508 -> 505 ms. The only scheme at or below 2.5 at
+//! every stage of the run is six levels x1.41 with these narrow cells, and on lavapipe it costs
+//! 1.2x the GPU time of a dam-break step and 1.5x the CPU time (its rows: about 1.8x). Cells of
+//! `R/1.5` (fewest rows) were the fastest in some rounds and not in others; the level count,
+//! ratio and cell shapes stay constants to be measured again on a hardware GPU.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};
@@ -98,8 +132,17 @@ use crate::kernel::SUPPORT;
 pub const MAX_LEVELS: usize = 4;
 /// Ratio of `h` between consecutive levels.
 pub const LEVEL_RATIO: f32 = 2.0;
-/// Cells per search radius `2 h_hi` of a level.
+/// Cells per search radius `2 h_hi` of a level (along `y` and `z`: the rows).
 pub const CELLS_PER_RADIUS: f32 = 2.0;
+/// Cells along `x` per cell along `y` and `z` (a power of two, so that `cell / X_CELLS_PER_CELL`
+/// and the scaling by it are exact). A row of cells is one contiguous run of buckets whatever
+/// its length, so narrower cells along `x` cut the candidates at the ends of each row without
+/// adding rows; they take more buckets ([`TABLE_BUCKETS_PER_PARTICLE`]).
+pub const X_CELLS_PER_CELL: u32 = 4;
+/// Buckets of the neighbour table per particle (before rounding up to a power of two; WGSL
+/// `neighbour_table_for`): a row spans about `X_CELLS_PER_CELL` times more buckets than cells
+/// along `y`, and other rows' particles in those buckets are slots read for nothing.
+pub const TABLE_BUCKETS_PER_PARTICLE: u32 = 4;
 /// Slack on the cell size and the culling radius (covers the rounding of cell indices).
 pub const CELL_SLACK: f32 = 1.02;
 /// Most cells per axis of one level (2^20: a cell key packs into 64 bits; a level wider than
@@ -113,6 +156,13 @@ pub fn table_size(n: u32) -> u32 {
     (n.max(512) as u64 * 2).next_power_of_two().min(1 << 31) as u32
 }
 
+/// Buckets in the neighbour table for `n` particles: the power of two at or above
+/// [`TABLE_BUCKETS_PER_PARTICLE`]` n` (at least 1,024; WGSL `neighbour_table_for`). As for
+/// [`table_size`], the GPU has room for its capacity and uses the table for its live count.
+pub fn neighbour_table_size(n: u32) -> u32 {
+    (n.max(1024 / TABLE_BUCKETS_PER_PARTICLE) as u64 * TABLE_BUCKETS_PER_PARTICLE as u64).next_power_of_two().min(1 << 31) as u32
+}
+
 /// One level of the search (mirror of the WGSL `NeighbourLevel`, 32 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -121,11 +171,11 @@ pub struct NeighbourLevel {
     pub threshold: f32,
     /// Largest `h` of the level (m); 0 when the level is empty.
     pub h_hi: f32,
-    /// Cell size (m).
+    /// Cell size (m) along `y` and `z`; along `x` cells are `cell / X_CELLS_PER_CELL` wide.
     pub cell: f32,
     /// Unused (alignment).
     pub _pad0: u32,
-    /// Cells per axis.
+    /// Cells per axis (along `x`, of the narrow cells).
     pub dims: [u32; 3],
     /// Unused (alignment).
     pub _pad1: u32,
@@ -173,13 +223,26 @@ impl NeighbourLevels {
     }
 }
 
-/// Cell size and dims of a level whose largest `h` is `h_hi` over a domain of `extent`.
+/// Cell size (along `y` and `z`) and dims of a level whose largest `h` is `h_hi` over a domain
+/// of `extent`.
 pub fn level_cells(h_hi: f32, extent: Vec3) -> (f32, UVec3) {
     let mut cell = (SUPPORT * h_hi * CELL_SLACK / CELLS_PER_RADIUS).max(1e-6);
-    let needed = extent / MAX_CELLS_PER_AXIS as f32;
+    let needed = extent * x_scale() / MAX_CELLS_PER_AXIS as f32;
     cell = cell.max(needed.x.max(needed.y).max(needed.z));
-    let dims = (extent / cell).ceil().as_uvec3().clamp(UVec3::ONE, UVec3::splat(MAX_CELLS_PER_AXIS));
+    let dims = (extent / cell_sizes(cell)).ceil().as_uvec3().clamp(UVec3::ONE, UVec3::splat(MAX_CELLS_PER_AXIS));
     (cell, dims)
+}
+
+/// `(X_CELLS_PER_CELL, 1, 1)`: cells per unit of `cell` along each axis.
+#[inline]
+pub fn x_scale() -> Vec3 {
+    Vec3::new(X_CELLS_PER_CELL as f32, 1.0, 1.0)
+}
+
+/// The sizes of a level's cells along each axis: `(cell / X_CELLS_PER_CELL, cell, cell)`.
+#[inline]
+pub fn cell_sizes(cell: f32) -> Vec3 {
+    Vec3::new(cell / X_CELLS_PER_CELL as f32, cell, cell)
 }
 
 /// `floor(v)` as an integer, without a call into libm (`f32::floor` is one on targets without
@@ -190,10 +253,11 @@ pub fn floor_i32(v: f32) -> i32 {
     if (t as f32) > v { t - 1 } else { t }
 }
 
-/// Cell of a point in a level: `floor((x - origin) / cell)`, clamped into the level's dims.
+/// Cell of a point in a level: `floor((x - origin) / cell_sizes(cell))`, clamped into the
+/// level's dims.
 #[inline]
 pub fn cell_of(x: Vec3, origin: Vec3, level: &NeighbourLevel) -> UVec3 {
-    let v = (x - origin) / level.cell;
+    let v = (x - origin) / cell_sizes(level.cell);
     let c = IVec3::new(floor_i32(v.x), floor_i32(v.y), floor_i32(v.z));
     let dims = UVec3::from_array(level.dims).as_ivec3();
     c.clamp(IVec3::ZERO, dims - IVec3::ONE).as_uvec3()
@@ -236,11 +300,11 @@ pub fn bucket(level: u32, c: UVec3, table: u32) -> u32 {
 /// not accuracy.
 #[derive(Clone, Copy, Debug)]
 pub struct SphereRows {
-    /// Centre relative to the grid origin, in units of cells.
+    /// Centre relative to the grid origin, in units of `cell` (the `y` and `z` cells).
     p: Vec3,
     /// Radius (with [`CELL_SLACK`]) squared, in cells squared.
     r2: f32,
-    /// Rows that may be touched: `lo.y..=hi.y` by `lo.z..=hi.z` (`x` unused).
+    /// Rows that may be touched: `lo.y..=hi.y` by `lo.z..=hi.z` (`x`: the first narrow cell).
     pub lo: IVec3,
     /// See `lo`.
     pub hi: IVec3,
@@ -257,8 +321,8 @@ impl SphereRows {
         let r = radius * CELL_SLACK * inv;
         let floor = |v: Vec3| IVec3::new(floor_i32(v.x), floor_i32(v.y), floor_i32(v.z));
         let dims = UVec3::from_array(level.dims).as_ivec3();
-        let lo = floor(p - Vec3::splat(r)).max(IVec3::ZERO);
-        let hi = floor(p + Vec3::splat(r)).min(dims - IVec3::ONE);
+        let lo = floor((p - Vec3::splat(r)) * x_scale()).max(IVec3::ZERO);
+        let hi = floor((p + Vec3::splat(r)) * x_scale()).min(dims - IVec3::ONE);
         Self { p, r2: r * r, lo, hi, x_max: dims.x - 1 }
     }
 
@@ -269,8 +333,8 @@ impl SphereRows {
         d * d
     }
 
-    /// The cells `x0..=x1` of row `(y, z)` the sphere touches, given `slab2` of the row's `y`
-    /// and `z` (computed once per `y` and per `z`), or `None`.
+    /// The (narrow) cells `x0..=x1` of row `(y, z)` the sphere touches, given `slab2` of the
+    /// row's `y` and `z` (computed once per `y` and per `z`), or `None`.
     #[inline]
     pub fn span(&self, dy2: f32, dz2: f32) -> Option<(i32, i32)> {
         let d2 = dy2 + dz2;
@@ -278,12 +342,13 @@ impl SphereRows {
             return None;
         }
         let w = (self.r2 - d2).sqrt();
-        let x0 = floor_i32(self.p.x - w).max(self.lo.x);
-        let x1 = floor_i32(self.p.x + w).min(self.x_max);
+        let xs = X_CELLS_PER_CELL as f32;
+        let x0 = floor_i32((self.p.x - w) * xs).max(self.lo.x);
+        let x1 = floor_i32((self.p.x + w) * xs).min(self.x_max);
         (x0 <= x1).then_some((x0, x1))
     }
 
-    /// The centre, in cells.
+    /// The centre, in units of `cell` (not of the narrow cells along `x`).
     pub fn centre(&self) -> Vec3 {
         self.p
     }
@@ -313,6 +378,27 @@ mod tests {
         assert_eq!(levels.level_of(t(2) * 0.999), 1);
         assert_eq!(levels.level_of(t(2) * 1.001), 2);
         assert_eq!(levels.level_of(1.0), MAX_LEVELS - 1);
+    }
+
+    #[test]
+    fn cells_are_narrower_along_x_and_the_table_follows_the_count() {
+        let (cell, dims) = level_cells(0.01, Vec3::splat(1.0));
+        assert_eq!(cell, SUPPORT * 0.01 * CELL_SLACK / CELLS_PER_RADIUS);
+        assert_eq!(dims.x.div_ceil(X_CELLS_PER_CELL), dims.y, "{dims}");
+        assert_eq!(cell_sizes(cell).x * X_CELLS_PER_CELL as f32, cell, "exact: a power of two");
+        let level = NeighbourLevel { cell, dims: dims.to_array(), h_hi: 0.01, ..Default::default() };
+        // A point a quarter cell from the origin along x is in the second narrow cell when the
+        // cells are four to a cell (and in the first of y and z).
+        let c = cell_of(Vec3::splat(cell * 0.3), Vec3::ZERO, &level);
+        assert_eq!(c, UVec3::new((0.3 * X_CELLS_PER_CELL as f32) as u32, 0, 0));
+        // The widest domain along x still fits the key's 20 bits of x.
+        let (_, wide) = level_cells(1e-4, Vec3::new(1000.0, 1.0, 1.0));
+        assert!(wide.x <= MAX_CELLS_PER_AXIS, "{wide}");
+        for n in [0, 1, 255, 256, 257, 1000, 1 << 20] {
+            let t = neighbour_table_size(n);
+            assert!(t.is_power_of_two() && t >= 1024 && t as u64 >= TABLE_BUCKETS_PER_PARTICLE as u64 * n as u64, "{n} -> {t}");
+            assert!(t <= 1024.max(2 * TABLE_BUCKETS_PER_PARTICLE * n), "{n} -> {t}");
+        }
     }
 
     #[test]

@@ -26,10 +26,10 @@ pub struct NeighbourGrid {
 }
 
 impl NeighbourGrid {
-    /// Builds the levels and the table (of [`neighbours::table_size`] buckets for this many
+    /// Builds the levels and the table (of [`neighbours::neighbour_table_size`] buckets for this many
     /// particles, as on the GPU) over the current positions and `h`.
     pub fn build(particles: &[Particle], domain: &FluidDomain) -> Self {
-        Self::build_with_table(particles, domain, neighbours::table_size(particles.len() as u32))
+        Self::build_with_table(particles, domain, neighbours::neighbour_table_size(particles.len() as u32))
     }
 
     /// As [`NeighbourGrid::build`], with `table` buckets (a power of two). The neighbours found and

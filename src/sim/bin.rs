@@ -77,16 +77,19 @@ pub struct GpuBin {
 
 impl GpuBin {
     /// The bin pass over `particles` (capacity `capacity`), whose live count is `live[0]` and
-    /// whose table in use is `live[STATE_BIN_TABLE]` buckets (at most `grid.table`).
+    /// whose table in use is `live[STATE_BIN_TABLE]` buckets (at most `grid.table`). Its sort has
+    /// room for `share` buckets if that is more (a sort that shares its buffers: the neighbour
+    /// table's).
     pub fn new(
         ctx: &GpuContext,
         grid: &GpuBucketGrid,
         particles: &wgpu::Buffer,
         live: &wgpu::Buffer,
         capacity: u32,
+        share: u32,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let sort = GpuCountingSort::new(ctx, "bin", grid.table, STATE_BIN_TABLE, capacity, live)?;
+        let sort = GpuCountingSort::new(ctx, "bin", grid.table.max(share), STATE_BIN_TABLE, capacity, live)?;
         let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
         let particle_key = ctx.storage("sph:buffer:bin-voxel-key", 2 * capacity as u64 * 4, wgpu::BufferUsages::empty());
         // bin.wgsl counts into the sort's offsets (scanned in place); bin_sort.wgsl orders its
@@ -180,7 +183,7 @@ pub(crate) mod tests {
         let live = ctx.storage_init("sph:buffer:live", &state_words(n as u32));
         let gpu_grid = GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &rule);
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
-        let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity).unwrap();
+        let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity, 0).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);
         pass.encode(&mut encoder, &dispatch);

@@ -245,7 +245,7 @@ impl GpuSimulation {
         check("particle", particle_bytes)?;
         let bucket = BucketGrid::new(domain, capacity);
         check("binning table", bucket.table as u64 * 4)?;
-        let table = crate::neighbours::table_size(capacity);
+        let table = crate::neighbours::neighbour_table_size(capacity);
         check("neighbour table", table as u64 * 4)?;
 
         let mut initial = particles.to_vec();
@@ -261,7 +261,7 @@ impl GpuSimulation {
         let adaptive_buffer = ctx.uniform("sph:buffer:adaptive-params", &gpu_adaptive);
 
         let dispatch = ParticleDispatch::new(ctx, &state)?;
-        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity)?;
+        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity, table)?;
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity)?;
         let pipes = ctx.pipelines()?;
         let copy = pipes.copy.pipeline().clone();

@@ -45,7 +45,7 @@ pub struct GpuGrid {
 
 impl GpuGrid {
     /// A grid over `particles` whose table is sorted by `sort` (its table in use read from
-    /// `state[STATE_CELLS]`; room: [`crate::neighbours::table_size`] of the capacity).
+    /// `state[STATE_CELLS]`; room: [`crate::neighbours::neighbour_table_size`] of the capacity).
     pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, sort: GpuCountingSort) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let k = &pipes.grid;

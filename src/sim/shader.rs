@@ -90,6 +90,8 @@ pub fn prelude() -> &'static str {
         u("RENDER_ROW_SEED", crate::render::grid::RENDER_ROW_SEED);
         u("NEIGHBOUR_LEVELS", crate::neighbours::MAX_LEVELS as u32);
         u("NEIGHBOUR_MAX_CELLS_PER_AXIS", crate::neighbours::MAX_CELLS_PER_AXIS);
+        u("NEIGHBOUR_X_CELLS_PER_CELL", crate::neighbours::X_CELLS_PER_CELL);
+        u("NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE", crate::neighbours::TABLE_BUCKETS_PER_PARTICLE);
         u("MASS_CORRECTION_NEIGHBOURHOOD", super::params::MASS_CORRECTION_NEIGHBOURHOOD);
         u("MASS_CORRECTION_DYNAMICS", super::params::MASS_CORRECTION_DYNAMICS);
         u("COLLIDER_FORCE_WORDS", super::colliders::FORCE_WORDS as u32);

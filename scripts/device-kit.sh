@@ -10,8 +10,8 @@
 # - debs/: the Vulkan loader (libvulkan1), which that machine lacks; its NVIDIA driver is there.
 # - bench-<scheme>.xz, stripped and compressed: `bench` built with each neighbour-search scheme
 #   that the issue-10 measurement left to a hardware GPU (src/neighbours.rs: MAX_LEVELS,
-#   LEVEL_RATIO, CELLS_PER_RADIUS, X_CELLS_PER_CELL), from the working tree as it is (uncommitted
-#   edits included).
+#   LEVEL_RATIO, CELLS_PER_RADIUS, X_CELLS_PER_CELL, TABLE_BUCKETS_PER_PARTICLE), from the working
+#   tree as it is (uncommitted edits included).
 #   The main one also takes `bench --interactive` there: the plugin in a Bevy app, drawn every
 #   frame at 1280x720 under the default frame-budget pacing (issue 12: real time on a GPU).
 # Everything is built with the test suite's features (egui,avian): the dependencies are then the
@@ -28,21 +28,22 @@ rm -rf "$KIT"
 mkdir -p "$KIT/debs"
 (cd "$KIT/debs" && { apt-get download libvulkan1 >/dev/null 2>&1 || { apt-get update -qq && apt-get download libvulkan1; }; })
 
-# name, levels, ratio, cells per radius, cells along x per cell; the first is the crate's own
+# name, levels, ratio, cells per radius, cells along x per cell, table buckets per particle; the
+# first is the crate's own
 # (checked against the source); the second stays at or below 2.5 candidates per neighbour over the
 # whole adaptive dam break (1.2x the GPU time on lavapipe); the third is the scheme before the
 # narrow cells along x.
-SCHEMES=("main 4 2.0 2.0 4" "l6r141c2x4 6 1.41421356 2.0 4" "l4r2c2x1 4 2.0 2.0 1")
-# The four lines of src/neighbours.rs that a scheme rewrites.
-consts() { # levels ratio cells x-cells
-  printf '%s\n' "pub const MAX_LEVELS: usize = $1;" "pub const LEVEL_RATIO: f32 = $2;" "pub const CELLS_PER_RADIUS: f32 = $3;" "pub const X_CELLS_PER_CELL: u32 = $4;"
+SCHEMES=("main 4 2.0 2.0 4 4" "l6r141c2x4 6 1.41421356 2.0 4 4" "l4r2c2x1 4 2.0 2.0 1 2")
+# The five lines of src/neighbours.rs that a scheme rewrites.
+consts() { # levels ratio cells x-cells buckets
+  printf '%s\n' "pub const MAX_LEVELS: usize = $1;" "pub const LEVEL_RATIO: f32 = $2;" "pub const CELLS_PER_RADIUS: f32 = $3;" "pub const X_CELLS_PER_CELL: u32 = $4;" "pub const TABLE_BUCKETS_PER_PARTICLE: u32 = $5;"
 }
-has_scheme() { # file levels ratio cells x-cells
+has_scheme() { # file levels ratio cells x-cells buckets
   local line
-  while IFS= read -r line; do grep -qxF "$line" "$1" || return 1; done < <(consts "$2" "$3" "$4" "$5")
+  while IFS= read -r line; do grep -qxF "$line" "$1" || return 1; done < <(consts "$2" "$3" "$4" "$5" "$6")
 }
-read -r _ levels ratio cells xcells <<<"${SCHEMES[0]}"
-has_scheme src/neighbours.rs "$levels" "$ratio" "$cells" "$xcells" || { echo "device-kit: src/neighbours.rs is not the scheme '${SCHEMES[0]}': update SCHEMES" >&2; exit 1; }
+read -r _ levels ratio cells xcells buckets <<<"${SCHEMES[0]}"
+has_scheme src/neighbours.rs "$levels" "$ratio" "$cells" "$xcells" "$buckets" || { echo "device-kit: src/neighbours.rs is not the scheme '${SCHEMES[0]}': update SCHEMES" >&2; exit 1; }
 
 pack() { # built binary, kit name
   strip -o "$KIT/$2" "$CARGO_TARGET_DIR/release/examples/$1"
@@ -50,11 +51,11 @@ pack() { # built binary, kit name
 }
 
 for scheme in "${SCHEMES[@]}"; do
-  read -r name levels ratio cells xcells <<<"$scheme"
+  read -r name levels ratio cells xcells buckets <<<"$scheme"
   if [ "$name" = main ]; then
     dir=$ROOT
   else
-    # A copy of the working tree with the scheme's four constants (cargo rebuilds only the crate).
+    # A copy of the working tree with the scheme's five constants (cargo rebuilds only the crate).
     dir=/tmp/sph-device-kit-$name
     rm -rf "$dir"
     mkdir -p "$dir"
@@ -64,10 +65,11 @@ for scheme in "${SCHEMES[@]}"; do
     sed -i -e "s/^pub const MAX_LEVELS: usize = .*;/pub const MAX_LEVELS: usize = $levels;/" \
            -e "s/^pub const LEVEL_RATIO: f32 = .*;/pub const LEVEL_RATIO: f32 = $ratio;/" \
            -e "s/^pub const CELLS_PER_RADIUS: f32 = .*;/pub const CELLS_PER_RADIUS: f32 = $cells;/" \
-           -e "s/^pub const X_CELLS_PER_CELL: u32 = .*;/pub const X_CELLS_PER_CELL: u32 = $xcells;/" "$dir/src/neighbours.rs"
-    has_scheme "$dir/src/neighbours.rs" "$levels" "$ratio" "$cells" "$xcells" || { echo "device-kit: the scheme $name was not written into the copy's src/neighbours.rs" >&2; exit 1; }
+           -e "s/^pub const X_CELLS_PER_CELL: u32 = .*;/pub const X_CELLS_PER_CELL: u32 = $xcells;/" \
+           -e "s/^pub const TABLE_BUCKETS_PER_PARTICLE: u32 = .*;/pub const TABLE_BUCKETS_PER_PARTICLE: u32 = $buckets;/" "$dir/src/neighbours.rs"
+    has_scheme "$dir/src/neighbours.rs" "$levels" "$ratio" "$cells" "$xcells" "$buckets" || { echo "device-kit: the scheme $name was not written into the copy's src/neighbours.rs" >&2; exit 1; }
   fi
-  echo "device-kit: building bench ($name: $levels levels x$ratio, R/$cells cells, $xcells along x per cell)" >&2
+  echo "device-kit: building bench ($name: $levels levels x$ratio, R/$cells cells, $xcells along x per cell, $buckets buckets per particle)" >&2
   (cd "$dir" && cargo build -q --release --features egui,avian --example bench)
   pack bench "bench-$name"
   [ "$dir" = "$ROOT" ] || rm -rf "$dir"

@@ -120,8 +120,14 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
                     if x0 > x1 {
                         continue;
                     }
-                    let first = neighbour_bucket(level, vec3<u32>(u32(x0), u32(y), u32(z)), table);
-                    let last = (first + u32(x1 - x0)) & (table - 1u);
+                    var first = neighbour_bucket(level, vec3<u32>(u32(x0), u32(y), u32(z)), table);
+                    var last = (first + u32(x1 - x0)) & (table - 1u);
+                    // A row of at least as many cells as the table has buckets: every bucket
+                    // once, from the first (the CPU twin's order).
+                    if u32(x1 - x0) >= table - 1u {
+                        first = 0u;
+                        last = table - 1u;
+                    }
                     var s = cell_offsets[first];
                     var end = bucket_end(last, table, live);
                     var wrap_end = 0u;

@@ -32,7 +32,7 @@
 //! | levels x1.26, cells `R/2` | 2.51, 30.8 | 2.51, 41.8 |
 //! | levels x1.41, cells `R/2` | 2.59, 23.8 | 2.91, 30.8 |
 //! | levels x2, cells `R/1.5` | 3.44, 17.3 | 5.58, 21.1 |
-//! | **levels x2, cells `R/2` (chosen)** | 2.73, 19.2 | 4.45, 23.4 |
+//! | **levels x2, cells `R/2` (chosen then; cubic cells)** | 2.73, 19.2 | 4.45, 23.4 |
 //! | levels x2, cells `R/2.5` | 2.36, 23.2 | 3.84, 30.0 |
 //!
 //! GPU engine, steps/s of the bench (`--quick --only table1-6992,table2-19964,dam-break-8000`)
@@ -50,7 +50,7 @@
 //!
 //! | levels, cells | candidates / neighbour over the run | GPU WCSPH steps/s | GPU DFSPH steps/s | CPU ms |
 //! |---|---|---|---|---|
-//! | **4 x2, `R/2` (chosen)** | 2.73, 4.10, 3.93, 4.21 | 3.23, 3.91 | 1.76, 2.24 | 61 |
+//! | **4 x2, `R/2` (chosen then; cubic cells)** | 2.73, 4.10, 3.93, 4.21 | 3.23, 3.91 | 1.76, 2.24 | 61 |
 //! | 6 x1.41, `R/2` | 2.59, 2.86, 2.80, 2.93 | 2.50, 3.31 | 1.54, 1.83 | 82 |
 //! | 6 x1.41, `R/2.5` | 2.23, 2.48, 2.45, 2.57 | 2.59, 2.64 | 1.49, 1.71 | 112 |
 //! | 6 x1.41, `R/3` | 2.00, 2.24, 2.23, 2.34 | 2.57, 2.04 | 1.79, 1.59 | 126 |
@@ -63,7 +63,8 @@
 //! (0.52-0.80x under WCSPH, 0.71-1.02x under DFSPH, whose solves walk pair lists). A GPU whose
 //! gathers are bound by memory reads rather than by loop overhead may rank them the other way:
 //! the level count and ratio are constants here ([`MAX_LEVELS`], [`LEVEL_RATIO`],
-//! [`CELLS_PER_RADIUS`]; the WGSL reads them from the generated prelude and works for any count up
+//! [`CELLS_PER_RADIUS`], and since the narrow cells below [`X_CELLS_PER_CELL`] and
+//! [`TABLE_BUCKETS_PER_PARTICLE`]; the WGSL reads them from the generated prelude and works for any count up
 //! to 16, the level's bits in [`cell_key`]:
 //! with 6 levels x1.41 and `R/3` the lib tests and the GPU-against-reference contract tests pass,
 //! counts exact), to be measured there.
@@ -80,7 +81,7 @@
 //! levels gave 2.54-2.57 (cells `R/2`) and 2.19-2.27 (`R/2.5`) at 1.6-2x the time. The cost is in
 //! rows: a large particle searching a fine level visits about `(2 h_a / cell)^2` of its rows. A
 //! model of the search (`scripts/neighbour_model.py` on the t = 0.36 s snapshot: no wall mirrors,
-//! the table simulated; per particle and per real neighbour): the chosen scheme 3.30 candidates,
+//! the table simulated; per particle and per real neighbour): the scheme then chosen (cubic cells) 3.30 candidates,
 //! 66 rows, 4.71 table slots; four fitted levels 2.47 candidates, 104 rows, 4.50 slots; a grid per
 //! level that also holds the finer levels' particles (a particle searches its own level's grid and
 //! the coarser levels only, so nobody searches finer cells) 2.89 candidates, 68 rows, 4.30 slots,
@@ -148,6 +149,11 @@ pub const CELL_SLACK: f32 = 1.02;
 /// Most cells per axis of one level (2^20: a cell key packs into 64 bits; a level wider than
 /// this gets wider cells).
 pub const MAX_CELLS_PER_AXIS: u32 = 1 << 20;
+
+// The narrow cells' scaling is exact only by a power of two; the neighbour grid's counting sort
+// shares the binning's buffers, sized for the larger table, which the engine expects to be the
+// neighbour table (the binning table has 2 buckets per particle).
+const _: () = assert!(X_CELLS_PER_CELL.is_power_of_two() && TABLE_BUCKETS_PER_PARTICLE >= 2);
 
 /// Buckets in a table for `n` particles: the power of two at or above `2 n` (at least 1,024;
 /// WGSL `table_for`). The GPU allocates the table for its capacity and uses, each step, the
@@ -387,13 +393,16 @@ mod tests {
         assert_eq!(dims.x.div_ceil(X_CELLS_PER_CELL), dims.y, "{dims}");
         assert_eq!(cell_sizes(cell).x * X_CELLS_PER_CELL as f32, cell, "exact: a power of two");
         let level = NeighbourLevel { cell, dims: dims.to_array(), h_hi: 0.01, ..Default::default() };
-        // A point a quarter cell from the origin along x is in the second narrow cell when the
-        // cells are four to a cell (and in the first of y and z).
+        // A point 0.3 cells from the origin along each axis is in narrow cell floor(0.3 * 4) = 1
+        // along x when the cells are four to a cell (and in the first along y and z).
         let c = cell_of(Vec3::splat(cell * 0.3), Vec3::ZERO, &level);
         assert_eq!(c, UVec3::new((0.3 * X_CELLS_PER_CELL as f32) as u32, 0, 0));
-        // The widest domain along x still fits the key's 20 bits of x.
-        let (_, wide) = level_cells(1e-4, Vec3::new(1000.0, 1.0, 1.0));
-        assert!(wide.x <= MAX_CELLS_PER_AXIS, "{wide}");
+        // A domain too wide for 2^20 narrow cells of the wanted size gets wider cells, so that
+        // every point's x cell fits the key's 20 bits without the clamp.
+        let extent = Vec3::new(1000.0, 1.0, 1.0);
+        let (wide_cell, wide) = level_cells(1e-4, extent);
+        assert!(wide_cell > SUPPORT * 1e-4 * CELL_SLACK / CELLS_PER_RADIUS);
+        assert!((extent.x / cell_sizes(wide_cell).x).ceil() <= MAX_CELLS_PER_AXIS as f32, "{wide}");
         for n in [0, 1, 255, 256, 257, 1000, 1 << 20] {
             let t = neighbour_table_size(n);
             assert!(t.is_power_of_two() && t >= 1024 && t as u64 >= TABLE_BUCKETS_PER_PARTICLE as u64 * n as u64, "{n} -> {t}");

@@ -32,8 +32,8 @@ impl NeighbourGrid {
         Self::build_with_table(particles, domain, neighbours::neighbour_table_size(particles.len() as u32))
     }
 
-    /// As [`NeighbourGrid::build`], with `table` buckets (a power of two). The neighbours found and
-    /// their order do not depend on it.
+    /// As [`NeighbourGrid::build`], with `table` buckets (a power of two). The neighbours found do
+    /// not depend on it, nor their order unless a row is longer than the table.
     pub fn build_with_table(particles: &[Particle], domain: &FluidDomain, table: u32) -> Self {
         assert!(table.is_power_of_two(), "the neighbour table needs a power-of-two size");
         let h_min = particles.iter().map(|p| p.h).fold(f32::INFINITY, f32::min);
@@ -86,7 +86,8 @@ impl NeighbourGrid {
 
     /// Calls `f` with every particle of level `level` whose cell the sphere of radius `radius`
     /// around `q` touches (a superset of the level's particles within `radius` of `q`; `q` may lie
-    /// outside the domain, e.g. a wall mirror image), in (z, y, x, index) order. Returns the
+    /// outside the domain, e.g. a wall mirror image), in (z, y, x, index) order (a row of at least as
+    /// many cells as the table has buckets: in bucket order, every bucket once). Returns the
     /// number of table slots examined (the candidates, counting other rows' particles that share
     /// a bucket).
     #[inline]
@@ -104,9 +105,15 @@ impl NeighbourGrid {
             for y in rows.lo.y..=rows.hi.y {
                 let Some((x0, x1)) = rows.span(neighbours::SphereRows::slab2(centre.y, y), dz2) else { continue };
                 let row_start = UVec3::new(x0 as u32, y as u32, z as u32);
-                let first = neighbours::bucket(level as u32, row_start, self.table);
                 let row = neighbours::cell_key(level as u32, row_start) >> 20;
-                let last = (first + (x1 - x0) as u32) & mask;
+                // A row of at least as many cells as the table has buckets (a particle far larger
+                // than the level's, few particles): every bucket once, from the first.
+                let (first, last) = if (x1 - x0) as u32 >= mask {
+                    (0, mask)
+                } else {
+                    let first = neighbours::bucket(level as u32, row_start, self.table);
+                    (first, (first + (x1 - x0) as u32) & mask)
+                };
                 let ranges = if first <= last {
                     [(self.start[first as usize], self.start[last as usize + 1]), (0, 0)]
                 } else {
@@ -132,6 +139,32 @@ impl NeighbourGrid {
 mod tests {
     use super::*;
     use crate::neighbours::MAX_LEVELS;
+
+    #[test]
+    fn a_row_longer_than_the_table_is_read_once() {
+        // Small particles along a long thin domain (thousands of narrow cells along x) and a
+        // query whose sphere spans more of them than the table of 1,024 buckets holds.
+        let domain = FluidDomain { min: Vec3::ZERO, max: Vec3::new(1.0, 0.01, 0.01), cell_size: 0.01 };
+        let ps: Vec<Particle> = (0..600).map(|i| Particle::new(Vec3::new((i as f32 + 0.5) / 600.0, 0.005, 0.005), Vec3::ZERO, 1.0, 1.0, 0.0005)).collect();
+        let grid = NeighbourGrid::build_with_table(&ps, &domain, 1024);
+        assert!(grid.levels().levels[0].dims[0] > 4 * 1024, "{:?}", grid.levels().levels[0]);
+        let q = Vec3::new(0.5, 0.005, 0.005);
+        let ha = 0.2f32;
+        let mut found = Vec::new();
+        let radius = 2.0 * ha.max(grid.levels().levels[0].h_hi);
+        grid.for_each_in_sphere(0, q, radius, |i| {
+            if ps[i as usize].position.distance(q) < 2.0 * ha {
+                found.push(i)
+            }
+        });
+        found.sort_unstable();
+        let n = found.len();
+        found.dedup();
+        assert_eq!(found.len(), n, "a particle visited twice");
+        let brute: Vec<u32> = (0..ps.len() as u32).filter(|&i| ps[i as usize].position.distance(q) < 2.0 * ha).collect();
+        assert_eq!(found, brute);
+        assert!(brute.len() > 400);
+    }
 
     #[test]
     fn finds_every_neighbour_of_every_size_once() {

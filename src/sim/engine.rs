@@ -55,11 +55,12 @@ pub struct GpuStepState {
     pub v_max: u32,
     /// Largest acceleration of the last update (bits of f32).
     pub a_max: u32,
-    /// Neighbour cell size (bits of f32).
+    /// The finest neighbour level's cell size along `y` and `z` (bits of f32; along `x` cells
+    /// are `neighbours::X_CELLS_PER_CELL` times narrower).
     pub cell: u32,
-    /// Neighbour grid dims.
+    /// The finest neighbour level's dims (`x` in narrow cells).
     pub dims: [u32; 3],
-    /// Neighbour cells.
+    /// Buckets of the neighbour table in use (`neighbour_table_for` the live count).
     pub cells: u32,
     /// Time step of the last step (bits of f32).
     pub dt: u32,

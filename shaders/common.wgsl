@@ -100,14 +100,18 @@ struct NeighbourLevel {
 // neighbours::table_size: the buckets of a table for n particles, max(2n, 1024) rounded up to a
 // power of two. The tables in use follow the live count (the buffers are sized by the capacity).
 fn table_for(n: u32) -> u32 {
-    let m = max(2u * n, 1024u);
-    return 1u << (32u - countLeadingZeros(m - 1u));
+    return buckets_for(n, 2u);
 }
 
 // neighbours::neighbour_table_size: the neighbour table for n particles, max(k n, 1024) rounded
 // up to a power of two (k = NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE).
 fn neighbour_table_for(n: u32) -> u32 {
-    let m = max(NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE * n, 1024u);
+    return buckets_for(n, NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE);
+}
+
+// neighbours::buckets_for: max(k n, 1024) rounded up to a power of two.
+fn buckets_for(n: u32, per_particle: u32) -> u32 {
+    let m = max(per_particle * n, 1024u);
     return 1u << (32u - countLeadingZeros(m - 1u));
 }
 

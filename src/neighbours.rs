@@ -159,14 +159,19 @@ const _: () = assert!(X_CELLS_PER_CELL.is_power_of_two() && TABLE_BUCKETS_PER_PA
 /// WGSL `table_for`). The GPU allocates the table for its capacity and uses, each step, the
 /// table for its live count, as the CPU twin does: the same bucket order on both.
 pub fn table_size(n: u32) -> u32 {
-    (n.max(512) as u64 * 2).next_power_of_two().min(1 << 31) as u32
+    buckets_for(n, 2)
+}
+
+/// The power of two at or above `per_particle n`, at least 1,024 (WGSL `buckets_for`).
+fn buckets_for(n: u32, per_particle: u32) -> u32 {
+    (n as u64 * per_particle as u64).max(1024).next_power_of_two().min(1 << 31) as u32
 }
 
 /// Buckets in the neighbour table for `n` particles: the power of two at or above
 /// [`TABLE_BUCKETS_PER_PARTICLE`]` n` (at least 1,024; WGSL `neighbour_table_for`). As for
 /// [`table_size`], the GPU has room for its capacity and uses the table for its live count.
 pub fn neighbour_table_size(n: u32) -> u32 {
-    (n.max(1024 / TABLE_BUCKETS_PER_PARTICLE) as u64 * TABLE_BUCKETS_PER_PARTICLE as u64).next_power_of_two().min(1 << 31) as u32
+    buckets_for(n, TABLE_BUCKETS_PER_PARTICLE)
 }
 
 /// One level of the search (mirror of the WGSL `NeighbourLevel`, 32 bytes).

@@ -71,7 +71,8 @@ pub struct GpuBin {
     /// The counting sort by bucket of the binning table (offsets, bucket and rank per particle,
     /// the sorted indices).
     pub sort: GpuCountingSort,
-    /// Voxel key of each particle (`vec2<u32>`: the low and high words of [`BucketGrid::key`]).
+    /// Voxel key of each particle (`vec2<u32>`: the low and high words of [`BucketGrid::key`]);
+    /// the caller's buffer, live from the bin to the merge only.
     pub particle_key: wgpu::Buffer,
 }
 
@@ -79,19 +80,24 @@ impl GpuBin {
     /// The bin pass over `particles` (capacity `capacity`), whose live count is `live[0]` and
     /// whose table in use is `live[STATE_BIN_TABLE]` buckets (at most `grid.table`). Its sort has
     /// room for `share` buckets if that is more (a sort that shares its buffers: the neighbour
-    /// table's).
+    /// table's). The voxel keys (8 bytes per particle) go to `keys`, which may be a buffer that is
+    /// dead from the bin to the merge (the engine's interactions).
     pub fn new(
         ctx: &GpuContext,
         grid: &GpuBucketGrid,
         particles: &wgpu::Buffer,
         live: &wgpu::Buffer,
+        keys: &wgpu::Buffer,
         capacity: u32,
         share: u32,
     ) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
+        if keys.size() < capacity as u64 * 8 {
+            return Err(GpuSimError::BufferTooSmall { what: "voxel keys", bytes: keys.size(), needed: capacity as u64 * 8 });
+        }
         let sort = GpuCountingSort::new(ctx, "bin", grid.table.max(share), STATE_BIN_TABLE, capacity, live)?;
         let grid_buffer = ctx.uniform("sph:buffer:bucket-grid", grid);
-        let particle_key = ctx.storage("sph:buffer:bin-voxel-key", 2 * capacity as u64 * 4, wgpu::BufferUsages::empty());
+        let particle_key = keys.clone();
         // bin.wgsl counts into the sort's offsets (scanned in place); bin_sort.wgsl orders its
         // buckets by voxel key.
         let buffers = [
@@ -183,7 +189,8 @@ pub(crate) mod tests {
         let live = ctx.storage_init("sph:buffer:live", &state_words(n as u32));
         let gpu_grid = GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &rule);
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
-        let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, capacity, 0).unwrap();
+        let keys = ctx.storage("sph:test:voxel-keys", capacity as u64 * 8, wgpu::BufferUsages::empty());
+        let pass = GpuBin::new(&ctx, &gpu_grid, &buffer, &live, &keys, capacity, 0).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);
         pass.encode(&mut encoder, &dispatch);

@@ -6,11 +6,19 @@
 //! reduce h, v -> time step -> neighbour grid -> density gather
 //! advance density (Eq 4), h (Eq 3) -> reduce h -> neighbour grid -> force gather
 //! integrate, walls, classify B -> split B into A (nothing splits in fixed mode)
-//! surface list of A (the render buffer)
+//! once per frame, after its last step: surface list of A (the render buffer) into B
 //! ```
 //!
 //! The live count stays in the GPU step state; every dispatch size comes from indirect arguments
 //! the GPU writes; nothing is read back inside a step.
+//!
+//! **Transient data lives in the buffers that are dead at the time** (docs/architecture.md,
+//! "Buffers and bytes per particle"): A is dead from the merge (which reads it) to the split
+//! (which writes it), so it holds the neighbour probes of the grid builds and gathers; B is dead
+//! from the split to the next merge, so it holds the surface list between the frame's last step
+//! and its render grid; the interactions are dead from the split to the next gathers, so they
+//! hold the binning's voxel keys (bin to merge). 40 bytes per particle of capacity fewer, no
+//! pass changed.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -151,11 +159,14 @@ pub struct GpuSimulation {
     pub capacity: u32,
     /// Smallest initial particle mass (emitters may not add lighter particles).
     m_min: f32,
-    /// Particle buffers: the step starts and ends in `particles[0]`.
+    /// Particle buffers: the step starts and ends in `particles[0]`. Between the merge and the
+    /// split `particles[0]` holds the neighbour probes; after the surface phase `particles[1]`
+    /// holds the surface list.
     pub particles: [wgpu::Buffer; 2],
     /// The step state (`GpuStepState`).
     pub state: wgpu::Buffer,
-    /// Per-particle interaction results (same order as `particles[1]` during the step).
+    /// Per-particle interaction results (same order as `particles[1]` during the step; between
+    /// the bin and the merge, the binning's voxel keys).
     pub interactions: wgpu::Buffer,
     params_buffer: wgpu::Buffer,
     adaptive_buffer: wgpu::Buffer,
@@ -262,7 +273,8 @@ impl GpuSimulation {
         let adaptive_buffer = ctx.uniform("sph:buffer:adaptive-params", &gpu_adaptive);
 
         let dispatch = ParticleDispatch::new(ctx, &state)?;
-        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, capacity, table)?;
+        // The voxel keys live in the interactions, dead from the split to the next gathers.
+        let bin = GpuBin::new(ctx, &GpuBucketGrid::new(&bucket, &MergeRule::new(adaptive, sph, domain)), &a, &state, &interactions, capacity, table)?;
         let merge = GpuMerge::new(ctx, sph.sigma, &bin, &state, &a, &b, capacity)?;
         let pipes = ctx.pipelines()?;
         let copy = pipes.copy.pipeline().clone();
@@ -275,7 +287,8 @@ impl GpuSimulation {
         // dead once the merge has run, before the grid is built.
         let cells = bin.sort.sharing(ctx, "cells", super::grid::STATE_CELLS, &state)?;
         debug_assert_eq!(cells.table(), table);
-        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, cells)?;
+        // The probes live in A, dead from the merge to the split.
+        let grid = GpuGrid::new(ctx, &params_buffer, &state, &b, &a, cells)?;
         let interact = GpuInteract::new(ctx, &params_buffer, &state, &b, &grid, &interactions, &pressure_terms)?;
         let update = GpuUpdate::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &pressure_terms)?;
         let colliders = GpuColliders::new(ctx);
@@ -284,7 +297,8 @@ impl GpuSimulation {
         // block serves them all.
         let split = GpuSplit::new(ctx, &params_buffer, &adaptive_buffer, &state, &b, &interactions, &a, &colliders.buffer, merge.compaction.clone())?;
         let stats = GpuStats::new(ctx, &state, &a, capacity)?;
-        let surface = GpuSurface::new(ctx, &state, &a, capacity, merge.compaction.clone())?;
+        // The surface list lives in B, dead from the split to the next merge.
+        let surface = GpuSurface::new(ctx, &state, &a, &b, merge.compaction.clone())?;
         Ok(Self {
             capacity,
             m_min,
@@ -521,7 +535,9 @@ impl GpuSimulation {
         super::profile::profile(ctx, |encoder| self.encode_step(encoder))
     }
 
-    /// Records one whole step.
+    /// Records one whole step. The surface list is not part of it: record
+    /// [`GpuSimulation::encode_surface_phase`] after the last step of a frame, before the render
+    /// grid reads the list ([`GpuSimulation::step`] does).
     pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
         // Emission first: the step then records its live count and dispatches over the new ones.
         for emitter in &self.emitters {
@@ -531,7 +547,6 @@ impl GpuSimulation {
         self.encode_interact_phase(encoder);
         self.encode_update_phase(encoder);
         self.encode_split_phase(encoder);
-        self.encode_surface_phase(encoder);
         self.step_control.encode_finish_step(encoder);
     }
 
@@ -589,14 +604,17 @@ impl GpuSimulation {
         self.split.encode(encoder, &self.dispatch);
     }
 
-    /// Phase 5: the surface list of `particles[0]` (the count changed with the splits).
+    /// Phase 5, once per frame: the surface list of `particles[0]` into `particles[1]`, which is
+    /// dead until the next step's merge. Record it after the frame's last step (or with none: a new
+    /// or paused simulation); the next step overwrites the list.
     pub fn encode_surface_phase(&self, encoder: &mut wgpu::CommandEncoder) {
         self.dispatch.encode(encoder);
         self.surface.encode(encoder, &self.dispatch);
     }
 
-    /// The render buffer of the surface particles, `vec4(position, h)` each; its length is
-    /// [`GpuStepState::surface`].
+    /// The render buffer of the surface particles, `vec4(position, h)` each (in `particles[1]`);
+    /// its length is [`GpuStepState::surface`]. Valid from [`GpuSimulation::encode_surface_phase`]
+    /// to the next step.
     pub fn surface_list(&self) -> &wgpu::Buffer {
         &self.surface.list
     }
@@ -607,12 +625,13 @@ impl GpuSimulation {
         ctx.read_back(&self.surface.list, n)
     }
 
-    /// Runs `steps` steps (one submission).
+    /// Runs `steps` steps and then the surface list (one submission).
     pub fn step(&self, ctx: &GpuContext, steps: u32) {
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:step") });
         for _ in 0..steps {
             self.encode_step(&mut encoder);
         }
+        self.encode_surface_phase(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
     }
 

@@ -65,6 +65,15 @@ pub enum GpuSimError {
         /// The device's `max_storage_buffer_binding_size`.
         limit: u64,
     },
+    /// A buffer given to a pass to hold its transient data is too small for it.
+    BufferTooSmall {
+        /// What the pass would keep there.
+        what: &'static str,
+        /// The buffer's size (bytes).
+        bytes: u64,
+        /// Bytes needed.
+        needed: u64,
+    },
     /// A hashed table whose size is not a power of two.
     TableSize {
         /// Which table.
@@ -122,6 +131,7 @@ impl std::fmt::Display for GpuSimError {
                 f,
                 "the {what} buffer needs {bytes} bytes, more than this device's max_storage_buffer_binding_size of {limit}"
             ),
+            GpuSimError::BufferTooSmall { what, bytes, needed } => write!(f, "the buffer given for the {what} holds {bytes} bytes, {needed} needed"),
             GpuSimError::TableSize { what, size } => write!(f, "the {what} table needs a power-of-two size, not {size}"),
             GpuSimError::Pipeline(e) => write!(f, "GPU pipeline failed: {e}"),
             GpuSimError::Binding(e) => write!(f, "GPU binding failed: {e}"),

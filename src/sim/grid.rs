@@ -39,21 +39,28 @@ pub struct GpuGrid {
     /// The levels of the current build (`NeighbourLevel` x `MAX_LEVELS`).
     pub levels: wgpu::Buffer,
     /// Position and `h` (`vec4<f32>`) of the particle in each slot of `sort.sorted`, written by
-    /// `sort_cells`: the gathers test a slot on them in slot order, without the index.
+    /// `sort_cells`: the gathers test a slot on them in slot order, without the index. The
+    /// caller's buffer (the engine's particle buffer A, dead from the merge to the split).
     pub cell_probes: wgpu::Buffer,
 }
 
 impl GpuGrid {
     /// A grid over `particles` whose table is sorted by `sort` (its table in use read from
     /// `state[STATE_CELLS]`; room: [`crate::neighbours::neighbour_table_size`] of the capacity).
-    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, sort: GpuCountingSort) -> Result<Self, GpuSimError> {
+    /// The probes (16 bytes per slot) go to `probes`, which must not be `particles` and is
+    /// overwritten by every build.
+    pub fn new(ctx: &GpuContext, params: &wgpu::Buffer, state: &wgpu::Buffer, particles: &wgpu::Buffer, probes: &wgpu::Buffer, sort: GpuCountingSort) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
         let k = &pipes.grid;
         let table = sort.table();
         let bounds = ctx.uniform("sph:buffer:grid-bounds", &GpuGridBounds { table, _pad: [0; 3] });
         let levels = ctx.storage("sph:buffer:neighbour-levels", (MAX_LEVELS * std::mem::size_of::<NeighbourLevel>()) as u64, wgpu::BufferUsages::empty());
         // One probe per slot of the sorted indices (one per particle of capacity).
-        let cell_probes = ctx.storage("sph:buffer:neighbour-probes", sort.sorted.size() / 4 * 16, wgpu::BufferUsages::empty());
+        let needed = sort.sorted.size() / 4 * 16;
+        if probes.size() < needed {
+            return Err(GpuSimError::BufferTooSmall { what: "neighbour probes", bytes: probes.size(), needed });
+        }
+        let cell_probes = probes.clone();
         // grid.wgsl's names: it counts into the sort's offsets; `sort_cells` orders each bucket
         // by index (group 1: the offsets and the sorted indices).
         let buffers = [

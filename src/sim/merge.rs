@@ -134,7 +134,8 @@ mod tests {
         let output = ctx.storage("sph:buffer:particles-b", capacity as u64 * 48, wgpu::BufferUsages::empty());
         let live = ctx.storage_init("sph:buffer:live", &crate::sim::bin::tests::state_words(n as u32));
         let dispatch = ParticleDispatch::new(&ctx, &live).unwrap();
-        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &MergeRule::anywhere(1.0)), &input, &live, capacity, 0).unwrap();
+        let keys = ctx.storage("sph:test:voxel-keys", capacity as u64 * 8, wgpu::BufferUsages::empty());
+        let bin_pass = GpuBin::new(&ctx, &GpuBucketGrid::new(&BucketGrid::new(&domain, capacity), &MergeRule::anywhere(1.0)), &input, &live, &keys, capacity, 0).unwrap();
         let merge_pass = GpuMerge::new(&ctx, 1.3, &bin_pass, &live, &input, &output, capacity).unwrap();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         dispatch.encode(&mut encoder);

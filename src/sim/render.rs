@@ -386,6 +386,9 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
         encoder.write_timestamp(&timer.queries, 1);
         encoder.resolve_query_set(&timer.queries, 0..2, &timer.resolve, 0);
     }
+    // Once per frame, after its last step (also with none: a new or paused simulation): the
+    // render grid, recorded next, reads the list; the next step's merge overwrites it.
+    sim.encode_surface_phase(encoder);
     if let Some(staging) = staging {
         sim.encode_stats(encoder);
         encoder.copy_buffer_to_buffer(sim.stats_buffer(), 0, &staging.buffer, 0, STATS_BYTES);

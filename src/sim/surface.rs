@@ -16,17 +16,22 @@ pub struct GpuSurface {
     groups: [wgpu::BindGroup; 3],
     compaction: GpuCompaction,
     /// The render buffer: `vec4(position, h)` per surface particle; the count is the step state's
-    /// `surface` word.
+    /// `surface` word. The caller's buffer (the engine's particle buffer B, dead from the split to
+    /// the next merge).
     pub list: wgpu::Buffer,
 }
 
 impl GpuSurface {
-    /// The surface list of `particles`.
-    /// The list has room for `capacity` particles; `compaction` (over the same capacity) may be
-    /// shared with passes that do not run at the same time.
-    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, capacity: u32, compaction: GpuCompaction) -> Result<Self, GpuSimError> {
+    /// The surface list of `particles`, written into `list` (16 bytes per particle of
+    /// `compaction`'s capacity; not `particles`). `compaction` may be shared with passes that do
+    /// not run at the same time.
+    pub fn new(ctx: &GpuContext, state: &wgpu::Buffer, particles: &wgpu::Buffer, list: &wgpu::Buffer, compaction: GpuCompaction) -> Result<Self, GpuSimError> {
         let pipes = ctx.pipelines()?;
-        let list = ctx.storage("sph:buffer:surface-list", capacity as u64 * 16, wgpu::BufferUsages::empty());
+        let needed = compaction.slots.size() * 4;
+        if list.size() < needed {
+            return Err(GpuSimError::BufferTooSmall { what: "surface list", bytes: list.size(), needed });
+        }
+        let list = list.clone();
         let buffers = [("state", state), ("particles", particles), ("surface_rank", &compaction.slots), ("surface", &list), ("surface_total", compaction.total())];
         let groups = [pipes.surface_mark.bind(ctx, 0, &buffers)?, pipes.surface_write.bind(ctx, 0, &buffers)?, pipes.surface_finish.bind(ctx, 0, &buffers)?];
         let (mark, write, finish) = (pipes.surface_mark.pipeline().clone(), pipes.surface_write.pipeline().clone(), pipes.surface_finish.pipeline().clone());

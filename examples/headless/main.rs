@@ -30,6 +30,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+/// The GPU backend's loop-limit warning was printed (once per run).
+static LOOP_LIMIT_WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 use bevy_adaptive_sph::output::{write_ply, write_stats_row, STATS_HEADER};
 use bevy_adaptive_sph::overrides::ParamSet;
 use bevy_adaptive_sph::params::MetaballParams;
@@ -384,6 +387,11 @@ impl Simulation {
             Simulation::Gpu { ctx, sim, time, step, .. } => {
                 sim.step(ctx, 1);
                 let state = sim.read_state(ctx);
+                if let Some(warning) = state.loop_limit_warning(ctx)
+                    && !LOOP_LIMIT_WARNED.swap(true, std::sync::atomic::Ordering::Relaxed)
+                {
+                    eprintln!("warning: {warning}");
+                }
                 Ok(StepReport::after_gpu_step(&state, time, step, start))
             }
             Simulation::App { app, time, step } => {

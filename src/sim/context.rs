@@ -149,6 +149,14 @@ impl GpuContext {
         self.pipelines_created.load(Ordering::Relaxed)
     }
 
+    /// Whether the device is Mesa's llvmpipe (lavapipe), whose shader compiler (gallivm,
+    /// `LP_MAX_TGSI_LOOP_ITERATIONS`) ends every loop of a SIMD group once the group has run
+    /// 65,535 loop iterations in all: a very long neighbour search comes out short there
+    /// ([`super::engine::GpuStepState::loop_limit_warning`]). Hardware GPUs have no such limit.
+    pub fn loop_limited(&self) -> bool {
+        self.adapter.name.starts_with("llvmpipe")
+    }
+
     /// Bytes of buffers created through [`GpuContext::storage`], [`GpuContext::storage_init`] and
     /// [`GpuContext::uniform`] so far (buffers dropped are not subtracted): the difference around a
     /// construction is what it allocated.

@@ -49,6 +49,12 @@ use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
 use crate::scene::{FluidDomain, FluidEmitter};
 
+/// `h_max / h_min` above which [`GpuStepState::loop_limit_warning`] warns on a loop-limited device
+/// (lavapipe: measured on a line of particles around one large one, 10x passes with 21,339 table
+/// slots read by the large one, 16x fails with 84,817; the default merge cap keeps the ratio near
+/// 5).
+pub const LOOP_LIMITED_H_RATIO: f32 = 8.0;
+
 /// The GPU step state (WGSL `STATE_*` words), as read back by tools and tests.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -140,6 +146,26 @@ impl GpuStepState {
         stats.drained = self.drained;
         stats.total_drained = self.total_drained as u64;
         stats.removed_mass = self.removed_mass();
+    }
+
+    /// `h_max / h_min` of the last reduction (1 before the first step).
+    pub fn h_ratio(&self) -> f32 {
+        let (hi, lo) = (f32::from_bits(self.h_max), f32::from_bits(self.h_min));
+        if lo > 0.0 && hi.is_finite() && hi >= lo { hi / lo } else { 1.0 }
+    }
+
+    /// The warning for a state that a loop-limited device ([`GpuContext::loop_limited`]: Mesa's
+    /// llvmpipe) may step wrongly: `h_max / h_min` above [`LOOP_LIMITED_H_RATIO`], where the
+    /// largest particles' neighbour search can exceed the compiler's loop limit and return too few
+    /// neighbours for their SIMD group. `None` on other devices or below the ratio.
+    pub fn loop_limit_warning(&self, ctx: &GpuContext) -> Option<String> {
+        let ratio = self.h_ratio();
+        (ctx.loop_limited() && ratio > LOOP_LIMITED_H_RATIO).then(|| {
+            format!(
+                "h_max / h_min = {ratio:.1} at step {}: on {} (llvmpipe ends every loop of a SIMD group after 65,535 iterations) a particle with h above about {LOOP_LIMITED_H_RATIO}x the smallest can get too few neighbours, so the GPU steps may be wrong; lower AdaptiveParams::max_mass, or run on a hardware GPU or the CPU backend",
+                self.step, ctx.adapter.name
+            )
+        })
     }
 
     /// Simulated time (s).
@@ -689,6 +715,22 @@ impl GpuSimulation {
 mod tests {
     use super::*;
     use crate::scene::SceneDescription;
+
+    #[test]
+    fn a_large_h_ratio_is_reported_on_a_loop_limited_device() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let mut state = GpuStepState { step: 12, h_min: 0.002f32.to_bits(), h_max: 0.01f32.to_bits(), ..Default::default() };
+        assert!((state.h_ratio() - 5.0).abs() < 1e-5, "{}", state.h_ratio());
+        assert_eq!(state.loop_limit_warning(&ctx), None, "the default scenes' ratio");
+        state.h_max = 0.02f32.to_bits();
+        let warning = state.loop_limit_warning(&ctx);
+        assert_eq!(warning.is_some(), ctx.adapter.name.starts_with("llvmpipe"), "{:?} on {}", warning, ctx.adapter);
+        if let Some(w) = warning {
+            assert!(w.contains("h_max / h_min = 10.0 at step 12") && w.contains("max_mass"), "{w}");
+        }
+        // Before the first reduction (zero words) the ratio is 1.
+        assert_eq!(GpuStepState::default().h_ratio(), 1.0);
+    }
 
     #[test]
     fn a_scene_too_large_for_the_device_is_refused_with_the_limit() {

@@ -102,6 +102,8 @@ pub struct RenderSph {
     truncated_seen: u32,
     /// `SimulationControl::adaptive_recording` of the last frame.
     adaptive_recording: bool,
+    /// The loop-limit warning was logged (once per app).
+    loop_limit_warned: bool,
 }
 
 /// What the compiling thread hands back: the set (or the failed pipeline), the pipelines it
@@ -130,6 +132,7 @@ impl RenderSph {
             gpu_ms_per_step: 0.0,
             truncated_seen: 0,
             adaptive_recording: true,
+            loop_limit_warned: false,
             precision: Precision::default(),
         }
     }
@@ -475,6 +478,12 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
             sim.dfsph().adapt_recording(state.solver_iterations.max(state.divergence_iterations), truncated);
         }
         sph.truncated_seen = state.truncated_solves;
+        if !sph.loop_limit_warned
+            && let Some(warning) = state.loop_limit_warning(ctx)
+        {
+            warn!("AdaptiveSphPlugin: {warning}");
+            sph.loop_limit_warned = true;
+        }
         let mut fluid = stats.to_fluid_stats();
         fluid.step = state.step as u64;
         fluid.time = state.time();

@@ -174,7 +174,7 @@ pub mod prelude {
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
     pub use crate::collider::{ColliderMotion, ColliderShape, PosedCollider};
     pub use crate::drain::{DrainShape, FluidDrain};
-    pub use crate::stats::{AdaptivityMonitor, FluidStats};
+    pub use crate::stats::{AdaptivityMonitor, FluidStats, GpuPhaseTimes};
     #[cfg(feature = "egui")]
     pub use crate::ui::SphEguiPlugin;
 }

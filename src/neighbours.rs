@@ -122,6 +122,17 @@
 //! 1.2x the GPU time of a dam-break step and 1.5x the CPU time (its rows: about 1.8x). Cells of
 //! `R/1.5` (fewest rows) were the fastest in some rounds and not in others; the level count,
 //! ratio and cell shapes stay constants to be measured again on a hardware GPU.
+//!
+//! **Tried and not adopted: buckets ordered by `h`, left at the first particle out of reach.**
+//! A small particle searching a coarser level visits rows laid out for the level's largest `h`;
+//! with each bucket's slots ordered by `h` descending (then index) a search can leave a cell's
+//! bucket at its first particle `b` whose cell is farther than `2 max(h_a, h_b)` (the rest are
+//! no larger). Built in both twins (the first and last cells open outward, rows longer than the
+//! table exempt); on the same four snapshots the CPU twin went from 2.42 / 3.32 / 3.34 / 3.50 to
+//! 2.33 / 2.99 / 3.10 / 3.24 candidates per neighbour (`neighbour_probe`, ms of a build and
+//! density gather 35 / 38 / 45 / 57 -> 31 / 42 / 54 / 67: the sort by `h` costs more than the
+//! slots saved): the waste is mostly the cells' width along `y` and `z`, not the spread of `h`
+//! within a level.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};

@@ -79,6 +79,9 @@ pub struct FluidStats {
     /// smoothed over readbacks (plugin, on devices with timestamp queries; 0 elsewhere). What
     /// `SimulationControl::frame_budget_ms` is spent against.
     pub gpu_ms_per_step: f32,
+    /// GPU time of each phase of one step and of the frame's surface list (ms), measured like
+    /// `gpu_ms_per_step` (on the first step of a timed frame; 0 where not measured).
+    pub gpu_phase_ms: GpuPhaseTimes,
     /// Particles the drains removed in the last step ([`crate::drain`]).
     pub drained: u32,
     /// Particles the drains removed since the start (wraps like `total_splits` on the GPU).
@@ -86,6 +89,30 @@ pub struct FluidStats {
     /// Mass the drains removed since the start (kg): `mass + removed_mass` is the initial mass
     /// plus what the emitters poured.
     pub removed_mass: f64,
+}
+
+/// Where a step's GPU time goes, by phase (ms; `FluidStats::gpu_phase_ms`, the `sph/gpu_*_ms`
+/// diagnostics). The phases are those of docs/architecture.md, "One step".
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq)]
+#[reflect(Default, Debug)]
+pub struct GpuPhaseTimes {
+    /// Emitters, bin and merge (or the fixed-sampling copy).
+    pub merge: f32,
+    /// Time step, neighbour grids, gathers and density update (WCSPH); the DFSPH solve.
+    pub interact: f32,
+    /// Integration and classification (WCSPH; 0 under DFSPH, whose solve does it).
+    pub update: f32,
+    /// Split and the step's counters.
+    pub split: f32,
+    /// The surface list, once per frame.
+    pub surface: f32,
+}
+
+impl GpuPhaseTimes {
+    /// The phases of one step (without the frame's surface list).
+    pub fn step_total(&self) -> f32 {
+        self.merge + self.interact + self.update + self.split
+    }
 }
 
 impl FluidStats {

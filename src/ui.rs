@@ -420,6 +420,9 @@ fn pacing(ui: &mut egui::Ui, control: &mut SimulationControl, stats: &FluidStats
     });
     if stats.gpu_ms_per_step > 0.0 {
         ui.label(format!("GPU {:.3} ms/step (timestamp queries)", stats.gpu_ms_per_step));
+        let p = stats.gpu_phase_ms;
+        ui.label(format!("merge {:.2}, interact {:.2}, update {:.2}, split {:.2} ms; surface {:.2} ms/frame", p.merge, p.interact, p.update, p.split, p.surface))
+            .on_hover_text("GPU time of each phase of the first step of a timed frame, and of the frame's surface list");
     }
 }
 

@@ -49,6 +49,19 @@ use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
 use crate::scene::{FluidDomain, FluidEmitter};
 
+/// The phases of one step, in order ([`GpuSimulation::encode_step_marked`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepPhase {
+    /// Emitters, bin and merge (or the fixed-sampling copy).
+    Merge,
+    /// Time step, neighbour grids and gathers, density update (WCSPH); the whole DFSPH solve.
+    Interact,
+    /// Integration and classification (WCSPH; DFSPH does it in its solve: empty).
+    Update,
+    /// Split and the step's end (counters, time).
+    Split,
+}
+
 /// `h_max / h_min` above which [`GpuStepState::loop_limit_warning`] warns on a loop-limited device
 /// (lavapipe: measured on a line of particles around one large one, 10x passes with 21,339 table
 /// slots read by the large one, 16x fails with 84,817; the default merge cap keeps the ratio near
@@ -565,15 +578,25 @@ impl GpuSimulation {
     /// [`GpuSimulation::encode_surface_phase`] after the last step of a frame, before the render
     /// grid reads the list ([`GpuSimulation::step`] does).
     pub fn encode_step(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.encode_step_marked(encoder, &mut |_, _| {});
+    }
+
+    /// [`GpuSimulation::encode_step`], calling `after` on the encoder at the end of each phase
+    /// (the plugin writes a timestamp there: the per-phase GPU times of `FluidStats::gpu_phase_ms`).
+    pub fn encode_step_marked(&self, encoder: &mut wgpu::CommandEncoder, after: &mut dyn FnMut(&mut wgpu::CommandEncoder, StepPhase)) {
         // Emission first: the step then records its live count and dispatches over the new ones.
         for emitter in &self.emitters {
             emitter.encode(encoder);
         }
         self.encode_merge_phase(encoder);
+        after(encoder, StepPhase::Merge);
         self.encode_interact_phase(encoder);
+        after(encoder, StepPhase::Interact);
         self.encode_update_phase(encoder);
+        after(encoder, StepPhase::Update);
         self.encode_split_phase(encoder);
         self.step_control.encode_finish_step(encoder);
+        after(encoder, StepPhase::Split);
     }
 
     /// Phase 1-2: bin and merge `particles[0]` into `particles[1]`; in fixed mode bin and copy in

@@ -95,8 +95,33 @@ pub mod diagnostics {
     /// GPU time of one step (ms; timestamp queries, where the device has them).
     pub const GPU_MS_PER_STEP: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_ms_per_step");
 
+    /// GPU time of a step's merge phase (emitters, bin, merge; ms; `FluidStats::gpu_phase_ms`).
+    pub const GPU_MERGE_MS: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_merge_ms");
+    /// GPU time of a step's interact phase (grids, gathers; the DFSPH solve; ms).
+    pub const GPU_INTERACT_MS: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_interact_ms");
+    /// GPU time of a step's update phase (integration, classification; ms).
+    pub const GPU_UPDATE_MS: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_update_ms");
+    /// GPU time of a step's split phase (ms).
+    pub const GPU_SPLIT_MS: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_split_ms");
+    /// GPU time of the frame's surface list (ms).
+    pub const GPU_SURFACE_MS: DiagnosticPath = DiagnosticPath::const_new("sph/gpu_surface_ms");
+
     /// All of them.
-    pub const ALL: [DiagnosticPath; 8] = [PARTICLES, SURFACE, STEPS_PER_SECOND, REAL_TIME_FACTOR, SPLITS, MERGES, TIME_STEP_MS, GPU_MS_PER_STEP];
+    pub const ALL: [DiagnosticPath; 13] = [
+        PARTICLES,
+        SURFACE,
+        STEPS_PER_SECOND,
+        REAL_TIME_FACTOR,
+        SPLITS,
+        MERGES,
+        TIME_STEP_MS,
+        GPU_MS_PER_STEP,
+        GPU_MERGE_MS,
+        GPU_INTERACT_MS,
+        GPU_UPDATE_MS,
+        GPU_SPLIT_MS,
+        GPU_SURFACE_MS,
+    ];
 }
 
 /// Smallest storage-buffer binding the passes need: the particle buffer of the smallest
@@ -555,6 +580,12 @@ fn receive_feedback(
         diagnostics.add_measurement(&diagnostics::TIME_STEP_MS, || new.dt as f64 * 1e3);
         if new.gpu_ms_per_step > 0.0 {
             diagnostics.add_measurement(&diagnostics::GPU_MS_PER_STEP, || new.gpu_ms_per_step as f64);
+            let p = new.gpu_phase_ms;
+            diagnostics.add_measurement(&diagnostics::GPU_MERGE_MS, || p.merge as f64);
+            diagnostics.add_measurement(&diagnostics::GPU_INTERACT_MS, || p.interact as f64);
+            diagnostics.add_measurement(&diagnostics::GPU_UPDATE_MS, || p.update as f64);
+            diagnostics.add_measurement(&diagnostics::GPU_SPLIT_MS, || p.split as f64);
+            diagnostics.add_measurement(&diagnostics::GPU_SURFACE_MS, || p.surface as f64);
         }
         if let Some(warning) = monitor.observe(&new, &adaptive) {
             warn!("AdaptiveSphPlugin: {warning}");

@@ -20,14 +20,24 @@ use crate::scene::FluidDomain;
 
 const STATS_BYTES: u64 = std::mem::size_of::<GpuFluidStats>() as u64;
 const STATE_BYTES: u64 = std::mem::size_of::<GpuStepState>() as u64;
-/// Two timestamps (u64 ticks) around a frame's steps.
-const TIMER_BYTES: u64 = 16;
+/// Timestamps (u64 ticks): around a frame's steps, at the end of each phase of its first step, and
+/// after its surface list (the `STAMP_*` indices).
+const TIMER_BYTES: u64 = 8 * STAMPS as u64;
+const STAMPS: u32 = 7;
+/// Before the frame's steps.
+const STAMP_START: u32 = 0;
+/// After the frame's steps.
+const STAMP_STEPS_END: u32 = 1;
+/// After each phase of the first step: merge, interact, update, split (2 + `StepPhase` order).
+const STAMP_PHASES: u32 = 2;
+/// After the surface list.
+const STAMP_SURFACE_END: u32 = 6;
 const STAGING_BUFFERS: usize = 3;
 /// The collider forces copied with the statistics.
 const FORCES_BYTES: u64 = (super::colliders::MAX_COLLIDERS * super::colliders::FORCE_WORDS * 4) as u64;
 
 /// Timestamp queries around a frame's steps, on devices that allow them inside an encoder: the
-/// GPU time per step that frame-budget pacing spends against.
+/// GPU time per step that frame-budget pacing spends against, and where it goes by phase.
 struct StepTimer {
     queries: wgpu::QuerySet,
     resolve: wgpu::Buffer,
@@ -41,7 +51,7 @@ impl StepTimer {
         if !device.features().contains(TIMESTAMP_FEATURES) {
             return None;
         }
-        let queries = device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:frame-steps"), ty: wgpu::QueryType::Timestamp, count: 2 });
+        let queries = device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("sph:query:frame-steps"), ty: wgpu::QueryType::Timestamp, count: STAMPS });
         let resolve = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("sph:buffer:frame-steps-timestamps"),
             size: TIMER_BYTES,
@@ -98,6 +108,8 @@ pub struct RenderSph {
     timer: Option<StepTimer>,
     /// Measured GPU ms per step, smoothed over readbacks (0: not measured).
     gpu_ms_per_step: f32,
+    /// Measured GPU ms per phase, smoothed the same way.
+    gpu_phase_ms: crate::stats::GpuPhaseTimes,
     /// `GpuStepState::truncated_solves` at the last readback.
     truncated_seen: u32,
     /// `SimulationControl::adaptive_recording` of the last frame.
@@ -130,6 +142,7 @@ impl RenderSph {
             compiling: None,
             timer: None,
             gpu_ms_per_step: 0.0,
+            gpu_phase_ms: Default::default(),
             truncated_seen: 0,
             adaptive_recording: true,
             loop_limit_warned: false,
@@ -376,22 +389,29 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let staging = if frame.read_stats { sph.staging.iter_mut().find(|s| !s.copied && !s.mapping) } else { None };
     let timer = sph.timer.as_ref().filter(|_| staging.is_some() && frame.steps > 0);
     if let Some(timer) = timer {
-        encoder.write_timestamp(&timer.queries, 0);
+        encoder.write_timestamp(&timer.queries, STAMP_START);
     }
     let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
     if forces {
         sim.clear_collider_forces(encoder);
     }
-    for _ in 0..frame.steps {
-        sim.encode_step(encoder);
+    for i in 0..frame.steps {
+        match timer.filter(|_| i == 0) {
+            // The first step's phases are timed too: where the time goes.
+            Some(timer) => sim.encode_step_marked(encoder, &mut |encoder, phase| encoder.write_timestamp(&timer.queries, STAMP_PHASES + phase as u32)),
+            None => sim.encode_step(encoder),
+        }
     }
     if let Some(timer) = timer {
-        encoder.write_timestamp(&timer.queries, 1);
-        encoder.resolve_query_set(&timer.queries, 0..2, &timer.resolve, 0);
+        encoder.write_timestamp(&timer.queries, STAMP_STEPS_END);
     }
     // Once per frame, after its last step (also with none: a new or paused simulation): the
     // render grid, recorded next, reads the list; the next step's merge overwrites it.
     sim.encode_surface_phase(encoder);
+    if let Some(timer) = timer {
+        encoder.write_timestamp(&timer.queries, STAMP_SURFACE_END);
+        encoder.resolve_query_set(&timer.queries, 0..STAMPS, &timer.resolve, 0);
+    }
     if let Some(staging) = staging {
         sim.encode_stats(encoder);
         encoder.copy_buffer_to_buffer(sim.stats_buffer(), 0, &staging.buffer, 0, STATS_BYTES);
@@ -455,12 +475,20 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                     latest_forces = Some((state.step, std::mem::take(&mut staging.collider_entities), mean));
                 }
                 if staging.timed_steps > 0 {
-                    let ticks: [u64; 2] = bytemuck::pod_read_unaligned(&data[state_end..state_end + TIMER_BYTES as usize]);
-                    let ms = ticks[1].saturating_sub(ticks[0]) as f64 * ms_per_tick / staging.timed_steps as f64;
+                    let ticks: [u64; STAMPS as usize] = bytemuck::pod_read_unaligned(&data[state_end..state_end + TIMER_BYTES as usize]);
+                    let span = |from: u32, to: u32| (ticks[to as usize].saturating_sub(ticks[from as usize]) as f64 * ms_per_tick) as f32;
+                    let ms = span(STAMP_START, STAMP_STEPS_END) / staging.timed_steps as f32;
                     if ms > 0.0 && ms.is_finite() {
                         // Smoothed: one frame's timing is noisy, the pacing should not jitter.
-                        let ms = ms as f32;
-                        sph.gpu_ms_per_step = if sph.gpu_ms_per_step > 0.0 { 0.5 * (sph.gpu_ms_per_step + ms) } else { ms };
+                        let smooth = |old: f32, new: f32| if old > 0.0 { 0.5 * (old + new) } else { new };
+                        sph.gpu_ms_per_step = smooth(sph.gpu_ms_per_step, ms);
+                        let p = &mut sph.gpu_phase_ms;
+                        let phase = |k: u32| span(if k == 0 { STAMP_START } else { STAMP_PHASES + k - 1 }, STAMP_PHASES + k);
+                        p.merge = smooth(p.merge, phase(0));
+                        p.interact = smooth(p.interact, phase(1));
+                        p.update = smooth(p.update, phase(2));
+                        p.split = smooth(p.split, phase(3));
+                        p.surface = smooth(p.surface, span(STAMP_STEPS_END, STAMP_SURFACE_END));
                     }
                 }
             }
@@ -489,6 +517,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         fluid.time = state.time();
         state.write_solver_stats(&mut fluid);
         fluid.gpu_ms_per_step = sph.gpu_ms_per_step;
+        fluid.gpu_phase_ms = sph.gpu_phase_ms;
         if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
             sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
             sph.sim = None;

@@ -161,6 +161,17 @@ fn real_time_pacing_spends_the_frame_budget_measured_on_the_gpu() {
     }
     // On lavapipe the GPU is the CPU: the timestamps around the steps account for most of the frame.
     assert!(gpu_ms > 0.2 * wall_ms_per_step && gpu_ms < 1.5 * wall_ms_per_step, "GPU {gpu_ms} ms/step against {wall_ms_per_step} ms/step of wall time");
+    // Where it goes: the phases of the first step of a timed frame add up to about one step, the
+    // gathers (interact) take the most, and the frame's surface list is timed apart.
+    let phases = app.world().resource::<FluidStats>().gpu_phase_ms;
+    println!("pacing: GPU ms by phase {phases:?}, their sum {:.2}", phases.step_total());
+    let total = phases.step_total() as f64;
+    assert!(total > 0.5 * gpu_ms && total < 2.0 * gpu_ms, "the phases' {total} ms against {gpu_ms} ms per step");
+    assert!(phases.merge > 0.0 && phases.split > 0.0 && phases.surface > 0.0 && phases.update >= 0.0, "{phases:?}");
+    assert!(phases.interact > phases.merge.max(phases.update).max(phases.split), "the gathers take the most: {phases:?}");
+    let diagnostics = app.world().resource::<bevy::diagnostic::DiagnosticsStore>();
+    let interact = diagnostics.get(&bevy_adaptive_sph::sim::plugin::diagnostics::GPU_INTERACT_MS).and_then(|d| d.value());
+    assert!(interact.is_some_and(|ms| ms > 0.0), "the sph/gpu_interact_ms diagnostic: {interact:?}");
 
     // Real time within a budget of 2.5 steps: the device cannot keep up (it would need hundreds of
     // steps a frame), so the budget decides: 1-4 steps a frame as the smoothed timing moves.

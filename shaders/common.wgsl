@@ -115,6 +115,11 @@ fn buckets_for(n: u32, per_particle: u32) -> u32 {
     return 1u << (32u - countLeadingZeros(m - 1u));
 }
 
+// neighbours::x_scale: cells per unit of `cell` along each axis.
+fn neighbour_x_scale() -> vec3<f32> {
+    return vec3<f32>(f32(NEIGHBOUR_X_CELLS_PER_CELL), 1.0, 1.0);
+}
+
 // neighbours::cell_sizes: cells along x are NEIGHBOUR_X_CELLS_PER_CELL times narrower.
 fn neighbour_cell_sizes(cell: f32) -> vec3<f32> {
     return vec3<f32>(cell / f32(NEIGHBOUR_X_CELLS_PER_CELL), cell, cell);
@@ -134,7 +139,7 @@ fn neighbour_cell(x: vec3<f32>, origin: vec3<f32>, lv: NeighbourLevel) -> vec3<u
 // neighbours::level_cells: the cell size (along y and z) of a level whose largest h is h_hi.
 fn neighbour_level_cell(h_hi: f32, extent: vec3<f32>) -> f32 {
     var cell = max(SUPPORT * h_hi * NEIGHBOUR_CELL_SLACK / NEIGHBOUR_CELLS_PER_RADIUS, 1e-6);
-    let needed = extent * vec3<f32>(f32(NEIGHBOUR_X_CELLS_PER_CELL), 1.0, 1.0) / f32(NEIGHBOUR_MAX_CELLS_PER_AXIS);
+    let needed = extent * neighbour_x_scale() / f32(NEIGHBOUR_MAX_CELLS_PER_AXIS);
     return max(cell, max(needed.x, max(needed.y, needed.z)));
 }
 

@@ -103,7 +103,7 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
             }
             // SphereRows::new: the centre in cells (of y and z) and the box of rows (x: narrow cells).
             let p = (sign * a.position + off - params.domain_min) * inv;
-            let xs = vec3<f32>(f32(NEIGHBOUR_X_CELLS_PER_CELL), 1.0, 1.0);
+            let xs = neighbour_x_scale();
             let lo = max(vec3<i32>(floor((p - vec3<f32>(rc)) * xs)), vec3<i32>(0));
             let hi = min(vec3<i32>(floor((p + vec3<f32>(rc)) * xs)), dims - vec3<i32>(1));
             for (var z = lo.z; z <= hi.z; z++) {

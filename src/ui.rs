@@ -421,7 +421,7 @@ fn pacing(ui: &mut egui::Ui, control: &mut SimulationControl, stats: &FluidStats
     if stats.gpu_ms_per_step > 0.0 {
         ui.label(format!("GPU {:.3} ms/step (timestamp queries)", stats.gpu_ms_per_step));
         let p = stats.gpu_phase_ms;
-        ui.label(format!("merge {:.2}, interact {:.2}, update {:.2}, split {:.2} ms; surface {:.2} ms/frame", p.merge, p.interact, p.update, p.split, p.surface))
+        ui.label(format!("merge {:.1}, interact {:.1}, update {:.1}, split {:.1} ms; surface {:.1} ms/frame", p.merge, p.interact, p.update, p.split, p.surface))
             .on_hover_text("GPU time of each phase of the first step of a timed frame, and of the frame's surface list");
     }
 }

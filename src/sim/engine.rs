@@ -739,6 +739,31 @@ mod tests {
     use super::*;
     use crate::scene::SceneDescription;
 
+    /// The buffers per particle of capacity under WCSPH, in both precisions: within the issue's
+    /// aims (256 and 160 bytes) with the transient data in dead buffers (184 and 148 at a
+    /// power-of-two capacity, whose neighbour table is exactly 4 buckets per particle).
+    #[test]
+    fn the_buffers_per_particle_stay_within_their_budget() {
+        use super::super::precision::Precision;
+        for (precision, budget) in [(Precision::Fp32, 188), (Precision::Fp16, 152)] {
+            let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}")).with_precision(precision);
+            let mut scene = SceneDescription::dam_break(Some(1000));
+            scene.sph.solver = PressureSolver::Wcsph;
+            let particles = scene.spawn_particles().unwrap();
+            let capacity = 16_384u64;
+            let before = ctx.bytes_allocated();
+            let sim = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, capacity as u32).unwrap();
+            let per_particle = (ctx.bytes_allocated() - before) / capacity;
+            println!("{precision:?}: {per_particle} bytes per particle of capacity");
+            assert!(per_particle <= budget, "{precision:?}: {per_particle} bytes per particle, budget {budget}");
+            // And it steps: the aliased buffers hold what each phase needs.
+            sim.step(&ctx, 3);
+            let state = sim.read_state(&ctx);
+            assert_eq!(state.step, 3);
+            assert!(state.surface > 0 && state.surface <= state.live, "{state:?}");
+        }
+    }
+
     #[test]
     fn a_large_h_ratio_is_reported_on_a_loop_limited_device() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));

@@ -1,7 +1,8 @@
 //! Where a step's GPU time goes: timestamp queries at the start and end of every compute pass of
 //! one recorded step ([`profile`], [`super::engine::GpuSimulation::profile_step`]). For tools and
 //! the bench (`bench` prints the passes that take the most time per configuration); the plugin's
-//! per-frame figure is the whole step's (`FluidStats::gpu_ms_per_step`).
+//! per-frame figures are the whole step's and its phases' (`FluidStats::gpu_ms_per_step`,
+//! `FluidStats::gpu_phase_ms`).
 //!
 //! Every engine pass begins through [`begin_pass`]: while a step is being profiled on the calling
 //! thread, it adds the pass's two timestamp writes; otherwise it begins the pass as before (no

@@ -132,7 +132,9 @@
 //! 2.33 / 2.99 / 3.10 / 3.24 candidates per neighbour (`neighbour_probe`, ms of a build and
 //! density gather 35 / 38 / 45 / 57 -> 31 / 42 / 54 / 67: the sort by `h` costs more than the
 //! slots saved): the waste is mostly the cells' width along `y` and `z`, not the spread of `h`
-//! within a level.
+//! within a level. Also tried: finding a candidate's cell by multiplying by a stored `1 / cell`
+//! instead of dividing (three divisions per candidate): the same CPU time, and on lavapipe
+//! 0.92-1.06x the GPU time of a step in three interleaved rounds (noise), so the division stays.
 
 use bevy::math::{IVec3, UVec3, Vec3};
 use bytemuck::{Pod, Zeroable};

@@ -622,7 +622,8 @@ impl GpuSimulation {
     }
 
     /// Phase 3: time step, density gather, density update, force gather (on `particles[1]`);
-    /// under DFSPH the divergence-free solver's step instead (phases 3-4a, [`GpuDfsph`]).
+    /// under DFSPH the divergence-free solver's step instead (phases 3-4a, [`GpuDfsph`]). Its
+    /// neighbour grids write their probes into `particles[0]`, which the split overwrites.
     pub fn encode_interact_phase(&self, encoder: &mut wgpu::CommandEncoder) {
         if self.solver == PressureSolver::Dfsph {
             // h is Eq 3 at rho0 (it changes only with merges and splits): one grid serves the step.
@@ -715,6 +716,9 @@ impl GpuSimulation {
     }
 
     /// Reads the live particles of `particles[buffer]` back (blocking; tools and tests only).
+    /// `particles[0]` holds particles between steps and up to the merge; `particles[1]` from the
+    /// merge to the split (between them `particles[0]` holds the neighbour probes, and after the
+    /// surface phase `particles[1]` holds the surface list).
     pub fn read_particles(&self, ctx: &GpuContext, buffer: usize) -> Vec<Particle> {
         let n = self.read_state(ctx).live as usize;
         let precision = ctx.precision();

@@ -143,10 +143,6 @@ fn neighbour_level_cell(h_hi: f32, extent: vec3<f32>) -> f32 {
     return max(cell, max(needed.x, max(needed.y, needed.z)));
 }
 
-// Linear workgroup index of a 2-D dispatch.
-fn linear_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wg.x + wg.y * nwg.x;
-}
 
 // ---------------------------------------------------------------------------------------------
 // Step state: one u32 word array shared by all passes (GpuStepState in src/sim/engine.rs; the

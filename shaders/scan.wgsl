@@ -9,8 +9,6 @@
 // `length[params.length_index]` (e.g. the live particle count): nothing is read back.
 
 const BLOCK: u32 = WORKGROUP * SCAN_ITEMS;
-// Most workgroups along x in one dispatch row (write_args).
-const MAX_X: u32 = 16384u;
 
 struct ScanParams {
     // Level of this dispatch (0 = the input array).
@@ -41,16 +39,12 @@ fn level_len() -> u32 {
     return n;
 }
 
-// Linear workgroup index of a 2-D dispatch (more than 65,535 workgroups).
-fn block_index(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wg.x + wg.y * nwg.x;
-}
 
 @compute @workgroup_size(WORKGROUP)
 fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
-    let block = block_index(wg, nwg);
+    let block = linear_workgroup(wg, nwg);
     let base = block * BLOCK;
     // Coalesced loads: element k * WORKGROUP + lid of the block.
     for (var k = 0u; k < SCAN_ITEMS; k++) {
@@ -102,7 +96,7 @@ fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
 fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
     let n = level_len();
-    let block = block_index(wg, nwg);
+    let block = linear_workgroup(wg, nwg);
     // A spare workgroup of the last dispatch row has no block (and no total to read).
     if block * BLOCK >= n {
         return;
@@ -116,11 +110,9 @@ fn add_block_sums(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     }
 }
 
-// Writes the indirect dispatch arguments (x, y, 1) of every level: blocks = ceil(len_k / BLOCK),
-// as y = ceil(blocks / MAX_X) rows of x = ceil(blocks / y) workgroups (fewer than y spare ones,
-// which find no elements). MAX_X is well under the 65,535 a dimension allows so that a test on
-// lavapipe (128 MiB per storage binding) reaches the 2-D path. Run as a single invocation before
-// the scan.
+// Writes the indirect dispatch arguments of every level: workgroup_grid of blocks = ceil(len_k /
+// BLOCK) workgroups (2-D beyond MAX_WORKGROUPS_X, which find no elements in their spare ones).
+// Run as a single invocation before the scan.
 @group(0) @binding(4) var<storage, read_write> args: array<u32>;
 
 @compute @workgroup_size(1)
@@ -130,11 +122,10 @@ fn write_args() {
         n = length[params.length_index];
     }
     for (var k = 0u; k < params.level; k++) {
-        let blocks = max((n + BLOCK - 1u) / BLOCK, 1u);
-        let y = (blocks + MAX_X - 1u) / MAX_X;
-        args[3u * k] = (blocks + y - 1u) / y;
-        args[3u * k + 1u] = y;
-        args[3u * k + 2u] = 1u;
+        let grid = workgroup_grid((n + BLOCK - 1u) / BLOCK);
+        args[3u * k] = grid.x;
+        args[3u * k + 1u] = grid.y;
+        args[3u * k + 2u] = grid.z;
         n = (n + BLOCK - 1u) / BLOCK;
     }
 }

@@ -22,14 +22,13 @@ struct SortParams {
 @group(0) @binding(5) var<storage, read_write> sorted: array<u32>;
 @group(0) @binding(6) var<storage, read_write> bucket_args: array<u32>;
 
-// Indirect arguments for one thread per bucket in use (2-D beyond 65,535 workgroups).
+// Indirect arguments for one thread per bucket in use (2-D beyond MAX_WORKGROUPS_X workgroups: workgroup_grid).
 @compute @workgroup_size(1)
 fn write_bucket_args() {
-    let groups = max((live[sort.table_word] + WORKGROUP - 1u) / WORKGROUP, 1u);
-    let x = min(groups, 65535u);
-    bucket_args[0] = x;
-    bucket_args[1] = (groups + x - 1u) / x;
-    bucket_args[2] = 1u;
+    let grid = workgroup_grid((live[sort.table_word] + WORKGROUP - 1u) / WORKGROUP);
+    bucket_args[0] = grid.x;
+    bucket_args[1] = grid.y;
+    bucket_args[2] = grid.z;
 }
 
 // Zeroes the counts of the buckets in use (dispatched by bucket_args).

@@ -7,7 +7,13 @@ use super::error::GpuSimError;
 /// Workgroup size of every per-particle pass.
 pub const WORKGROUP: u32 = 256;
 
-/// The pipeline writing `(x, y, 1)` for `ceil(live / 256)` workgroups.
+/// Most workgroups along `x` in a dispatch whose size the GPU decides (`workgroup_grid` in
+/// `shaders/workgroups.wgsl`): beyond it the grid has rows along `y`. Well under the 65,535 a
+/// dimension allows everywhere, so that a scan test on lavapipe (128 MiB per storage binding)
+/// reaches the 2-D path that the per-particle passes take beyond 4.2M particles.
+pub const MAX_WORKGROUPS_X: u32 = 16_384;
+
+/// The pipeline writing `(x, y, 1)` for `ceil(live / 256)` workgroups (`workgroup_grid`).
 pub struct ParticleDispatch {
     pipeline: wgpu::ComputePipeline,
     bind_group: wgpu::BindGroup,

@@ -313,6 +313,13 @@ pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
     if limits.max_compute_workgroup_size_x < workgroup || limits.max_compute_invocations_per_workgroup < workgroup {
         return Err(format!("the GPU does not support compute workgroups of {workgroup} invocations"));
     }
+    let rows = super::dispatch::MAX_WORKGROUPS_X;
+    if limits.max_compute_workgroups_per_dimension < rows {
+        return Err(format!(
+            "the GPU allows {} compute workgroups per dimension, the simulation needs {rows}",
+            limits.max_compute_workgroups_per_dimension
+        ));
+    }
     // The statistics pass keeps one `Partial` per invocation in workgroup memory.
     let tile = workgroup * super::stats::PARTIAL_BYTES;
     if limits.max_compute_workgroup_storage_size < tile {

@@ -173,7 +173,8 @@ mod tests {
     #[test]
     fn gpu_scan_in_more_than_one_dispatch_row() {
         // 16.8M elements need 16,399 workgroups of 1,024 in the first level, more than a row of
-        // 16,384 (scan.wgsl's MAX_X): the 2-D dispatch path (two rows of 8,200).
+        // 16,384 (dispatch::MAX_WORKGROUPS_X): the 2-D grid of `workgroup_grid` (two rows of 8,200),
+        // the same function that lays out every per-particle pass beyond 4.2M particles.
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         let n = 16_384usize * BLOCK as usize + 15_071;
         let input: Vec<u32> = (0..n as u32).map(|i| i & 1).collect();

@@ -74,8 +74,12 @@ pub fn state_words() -> [(&'static str, u32); 31] {
     ]
 }
 
+/// `shaders/workgroups.wgsl`: the workgroup grid of the passes whose size the GPU decides.
+pub const WORKGROUPS: &str = include_str!("../../shaders/workgroups.wgsl");
+
 /// The generated WGSL prelude: every constant that Rust and WGSL share, written from its Rust
-/// definition, so the two cannot drift apart (each pass is compiled with it in front).
+/// definition, so the two cannot drift apart, then [`WORKGROUPS`] (each pass is compiled with
+/// it in front).
 pub fn prelude() -> &'static str {
     static PRELUDE: OnceLock<String> = OnceLock::new();
     PRELUDE.get_or_init(|| {
@@ -100,6 +104,7 @@ pub fn prelude() -> &'static str {
         u("MESH_HEADER_WORDS", crate::collider::mesh::MESH_HEADER_WORDS as u32);
         u("MAX_DRAINS", crate::drain::MAX_DRAINS as u32);
         u("WORKGROUP", super::dispatch::WORKGROUP);
+        u("MAX_WORKGROUPS_X", super::dispatch::MAX_WORKGROUPS_X);
         u("SCAN_ITEMS", super::scan::SCAN_ITEMS);
         u("DRAIN_CUBOID", super::split::DRAIN_CUBOID);
         u("DRAIN_SPHERE", super::split::DRAIN_SPHERE);
@@ -136,6 +141,8 @@ pub fn prelude() -> &'static str {
             f("DFSPH_STATIC_RELEASE", d::STATIC_RELEASE);
             f("DFSPH_ERROR_SCALE", d::ERROR_SCALE);
         }
+        // The workgroup grid every pass shares (functions of the constants above).
+        s.push_str(WORKGROUPS);
         s
     })
 }
@@ -268,7 +275,7 @@ mod tests {
         // (naga would refuse a second definition; this names the file).
         let names: Vec<&str> = prelude().lines().filter_map(|l| l.strip_prefix("const ")).filter_map(|l| l.split(':').next()).collect();
         assert!(names.len() >= 30, "{names:?}");
-        for (file, src) in [("common.wgsl", COMMON), ("hash.wgsl", HASH), ("render_cells.wgsl", RENDER_CELLS), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS), ("collider.wgsl", crate::collider::WGSL)] {
+        for (file, src) in [("common.wgsl", COMMON), ("workgroups.wgsl", WORKGROUPS), ("hash.wgsl", HASH), ("render_cells.wgsl", RENDER_CELLS), ("boundary.wgsl", BOUNDARY), ("neighbours.wgsl", NEIGHBOURS), ("collider.wgsl", crate::collider::WGSL)] {
             for name in &names {
                 assert!(!src.contains(&format!("const {name}:")), "{file} defines {name}, which the prelude generates");
             }

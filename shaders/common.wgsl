@@ -109,9 +109,10 @@ fn neighbour_table_for(n: u32) -> u32 {
     return buckets_for(n, NEIGHBOUR_TABLE_BUCKETS_PER_PARTICLE);
 }
 
-// neighbours::buckets_for: max(k n, 1024) rounded up to a power of two.
+// neighbours::buckets_for: max(k n, 1024) rounded up to a power of two, at most 2^31 (k n is
+// capped before it could wrap past 2^32).
 fn buckets_for(n: u32, per_particle: u32) -> u32 {
-    let m = max(per_particle * n, 1024u);
+    let m = max(min(n, 0x80000000u / per_particle) * per_particle, 1024u);
     return 1u << (32u - countLeadingZeros(m - 1u));
 }
 

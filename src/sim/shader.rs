@@ -208,6 +208,37 @@ mod tests {
         ]
     }
 
+    /// The WGSL table sizes equal their Rust definitions on the device, up to counts whose bucket
+    /// count `k n` would wrap a `u32` (both cap the table at 2^31 buckets).
+    #[test]
+    fn table_sizes_match_their_rust_definitions_on_the_gpu() {
+        use crate::neighbours::{neighbour_table_size, table_size};
+        let ctx = super::super::context::GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let counts: Vec<u32> = vec![0, 1, 511, 512, 513, 4_097, 100_000, (1 << 29) - 1, 1 << 29, (1 << 29) + 1, 1 << 30, (1 << 30) + 7, 1 << 31, u32::MAX];
+        let pass = "@group(0) @binding(0) var<storage, read> counts: array<u32>;
+@group(0) @binding(1) var<storage, read_write> sizes: array<vec2<u32>>;
+@compute @workgroup_size(1)
+fn sizes_of(@builtin(global_invocation_id) id: vec3<u32>) {
+    sizes[id.x] = vec2<u32>(table_for(counts[id.x]), neighbour_table_for(counts[id.x]));
+}";
+        let pipeline = ctx.compute_pipeline("sph:test:table-sizes", &with_common(pass, Precision::Fp32), "sizes_of").unwrap_or_else(|e| panic!("{e}"));
+        let input = ctx.storage_init("sph:test:counts", &counts);
+        let output = ctx.storage("sph:test:sizes", counts.len() as u64 * 8, wgpu::BufferUsages::empty());
+        let group = ctx.bind_group("sph:test:table-sizes", &pipeline.get_bind_group_layout(0), &[(0, &input), (1, &output)]);
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:table-sizes") });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:test:table-sizes"), timestamp_writes: None });
+            pass.set_pipeline(&pipeline);
+            pass.set_bind_group(0, &group, &[]);
+            pass.dispatch_workgroups(counts.len() as u32, 1, 1);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        let sizes: Vec<[u32; 2]> = ctx.read_back(&output, counts.len());
+        for (&n, got) in counts.iter().zip(&sizes) {
+            assert_eq!(*got, [table_size(n), neighbour_table_size(n)], "tables for {n} particles");
+        }
+    }
+
     fn parse(name: &str, source: &str) -> naga::Module {
         let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)));
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())

@@ -144,7 +144,6 @@ fn neighbour_level_cell(h_hi: f32, extent: vec3<f32>) -> f32 {
     return max(cell, max(needed.x, max(needed.y, needed.z)));
 }
 
-
 // ---------------------------------------------------------------------------------------------
 // Step state: one u32 word array shared by all passes (GpuStepState in src/sim/engine.rs; the
 // STATE_* word indices are in the prelude, from its field offsets). Floats are stored as their

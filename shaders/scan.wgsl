@@ -39,7 +39,6 @@ fn level_len() -> u32 {
     return n;
 }
 
-
 @compute @workgroup_size(WORKGROUP)
 fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {

@@ -218,20 +218,17 @@ mod tests {
         let pass = "@group(0) @binding(0) var<storage, read> counts: array<u32>;
 @group(0) @binding(1) var<storage, read_write> sizes: array<vec2<u32>>;
 @compute @workgroup_size(1)
-fn sizes_of(@builtin(global_invocation_id) id: vec3<u32>) {
-    sizes[id.x] = vec2<u32>(table_for(counts[id.x]), neighbour_table_for(counts[id.x]));
+fn sizes_of() {
+    for (var k = 0u; k < arrayLength(&counts); k++) {
+        sizes[k] = vec2<u32>(table_for(counts[k]), neighbour_table_for(counts[k]));
+    }
 }";
         let pipeline = ctx.compute_pipeline("sph:test:table-sizes", &with_common(pass, Precision::Fp32), "sizes_of").unwrap_or_else(|e| panic!("{e}"));
         let input = ctx.storage_init("sph:test:counts", &counts);
         let output = ctx.storage("sph:test:sizes", counts.len() as u64 * 8, wgpu::BufferUsages::empty());
         let group = ctx.bind_group("sph:test:table-sizes", &pipeline.get_bind_group_layout(0), &[(0, &input), (1, &output)]);
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:table-sizes") });
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("sph:test:table-sizes"), timestamp_writes: None });
-            pass.set_pipeline(&pipeline);
-            pass.set_bind_group(0, &group, &[]);
-            pass.dispatch_workgroups(counts.len() as u32, 1, 1);
-        }
+        super::super::context::GpuContext::pass(&mut encoder, "sph:test:table-sizes", &pipeline, &group, None);
         ctx.queue.submit([encoder.finish()]);
         let sizes: Vec<[u32; 2]> = ctx.read_back(&output, counts.len());
         for (&n, got) in counts.iter().zip(&sizes) {

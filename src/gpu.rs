@@ -49,14 +49,45 @@ impl std::error::Error for NoAdapter {}
 /// `WGPU_FORCE_FALLBACK_ADAPTER` and `WGPU_POWER_PREF`).
 pub fn probe_adapter() -> Result<AdapterSummary, NoAdapter> {
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter = bevy::tasks::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
-        .map_err(|e| NoAdapter { reason: e.to_string() })?;
+    Ok(summary(&request_adapter(&instance)?))
+}
+
+/// What `adapter` is.
+pub(crate) fn summary(adapter: &wgpu::Adapter) -> AdapterSummary {
     let info = adapter.get_info();
-    Ok(AdapterSummary {
+    AdapterSummary {
         name: info.name,
         backend: format!("{:?}", info.backend),
         device_type: format!("{:?}", info.device_type),
         driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+    }
+}
+
+/// The adapter the environment chooses: the first whose name contains `WGPU_ADAPTER_NAME`
+/// (case-insensitive) where that is set, else wgpu's default for `WGPU_POWER_PREF`. As
+/// `wgpu::util::initialize_adapter_from_env_or_default`, except that a name matching no adapter is
+/// a [`NoAdapter`] naming the adapters there are, not a panic inside wgpu.
+pub(crate) fn request_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, NoAdapter> {
+    if let Some(wanted) = std::env::var("WGPU_ADAPTER_NAME").ok().filter(|n| !n.is_empty()) {
+        let adapters = bevy::tasks::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+        let chosen = adapter_named(&wanted, &names)?;
+        return Ok(adapters.into_iter().nth(chosen).expect("adapter_named returns an index into the names"));
+    }
+    let options = wgpu::RequestAdapterOptions { power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(), ..Default::default() };
+    bevy::tasks::block_on(instance.request_adapter(&options)).map_err(|e| NoAdapter { reason: e.to_string() })
+}
+
+/// The index of the first of `names` that contains `wanted` (case-insensitive, as wgpu matches
+/// `WGPU_ADAPTER_NAME`), or why none does.
+fn adapter_named(wanted: &str, names: &[String]) -> Result<usize, NoAdapter> {
+    let lower = wanted.to_lowercase();
+    names.iter().position(|n| n.to_lowercase().contains(&lower)).ok_or_else(|| NoAdapter {
+        reason: if names.is_empty() {
+            format!("WGPU_ADAPTER_NAME={wanted}, and wgpu sees no adapter at all")
+        } else {
+            format!("WGPU_ADAPTER_NAME={wanted} matches none of the adapters wgpu sees: {}", names.join(", "))
+        },
     })
 }
 
@@ -71,6 +102,19 @@ mod tests {
             Ok(a) => println!("GPU adapter: {a}"),
             Err(e) => panic!("{e}"),
         }
+    }
+
+    /// A `WGPU_ADAPTER_NAME` that matches nothing is an error that names the adapters and the fix
+    /// (wgpu's own lookup panics).
+    #[test]
+    fn an_adapter_name_matching_nothing_is_an_error() {
+        let names = vec!["NVIDIA H100".to_string(), "llvmpipe (LLVM 15.0.6, 256 bits)".to_string()];
+        assert_eq!(adapter_named("LLVMpipe", &names).unwrap(), 1);
+        assert_eq!(adapter_named("h100", &names).unwrap(), 0);
+        let msg = adapter_named("radeon", &names).unwrap_err().to_string();
+        assert!(msg.contains("WGPU_ADAPTER_NAME=radeon") && msg.contains("NVIDIA H100, llvmpipe") && msg.contains("mesa-vulkan-drivers"), "{msg}");
+        let msg = adapter_named("llvmpipe", &[]).unwrap_err().to_string();
+        assert!(msg.contains("no adapter at all") && msg.contains("mesa-vulkan-drivers"), "{msg}");
     }
 
     #[test]

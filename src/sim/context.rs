@@ -7,7 +7,7 @@ use wgpu::util::DeviceExt;
 
 use super::pipelines::{PipelineError, SphPipelines};
 use super::precision::Precision;
-use crate::gpu::{probe_adapter, AdapterSummary, NoAdapter};
+use crate::gpu::{AdapterSummary, NoAdapter};
 
 /// Compute dispatches recorded by the engine since the start (every dispatch site calls
 /// [`count_dispatch`]); [`crate::sim::engine::GpuSimulation::dispatches_per_step`] reads it.
@@ -83,10 +83,9 @@ impl GpuContext {
     /// Creates a device on the adapter chosen by the environment (see [`crate::gpu`]), with the
     /// adapter's own limits.
     pub fn new() -> Result<Self, GpuError> {
-        let summary = probe_adapter().map_err(GpuError::NoAdapter)?;
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = bevy::tasks::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
-            .map_err(|e| GpuError::NoAdapter(NoAdapter { reason: e.to_string() }))?;
+        let adapter = crate::gpu::request_adapter(&instance).map_err(GpuError::NoAdapter)?;
+        let summary = crate::gpu::summary(&adapter);
         // Timestamp queries where the adapter has them (the bench times each pass with them).
         let desc = wgpu::DeviceDescriptor {
             label: Some("sph:device"),

@@ -54,6 +54,20 @@ fn boundary_mirror(bd: Boundary, k: u32, x: vec3<f32>, reach: f32, sign: ptr<fun
     return true;
 }
 
+// The mirrors k for which boundary_mirror(bd, k, x, reach) is true, as bit k (so the gathers
+// step from one to the next with firstTrailingBit instead of trying all 27). Per axis the digits
+// allowed (bit 0: none, always; bit 1: the low wall within reach; bit 2: the high one), then the
+// product set: spreading one axis' bits by 3 (y) or 9 (z) places and multiplying, with no carry
+// since each factor's bits fall in disjoint places.
+fn boundary_mirror_mask(bd: Boundary, x: vec3<f32>, reach: f32) -> u32 {
+    let near_lo = abs(x - bd.lo) < vec3<f32>(reach);
+    let near_hi = abs(x - bd.hi) < vec3<f32>(reach);
+    let digits = vec3<u32>(1u) | select(vec3<u32>(0u), vec3<u32>(2u), near_lo) | select(vec3<u32>(0u), vec3<u32>(4u), near_hi);
+    let y = (digits.y & 1u) | ((digits.y & 2u) << 2u) | ((digits.y & 4u) << 4u);
+    let z = (digits.z & 1u) | ((digits.z & 2u) << 8u) | ((digits.z & 4u) << 16u);
+    return digits.x * y * z;
+}
+
 // BoxBoundary::resolve: a particle that left the interior is put back on it; moving outward, its
 // normal velocity is reversed and scaled by the restitution, its tangential damped by the friction.
 fn boundary_resolve(bd: Boundary, x: ptr<function, vec3<f32>>, v: ptr<function, vec3<f32>>) {

@@ -95,12 +95,18 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
         let rc = radius * NEIGHBOUR_CELL_SLACK * inv;
         let rc2 = rc * rc;
         let dims = vec3<i32>(lv.dims);
-        for (var mi = 0u; mi < BOUNDARY_MIRRORS; mi++) {
+        // The mirrors within reach, in increasing order (firstTrailingBit), not all 27 tried.
+        var mirrors = boundary_mirror_mask(bd, a.position, radius);
+        loop {
+            if mirrors == 0u {
+                break;
+            }
+            let mi = firstTrailingBit(mirrors);
+            mirrors &= mirrors - 1u;
             var sign: vec3<f32>;
             var off: vec3<f32>;
-            if !boundary_mirror(bd, mi, a.position, radius, &sign, &off) {
-                continue;
-            }
+            // In the mask, so within reach: only the reflection is wanted.
+            boundary_mirror(bd, mi, a.position, 3.4e38, &sign, &off);
             // SphereRows::new: the centre in cells (of y and z) and the box of rows (x: narrow cells).
             let p = (sign * a.position + off - params.domain_min) * inv;
             let xs = neighbour_x_scale();

@@ -236,6 +236,93 @@ fn sizes_of() {
         }
     }
 
+    /// The gathers' mirror enumeration (`boundary_mirror_mask`, then `boundary_mirror` for each
+    /// bit in increasing order) gives the CPU twin's images (`BoxBoundary::mirrors`), in its order,
+    /// and the mask holds exactly the mirrors `boundary_mirror` accepts: inside, near one wall,
+    /// along edges and corners, a box thinner than the reach (both walls of an axis), on a wall.
+    #[test]
+    fn the_mirror_mask_enumerates_the_cpu_twins_images_in_order() {
+        use crate::boundary::BoxBoundary;
+        use bevy::math::Vec3;
+        let ctx = super::super::context::GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let (lo, hi) = (Vec3::new(-0.5, 0.0, 0.25), Vec3::new(0.5, 0.04, 1.25));
+        let boundary = BoxBoundary { lo, hi, interior: (lo, hi), restitution: 0.0, friction: 0.0 };
+        let mut points = vec![Vec3::new(0.0, 0.02, 0.75), Vec3::new(-0.49, 0.02, 0.75), Vec3::new(0.499, 0.001, 1.249), Vec3::new(-0.5, 0.0, 0.25), Vec3::new(0.45, 0.039, 0.3)];
+        // A lattice over the box and a little past it.
+        for i in 0..6 {
+            for k in 0..6 {
+                points.push(lo + (hi - lo) * Vec3::new(i as f32 / 5.0 * 1.02 - 0.01, (i + k) as f32 % 3.0 / 2.0, k as f32 / 5.0));
+            }
+        }
+        let reaches = [0.0f32, 0.005, 0.03, 0.1, 2.0];
+        let inputs: Vec<[f32; 4]> = points.iter().flat_map(|x| reaches.iter().map(move |&r| [x.x, x.y, x.z, r])).collect();
+        let pass = "@group(0) @binding(0) var<storage, read> inputs: array<vec4<f32>>;
+// Per input: the mask, the mirrors boundary_mirror accepts (all 27 tried), then 27 images.
+@group(0) @binding(1) var<storage, read_write> out: array<vec4<f32>>;
+@compute @workgroup_size(1)
+fn mirrors_of() {
+    let bd = Boundary(BOX_LO, 0.0, BOX_HI, 0.0, BOX_LO, BOX_HI);
+    for (var n = 0u; n < arrayLength(&inputs); n++) {
+        let x = inputs[n].xyz;
+        let reach = inputs[n].w;
+        var accepted = 0u;
+        for (var k = 0u; k < BOUNDARY_MIRRORS; k++) {
+            var sign: vec3<f32>;
+            var off: vec3<f32>;
+            if boundary_mirror(bd, k, x, reach, &sign, &off) {
+                accepted |= 1u << k;
+            }
+        }
+        let base = n * 29u;
+        var mask = boundary_mirror_mask(bd, x, reach);
+        out[base] = vec4<f32>(bitcast<f32>(mask), bitcast<f32>(accepted), 0.0, 0.0);
+        var m = 0u;
+        loop {
+            if mask == 0u {
+                break;
+            }
+            let k = firstTrailingBit(mask);
+            mask &= mask - 1u;
+            var sign: vec3<f32>;
+            var off: vec3<f32>;
+            boundary_mirror(bd, k, x, 3.4e38, &sign, &off);
+            out[base + 1u + m] = vec4<f32>(sign * x + off, f32(k));
+            m++;
+        }
+    }
+}";
+        let pass = pass
+            .replace("BOX_LO", &format!("vec3<f32>({:?}, {:?}, {:?})", lo.x, lo.y, lo.z))
+            .replace("BOX_HI", &format!("vec3<f32>({:?}, {:?}, {:?})", hi.x, hi.y, hi.z));
+        let pipeline = ctx.compute_pipeline("sph:test:mirror-mask", &with_common(&pass, Precision::Fp32), "mirrors_of").unwrap_or_else(|e| panic!("{e}"));
+        let input = ctx.storage_init("sph:test:mirror-inputs", &inputs);
+        let output = ctx.storage("sph:test:mirror-images", inputs.len() as u64 * 29 * 16, wgpu::BufferUsages::empty());
+        let group = ctx.bind_group("sph:test:mirror-mask", &pipeline.get_bind_group_layout(0), &[(0, &input), (1, &output)]);
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:mirror-mask") });
+        super::super::context::GpuContext::pass(&mut encoder, "sph:test:mirror-mask", &pipeline, &group, None);
+        ctx.queue.submit([encoder.finish()]);
+        let got: Vec<[f32; 4]> = ctx.read_back(&output, inputs.len() * 29);
+        let mut mirrors = Vec::new();
+        let (mut several, mut most) = (0, 0);
+        for (n, input) in inputs.iter().enumerate() {
+            let (x, reach) = (Vec3::new(input[0], input[1], input[2]), input[3]);
+            let head = got[n * 29];
+            let (mask, accepted) = (head[0].to_bits(), head[1].to_bits());
+            assert_eq!(mask, accepted, "mask {mask:#b} against boundary_mirror's {accepted:#b} at {x} reach {reach}");
+            boundary.mirrors(x, reach, &mut mirrors);
+            assert_eq!(mask.count_ones() as usize, mirrors.len(), "mirrors at {x} reach {reach}");
+            several += usize::from(mirrors.len() > 1);
+            most = most.max(mirrors.len());
+            for (m, mirror) in mirrors.iter().enumerate() {
+                let image = got[n * 29 + 1 + m];
+                let want = mirror.apply(x);
+                assert!((Vec3::new(image[0], image[1], image[2]) - want).length() <= 1e-6, "image {m} (mirror {}) at {x} reach {reach}: {image:?}, CPU {want}", image[3]);
+            }
+        }
+        // The inputs reach walls: most have several images, some all 27.
+        assert!(several > inputs.len() / 2 && most == 27, "{several} of {} inputs have a mirror, at most {most} images", inputs.len());
+    }
+
     fn parse(name: &str, source: &str) -> naga::Module {
         let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)));
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())

@@ -62,6 +62,8 @@ pub enum GpuError {
     NoAdapter(NoAdapter),
     /// The adapter refused the device.
     Device(String),
+    /// The adapter lacks a capability the passes need (named).
+    Unsupported(String),
 }
 
 impl std::fmt::Display for GpuError {
@@ -69,11 +71,50 @@ impl std::fmt::Display for GpuError {
         match self {
             GpuError::NoAdapter(e) => write!(f, "{e}"),
             GpuError::Device(e) => write!(f, "the GPU adapter refused to create a device: {e}"),
+            GpuError::Unsupported(e) => write!(f, "the GPU adapter cannot run the simulation: {e}"),
         }
     }
 }
 
 impl std::error::Error for GpuError {}
+
+/// The device limits the passes need, with a message naming what is missing (the plugin's
+/// [`check_capabilities`](super::plugin::check_capabilities), and every [`GpuContext::new`]).
+pub fn check_limits(limits: &wgpu::Limits) -> Result<(), String> {
+    use super::plugin::{REQUIRED_STORAGE_BINDING_BYTES, REQUIRED_STORAGE_BUFFERS};
+    if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
+        return Err(format!(
+            "the GPU allows {} storage buffers per shader stage, the simulation needs {REQUIRED_STORAGE_BUFFERS}",
+            limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    if limits.max_storage_buffer_binding_size < REQUIRED_STORAGE_BINDING_BYTES {
+        return Err(format!(
+            "the GPU allows storage buffers of {} bytes, the simulation needs {REQUIRED_STORAGE_BINDING_BYTES}",
+            limits.max_storage_buffer_binding_size
+        ));
+    }
+    let workgroup = super::dispatch::WORKGROUP;
+    if limits.max_compute_workgroup_size_x < workgroup || limits.max_compute_invocations_per_workgroup < workgroup {
+        return Err(format!("the GPU does not support compute workgroups of {workgroup} invocations"));
+    }
+    let rows = super::dispatch::MAX_WORKGROUPS_X;
+    if limits.max_compute_workgroups_per_dimension < rows {
+        return Err(format!(
+            "the GPU allows {} compute workgroups per dimension, the simulation needs {rows}",
+            limits.max_compute_workgroups_per_dimension
+        ));
+    }
+    // The statistics pass keeps one `Partial` per invocation in workgroup memory.
+    let tile = workgroup * super::stats::PARTIAL_BYTES;
+    if limits.max_compute_workgroup_storage_size < tile {
+        return Err(format!(
+            "the GPU offers {} bytes of workgroup memory, the statistics pass needs {tile}",
+            limits.max_compute_workgroup_storage_size
+        ));
+    }
+    Ok(())
+}
 
 /// The features timestamps inside a command encoder need (the plugin's frame timing, the
 /// bench's phase times).
@@ -86,6 +127,11 @@ impl GpuContext {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = crate::gpu::request_adapter(&instance).map_err(GpuError::NoAdapter)?;
         let summary = crate::gpu::summary(&adapter);
+        // The plugin's check (Plugin::finish), for the bench, the runner and the tests too.
+        if !adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+            return Err(GpuError::Unsupported(format!("{} does not support compute shaders", summary.name)));
+        }
+        check_limits(&adapter.limits()).map_err(|e| GpuError::Unsupported(format!("{}: {e}", summary.name)))?;
         // Timestamp queries where the adapter has them (the bench times each pass with them).
         let desc = wgpu::DeviceDescriptor {
             label: Some("sph:device"),
@@ -356,5 +402,28 @@ mod tests {
         assert!(err.contains("sph:pipeline:broken"), "{err}");
         let err = ctx.compute_pipeline("sph:pipeline:missing-entry", "@compute @workgroup_size(1) fn main() {}", "nope").unwrap_err().to_string();
         assert!(err.contains("sph:pipeline:missing-entry"), "{err}");
+    }
+
+    /// The device this runs on passes the capability check (GpuContext::new ran it); WebGPU's
+    /// downlevel limits (4 storage buffers per stage) fail it with the limit and the need named,
+    /// and each other limit the check reads is named when it alone falls short.
+    #[test]
+    fn the_capability_check_names_the_limit_that_falls_short() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        check_limits(&ctx.device.limits()).unwrap_or_else(|e| panic!("{e}"));
+        let err = check_limits(&wgpu::Limits::downlevel_defaults()).unwrap_err();
+        assert!(err.contains("4 storage buffers") && err.contains("needs 11"), "{err}");
+        let good = ctx.device.limits();
+        let rows = super::super::dispatch::MAX_WORKGROUPS_X - 1;
+        let short = [
+            ("storage buffers of 1024 bytes".to_string(), wgpu::Limits { max_storage_buffer_binding_size: 1024, ..good.clone() }),
+            ("workgroups of".to_string(), wgpu::Limits { max_compute_invocations_per_workgroup: 32, ..good.clone() }),
+            (format!("allows {rows} compute workgroups per dimension"), wgpu::Limits { max_compute_workgroups_per_dimension: rows, ..good.clone() }),
+            ("1024 bytes of workgroup memory".to_string(), wgpu::Limits { max_compute_workgroup_storage_size: 1024, ..good.clone() }),
+        ];
+        for (named, limits) in short {
+            let err = check_limits(&limits).unwrap_err();
+            assert!(err.contains(&named), "'{named}' not in: {err}");
+        }
     }
 }

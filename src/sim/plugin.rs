@@ -296,39 +296,7 @@ fn warn_precision_change(precision: Option<Res<Precision>>, in_use: Option<Res<P
 
 /// The device capabilities the passes need, with a message naming what is missing.
 pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
-    let limits = device.limits();
-    if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
-        return Err(format!(
-            "the GPU allows {} storage buffers per shader stage, the simulation needs {REQUIRED_STORAGE_BUFFERS}",
-            limits.max_storage_buffers_per_shader_stage
-        ));
-    }
-    if limits.max_storage_buffer_binding_size < REQUIRED_STORAGE_BINDING_BYTES {
-        return Err(format!(
-            "the GPU allows storage buffers of {} bytes, the simulation needs {REQUIRED_STORAGE_BINDING_BYTES}",
-            limits.max_storage_buffer_binding_size
-        ));
-    }
-    let workgroup = super::dispatch::WORKGROUP;
-    if limits.max_compute_workgroup_size_x < workgroup || limits.max_compute_invocations_per_workgroup < workgroup {
-        return Err(format!("the GPU does not support compute workgroups of {workgroup} invocations"));
-    }
-    let rows = super::dispatch::MAX_WORKGROUPS_X;
-    if limits.max_compute_workgroups_per_dimension < rows {
-        return Err(format!(
-            "the GPU allows {} compute workgroups per dimension, the simulation needs {rows}",
-            limits.max_compute_workgroups_per_dimension
-        ));
-    }
-    // The statistics pass keeps one `Partial` per invocation in workgroup memory.
-    let tile = workgroup * super::stats::PARTIAL_BYTES;
-    if limits.max_compute_workgroup_storage_size < tile {
-        return Err(format!(
-            "the GPU offers {} bytes of workgroup memory, the statistics pass needs {tile}",
-            limits.max_compute_workgroup_storage_size
-        ));
-    }
-    Ok(())
+    super::context::check_limits(&device.limits())
 }
 
 /// Accepts valid parameter changes; reverts and logs invalid ones.

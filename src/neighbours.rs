@@ -119,7 +119,9 @@
 //! from 2.39 to 1.91 on `table2-19964`. DFSPH (one round, `--solver dfsph`): the gather before
 //! the solves 148 -> 145 ms, the step's passes 508 -> 505 ms. The only scheme at or below 2.5 at
 //! every stage of the run is six levels x1.41 with these narrow cells, and on lavapipe it costs
-//! 1.2x the GPU time of a dam-break step and 1.5x the CPU time (its rows: about 1.8x). Cells of
+//! 1.2x the GPU time of a dam-break step and 1.5x the CPU time (its rows: about 1.8x); since the
+//! gathers step through the wall mirrors by a mask (`boundary_mirror_mask`), which saved the four
+//! levels more than it saves the six their rows, 1.3-1.6x the gathers' time (docs/benchmarks.md). Cells of
 //! `R/1.5` (fewest rows) were the fastest in some rounds and not in others; the level count,
 //! ratio and cell shapes stay constants to be measured again on a hardware GPU.
 //!

@@ -11,8 +11,9 @@
 # - interactive.json: `bench --interactive --quick`, the plugin in a Bevy app drawing the adaptive
 #   dam break (8,000 and 20,000 particles) every frame at 1280x720 under frame-budget pacing
 #   (issue 12: frames per second and the real-time factor an app sees on that GPU).
-# The neighbour-search schemes (issue 10 item 2) run the adaptive dam break in two interleaved
-# rounds; their tables are in the log.
+# The neighbour-search schemes (issue 10 item 2) and the batched neighbour visits
+# (scripts/device-variants/) run the adaptive dam break in two interleaved rounds; their tables
+# are in the log.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 KIT=$PWD/.device-kit
@@ -53,10 +54,11 @@ stage() { # limit in seconds, label, command...
 #    at the end of a run: a part cut short loses only itself). The largest Table 2 sizes first.
 stage 150 bench-large "$BIN/bench-main" --only table2-61336,table2-127452 --json "$OUT/bench-large.json"
 stage 150 bench-rest "$BIN/bench-main" --only table1-3003,table1-6992,table1-19964,table2-6992,table2-19964,dam-break-8000,dam-break-20000,dam-break-8000-tank8x,dam-break-8000-tank64x,level-20x5x20-1m3 --json "$OUT/bench-rest.json"
-# 2. Neighbour-search schemes on the adaptive dam break, two interleaved rounds (issue 10 item 2).
+# 2. Neighbour-search schemes and variants on the adaptive dam break, two interleaved rounds
+#    (issue 10 item 2; four binaries, 20 s each at most: the stages' limits sum to 560 s).
 for round in 1 2; do
   for b in "$BIN"/bench-*; do
-    stage 25 "neighbours-$(basename "$b")-round$round" "$b" --no-cpu --only dam-break-8000
+    stage 20 "neighbours-$(basename "$b")-round$round" "$b" --no-cpu --only dam-break-8000
   done
 done
 # 3. The plugin in an app, drawn every frame (issue 12): 4 runs of 6 s of frames and their start.

@@ -64,7 +64,8 @@ pub(crate) fn summary(adapter: &wgpu::Adapter) -> AdapterSummary {
 }
 
 /// The adapter the environment chooses: the first whose name contains `WGPU_ADAPTER_NAME`
-/// (case-insensitive) where that is set, else wgpu's default for `WGPU_POWER_PREF`. As
+/// (case-insensitive) where that is set, else wgpu's default for `WGPU_POWER_PREF` (a software
+/// adapter where `WGPU_FORCE_FALLBACK_ADAPTER` is set and not `0` or `false`, as in an app). As
 /// `wgpu::util::initialize_adapter_from_env_or_default`, except that a name matching no adapter is
 /// a [`NoAdapter`] naming the adapters there are, not a panic inside wgpu.
 pub(crate) fn request_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, NoAdapter> {
@@ -74,7 +75,13 @@ pub(crate) fn request_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter
         let chosen = adapter_named(&wanted, &names)?;
         return Ok(adapters.into_iter().nth(chosen).expect("adapter_named returns an index into the names"));
     }
-    let options = wgpu::RequestAdapterOptions { power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(), ..Default::default() };
+    // As Bevy's renderer reads it (bevy_render::renderer::initialize_renderer).
+    let force_fallback_adapter = std::env::var("WGPU_FORCE_FALLBACK_ADAPTER").is_ok_and(|v| !(v.is_empty() || v == "0" || v == "false"));
+    let options = wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
+        force_fallback_adapter,
+        ..Default::default()
+    };
     bevy::tasks::block_on(instance.request_adapter(&options)).map_err(|e| NoAdapter { reason: e.to_string() })
 }
 

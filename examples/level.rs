@@ -15,6 +15,7 @@ use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::render::offscreen::windowless_plugins;
 use bevy_adaptive_sph::ui::SphEguiPlugin;
 use bevy_egui::input::EguiWantsInput;
 use bevy_egui::EguiPlugin;
@@ -27,11 +28,7 @@ fn main() -> AppExit {
     let mut app = App::new();
     match frames {
         Some(frames) => {
-            app.add_plugins(
-                DefaultPlugins
-                    .set(WindowPlugin { primary_window: None, exit_condition: bevy::window::ExitCondition::DontExit, ..default() })
-                    .disable::<bevy::winit::WinitPlugin>(),
-            )
+            app.add_plugins(windowless_plugins())
             .add_plugins(bevy::app::ScheduleRunnerPlugin::run_loop(std::time::Duration::ZERO))
             // A headless run is a check: the same steps every frame, statistics every frame.
             .insert_resource(SimulationControl { stats_interval: 1, ..SimulationControl::fixed(2) })

@@ -8,17 +8,14 @@
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
 use bevy_adaptive_sph::prelude::*;
+use bevy_adaptive_sph::render::offscreen::windowless_plugins;
 
 fn main() -> AppExit {
     let mut app = App::new();
     match headless_frames() {
         // Without a window: no winit, a plain loop that stops after the frames.
         Some(frames) => {
-            app.add_plugins(
-                DefaultPlugins
-                    .set(WindowPlugin { primary_window: None, exit_condition: bevy::window::ExitCondition::DontExit, ..default() })
-                    .disable::<bevy::winit::WinitPlugin>(),
-            )
+            app.add_plugins(windowless_plugins())
             .add_plugins(bevy::app::ScheduleRunnerPlugin::run_loop(std::time::Duration::ZERO))
             // A headless run is a check: the same steps every time (windows pace to real time).
             .insert_resource(SimulationControl::fixed(4))

@@ -30,14 +30,11 @@ use crate::sim::plugin::AdaptiveSphPlugins;
 pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAdapter> {
     let adapter = probe_adapter()?;
     let mut app = App::new();
-    let plugins = DefaultPlugins.build().set(bevy::log::LogPlugin { level: log, ..default() });
+    let plugins = windowless_plugins().set(bevy::log::LogPlugin { level: log, ..default() });
     let logging = bevy::log::tracing::dispatcher::get_default(|d| !d.is::<bevy::log::tracing::subscriber::NoSubscriber>());
     let plugins = if logging { plugins.disable::<bevy::log::LogPlugin>() } else { plugins };
-    #[cfg(feature = "window")]
-    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     app.add_plugins(
         plugins
-            .set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() })
             .set(RenderPlugin {
                 render_creation: RenderCreation::Automatic(Box::new(WgpuSettings { backends: Some(Backends::VULKAN), ..default() })),
                 synchronous_pipeline_compilation: true,
@@ -47,6 +44,16 @@ pub fn headless_app(log: bevy::log::Level) -> Result<(App, AdapterSummary), NoAd
     )
     .add_plugins(AdaptiveSphPlugins);
     Ok((app, adapter))
+}
+
+/// `DefaultPlugins` without a window: no primary window, no exit for want of one, and no winit
+/// where the crate's `window` feature compiled it in. With `ScheduleRunnerPlugin` an app then runs
+/// as a plain loop (the examples' `--frames N` checks); [`headless_app`] builds on it.
+pub fn windowless_plugins() -> bevy::app::PluginGroupBuilder {
+    let plugins = DefaultPlugins.build().set(WindowPlugin { primary_window: None, exit_condition: ExitCondition::DontExit, ..default() });
+    #[cfg(feature = "window")]
+    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
+    plugins
 }
 
 /// Vertical field of view of [`framing_camera`] (rad).

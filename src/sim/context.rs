@@ -78,8 +78,17 @@ impl std::fmt::Display for GpuError {
 
 impl std::error::Error for GpuError {}
 
+/// What the passes need of an adapter, compute shaders (`flags`) and its limits, with a message
+/// naming what is missing: the plugin's `finish` and every [`GpuContext::new`] call it.
+pub fn check_adapter(flags: wgpu::DownlevelFlags, limits: &wgpu::Limits) -> Result<(), String> {
+    if !flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+        return Err("the GPU does not support compute shaders".to_string());
+    }
+    check_limits(limits)
+}
+
 /// The device limits the passes need, with a message naming what is missing (the plugin's
-/// [`check_capabilities`](super::plugin::check_capabilities), and every [`GpuContext::new`]).
+/// [`check_capabilities`](super::plugin::check_capabilities) and [`check_adapter`]).
 pub fn check_limits(limits: &wgpu::Limits) -> Result<(), String> {
     use super::plugin::{REQUIRED_STORAGE_BINDING_BYTES, REQUIRED_STORAGE_BUFFERS};
     if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
@@ -128,10 +137,7 @@ impl GpuContext {
         let adapter = crate::gpu::request_adapter(&instance).map_err(GpuError::NoAdapter)?;
         let summary = crate::gpu::summary(&adapter);
         // The plugin's check (Plugin::finish), for the bench, the runner and the tests too.
-        if !adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
-            return Err(GpuError::Unsupported(format!("{} does not support compute shaders", summary.name)));
-        }
-        check_limits(&adapter.limits()).map_err(|e| GpuError::Unsupported(format!("{}: {e}", summary.name)))?;
+        check_adapter(adapter.get_downlevel_capabilities().flags, &adapter.limits()).map_err(|e| GpuError::Unsupported(format!("{}: {e}", summary.name)))?;
         // Timestamp queries where the adapter has them (the bench times each pass with them).
         let desc = wgpu::DeviceDescriptor {
             label: Some("sph:device"),
@@ -411,6 +417,9 @@ mod tests {
     fn the_capability_check_names_the_limit_that_falls_short() {
         let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
         check_limits(&ctx.device.limits()).unwrap_or_else(|e| panic!("{e}"));
+        check_adapter(wgpu::DownlevelFlags::all(), &ctx.device.limits()).unwrap_or_else(|e| panic!("{e}"));
+        let err = check_adapter(wgpu::DownlevelFlags::empty(), &ctx.device.limits()).unwrap_err();
+        assert!(err.contains("compute shaders"), "{err}");
         let err = check_limits(&wgpu::Limits::downlevel_defaults()).unwrap_err();
         assert!(err.contains("4 storage buffers") && err.contains("needs 11"), "{err}");
         let good = ctx.device.limits();

@@ -237,11 +237,9 @@ impl Plugin for AdaptiveSphPlugin {
             app.insert_resource(SimulationStatus::Unsupported("no render device".into()));
             return;
         };
-        let compute = render_app
-            .world()
-            .get_resource::<RenderAdapter>()
-            .is_none_or(|a| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS));
-        let checked = if compute { check_capabilities(device) } else { Err("the GPU does not support compute shaders".to_string()) };
+        // Without the adapter resource, the device's own limits alone.
+        let flags = render_app.world().get_resource::<RenderAdapter>().map_or(wgpu::DownlevelFlags::COMPUTE_SHADERS, |a| a.get_downlevel_capabilities().flags);
+        let checked = super::context::check_adapter(flags, &device.limits());
         if let Err(reason) = checked {
             error!("AdaptiveSphPlugin: {reason}; the fluid is not simulated");
             app.insert_resource(SimulationStatus::Unsupported(reason));

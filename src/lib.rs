@@ -1,7 +1,7 @@
 //! # bevy_adaptive_sph
 //!
-//! A real-time fluid for Bevy: weakly compressible Smoothed Particle Hydrodynamics with adaptive
-//! sampling (particles split into four near the surface and merge deep inside), drawn by ray
+//! A real-time fluid for Bevy: Smoothed Particle Hydrodynamics (divergence-free by default, the
+//! paper's weakly compressible model as an option) with adaptive sampling (particles split into four near the surface and merge deep inside), drawn by ray
 //! casting a metaball isosurface, after Zhang, Solenthaler & Pajarola, *Adaptive Sampling and
 //! Rendering of Fluids on the GPU* (2008).
 //!
@@ -85,8 +85,8 @@
 //! above: the time step is bound by the speed of sound, `dt <= C h_min / (c_s + v_max)` (about
 //! 0.1 ms at 5 mm). `Dfsph` (the default) is divergence-free SPH (Bender & Koschier 2017), on the
 //! GPU and in the CPU reference, with `dt <= C h_min / v_max` (about 1 ms): at the same accuracy
-//! it measured 6-7x the simulated seconds per wall second on lavapipe, 7-15x on the CPU reference
-//! (README):
+//! it measured 6-7x the simulated seconds per wall second on lavapipe, 10-15x on the CPU reference over
+//! the first steps and 5-7x over 0.3 s (README):
 //! ```text
 //! density    rho_a = (m_a W(0, h_a) + sum m_b W_ab) / lambda          (summed; lambda: lattice bias)
 //! factor     alpha_a = rho_a / (|sum m_b grad W_ab|^2 + m_a sum m_b |grad W_ab|^2)
@@ -133,6 +133,8 @@
 //! - `egui`: `ui::SphEguiPlugin`, the parameter panel with statistics and plots (implies
 //!   `window`; doc comments become tooltips through bevy's `reflect_documentation`). Its logic is
 //!   in [`panel`], which needs no feature.
+//! - `avian`: `sim::avian::SphAvianPlugin`, which couples avian3d rigid bodies to the water (the
+//!   water's force and torque on each body, the bodies as moving colliders).
 #![deny(missing_docs)]
 
 pub mod body;

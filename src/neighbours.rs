@@ -115,7 +115,7 @@
 //!
 //! The chosen cells visit 18-20% fewer candidates over the whole run at the same rows, the same
 //! CPU time and 0.96-0.99x the GPU time (within this machine's noise); the bench's
-//! `candidates_per_neighbour` (its first 20 steps) goes from 2.67 to 2.16 on `dam-break-8000` and
+//! `candidates_per_neighbour` (after its 30 `--quick` steps) goes from 2.67 to 2.16 on `dam-break-8000` and
 //! from 2.39 to 1.91 on `table2-19964`. DFSPH (one round, `--solver dfsph`): the gather before
 //! the solves 148 -> 145 ms, the step's passes 508 -> 505 ms. The only scheme at or below 2.5 at
 //! every stage of the run is six levels x1.41 with these narrow cells, and on lavapipe it costs

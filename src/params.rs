@@ -16,7 +16,8 @@ mod validation;
 
 pub use validation::{Allowed, ParamError, ParamErrorKind, ParamWarning};
 
-/// Physical parameters of the weakly compressible SPH model (paper section 3).
+/// Physical parameters of the SPH model (paper section 3) and of its pressure solver: the
+/// divergence-free solver (the default) or the paper's weakly compressible Tait model.
 #[derive(Resource, Reflect, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[reflect(Resource, Default, Debug)]
 #[serde(default)]
@@ -44,7 +45,8 @@ pub struct SphParams {
     pub time_step: f32,
     /// Courant number `C` of the CFL bound `dt <= C h_min / (c_s + v_max)` (dimensionless, in
     /// (0, 1]); DFSPH has no speed of sound and uses `dt <= C h_min / v_max` (with the force bound
-    /// `0.25 sqrt(h_min / |g|)`). Default: 0.4.
+    /// `0.25 sqrt(h_min / a_max)`, `a_max` the largest `|a + g|` of the non-pressure accelerations,
+    /// at least `|g|`). Default: 0.4.
     pub courant: f32,
     /// Fraction of the normal velocity kept (reversed) when a particle hits a domain wall, in [0, 1].
     /// Default: 0 (inelastic; the wall's mirror particles do the pushing).
@@ -56,7 +58,8 @@ pub struct SphParams {
     /// or the divergence-free solver (DFSPH) for steps some ten times larger. Default:
     /// [`PressureSolver::Dfsph`]: at the same accuracy (the still tank, the Martin & Moyce front,
     /// mass through split and merge) it moves the water 6-7x faster in simulated seconds per wall
-    /// second on the GPU path and 10-15x on the CPU reference (the README's figures).
+    /// second on the GPU path and 10-15x on the CPU reference over the first steps (5-7x over 0.3 s;
+    /// the README's figures).
     pub solver: PressureSolver,
     /// DFSPH: the constant-density solve iterates until the mean density error
     /// `mean(max(rho* - rho0, 0)) / rho0` is below this (dimensionless), in (0, 0.1]. Default:

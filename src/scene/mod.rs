@@ -525,7 +525,8 @@ impl SceneDescription {
     /// the domain, the blocks, each collider (a
     /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) at its pose, with a
     /// [`FluidColliderPath`](crate::sim::collider_sync::FluidColliderPath) if it moves), the emitters and
-    /// the drains, then the floating bodies (each a [`FluidCollider`] with a
+    /// the drains, then the floating bodies (each a
+    /// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) with a
     /// [`FluidFloatingBody`](crate::sim::collider_sync::FluidFloatingBody)); returns them (the
     /// domain first). The parameters are the caller's to insert
     /// (`self.sph` and `self.adaptive` as resources).

@@ -292,7 +292,9 @@ fn warn_precision_change(precision: Option<Res<Precision>>, in_use: Option<Res<P
     }
 }
 
-/// The device capabilities the passes need, with a message naming what is missing.
+/// The device limits the passes need (storage buffers, binding size, workgroups), with a message
+/// naming the first that falls short. The plugin's `finish` checks compute-shader support too
+/// ([`check_adapter`](super::context::check_adapter)).
 pub fn check_capabilities(device: &RenderDevice) -> Result<(), String> {
     super::context::check_limits(&device.limits())
 }

@@ -4,9 +4,9 @@
 //! per-frame figures are the whole step's and its phases' (`FluidStats::gpu_ms_per_step`,
 //! `FluidStats::gpu_phase_ms`).
 //!
-//! Every engine pass begins through [`begin_pass`]: while a step is being profiled on the calling
-//! thread, it adds the pass's two timestamp writes; otherwise it begins the pass as before (no
-//! queries, nothing recorded).
+//! Every engine pass begins through the crate's `begin_pass`: while a step is being profiled on
+//! the calling thread, it adds the pass's two timestamp writes; otherwise it begins the pass as
+//! before (no queries, nothing recorded).
 
 use std::cell::RefCell;
 use std::fmt;
@@ -119,7 +119,7 @@ impl Drop for Installed {
 }
 
 /// Records what `record` encodes with a timestamp pair around every pass begun by
-/// [`begin_pass`], submits it, waits for the device and returns each label's GPU time. The work
+/// `begin_pass`, submits it, waits for the device and returns each label's GPU time. The work
 /// is real: a recorded step advances the simulation. Blocking; tools and tests only. Every pass
 /// begun on this thread meanwhile takes a query pair, also one recorded into another encoder
 /// (whose times mean nothing unless that encoder runs first).

@@ -1,10 +1,10 @@
 // The boundary seam (CPU twin: src/boundary.rs): how the passes meet solids. The gathers take
 // mirror images through `boundary_mirror`, the update resolves contacts with `boundary_resolve`,
 // the split keeps children inside with `boundary_contain`, the merge rule measures clearance with
-// `boundary_box_distance`. Today the only solid is the domain box: each wall a mirror (free-slip
+// `boundary_box_distance`. The solid here is the domain box: each wall a mirror (free-slip
 // ghost particles), contacts put back a small margin inside with the outward velocity reversed
-// (restitution) and the tangential damped (friction). A collider adds a case here, not an edit
-// to the passes.
+// (restitution) and the tangential damped (friction). The colliders sit beside it in the same seam
+// (collider.wgsl): data for the passes, not an edit to them.
 
 struct Boundary {
     // The walls.
@@ -31,6 +31,21 @@ const BOUNDARY_MIRRORS: u32 = 27u;
 // BoxBoundary::mirrors: mirror number `k` as `x -> sign * x + offset`, in the CPU twin's order
 // (identity first, then axis by axis). False when a digit names a wall `reach` or farther from x.
 fn boundary_mirror(bd: Boundary, k: u32, x: vec3<f32>, reach: f32, sign: ptr<function, vec3<f32>>, offset: ptr<function, vec3<f32>>) -> bool {
+    var digits = k;
+    for (var axis = 0u; axis < 3u; axis++) {
+        let d = digits % 3u;
+        digits = digits / 3u;
+        if d != 0u && abs(x[axis] - select(bd.lo[axis], bd.hi[axis], d == 2u)) >= reach {
+            return false;
+        }
+    }
+    boundary_reflection(bd, k, sign, offset);
+    return true;
+}
+
+// Mirror k's reflection alone, `x -> sign * x + offset` (boundary_mirror without the reach
+// test): for a mirror known to be within reach, one of boundary_mirror_mask's or a listed pair's.
+fn boundary_reflection(bd: Boundary, k: u32, sign: ptr<function, vec3<f32>>, offset: ptr<function, vec3<f32>>) {
     var s = vec3<f32>(1.0);
     var o = vec3<f32>(0.0);
     var digits = k;
@@ -38,20 +53,12 @@ fn boundary_mirror(bd: Boundary, k: u32, x: vec3<f32>, reach: f32, sign: ptr<fun
         let d = digits % 3u;
         digits = digits / 3u;
         if d != 0u {
-            var wall = bd.lo[axis];
-            if d == 2u {
-                wall = bd.hi[axis];
-            }
-            if abs(x[axis] - wall) >= reach {
-                return false;
-            }
             s[axis] = -1.0;
-            o[axis] = 2.0 * wall;
+            o[axis] = 2.0 * select(bd.lo[axis], bd.hi[axis], d == 2u);
         }
     }
     *sign = s;
     *offset = o;
-    return true;
 }
 
 // The mirrors k for which boundary_mirror(bd, k, x, reach) is true, as bit k (so the gathers

@@ -107,8 +107,8 @@ fn for_each_listed_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAc
         let mi = entry & 31u;
         var sign: vec3<f32>;
         var off: vec3<f32>;
-        // Listed by the gather, so within reach: only the reflection is wanted.
-        boundary_mirror(bd, mi, a.position, 3.4e38, &sign, &off);
+        // Listed by the gather, so within reach.
+        boundary_reflection(bd, mi, &sign, &off);
         let b = load_particle(particles[j]);
         let xb = sign * b.position + off;
         let r_vec = a.position - xb;

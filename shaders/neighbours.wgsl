@@ -105,8 +105,8 @@ fn for_each_neighbour(i: u32, a: Particle, acc: ptr<function, NeighbourAcc>) -> 
             mirrors &= mirrors - 1u;
             var sign: vec3<f32>;
             var off: vec3<f32>;
-            // In the mask, so within reach: only the reflection is wanted.
-            boundary_mirror(bd, mi, a.position, 3.4e38, &sign, &off);
+            // In the mask, so within reach.
+            boundary_reflection(bd, mi, &sign, &off);
             // SphereRows::new: the centre in cells (of y and z) and the box of rows (x: narrow cells).
             let p = (sign * a.position + off - params.domain_min) * inv;
             let xs = neighbour_x_scale();

@@ -236,7 +236,7 @@ fn sizes_of() {
         }
     }
 
-    /// The gathers' mirror enumeration (`boundary_mirror_mask`, then `boundary_mirror` for each
+    /// The gathers' mirror enumeration (`boundary_mirror_mask`, then `boundary_reflection` for each
     /// bit in increasing order) gives the CPU twin's images (`BoxBoundary::mirrors`), in its order,
     /// and the mask holds exactly the mirrors `boundary_mirror` accepts: inside, near one wall,
     /// along edges and corners, a box thinner than the reach (both walls of an axis), on a wall.
@@ -285,7 +285,7 @@ fn mirrors_of() {
             mask &= mask - 1u;
             var sign: vec3<f32>;
             var off: vec3<f32>;
-            boundary_mirror(bd, k, x, 3.4e38, &sign, &off);
+            boundary_reflection(bd, k, &sign, &off);
             out[base + 1u + m] = vec4<f32>(sign * x + off, f32(k));
             m++;
         }

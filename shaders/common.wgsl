@@ -171,6 +171,8 @@ struct SphParams {
     // 1 / kernel::lattice_sum(sigma): the summed density's normalisation (DFSPH).
     lattice_norm: f32,
     solver_max_iterations: u32,
+    // The Chebyshev weights' spectral radius (0: plain Jacobi; dfsph::chebyshev_weight).
+    solver_acceleration: f32,
 }
 
 // SphParams.mass_correction bits (prelude): Eq 6-7 in the neighbourhood measures (Eq 8, delta;

@@ -191,7 +191,14 @@ fn finish_rates(i: u32, rate: f32) -> u32 {
         target_increment = f.alpha * rate;
         error = max(rate, 0.0) * divergence_dt() / rho0;
     }
-    let next = max(f.stiffness + DFSPH_RELAXATION * target_increment, 0.0);
+    // dfsph::jacobi_update: the Chebyshev weight of this iteration, the last increment.
+    let omega = bitcast<f32>(atomicLoad(&solver[SOLVER_OMEGA]));
+    var next: f32;
+    if omega == 1.0 {
+        next = max(f.stiffness + DFSPH_RELAXATION * target_increment, 0.0);
+    } else {
+        next = max(f.stiffness + omega * (DFSPH_RELAXATION * target_increment) + (omega - 1.0) * f.increment, 0.0);
+    }
     fields[i].increment = next - f.stiffness;
     fields[i].stiffness = next;
     return u32(round(min(error, 1.0) * DFSPH_ERROR_SCALE));

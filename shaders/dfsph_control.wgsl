@@ -96,6 +96,7 @@ fn dfsph_begin() {
     solver[base] = 0u;
     solver[base + 1u] = 0u;
     solver[base + 2u] = 0u;
+    solver[SOLVER_OMEGA] = bitcast<u32>(1.0);
     solver_args[0] = particle_args[0];
     solver_args[1] = particle_args[1];
     solver_args[2] = particle_args[2];
@@ -142,6 +143,13 @@ fn dfsph_check() {
         return;
     }
     solver[base] += 1u;
+    // The next rates pass's Chebyshev weight (dfsph::chebyshev_weight; 1 when the acceleration is 0).
+    let r2 = params.solver_acceleration * params.solver_acceleration;
+    var omega = 2.0 / (2.0 - r2);
+    if solver[base] > 1u {
+        omega = 4.0 / (4.0 - r2 * bitcast<f32>(solver[SOLVER_OMEGA]));
+    }
+    solver[SOLVER_OMEGA] = bitcast<u32>(omega);
 }
 
 // The flow's v_max and a_max = max |g + viscosity| (at least |g|) for the time step.

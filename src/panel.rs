@@ -104,6 +104,7 @@ pub const FIELDS: &[FieldSpec] = &[
     log_slider(Group::Sph, "solver_tolerance", "-", 1e-5, 0.1),
     log_slider(Group::Sph, "divergence_tolerance", "-", 1e-5, 0.1),
     spec(Group::Sph, "solver_max_iterations", "iterations", Widget::Drag(1.0)),
+    slider(Group::Sph, "solver_acceleration", "-", 0.0, 0.99),
     spec(Group::Adaptive, "enabled", "-", Widget::Toggle),
     slider(Group::Adaptive, "surface_threshold", "h", 0.0, 2.0),
     slider(Group::Adaptive, "inner_threshold", "h", 0.0, 2.0),

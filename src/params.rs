@@ -73,6 +73,23 @@ pub struct SphParams {
     /// converging is counted (`FluidStats::unconverged_solves`) and warned about, never turned into
     /// a blow-up. Default: 100.
     pub solver_max_iterations: u32,
+    /// DFSPH: Chebyshev acceleration of both solves' relaxed Jacobi iterations (Wang 2015, as for
+    /// position-based dynamics): the estimated spectral radius `rho` of the iteration
+    /// (dimensionless), in [0, 0.99]; each iteration's increment is extrapolated by the weights
+    /// `omega_1 = 1`, `omega_2 = 2 / (2 - rho^2)`, `omega_n = 4 / (4 - rho^2 omega_(n-1))` (the
+    /// semi-iterative method; they fall towards `2 / (1 + sqrt(1 - rho^2))`). 0 turns it off:
+    /// plain relaxed Jacobi (bit for bit in the CPU reference, to round-off on the GPU).
+    ///
+    /// It pays where the solves take many iterations, that is with a larger `time_step`. On the
+    /// still `hydrostatic` tank (3,456 particles, adaptive, 1 s) 0.9 cut the constant-density
+    /// iterations from 19.5 to 8.1 a step at `time_step = 0.002` and from 40.9 to 17.7 at 0.004,
+    /// equally still (kinetic energy at most 3-4e-5 J after 0.3 s), for 1.8-1.9x the real-time
+    /// factor of the default 1 ms steps on the CPU reference and 1.6-1.9x on the GPU path
+    /// (lavapipe), where larger steps alone gain 1.1-1.3x (their iterations grow nearly as fast). At 1 ms
+    /// (2-5 iterations) it gained 9% and left the tank 2.7x the kinetic energy, so it is off by
+    /// default; above 0.95 the weights overshoot (0.98 at 2 ms: 5.9x the kinetic energy). A flow
+    /// bound by the CFL condition, such as the dam break's surge, gains little. Default: 0.
+    pub solver_acceleration: f32,
 }
 
 /// Which pressure solver a simulation uses ([`SphParams::solver`]).
@@ -164,6 +181,7 @@ impl Default for SphParams {
             solver_tolerance: 1.0e-3,
             divergence_tolerance: 1.0e-3,
             solver_max_iterations: 100,
+            solver_acceleration: 0.0,
         }
     }
 }

@@ -237,6 +237,7 @@ impl SphParams {
         c.range("solver_tolerance", self.solver_tolerance, open_closed(0.1))?;
         c.range("divergence_tolerance", self.divergence_tolerance, open_closed(0.1))?;
         c.range("solver_max_iterations", self.solver_max_iterations as f32, Allowed::closed(1.0, 10_000.0))?;
+        c.range("solver_acceleration", self.solver_acceleration, Allowed::closed(0.0, 0.99))?;
         Ok(())
     }
 
@@ -376,6 +377,8 @@ mod tests {
             ("solver_tolerance", Box::new(|p| p.solver_tolerance = f32::NAN)),
             ("solver_tolerance", Box::new(|p| p.solver_tolerance = 0.0)),
             ("divergence_tolerance", Box::new(|p| p.divergence_tolerance = -1e-3)),
+            ("solver_acceleration", Box::new(|p| p.solver_acceleration = 1.0)),
+            ("solver_acceleration", Box::new(|p| p.solver_acceleration = f32::NAN)),
             ("solver_max_iterations", Box::new(|p| p.solver_max_iterations = 0)),
         ];
         for (field, mutate) in cases {

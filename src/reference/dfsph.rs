@@ -126,6 +126,32 @@ pub const JUMP_THRESHOLD: f32 = 0.003;
 /// The share of a tolerated density excess released (left for the solve to remove) each step.
 pub const JUMP_RELEASE: f32 = 0.2;
 
+/// The Chebyshev weight of iteration `iteration` of a solve (Wang 2015) from the previous
+/// iteration's `omega`, for the estimated spectral radius `rho` of the relaxed Jacobi iteration
+/// (`SphParams::solver_acceleration`): 1, then `2 / (2 - rho^2)`, then `4 / (4 - rho^2 omega)`,
+/// falling towards the optimal relaxation `2 / (1 + sqrt(1 - rho^2))`. With `rho = 0` every weight is exactly 1. The GPU's
+/// `dfsph_check` computes the same sequence in the same `f32` operations.
+pub fn chebyshev_weight(iteration: u32, omega: f32, rho: f32) -> f32 {
+    let r2 = rho * rho;
+    match iteration {
+        0 => 1.0,
+        1 => 2.0 / (2.0 - r2),
+        _ => 4.0 / (4.0 - r2 * omega),
+    }
+}
+
+/// One particle's projected, relaxed Jacobi update of its stiffness `k` toward `target`, with
+/// the Chebyshev weight `omega` and its previous increment `previous` (the semi-iterative
+/// extrapolation `k + omega (k_jacobi - k) + (omega - 1) (k - k_before)`; exactly the plain update
+/// at `omega = 1`); the GPU's `finish_rates` is the same.
+pub fn jacobi_update(k: f32, target: f32, omega: f32, previous: f32) -> f32 {
+    if omega == 1.0 {
+        (k + RELAXATION * target).max(0.0)
+    } else {
+        (k + omega * (RELAXATION * target) + (omega - 1.0) * previous).max(0.0)
+    }
+}
+
 /// The fixed point of the solves' error sums: a particle's error (dimensionless, at most 1) counts
 /// `round(error * ERROR_SCALE)`; the sum of these integers is exact in any order, which the GPU,
 /// summing with atomics, needs (`SOLVER_ERROR_*` words). The resolution of the mean is far below any
@@ -230,6 +256,8 @@ pub struct DfsphConstants {
     pub divergence_tolerance: f32,
     /// `SphParams::solver_max_iterations`.
     pub max_iterations: u32,
+    /// `SphParams::solver_acceleration`: the spectral radius of the Chebyshev weights (0: none).
+    pub acceleration: f32,
 }
 
 impl DfsphConstants {
@@ -244,6 +272,7 @@ impl DfsphConstants {
             tolerance: sph.solver_tolerance,
             divergence_tolerance: sph.divergence_tolerance,
             max_iterations: sph.solver_max_iterations,
+            acceleration: sph.solver_acceleration,
         }
     }
 }
@@ -394,6 +423,7 @@ fn solve(
     min_iterations: u32,
     max_iterations: u32,
     tolerance: f32,
+    acceleration: f32,
     step: impl Fn(usize, f32) -> (f32, f32) + Sync,
 ) -> SolveReport {
     let n = v.len();
@@ -404,7 +434,9 @@ fn solve(
     let mut rates = vec![0.0f32; n];
     let mut dk = vec![0.0f32; n];
     let mut report = SolveReport::default();
+    let mut omega = 1.0f32;
     while report.iterations < max_iterations {
+        omega = chebyshev_weight(report.iterations, omega, acceleration);
         density_rates(fields, v, &mut rates);
         // (increment, error) per particle from its rate.
         let error_sum: u64 = dk
@@ -414,7 +446,8 @@ fn solve(
             .with_min_len(512)
             .map(|(i, (d, k))| {
                 let (target, error) = step(i, rates[i]);
-                let next = (*k + RELAXATION * target).max(0.0);
+                // `d` holds the previous iteration's increment (0 at the first).
+                let next = jacobi_update(*k, target, omega, *d);
                 *d = next - *k;
                 *k = next;
                 quantised_error(error)
@@ -491,7 +524,7 @@ pub fn step_with_colliders(
         })
         .collect();
     let dt_estimate = previous_dt.clamp(1e-7, k.max_time_step);
-    report.divergence = solve(&fields, &mut v, &mut kv, 1.0, MIN_DIVERGENCE_ITERATIONS, k.max_iterations, k.divergence_tolerance, |i, rate| {
+    report.divergence = solve(&fields, &mut v, &mut kv, 1.0, MIN_DIVERGENCE_ITERATIONS, k.max_iterations, k.divergence_tolerance, k.acceleration, |i, rate| {
         if interactions[i].neighbours < SPARSE_NEIGHBOURS {
             // No correction; the projection takes the stiffness to zero.
             return (f32::NEG_INFINITY, 0.0);
@@ -530,7 +563,7 @@ pub fn step_with_colliders(
     // Constant-density solve: k in m^2/s^2 (P / rho), v -= dt sum m (dk_a/rho_a + dk_b/rho_b) grad W.
     let mut kd: Vec<f32> = particles.iter().map(|p| DENSITY_WARM_START * p.warm_start[0].max(0.0)).collect();
     let inv_dt2 = 1.0 / (dt * dt);
-    report.density = solve(&fields, &mut v, &mut kd, dt, MIN_DENSITY_ITERATIONS, k.max_iterations, k.tolerance, |i, rate| {
+    report.density = solve(&fields, &mut v, &mut kd, dt, MIN_DENSITY_ITERATIONS, k.max_iterations, k.tolerance, k.acceleration, |i, rate| {
         let start = fields.rho[i] - tolerated[i];
         let predicted = start + dt * rate;
         let aim = predicted - (1.0 - STATIC_RELEASE) * (start - rho0).max(0.0);
@@ -737,6 +770,63 @@ mod tests {
         let expected = 1000.0 * 9.81 * 0.1 * 0.9; // the bottom layer's mean depth is ~0.9 H
         assert!((mean - expected).abs() < 0.15 * expected, "bottom pressure {mean} Pa vs {expected} Pa");
     }
+    #[test]
+    fn the_chebyshev_weights_rise_to_the_optimum_and_are_one_without_acceleration() {
+        let mut omega = 1.0;
+        for n in 0..50 {
+            omega = chebyshev_weight(n, omega, 0.0);
+            assert_eq!(omega, 1.0, "iteration {n}");
+        }
+        // With rho = 0.9: 1, then 2 / (2 - 0.81), then falling towards 2 / (1 + sqrt(1 - 0.81)).
+        let optimum = 2.0 / (1.0 + (1.0f32 - 0.81).sqrt());
+        assert_eq!(chebyshev_weight(0, 1.0, 0.9), 1.0);
+        let mut omega = chebyshev_weight(1, 1.0, 0.9);
+        assert_eq!(omega, 2.0 / (2.0 - 0.9f32 * 0.9));
+        for n in 2..50 {
+            let last = omega;
+            omega = chebyshev_weight(n, omega, 0.9);
+            assert!(omega <= last && omega > optimum - 1e-5, "iteration {n}: {omega} after {last}");
+        }
+        assert!((omega - optimum).abs() < 1e-4, "{omega} against {optimum}");
+        // At a weight of 1 the update is the plain one, bit for bit; above it, it extrapolates.
+        for (k, target, previous) in [(3.0f32, 0.7f32, -0.2f32), (1.0, -5.0, 0.3), (0.0, 1e-3, 0.0)] {
+            assert_eq!(jacobi_update(k, target, 1.0, previous), (k + RELAXATION * target).max(0.0));
+        }
+        assert_eq!(jacobi_update(1.0, 1.0, 1.5, 0.2), 1.0 + 1.5 * RELAXATION + 0.5 * 0.2);
+        assert_eq!(jacobi_update(1.0, -10.0, 1.5, 0.2), 0.0, "projected");
+    }
+
+    #[test]
+    fn chebyshev_acceleration_settles_a_block_in_fewer_iterations() {
+        // The resting block of the warm-start test with 4 ms steps, where the constant-density
+        // solve takes many iterations: accelerated, it takes far fewer and ends as still, with the
+        // same hydrostatic pressure.
+        let run = |acceleration: f32| {
+            let dx = 0.01;
+            let (mut domain, mut ps) = block(10, dx);
+            domain.max.y = 0.3;
+            let sph = SphParams { time_step: 4e-3, solver_acceleration: acceleration, ..Default::default() };
+            let boundary = BoxBoundary::new(&domain, &sph);
+            let adaptive = AdaptiveParams { enabled: false, ..Default::default() };
+            let k = DfsphConstants::new(&sph, &adaptive);
+            let (mut inter, mut last, mut iterations) = (Vec::new(), DfsphReport::default(), 0);
+            for _ in 0..100 {
+                let grid = NeighbourGrid::build(&ps, &domain);
+                last = step(&mut ps, &grid, &boundary, &k, &adaptive, last.dt.max(1e-4), &mut DfsphScratch::default(), &mut inter);
+                assert!(last.density.converged, "{last:?}");
+                iterations += last.density.iterations;
+            }
+            let v_max = ps.iter().map(|p| p.velocity.length()).fold(0.0, f32::max);
+            let bottom: Vec<f32> = ps.iter().filter(|p| p.position.y < 0.02).map(|p| p.warm_start[0] * p.density).collect();
+            (iterations, v_max, bottom.iter().sum::<f32>() / bottom.len() as f32)
+        };
+        let (plain, accelerated) = (run(0.0), run(0.9));
+        println!("100 steps of 4 ms: plain {plain:?}, accelerated {accelerated:?} (iterations, v_max, bottom pressure)");
+        assert!((accelerated.0 as f32) < 0.7 * plain.0 as f32, "iterations {} against {}", accelerated.0, plain.0);
+        assert!(plain.1 < 0.05 && accelerated.1 < 0.05, "still: {} and {} m/s", plain.1, accelerated.1);
+        assert!((accelerated.2 - plain.2).abs() < 0.05 * plain.2, "bottom pressure {} against {} Pa", accelerated.2, plain.2);
+    }
+
     #[test]
     fn the_relaxation_keeps_the_jacobi_iteration_stable() {
         // Power iteration for the largest eigenvalue of D^-1 A (A: stiffness -> density change,

@@ -76,6 +76,9 @@ pub struct GpuSolverState {
     pub density_converged: u32,
     /// Pair-list slots per particle ([`PAIR_LIST_SLOTS`], or 0 without lists).
     pub list_slots: u32,
+    /// The running solve's Chebyshev weight for its next rates pass (bits of f32;
+    /// `reference::dfsph::chebyshev_weight`): 1 from `dfsph_begin`, updated by `dfsph_check`.
+    pub omega: u32,
 }
 
 /// Neighbours listed per particle by the gather for the solves' passes, which then walk the list
@@ -85,7 +88,7 @@ pub struct GpuSolverState {
 pub const PAIR_LIST_SLOTS: u32 = 128;
 
 /// The solver's words by WGSL name, from [`GpuSolverState`]'s field offsets.
-pub fn solver_words() -> [(&'static str, u32); 5] {
+pub fn solver_words() -> [(&'static str, u32); 6] {
     use std::mem::offset_of;
     let w = |offset: usize| (offset / 4) as u32;
     [
@@ -94,6 +97,7 @@ pub fn solver_words() -> [(&'static str, u32); 5] {
         ("SOLVER_DIVERGENCE", w(offset_of!(GpuSolverState, divergence_iterations))),
         ("SOLVER_DENSITY", w(offset_of!(GpuSolverState, density_iterations))),
         ("SOLVER_LIST_SLOTS", w(offset_of!(GpuSolverState, list_slots))),
+        ("SOLVER_OMEGA", w(offset_of!(GpuSolverState, omega))),
     ]
 }
 
@@ -208,7 +212,7 @@ impl GpuDfsph {
         let pair_lists = ctx.storage("sph:buffer:dfsph-pair-lists", if list_slots > 0 { list_bytes } else { 16 }, wgpu::BufferUsages::empty());
         let field_count = if active { capacity as u64 } else { 1 };
         let fields = ctx.storage("sph:buffer:dfsph-fields", field_count * std::mem::size_of::<GpuDfsphField>() as u64, wgpu::BufferUsages::empty());
-        let solver = ctx.storage_init("sph:buffer:dfsph-solver", &[GpuSolverState { list_slots, ..Default::default() }]);
+        let solver = ctx.storage_init("sph:buffer:dfsph-solver", &[GpuSolverState { list_slots, omega: 1.0f32.to_bits(), ..Default::default() }]);
         let args = ctx.storage("sph:buffer:dfsph-args", 12, wgpu::BufferUsages::INDIRECT);
         let buffers = [
             ("params", params),
@@ -425,6 +429,23 @@ mod tests {
         let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
         println!("10 adaptive DFSPH steps of the surge, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
         assert!(iterations.1 > 2 * 10, "the surge needs more than the fewest density iterations: {iterations:?}");
+        assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
+    }
+
+    /// Accelerated solves (`SphParams::solver_acceleration`) on the GPU against the reference: the
+    /// still tank with 4 ms steps, where the constant-density solve takes many iterations, so the
+    /// Chebyshev weights act; the counts, both solves' iterations and the particles as without.
+    #[test]
+    fn gpu_accelerated_dfsph_steps_track_the_reference() {
+        let ctx = context();
+        let mut scene = dfsph(SceneDescription::hydrostatic(Some(2000)));
+        scene.sph.time_step = 4e-3;
+        scene.sph.solver_acceleration = 0.9;
+        let mut cpu = ReferenceSolver::new(&scene).unwrap();
+        let gpu = GpuSimulation::new(&ctx, cpu.domain(), cpu.sph(), cpu.adaptive(), cpu.particles(), 16_000).unwrap();
+        let (worst, iterations) = track(&ctx, &mut cpu, &gpu, 10);
+        println!("10 accelerated DFSPH steps of the tank at 4 ms, GPU vs reference: worst position {:e} h, velocity {:e} of v_max, stiffness {:e}; {iterations:?} iterations", worst[0], worst[1], worst[2]);
+        assert!(iterations.1 > 4 * 10, "the weights act only beyond the first iterations: {iterations:?}");
         assert!(worst[0] < 1e-3 && worst[1] < 1e-3 && worst[2] < 1e-2);
     }
 

@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::params::{AdaptiveParams, SphParams};
 use crate::scene::FluidDomain;
 
-/// Mirror of the WGSL `SphParams` (96 bytes).
+/// Mirror of the WGSL `SphParams` (112 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct GpuSphParams {
@@ -49,6 +49,10 @@ pub struct GpuSphParams {
     pub lattice_norm: f32,
     /// `SphParams::solver_max_iterations`.
     pub solver_max_iterations: u32,
+    /// `SphParams::solver_acceleration`.
+    pub solver_acceleration: f32,
+    /// The WGSL struct's size is a multiple of 16 bytes (its `vec3` alignment).
+    pub _pad: [u32; 3],
 }
 
 /// [`GpuSphParams::mass_correction`] bit: Eq 6-7 in the neighbourhood measures (Eq 8, delta).
@@ -79,6 +83,8 @@ impl GpuSphParams {
             divergence_tolerance: sph.divergence_tolerance,
             lattice_norm: 1.0 / crate::kernel::lattice_sum(sph.sigma),
             solver_max_iterations: sph.solver_max_iterations,
+            solver_acceleration: sph.solver_acceleration,
+            _pad: [0; 3],
         }
     }
 }
@@ -127,7 +133,7 @@ mod tests {
 
     #[test]
     fn sizes_match_wgsl() {
-        assert_eq!(std::mem::size_of::<GpuSphParams>(), 96);
+        assert_eq!(std::mem::size_of::<GpuSphParams>(), 112);
         assert_eq!(std::mem::size_of::<GpuAdaptiveParams>(), 32);
         assert_eq!(std::mem::size_of::<crate::sim::bin::GpuBucketGrid>(), 64);
         assert_eq!(std::mem::size_of::<crate::reference::interact::Interaction>(), 48);

@@ -31,6 +31,11 @@
 //! without its reorder. `--shuffle` starts the GPU runs from the particles in a random memory
 //! order (as emitters and long mixing leave them), which the reorder undoes at the first step.
 //!
+//! `still-tank-1ms`, `still-tank-2ms-accelerated` and `still-tank-4ms-accelerated` are the
+//! `hydrostatic` tank (3,456 particles, adaptive) from its lattice with `time_step` 1 ms (the
+//! default), and 2 and 4 ms with `solver_acceleration = 0.9` (the Chebyshev weights): the
+//! real-time factor that calm water gains under DFSPH.
+//!
 //! The Table 2 configurations run in both precisions (`sim::precision`: FP32, then FP16 with the
 //! half-precision records; `precision` in the JSON), the others in FP32.
 //!
@@ -61,6 +66,10 @@ enum Setup {
     DamBreak(f32),
     /// A 20 m x 5 m x 20 m box holding a 1 m^3 block at 2 cm spacing (a game level's size).
     Level,
+    /// The still `hydrostatic` tank with this `SphParams::time_step` (s) and
+    /// `SphParams::solver_acceleration`: what larger steps and the Chebyshev weights buy calm
+    /// water (DFSPH; under WCSPH the step is the acoustic CFL bound's whatever `time_step`).
+    StillTank { time_step: f32, acceleration: f32 },
 }
 
 struct Config {
@@ -72,7 +81,7 @@ struct Config {
     paper: Option<f64>,
 }
 
-const CONFIGS: [Config; 12] = [
+const CONFIGS: [Config; 15] = [
     Config { name: "table1-3003", setup: Setup::Paper, adaptive: true, particles: 3_003, paper: Some(129.71) },
     Config { name: "table1-6992", setup: Setup::Paper, adaptive: true, particles: 6_992, paper: Some(75.61) },
     Config { name: "table1-19964", setup: Setup::Paper, adaptive: true, particles: 19_964, paper: Some(19.34) },
@@ -85,6 +94,9 @@ const CONFIGS: [Config; 12] = [
     Config { name: "dam-break-8000-tank8x", setup: Setup::DamBreak(2.0), adaptive: true, particles: 8_000, paper: None },
     Config { name: "dam-break-8000-tank64x", setup: Setup::DamBreak(4.0), adaptive: true, particles: 8_000, paper: None },
     Config { name: "level-20x5x20-1m3", setup: Setup::Level, adaptive: true, particles: 125_000, paper: None },
+    Config { name: "still-tank-1ms", setup: Setup::StillTank { time_step: 1e-3, acceleration: 0.0 }, adaptive: true, particles: 3_456, paper: None },
+    Config { name: "still-tank-2ms-accelerated", setup: Setup::StillTank { time_step: 2e-3, acceleration: 0.9 }, adaptive: true, particles: 3_456, paper: None },
+    Config { name: "still-tank-4ms-accelerated", setup: Setup::StillTank { time_step: 4e-3, acceleration: 0.9 }, adaptive: true, particles: 3_456, paper: None },
 ];
 
 struct Row {
@@ -127,6 +139,12 @@ fn scene(config: &Config) -> SceneDescription {
             s.blocks[0].min = bevy::math::Vec3::ZERO;
             s.blocks[0].max = bevy::math::Vec3::ONE;
             s.blocks[0].sampling = BlockSampling::Spacing(0.02);
+            s
+        }
+        Setup::StillTank { time_step, acceleration } => {
+            let mut s = SceneDescription::hydrostatic(Some(config.particles));
+            s.sph.time_step = time_step;
+            s.sph.solver_acceleration = acceleration;
             s
         }
     };

@@ -83,12 +83,13 @@ pub struct SphParams {
     /// It pays where the solves take many iterations, that is with a larger `time_step`. On the
     /// still `hydrostatic` tank (3,456 particles, adaptive, 1 s) 0.9 cut the constant-density
     /// iterations from 19.5 to 8.1 a step at `time_step = 0.002` and from 40.9 to 17.7 at 0.004,
-    /// equally still (kinetic energy at most 3-4e-5 J after 0.3 s), for 1.8-1.9x the real-time
-    /// factor of the default 1 ms steps on the CPU reference and 1.6-1.9x on the GPU path
-    /// (lavapipe), where larger steps alone gain 1.1-1.3x (their iterations grow nearly as fast). At 1 ms
-    /// (2-5 iterations) it gained 9% and left the tank 2.7x the kinetic energy, so it is off by
-    /// default; above 0.95 the weights overshoot (0.98 at 2 ms: 5.9x the kinetic energy). A flow
-    /// bound by the CFL condition, such as the dam break's surge, gains little. Default: 0.
+    /// equally still (kinetic energy at most 3.2e-5 and 4.4e-5 J after 0.3 s), for 1.8-1.9x the
+    /// real-time factor of the default 1 ms steps on the CPU reference (1 s) and 1.6-1.9x on the
+    /// GPU path (lavapipe, 0.6 s), where larger steps alone gain 1.1-1.3x (their iterations grow
+    /// faster than the step). At 1 ms (2-5 iterations) it gained 9% and left the tank 2.7x the
+    /// kinetic energy, so it is off by default; above 0.95 the weights overshoot (0.98 at 2 ms:
+    /// 5.9x the kinetic energy). A flow bound by the CFL condition, such as the dam break's surge,
+    /// gains little. Default: 0.
     pub solver_acceleration: f32,
 }
 

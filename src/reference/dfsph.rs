@@ -130,7 +130,7 @@ pub const JUMP_RELEASE: f32 = 0.2;
 /// iteration's `omega`, for the estimated spectral radius `rho` of the relaxed Jacobi iteration
 /// (`SphParams::solver_acceleration`): 1, then `2 / (2 - rho^2)`, then `4 / (4 - rho^2 omega)`,
 /// falling towards the optimal relaxation `2 / (1 + sqrt(1 - rho^2))`. With `rho = 0` every weight is exactly 1. The GPU's
-/// `dfsph_check` computes the same sequence in the same `f32` operations.
+/// `dfsph_check` computes the same sequence (to round-off, where it fuses operations).
 pub fn chebyshev_weight(iteration: u32, omega: f32, rho: f32) -> f32 {
     let r2 = rho * rho;
     match iteration {
@@ -771,7 +771,7 @@ mod tests {
         assert!((mean - expected).abs() < 0.15 * expected, "bottom pressure {mean} Pa vs {expected} Pa");
     }
     #[test]
-    fn the_chebyshev_weights_rise_to_the_optimum_and_are_one_without_acceleration() {
+    fn the_chebyshev_weights_fall_to_the_optimum_and_are_one_without_acceleration() {
         let mut omega = 1.0;
         for n in 0..50 {
             omega = chebyshev_weight(n, omega, 0.0);

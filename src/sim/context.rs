@@ -9,19 +9,24 @@ use super::pipelines::{PipelineError, SphPipelines};
 use super::precision::Precision;
 use crate::gpu::{AdapterSummary, NoAdapter};
 
-/// Compute dispatches recorded by the engine since the start (every dispatch site calls
-/// [`count_dispatch`]); [`crate::sim::engine::GpuSimulation::dispatches_per_step`] reads it.
-static DISPATCHES: AtomicU64 = AtomicU64::new(0);
-
-/// Counts one recorded compute dispatch.
-#[inline]
-pub fn count_dispatch() {
-    DISPATCHES.fetch_add(1, Ordering::Relaxed);
+thread_local! {
+    /// Compute dispatches recorded by the engine on this thread since it started (every dispatch
+    /// site calls [`count_dispatch`]); [`crate::sim::engine::GpuSimulation::dispatches_per_step`]
+    /// reads it around a recording on its own thread. Per thread, so that recordings on other
+    /// threads (parallel tests, the render world) do not enter the count: a process-wide counter
+    /// made `dispatches_per_step` flaky under parallel tests.
+    static DISPATCHES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
 }
 
-/// Compute dispatches recorded since the start (all contexts and threads).
+/// Counts one recorded compute dispatch (on the calling thread).
+#[inline]
+pub fn count_dispatch() {
+    DISPATCHES.with(|d| d.set(d.get() + 1));
+}
+
+/// Compute dispatches recorded on the calling thread since it started.
 pub fn dispatches_recorded() -> u64 {
-    DISPATCHES.load(Ordering::Relaxed)
+    DISPATCHES.with(std::cell::Cell::get)
 }
 
 

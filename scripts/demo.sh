@@ -17,12 +17,6 @@ if [ -n "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] && [ -z "${SPH_HEADLESS:-}" ]; then
 fi
 echo "demo: no display (DISPLAY is not set): running the dam break headless, output in out/dam_break/" >&2
 export WGPU_ADAPTER_NAME="${WGPU_ADAPTER_NAME:-llvmpipe}"
-# Vulkan's window-system layer wants a private runtime directory even without a window (otherwise
-# it prints "error: XDG_RUNTIME_DIR is invalid" lines before the output).
-if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
-  XDG_RUNTIME_DIR="$(mktemp -d)"
-  export XDG_RUNTIME_DIR
-fi
 cargo run --release --features egui,avian --example headless -- --scene dam_break --particles 2000 --adaptive on --solver dfsph --time 1.0 \
   --render-every 25 --size 640x360 --snapshot-every 200 --stats-every 5 --out out/dam_break "$@"
 echo "demo: frames out/dam_break/frame_*.png, statistics out/dam_break/stats.csv, snapshots out/dam_break/particles_*.ply" >&2

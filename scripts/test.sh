@@ -7,10 +7,4 @@ cd "$(dirname "$0")/.."
 . scripts/setup.sh
 # The GPU tiers run on lavapipe (software Vulkan) unless WGPU_ADAPTER_NAME names another adapter.
 export WGPU_ADAPTER_NAME="${WGPU_ADAPTER_NAME:-llvmpipe}"
-# Vulkan's window-system layer wants a private runtime directory even without a window (otherwise
-# every GPU test prints "error: XDG_RUNTIME_DIR is invalid" lines into the log), as in demo.sh.
-if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
-  XDG_RUNTIME_DIR="$(mktemp -d)"
-  export XDG_RUNTIME_DIR
-fi
 exec cargo test --release --features egui,avian "$@"

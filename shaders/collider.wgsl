@@ -29,8 +29,16 @@ struct ColliderSet {
     count: u32,
     // 1: the force sums run on over steps until the host clears them; 0: cleared by each step.
     accumulate: u32,
+    // 1: the items are the poses at the anchor time, moved on along their velocities by the
+    // simulated time since (collider_posed); 0: the items as they are.
+    extrapolate: u32,
     pad1: u32,
+    // The step state's time words (STATE_TIME, STATE_TIME_C) when the host last anchored the
+    // poses (copied on the GPU: GpuColliders::encode_anchor).
+    anchor_time: f32,
+    anchor_time_c: f32,
     pad2: u32,
+    pad3: u32,
     items: array<GpuCollider, MAX_COLLIDERS>,
     sdf: array<f32>,
 }
@@ -151,6 +159,36 @@ fn collider_distance(c: GpuCollider, x: vec3<f32>) -> vec4<f32> {
     let inv_q = vec4<f32>(-c.rotation.xyz, c.rotation.w);
     let dn = shape_distance(c.kind, c.size, c.sdf_offset, quat_rotate(inv_q, x - c.translation));
     return vec4<f32>(dn.x, quat_rotate(c.rotation, dn.yzw));
+}
+
+// The simulated time since the anchor (s) at the step-state time words `time` and `time_c`
+// (the Kahan sum and its compensation: the time is time - time_c); 0 when not extrapolating.
+fn collider_age(time: f32, time_c: f32) -> f32 {
+    if colliders.extrapolate == 0u {
+        return 0.0;
+    }
+    return (time - colliders.anchor_time) - (time_c - colliders.anchor_time_c);
+}
+
+// PosedCollider::advanced: item c moved on along its velocities for `age` s (the translation by
+// v age, the rotation by |omega| age about omega's world axis, after its own); as it is for
+// age <= 0.
+fn collider_posed(c: u32, age: f32) -> GpuCollider {
+    var item = colliders.items[c];
+    if !(age > 0.0) {
+        return item;
+    }
+    item.translation = item.translation + item.linear_velocity * age;
+    let w = length(item.angular_velocity);
+    if w > 0.0 {
+        let half = 0.5 * w * age;
+        let turn = vec4<f32>(item.angular_velocity * (sin(half) / w), cos(half));
+        let q = item.rotation;
+        // The Hamilton product turn * q.
+        let product = vec4<f32>(turn.w * q.xyz + q.w * turn.xyz + cross(turn.xyz, q.xyz), turn.w * q.w - dot(turn.xyz, q.xyz));
+        item.rotation = normalize(product);
+    }
+    return item;
 }
 
 // PosedCollider::surface_speed: |v| + |omega| R, R the shape's bounding radius (0: half-space).

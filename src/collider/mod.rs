@@ -374,6 +374,30 @@ impl PosedCollider {
         }
     }
 
+    /// The collider moved on along its own velocities for `age` seconds: the translation by
+    /// `linear_velocity age`, the rotation by `|angular_velocity| age` about the world axis of
+    /// `angular_velocity` (applied after the current rotation), the velocities kept. What the GPU
+    /// steps use between two posings when the host asks for it
+    /// ([`GpuSimulation::set_collider_extrapolation`](crate::sim::engine::GpuSimulation::set_collider_extrapolation);
+    /// the plugin's mode): `collider_posed` in `shaders/collider.wgsl`, the same `f32` operations.
+    /// `age <= 0` (or NaN) gives the collider as it is.
+    pub fn advanced(&self, age: f32) -> Self {
+        // NaN gives the collider unchanged.
+        if age.is_nan() || age <= 0.0 {
+            return self.clone();
+        }
+        let mut out = self.clone();
+        out.translation = self.translation + self.linear_velocity * age;
+        let w = self.angular_velocity.length();
+        if w > 0.0 {
+            let half = 0.5 * w * age;
+            let axis = self.angular_velocity * (half.sin() / w);
+            let turn = Quat::from_xyzw(axis.x, axis.y, axis.z, half.cos());
+            out.rotation = (turn * self.rotation.normalize()).normalize();
+        }
+        out
+    }
+
     /// The shape's checks, and a finite transform with a unit rotation, finite velocities, and
     /// friction and restitution in `[0, 1]`.
     pub fn validate(&self) -> Result<(), ColliderError> {

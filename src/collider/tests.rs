@@ -300,4 +300,59 @@ for (var i = lid; i < total; i += 256u) {
             assert!((gm[0] - mv).abs() < 1e-5 * scale && (Vec3::new(gm[1], gm[2], gm[3]) - mm).length() < 1e-5 * scale * p[3], "{ctx_msg}: moments {gm:?} vs {mv} {mm}");
         }
     }
+    // collider_posed against PosedCollider::advanced: before, at and after the anchor, and one
+    // collider that does not turn.
+    let mut moving = colliders.clone();
+    moving[1].angular_velocity = Vec3::ZERO;
+    set.set(&ctx, &moving).unwrap_or_else(|e| panic!("{e}"));
+    let ages = [-0.1f32, 0.0, 0.013, 0.5, 2.0];
+    let probe = r#"
+@group(0) @binding(0) var<storage, read> colliders: ColliderSet;
+@group(0) @binding(1) var<storage, read> ages: array<f32>;
+@group(0) @binding(2) var<storage, read_write> out: array<vec4<f32>>;
+@compute @workgroup_size(1)
+fn main() {
+let na = arrayLength(&ages);
+for (var c = 0u; c < colliders.count; c++) {
+    for (var a = 0u; a < na; a++) {
+        let item = collider_posed(c, ages[a]);
+        out[2u * (c * na + a)] = item.rotation;
+        out[2u * (c * na + a) + 1u] = vec4<f32>(item.translation, 0.0);
+    }
+}
+}
+"#;
+    let pipeline = ctx.compute_pipeline("sph:test:collider-posed", &crate::sim::shader::with_colliders(probe, ctx.precision()), "main").unwrap_or_else(|e| panic!("{e}"));
+    let a_buf = ctx.storage_init("sph:test:ages", &ages);
+    let n = moving.len() * ages.len();
+    let out = ctx.storage("sph:test:posed", (2 * n * 16) as u64, wgpu::BufferUsages::empty());
+    let group = ctx.bind_group("sph:test:collider-posed", &pipeline.get_bind_group_layout(0), &[(0, &set.buffer), (1, &a_buf), (2, &out)]);
+    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:test:collider-posed") });
+    GpuContext::pass(&mut encoder, "sph:test:collider-posed", &pipeline, &group, None);
+    ctx.queue.submit([encoder.finish()]);
+    let got: Vec<[f32; 4]> = ctx.read_back(&out, 2 * n);
+    for (ci, c) in moving.iter().enumerate() {
+        for (ai, &age) in ages.iter().enumerate() {
+            let want = c.advanced(age);
+            let (q, t) = (got[2 * (ci * ages.len() + ai)], got[2 * (ci * ages.len() + ai) + 1]);
+            let what = format!("{:?} at age {age}", c.shape);
+            assert!((Vec3::new(t[0], t[1], t[2]) - want.translation).length() < 1e-6 * (1.0 + want.translation.length()), "{what}: translation {t:?} vs {}", want.translation);
+            assert!((bevy::math::Vec4::from(q) - bevy::math::Vec4::from(want.rotation)).length() < 1e-5, "{what}: rotation {q:?} vs {}", want.rotation);
+            if age <= 0.0 {
+                assert_eq!(want, *c, "{what}: unchanged");
+            } else {
+                assert!((want.translation - c.translation - c.linear_velocity * age).length() < 1e-6, "{what}");
+                // The turn is |omega| age about omega's axis: the rotation between the two poses.
+                let turn = want.rotation * c.rotation.normalize().inverse();
+                let w = c.angular_velocity.length();
+                if w > 0.0 {
+                    let expect = Quat::from_axis_angle(c.angular_velocity / w, w * age);
+                    let off = (bevy::math::Vec4::from(turn) - bevy::math::Vec4::from(expect)).length().min((bevy::math::Vec4::from(turn) + bevy::math::Vec4::from(expect)).length());
+                    assert!(off < 1e-4, "{what}: turned by {turn}, expected {expect}");
+                } else {
+                    assert_eq!(want.rotation, c.rotation.normalize(), "{what}: no turn");
+                }
+            }
+        }
+    }
 }

@@ -22,7 +22,8 @@ use crate::collider::{ColliderForce, GpuCollider, PosedCollider, FORCE_SCALE};
 /// The most colliders one simulation holds (`GpuSimError::TooManyColliders` beyond).
 pub const MAX_COLLIDERS: usize = 64;
 
-/// The header of `ColliderSet` (WGSL): the live count and the force mode, padded to 16 bytes.
+/// The header of `ColliderSet` (WGSL): the live count, the force mode, the extrapolation and its
+/// anchor, padded to 32 bytes (the items' alignment is 16).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuColliderHeader {
@@ -31,9 +32,22 @@ pub struct GpuColliderHeader {
     /// 1: the force sums run on over the steps until the host clears them
     /// ([`GpuColliders::clear_forces`]); 0: each step clears them as it begins.
     pub accumulate: u32,
+    /// 1: each step uses the items moved on along their velocities by the simulated time since
+    /// the anchor ([`PosedCollider::advanced`]); 0: the items as they are.
+    pub extrapolate: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// The step state's time word (`GpuStepState::time`, bits of f32) at the anchor: copied there
+    /// on the GPU ([`GpuColliders::encode_anchor`]), never written by the host.
+    pub anchor_time: u32,
+    /// ... and its compensation (`GpuStepState::time_compensation`).
+    pub anchor_time_c: u32,
     /// Padding to the items' alignment.
-    pub pad: [u32; 2],
+    pub pad2: [u32; 2],
 }
+
+/// Byte offset of the anchor words in `ColliderSet`.
+const ANCHOR_OFFSET: u64 = std::mem::offset_of!(GpuColliderHeader, anchor_time) as u64;
 
 /// 32-bit words of one collider's force sums: force and torque, each component a 64-bit
 /// fixed-point sum ([`FORCE_SCALE`] per N or N m) in two words, low first.
@@ -51,6 +65,7 @@ pub struct GpuColliders {
     pub forces: wgpu::Buffer,
     specs: Vec<PosedCollider>,
     accumulate: bool,
+    extrapolate: bool,
     /// The meshes whose grids the buffer holds, in order, with their first word in `sdf`.
     meshes: Vec<(crate::collider::ColliderMesh, u32)>,
     /// Words the buffer holds for grids.
@@ -71,6 +86,7 @@ impl GpuColliders {
             forces: ctx.storage("sph:buffer:collider-forces", (MAX_COLLIDERS * FORCE_WORDS * 4) as u64, wgpu::BufferUsages::empty()),
             specs: Vec::new(),
             accumulate: false,
+            extrapolate: false,
             meshes: Vec::new(),
             sdf_words,
         }
@@ -87,7 +103,7 @@ impl GpuColliders {
     pub fn set_accumulate(&mut self, ctx: &GpuContext, accumulate: bool) {
         if self.accumulate != accumulate {
             self.accumulate = accumulate;
-            ctx.queue.write_buffer(&self.buffer, 0, bytemuck::bytes_of(&self.header()));
+            self.write_modes(ctx);
         }
     }
 
@@ -96,13 +112,42 @@ impl GpuColliders {
         self.accumulate
     }
 
+    /// Moves the colliders on along their velocities between two posings (`true`; the plugin's
+    /// mode), or keeps them where they were posed (`false`, the default; the runner poses them
+    /// before every step). Writes the count and mode words only on a change (not the anchor).
+    pub fn set_extrapolate(&mut self, ctx: &GpuContext, extrapolate: bool) {
+        if self.extrapolate != extrapolate {
+            self.extrapolate = extrapolate;
+            self.write_modes(ctx);
+        }
+    }
+
+    /// Whether the steps extrapolate the poses.
+    pub fn extrapolates(&self) -> bool {
+        self.extrapolate
+    }
+
+    /// Records the anchor: the step state's time words (in `state`, a `GpuStepState`) copied
+    /// into the header, so that the steps recorded after it take the items as the poses at that
+    /// time. A copy on the GPU: the host never needs to know the time.
+    pub fn encode_anchor(&self, encoder: &mut wgpu::CommandEncoder, state: &wgpu::Buffer) {
+        let time = std::mem::offset_of!(super::engine::GpuStepState, time) as u64;
+        debug_assert_eq!(std::mem::offset_of!(super::engine::GpuStepState, time_compensation) as u64, time + 4);
+        encoder.copy_buffer_to_buffer(state, time, &self.buffer, ANCHOR_OFFSET, 8);
+    }
+
+    /// The header's first four words (count and modes), leaving the anchor as the GPU wrote it.
+    fn write_modes(&self, ctx: &GpuContext) {
+        ctx.queue.write_buffer(&self.buffer, 0, &bytemuck::bytes_of(&self.header())[..ANCHOR_OFFSET as usize]);
+    }
+
     /// Zeroes the force sums (recorded into `encoder`, ahead of the steps that sum into them).
     pub fn clear_forces(&self, encoder: &mut wgpu::CommandEncoder) {
         encoder.clear_buffer(&self.forces, 0, None);
     }
 
     fn header(&self) -> GpuColliderHeader {
-        GpuColliderHeader { count: self.specs.len() as u32, accumulate: self.accumulate as u32, pad: [0; 2] }
+        GpuColliderHeader { count: self.specs.len() as u32, accumulate: self.accumulate as u32, extrapolate: self.extrapolate as u32, ..Default::default() }
     }
 
     /// Replaces the colliders for the following steps. Each is validated
@@ -156,9 +201,12 @@ impl GpuColliders {
             self.meshes = meshes;
         }
         self.specs = colliders.to_vec();
-        let mut bytes = bytemuck::bytes_of(&self.header()).to_vec();
-        bytes.extend_from_slice(bytemuck::cast_slice(&items));
-        ctx.queue.write_buffer(&self.buffer, 0, &bytes);
+        // The count and modes, then the items; the anchor words between them are the GPU's (a
+        // reallocated buffer starts at time 0: the caller anchors it, GpuSimulation::set_colliders).
+        self.write_modes(ctx);
+        if !items.is_empty() {
+            ctx.queue.write_buffer(&self.buffer, std::mem::size_of::<GpuColliderHeader>() as u64, bytemuck::cast_slice(&items));
+        }
         Ok(grown)
     }
 

@@ -526,6 +526,77 @@ mod tests {
         assert!((summed[0].force - cpu.collider_forces()[0].force).length() > 0.5 * cpu.collider_forces()[0].force.length(), "three steps, not one");
     }
 
+    /// The plugin's mode (`set_collider_extrapolation`): a paddle posed once, moving at 1 m/s
+    /// and turning at 2 rad/s, swept through 30 steps of one submission by the GPU, steps as the
+    /// same paddle posed before every step at [`PosedCollider::advanced`] by the time since
+    /// (the runner's way, the age from the state's time words as `collider_age` takes it), and so
+    /// does the plugin's way, posed at the start of each frame of 10 steps; posed so without the
+    /// extrapolation (the paddle stands through each frame, then jumps) it is far from them. Fixed
+    /// sampling without the reorder, so the particles compare slot by slot.
+    #[test]
+    fn extrapolated_colliders_step_as_colliders_posed_before_every_step() {
+        use crate::collider::{ColliderShape, PosedCollider};
+        use bevy::math::Vec3;
+        let ctx = context();
+        let mut scene = dfsph(SceneDescription::dam_break(Some(2000)));
+        scene.adaptive.enabled = false;
+        scene.adaptive.reorder_fixed = false;
+        let particles = scene.spawn_particles().unwrap();
+        let h = particles[0].h;
+        let mut paddle = PosedCollider::fixed(ColliderShape::Cuboid { half_extents: Vec3::new(0.008, 0.15, 0.04) }, Vec3::new(0.03, 0.0, 0.025));
+        paddle.linear_velocity = Vec3::new(1.0, 0.0, 0.0);
+        paddle.angular_velocity = Vec3::new(0.0, 0.0, -2.0);
+        let steps = 30;
+        let new = || GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 4096).unwrap();
+        let mut once = new();
+        assert!(!once.collider_extrapolation(), "off by default");
+        once.set_collider_extrapolation(&ctx, true);
+        once.set_colliders(&ctx, std::slice::from_ref(&paddle)).unwrap();
+        once.step(&ctx, steps);
+        let mut each = new();
+        let mut age = 0.0f32;
+        for _ in 0..steps {
+            let s = each.read_state(&ctx);
+            // collider_age with the anchor at the first step's start (time 0).
+            age = (f32::from_bits(s.time) - 0.0) - (f32::from_bits(s.time_compensation) - 0.0);
+            each.set_colliders(&ctx, &[paddle.advanced(age)]).unwrap();
+            each.step(&ctx, 1);
+        }
+        // The plugin's way: posed at each frame of 10 steps where it then is (anchored there).
+        let mut framed = new();
+        framed.set_collider_extrapolation(&ctx, true);
+        for _ in 0..steps / 10 {
+            let s = framed.read_state(&ctx);
+            framed.set_colliders(&ctx, &[paddle.advanced(f32::from_bits(s.time) - f32::from_bits(s.time_compensation))]).unwrap();
+            framed.step(&ctx, 10);
+        }
+        // Before the extrapolation: posed each frame, still through its steps (a jump a frame).
+        let mut jumping = new();
+        for _ in 0..steps / 10 {
+            let s = jumping.read_state(&ctx);
+            jumping.set_colliders(&ctx, &[paddle.advanced(f32::from_bits(s.time) - f32::from_bits(s.time_compensation))]).unwrap();
+            jumping.step(&ctx, 10);
+        }
+        let (a, b, c) = (once.read_particles(&ctx, 0), each.read_particles(&ctx, 0), jumping.read_particles(&ctx, 0));
+        let d = framed.read_particles(&ctx, 0);
+        assert_eq!((a.len(), b.len(), d.len()), (particles.len(), particles.len(), particles.len()));
+        let worst = |x: &[crate::particle::Particle], y: &[crate::particle::Particle]| x.iter().zip(y).map(|(p, q)| (p.position - q.position).length() / h).fold(0.0f32, f32::max);
+        let (same, jumps, frames) = (worst(&a, &b), worst(&c, &b), worst(&d, &b));
+        let (fa, fb) = (once.read_collider_forces(&ctx)[0], each.read_collider_forces(&ctx)[0]);
+        println!(
+            "paddle posed once and extrapolated vs posed every step ({steps} steps, last age {age:.4} s, moved {:.4} m): worst position {same:e} h; posed each frame of 10 steps: {frames:e} h, and without the extrapolation: {jumps:e} h; last step's force {} / {} N",
+            age * 1.0,
+            fa.force,
+            fb.force
+        );
+        assert!(age * paddle.linear_velocity.x > 0.5 * h, "the paddle must move a good part of h: {age} s");
+        assert!(same < 1e-3, "extrapolated on the GPU vs posed on the host: {same} h");
+        assert!(frames < 1e-3, "re-anchored each frame vs posed on the host: {frames} h");
+        assert!(jumps > 100.0 * same.max(frames).max(1e-5), "without the extrapolation the paddle stands through a frame: {jumps} h");
+        assert!((fa.force - fb.force).length() < 2e-3 * fb.force.length().max(1e-2), "forces {} vs {}", fa.force, fb.force);
+        assert!(fb.force.x < 0.0, "the water resists the paddle: {}", fb.force);
+    }
+
     /// The last step's force and torque on each collider, GPU (fixed-point sums) against the
     /// reference.
     fn compare_forces(ctx: &GpuContext, cpu: &ReferenceSolver, gpu: &GpuSimulation) {

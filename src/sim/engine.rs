@@ -226,6 +226,10 @@ pub struct GpuSimulation {
     dfsph: GpuDfsph,
     solver: PressureSolver,
     colliders: GpuColliders,
+    /// The next recorded step first anchors the colliders' poses at the state's time (set by
+    /// [`GpuSimulation::set_colliders`] and [`GpuSimulation::anchor_colliders`]; only read while
+    /// extrapolating).
+    anchor_pending: std::sync::atomic::AtomicBool,
     split: GpuSplit,
     stats: GpuStats,
     surface: GpuSurface,
@@ -264,6 +268,7 @@ impl GpuSimulation {
         grown.set_emitters(ctx, &self.emitter_specs, &self.emitter_sph)?;
         grown.set_colliders(ctx, self.colliders.colliders())?;
         grown.colliders.set_accumulate(ctx, self.colliders.accumulates());
+        grown.colliders.set_extrapolate(ctx, self.colliders.extrapolates());
         grown.split.set_drains(ctx, self.split.drains());
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * ctx.precision().particle_bytes());
@@ -362,6 +367,7 @@ impl GpuSimulation {
             dfsph,
             solver: sph.solver,
             colliders,
+            anchor_pending: std::sync::atomic::AtomicBool::new(true),
             split,
             stats,
             surface,
@@ -445,6 +451,8 @@ impl GpuSimulation {
                 }
             }
         }
+        // The new poses are the poses at the time the next recorded step starts.
+        self.anchor_colliders();
         Ok(())
     }
 
@@ -454,6 +462,31 @@ impl GpuSimulation {
     /// tests'). Writes the colliders' header only on a change.
     pub fn set_collider_force_accumulation(&mut self, ctx: &GpuContext, accumulate: bool) {
         self.colliders.set_accumulate(ctx, accumulate);
+    }
+
+    /// Moves the colliders on along their own velocities between two posings (`true`; the
+    /// plugin's mode, which poses them once a frame), or keeps each where it was posed (`false`,
+    /// the default: the runner and the tests pose them before every step). While on, each step
+    /// takes every collider as [`PosedCollider::advanced`] by the simulated time since the anchor
+    /// (the start of the first step recorded after [`GpuSimulation::set_colliders`] or
+    /// [`GpuSimulation::anchor_colliders`]): a paddle posed once a frame sweeps through the
+    /// frame's steps instead of jumping at each frame. The time is read on the GPU (the anchor
+    /// is a copy of the state's time words), so nothing is read back.
+    pub fn set_collider_extrapolation(&mut self, ctx: &GpuContext, extrapolate: bool) {
+        self.colliders.set_extrapolate(ctx, extrapolate);
+    }
+
+    /// Whether the steps extrapolate the colliders' poses.
+    pub fn collider_extrapolation(&self) -> bool {
+        self.colliders.extrapolates()
+    }
+
+    /// Takes the colliders as set as the poses at the start of the next recorded step (the
+    /// plugin calls it each frame, before the frame's steps, whether or not the poses changed:
+    /// a collider whose pose stays while it has a velocity is extrapolated over one frame at
+    /// most). [`GpuSimulation::set_colliders`] does it too.
+    pub fn anchor_colliders(&self) {
+        self.anchor_pending.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// Zeroes the collider force sums (recorded into `encoder`).
@@ -584,6 +617,10 @@ impl GpuSimulation {
     /// [`GpuSimulation::encode_step`], calling `after` on the encoder at the end of each phase
     /// (the plugin writes a timestamp there: the per-phase GPU times of `FluidStats::gpu_phase_ms`).
     pub fn encode_step_marked(&self, encoder: &mut wgpu::CommandEncoder, after: &mut dyn FnMut(&mut wgpu::CommandEncoder, StepPhase)) {
+        // The colliders' anchor: the state's time at this step's start (a copy on the GPU).
+        if self.anchor_pending.swap(false, std::sync::atomic::Ordering::Relaxed) {
+            self.colliders.encode_anchor(encoder, &self.state);
+        }
         // Emission first: the step then records its live count and dispatches over the new ones.
         for emitter in &self.emitters {
             emitter.encode(encoder);

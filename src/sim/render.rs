@@ -337,6 +337,9 @@ pub fn prepare_simulation(
         // The forces read back are the mean over a frame's steps: a body's velocity changes once a
         // frame, and the water's reaction to it (the added mass) comes in the frame's first step.
         sim.set_collider_force_accumulation(ctx, true);
+        // Posed once a frame: the frame's steps move each collider on along its velocity (the
+        // frame's first step at the pose, the next ones as PosedCollider::advanced gives).
+        sim.set_collider_extrapolation(ctx, true);
         match sim.set_colliders(ctx, &colliders.list) {
             Ok(()) => {
                 sph.collider_entities = colliders.entities.clone();
@@ -394,6 +397,8 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
     if forces {
         sim.clear_collider_forces(encoder);
+        // The poses are this frame's: the extrapolation starts again at its first step.
+        sim.anchor_colliders();
     }
     for i in 0..frame.steps {
         match timer.filter(|_| i == 0) {

@@ -338,6 +338,12 @@ fn mirrors_of() {
         layouter[handle].size as usize
     }
 
+    fn member_offset(module: &naga::Module, name: &str, member: &str) -> usize {
+        let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("no struct {name}"));
+        let naga::TypeInner::Struct { members, .. } = &ty.inner else { panic!("{name} is not a struct") };
+        members.iter().find(|m| m.name.as_deref() == Some(member)).unwrap_or_else(|| panic!("no member {name}.{member}")).offset as usize
+    }
+
     /// Every pass parses and validates in naga, and every Rust mirror has the size naga gives
     /// its WGSL struct (the layouts the buffers are written and read with).
     #[test]
@@ -373,6 +379,13 @@ fn mirrors_of() {
         assert_eq!(struct_size(module("stats"), "Partial"), super::super::stats::PARTIAL_BYTES as usize);
         assert_eq!(struct_size(module("scan"), "ScanParams"), size_of::<super::super::scan::GpuScanParams>());
         assert_eq!(struct_size(module("split"), "GpuCollider"), size_of::<crate::collider::GpuCollider>());
+        // The colliders' header: its words where the host writes and the anchor copy lands.
+        use super::super::colliders::GpuColliderHeader as Header;
+        let split = module("split");
+        assert_eq!(member_offset(split, "ColliderSet", "items"), size_of::<Header>());
+        assert_eq!(member_offset(split, "ColliderSet", "extrapolate"), std::mem::offset_of!(Header, extrapolate));
+        assert_eq!(member_offset(split, "ColliderSet", "anchor_time"), std::mem::offset_of!(Header, anchor_time));
+        assert_eq!(member_offset(split, "ColliderSet", "anchor_time_c"), std::mem::offset_of!(Header, anchor_time_c));
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).
         let words = state_words();
         let mut covered = vec![0u32; size_of::<super::super::engine::GpuStepState>() / 4];

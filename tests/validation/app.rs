@@ -444,6 +444,13 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     let mean = late.iter().copied().sum::<Vec3>() / late.len() as f32;
     assert!(mean.y > 0.5 * expected && mean.y < 1.5 * expected, "buoyancy {mean} vs {expected}");
     assert!(dt > 0.0 && (moving.linear_velocity.x - 0.002 / dt).abs() < 0.02 * 0.002 / dt, "velocity from motion {}", moving.linear_velocity);
+    // Posed once a frame, the colliders move on along their velocities through the frame's steps.
+    {
+        use bevy::render::RenderApp;
+        use bevy_adaptive_sph::sim::render::RenderSph;
+        let render = app.sub_app(RenderApp).world().resource::<RenderSph>();
+        assert!(render.simulation().expect("simulating").collider_extrapolation(), "the plugin extrapolates the colliders' poses");
+    }
     // No particle inside the box: the lattice skipped it and the contacts keep it clear.
     let particles = scene.particle_count();
     assert!((stats.particles as u64) < particles, "the box displaces lattice points: {} of {particles}", stats.particles);

@@ -29,16 +29,23 @@ struct ColliderSet {
     count: u32,
     // 1: the force sums run on over steps until the host clears them; 0: cleared by each step.
     accumulate: u32,
-    // 1: the items are the poses at the anchor time, moved on along their velocities by the
+    // 1: the items are poses at a known simulated time, moved on along their velocities by the
     // simulated time since (collider_posed); 0: the items as they are.
     extrapolate: u32,
     pad1: u32,
-    // The step state's time words (STATE_TIME, STATE_TIME_C) when the host last anchored the
-    // poses (copied on the GPU: GpuColliders::encode_anchor).
+    // The step state's time words (STATE_TIME, STATE_TIME_C) at the start of the first step after
+    // the host posed or anchored the colliders (copied on the GPU: GpuColliders::encode_anchor):
+    // the time of the poses in neither mask (PoseExtrapolation::FromFirstStep).
     anchor_time: f32,
     anchor_time_c: f32,
-    pad2: u32,
-    pad3: u32,
+    // The simulated time the poses in `clocked` are at, as a pair with the time words' meaning
+    // (time = pose_time - pose_time_c), written by the host.
+    pose_time: f32,
+    pose_time_c: f32,
+    // Bit c (of x for c < 32, of y above): collider c's pose is at pose_time (FromTime).
+    clocked: vec2<u32>,
+    // Bit c: collider c is held at its pose (Held).
+    held: vec2<u32>,
     items: array<GpuCollider, MAX_COLLIDERS>,
     sdf: array<f32>,
 }
@@ -161,20 +168,28 @@ fn collider_distance(c: GpuCollider, x: vec3<f32>) -> vec4<f32> {
     return vec4<f32>(dn.x, quat_rotate(c.rotation, dn.yzw));
 }
 
-// The simulated time since the anchor (s) at the step-state time words `time` and `time_c`
-// (the Kahan sum and its compensation: the time is time - time_c); 0 when not extrapolating.
-fn collider_age(time: f32, time_c: f32) -> f32 {
+// Collider c's age (s): the simulated time since the time its pose is at, for the step-state
+// time words `now` (STATE_TIME, STATE_TIME_C: the time is now.x - now.y, a Kahan sum whose
+// difference with a nearby time keeps the step's resolution); 0 when not extrapolating or held.
+fn collider_age(c: u32, now: vec2<f32>) -> f32 {
     if colliders.extrapolate == 0u {
         return 0.0;
     }
-    return (time - colliders.anchor_time) - (time_c - colliders.anchor_time_c);
+    let bit = 1u << (c & 31u);
+    if (select(colliders.held.x, colliders.held.y, c >= 32u) & bit) != 0u {
+        return 0.0;
+    }
+    if (select(colliders.clocked.x, colliders.clocked.y, c >= 32u) & bit) != 0u {
+        return (now.x - colliders.pose_time) - (now.y - colliders.pose_time_c);
+    }
+    return (now.x - colliders.anchor_time) - (now.y - colliders.anchor_time_c);
 }
 
-// PosedCollider::advanced: item c moved on along its velocities for `age` s (the translation by
-// v age, the rotation by |omega| age about omega's world axis, after its own); as it is for
-// age <= 0.
-fn collider_posed(c: u32, age: f32) -> GpuCollider {
-    var item = colliders.items[c];
+// PosedCollider::advanced: the collider moved on along its velocities for `age` s (the
+// translation by v age, the rotation by |omega| age about omega's world axis, after its own); as
+// it is for age <= 0 (or NaN).
+fn collider_advanced(collider: GpuCollider, age: f32) -> GpuCollider {
+    var item = collider;
     if !(age > 0.0) {
         return item;
     }
@@ -189,6 +204,12 @@ fn collider_posed(c: u32, age: f32) -> GpuCollider {
         item.rotation = normalize(product);
     }
     return item;
+}
+
+// Collider c as the passes of a step meet it: advanced by its age at the step-state time words
+// `now` (the step's start).
+fn collider_posed(c: u32, now: vec2<f32>) -> GpuCollider {
+    return collider_advanced(colliders.items[c], collider_age(c, now));
 }
 
 // PosedCollider::surface_speed: |v| + |omega| R, R the shape's bounding radius (0: half-space).

@@ -126,9 +126,9 @@ fn finish_gather(i: u32, g: NeighbourAcc, counts: vec2<u32>) {
     var msum = g.msum;
     var solid_gradient = vec3<f32>(0.0);
     var solid_flux = 0.0;
-    let age = collider_age(bitcast<f32>(state[STATE_TIME]), bitcast<f32>(state[STATE_TIME_C]));
+    let now = vec2<f32>(bitcast<f32>(state[STATE_TIME]), bitcast<f32>(state[STATE_TIME_C]));
     for (var c = 0u; c < colliders.count; c++) {
-        let collider = collider_posed(c, age);
+        let collider = collider_posed(c, now);
         if collider_distance(collider, a.position).x < SUPPORT * a.h {
             let vol = collider_volume(collider, a.position, a.h);
             rho += params.rest_density * vol.x;

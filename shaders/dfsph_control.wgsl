@@ -46,15 +46,15 @@ fn add_force_word(k: u32, value: f32) {
     }
 }
 
-// The colliders' age (collider_age) at the step's start: the passes of a step read the time
-// before finish_step advances it.
-fn colliders_age() -> f32 {
-    return collider_age(bitcast<f32>(atomicLoad(&state[STATE_TIME])), bitcast<f32>(atomicLoad(&state[STATE_TIME_C])));
+// The step-state time words at the step's start, for collider_posed (the passes of a step read
+// them before finish_step advances them).
+fn step_time() -> vec2<f32> {
+    return vec2<f32>(bitcast<f32>(atomicLoad(&state[STATE_TIME])), bitcast<f32>(atomicLoad(&state[STATE_TIME_C])));
 }
 
 // ColliderForce::add: force f applied at `at` on collider c.
 fn add_collider_force(c: u32, f: vec3<f32>, at: vec3<f32>) {
-    let torque = cross(at - collider_posed(c, colliders_age()).translation, f);
+    let torque = cross(at - collider_posed(c, step_time()).translation, f);
     let base = 6u * c;
     add_force_word(base, f.x);
     add_force_word(base + 1u, f.y);
@@ -73,9 +73,9 @@ fn add_solve_forces(i: u32, k: f32, scale: f32) {
     if share == 0.0 {
         return;
     }
-    let age = colliders_age();
+    let now = step_time();
     for (var c = 0u; c < colliders.count; c++) {
-        let collider = collider_posed(c, age);
+        let collider = collider_posed(c, now);
         if collider_distance(collider, p.position).x < SUPPORT * p.h {
             let g = params.rest_density * collider_volume(collider, p.position, p.h).yzw;
             add_collider_force(c, share * g, p.position);
@@ -237,10 +237,10 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     boundary_resolve(bd, &x, &v);
     if colliders.count > 0u {
         add_solve_forces(i, f.stiffness, 1.0);
-        let age = colliders_age();
+        let now = step_time();
         for (var c = 0u; c < colliders.count; c++) {
             let before = v;
-            collider_resolve(collider_posed(c, age), &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
+            collider_resolve(collider_posed(c, now), &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
             if any(v != before) {
                 // The solid took the momentum the particle lost.
                 add_collider_force(c, -p.mass * (v - before) / dt, x);

@@ -115,13 +115,13 @@ fn write_split(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     child.h = params.sigma * pow(child.mass / p.density, 1.0 / 3.0);
     child.flags = FLAG_SURFACE | FLAG_SPLIT;
     let bd = domain_boundary(params);
-    let age = collider_age(bitcast<f32>(state[STATE_TIME]), bitcast<f32>(state[STATE_TIME_C]));
+    let now = vec2<f32>(bitcast<f32>(state[STATE_TIME]), bitcast<f32>(state[STATE_TIME_C]));
     for (var c = 0u; c < 4u; c++) {
         let t = TETRA[c];
         // Kept out of the colliders (at the contact margin of the child's h), then in the walls.
         var at = p.position + d * (t.x * x + t.y * y + t.z * z);
         for (var k = 0u; k < colliders.count; k++) {
-            at = collider_contain(collider_posed(k, age), at, COLLIDER_CONTACT_MARGIN * child.h);
+            at = collider_contain(collider_posed(k, now), at, COLLIDER_CONTACT_MARGIN * child.h);
         }
         child.position = boundary_contain(bd, at);
         particles_out[slot + c] = store_particle(child);

@@ -174,7 +174,7 @@ pub mod prelude {
     pub use crate::body::FloatingBody;
     #[cfg(feature = "avian")]
     pub use crate::sim::avian::{avian_collider, SphAvianPlugin, SphAvianSystems};
-    pub use crate::collider::{ColliderMotion, ColliderShape, PosedCollider};
+    pub use crate::collider::{ColliderMotion, ColliderShape, PoseExtrapolation, PosedCollider};
     pub use crate::drain::{DrainShape, FluidDrain};
     pub use crate::stats::{AdaptivityMonitor, FluidStats, GpuPhaseTimes};
     #[cfg(feature = "egui")]

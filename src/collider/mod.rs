@@ -15,7 +15,8 @@
 //! positive outside the solid, negative inside; the normal points out of the solid.
 
 use bevy::math::{Quat, Vec3};
-use bevy::reflect::Reflect;
+use bevy::ecs::reflect::ReflectComponent;
+use bevy::reflect::{std_traits::ReflectDefault, Reflect};
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
@@ -276,6 +277,34 @@ pub struct PosedCollider {
     pub motion: Option<ColliderMotion>,
 }
 
+/// How the GPU moves a collider through the steps between two posings, when the host asks it to
+/// ([`GpuSimulation::set_collider_extrapolation`](crate::sim::engine::GpuSimulation::set_collider_extrapolation);
+/// the plugin poses its colliders once a frame). As a component beside a
+/// [`FluidCollider`](crate::sim::collider_sync::FluidCollider) it sets that collider's mode;
+/// without one it is [`PoseExtrapolation::FromFirstStep`].
+#[derive(bevy::ecs::component::Component, Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[reflect(Component, Default)]
+pub enum PoseExtrapolation {
+    /// The pose is where the collider is at the first step after it was posed (or anchored),
+    /// and it moves on from there along its velocity ([`PosedCollider::advanced`] by the time
+    /// since): a kinematic solid that the app moves each frame, whose pose is the app's present.
+    #[default]
+    FromFirstStep,
+    /// The pose is where the collider is at a simulated time the host gives
+    /// ([`GpuSimulation::set_collider_extrapolations`](crate::sim::engine::GpuSimulation::set_collider_extrapolations)),
+    /// and it moves on from there: a motion scripted in the fluid's time that the plugin poses at
+    /// the latest readback's `FluidStats::time`, which lags the GPU and stands between
+    /// readbacks (a [`FluidColliderPath`](crate::sim::collider_sync::FluidColliderPath) has it).
+    FromTime,
+    /// Held at its pose through the steps: a dynamic body whose pose an integrator coupled to the
+    /// fluid's forces sets (a [`FluidFloatingBody`](crate::sim::collider_sync::FluidFloatingBody)
+    /// has it, the `avian` feature gives it to dynamic rigid bodies). Carried on along a velocity
+    /// that the fluid's reply has not yet changed, such a body feeds back: an avian cube of half
+    /// the water's density, carried on over the readbacks (every 4 frames of 16 steps), bounced
+    /// out of the water where held it floats half submerged (`avian_bodies_float_and_sink_in_the_water`).
+    Held,
+}
+
 /// A collider's scripted motion in simulated time (scene files, [`PosedCollider::motion`]).
 #[derive(Reflect, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ColliderMotion {
@@ -379,7 +408,7 @@ impl PosedCollider {
     /// `angular_velocity` (applied after the current rotation), the velocities kept. What the GPU
     /// steps use between two posings when the host asks for it
     /// ([`GpuSimulation::set_collider_extrapolation`](crate::sim::engine::GpuSimulation::set_collider_extrapolation);
-    /// the plugin's mode): `collider_posed` in `shaders/collider.wgsl`, the same `f32` operations.
+    /// the plugin's mode): `collider_advanced` in `shaders/collider.wgsl`, the same `f32` operations.
     /// `age <= 0` (or NaN) gives the collider as it is.
     pub fn advanced(&self, age: f32) -> Self {
         // NaN gives the collider unchanged.

@@ -300,7 +300,7 @@ for (var i = lid; i < total; i += 256u) {
             assert!((gm[0] - mv).abs() < 1e-5 * scale && (Vec3::new(gm[1], gm[2], gm[3]) - mm).length() < 1e-5 * scale * p[3], "{ctx_msg}: moments {gm:?} vs {mv} {mm}");
         }
     }
-    // collider_posed against PosedCollider::advanced: before, at and after the anchor, and one
+    // collider_advanced against PosedCollider::advanced: before, at and after the anchor, and one
     // collider that does not turn.
     let mut moving = colliders.clone();
     moving[1].angular_velocity = Vec3::ZERO;
@@ -315,7 +315,7 @@ fn main() {
 let na = arrayLength(&ages);
 for (var c = 0u; c < colliders.count; c++) {
     for (var a = 0u; a < na; a++) {
-        let item = collider_posed(c, ages[a]);
+        let item = collider_advanced(colliders.items[c], ages[a]);
         out[2u * (c * na + a)] = item.rotation;
         out[2u * (c * na + a) + 1u] = vec4<f32>(item.translation, 0.0);
     }

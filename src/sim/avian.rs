@@ -13,7 +13,12 @@
 //! 2. **Body on the water**: each frame its velocity (avian's `LinearVelocity` at the translation
 //!    and `AngularVelocity`) is written into [`FluidColliderVelocity`], so the fluid sees the
 //!    body's velocity rather than its motion over the frame's app time, and its pose comes, as for
-//!    every collider, from the propagated `GlobalTransform` avian writes back.
+//!    every collider, from the propagated `GlobalTransform` avian writes back. A dynamic body is
+//!    held at that pose through the frame's steps ([`PoseExtrapolation::Held`], given where the
+//!    entity has none): carried on along a velocity that the fluid's reply has not changed yet,
+//!    it fed back and bounced out of the water. A kinematic body, on avian's clock and so at the
+//!    fluid's time of the latest readback with the clocks synchronised, is carried on from that
+//!    time ([`PoseExtrapolation::FromTime`]; from the frame's first step without the sync).
 //! 3. **One clock** (`SphAvianPlugin::sync_clock`, default on): the fluid advances the simulated
 //!    time its pacing allows (`FluidStats::time`; slow motion where the device cannot keep up,
 //!    nothing while paused), so avian's `Time<Physics>` is given the relative speed that brings it
@@ -36,6 +41,7 @@ use avian3d::prelude::{
 };
 
 use super::collider_sync::{FluidCollider, FluidColliderVelocity, FluidForces};
+use crate::collider::PoseExtrapolation;
 use super::plugin::SphSystems;
 use crate::collider::ColliderShape;
 use crate::control::SimulationStatus;
@@ -78,7 +84,8 @@ pub enum SphAvianSystems {
     /// that runs avian's step this frame.
     SyncClock,
     /// `PostUpdate`, before [`SphSystems::Scene`]: the bodies' velocities into
-    /// [`FluidColliderVelocity`], read when the colliders are posed.
+    /// [`FluidColliderVelocity`] (and each body's [`PoseExtrapolation`] where it has none), read
+    /// when the colliders are posed.
     Velocities,
 }
 
@@ -89,6 +96,13 @@ impl Plugin for SphAvianPlugin {
         if self.sync_clock {
             app.add_systems(PreUpdate, sync_physics_clock.in_set(SphAvianSystems::SyncClock));
         }
+        let kinematic = if self.sync_clock { PoseExtrapolation::FromTime } else { PoseExtrapolation::FromFirstStep };
+        app.add_systems(
+            PostUpdate,
+            (move |commands: Commands, bodies: UnmarkedBodies| body_extrapolations(commands, bodies, kinematic))
+                .in_set(SphAvianSystems::Velocities)
+                .before(SphSystems::Scene),
+        );
     }
 }
 
@@ -158,6 +172,23 @@ pub fn body_velocities(
                 commands.entity(entity).insert(value);
             }
         }
+    }
+}
+
+/// The avian bodies with a [`FluidCollider`] and no [`PoseExtrapolation`] yet.
+pub type UnmarkedBodies<'w, 's> = Query<'w, 's, (Entity, &'static RigidBody), (With<FluidCollider>, Without<PoseExtrapolation>)>;
+
+/// Gives each avian body with a [`FluidCollider`] and no [`PoseExtrapolation`] its mode: a
+/// dynamic body [`PoseExtrapolation::Held`] (coupled one frame apart, module docs), a kinematic
+/// one `kinematic`, a static one none (it does not move).
+pub fn body_extrapolations(mut commands: Commands, bodies: UnmarkedBodies, kinematic: PoseExtrapolation) {
+    for (entity, body) in &bodies {
+        let mode = match body {
+            RigidBody::Dynamic => PoseExtrapolation::Held,
+            RigidBody::Kinematic => kinematic,
+            RigidBody::Static => continue,
+        };
+        commands.entity(entity).insert(mode);
     }
 }
 

@@ -10,7 +10,7 @@ use bevy::prelude::*;
 
 use super::colliders::MAX_COLLIDERS;
 use super::extract::{SphColliders, SphFeedback};
-use crate::collider::{ColliderShape, PosedCollider};
+use crate::collider::{ColliderShape, PoseExtrapolation, PosedCollider};
 
 /// A solid the water flows around: an analytic shape posed by the entity's `GlobalTransform`
 /// (its scale is not applied: size the shape instead). Static, or moved each frame (kinematic:
@@ -114,7 +114,9 @@ pub struct FluidForces {
 /// The velocity of a [`FluidCollider`] as its physics engine knows it (world frame): where present
 /// it replaces the velocity from the motion between frames, which is wrong in slow motion, after a
 /// teleport, or when the engine's clock runs at another speed than the app's. The `avian` feature's
-/// `SphAvianPlugin` writes it for rigid bodies.
+/// `SphAvianPlugin` writes it for rigid bodies. Either velocity is also the motion: through a
+/// frame's steps the GPU moves the collider on along it from the frame's pose
+/// ([`PosedCollider::advanced`]), so give a collider that does not move no velocity.
 #[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
 #[reflect(Component)]
 pub struct FluidColliderVelocity {
@@ -132,7 +134,7 @@ pub struct FluidColliderVelocity {
 /// motion's velocity.
 #[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
 #[reflect(Component)]
-#[require(FluidColliderVelocity)]
+#[require(FluidColliderVelocity, PoseExtrapolation = PoseExtrapolation::FromTime)]
 pub struct FluidColliderPath {
     /// The translation the motion is about (m, world frame; the entity should have no parent).
     pub rest: Vec3,
@@ -167,7 +169,7 @@ pub fn follow_collider_paths(stats: Res<crate::stats::FluidStats>, mut paths: Qu
 /// rigid bodies instead (the `avian` feature): do not put both on one entity.
 #[derive(Component, Reflect, Clone, Copy, Debug, PartialEq)]
 #[reflect(Component)]
-#[require(FluidColliderVelocity)]
+#[require(FluidColliderVelocity, PoseExtrapolation = PoseExtrapolation::Held)]
 pub struct FluidFloatingBody {
     /// Uniform density (kg/m^3): below the water's rest density it floats.
     pub density: f32,
@@ -227,11 +229,15 @@ pub struct LastPoses(HashMap<Entity, (Vec3, Quat, f64)>);
 
 /// Collects the [`FluidCollider`]s (validated; a refused one, and one wholly outside the domain
 /// or covering it, is left out with an error or warning naming the entity), with their [`FluidColliderVelocity`] or else velocities from their motion since the
-/// last frame, into [`SphColliders`] when they differ from the last set.
+/// last frame, into [`SphColliders`] when they differ from the last set, with their
+/// [`PoseExtrapolation`] and the fluid time the [`PoseExtrapolation::FromTime`] ones are posed at.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
 pub fn sync_colliders(
-    colliders: Query<(Entity, &FluidCollider, &GlobalTransform, Option<&FluidColliderVelocity>)>,
+    colliders: Query<(Entity, &FluidCollider, &GlobalTransform, Option<&FluidColliderVelocity>, Option<&PoseExtrapolation>)>,
     domains: Query<&crate::scene::FluidDomain>,
     time: Res<Time>,
+    stats: Res<crate::stats::FluidStats>,
+    control: Res<crate::control::SimulationControl>,
     mut out: ResMut<SphColliders>,
     mut last: Local<LastPoses>,
     mut warned: Local<bool>,
@@ -240,8 +246,9 @@ pub fn sync_colliders(
     let now = time.elapsed_secs_f64();
     let mut list = Vec::new();
     let mut entities = Vec::new();
+    let mut modes = Vec::new();
     let mut poses = HashMap::new();
-    for (entity, collider, transform, velocity) in &colliders {
+    for (entity, collider, transform, velocity, mode) in &colliders {
         let (_, rotation, translation) = transform.to_scale_rotation_translation();
         let (mut linear, mut angular) = (Vec3::ZERO, Vec3::ZERO);
         if let Some(v) = velocity {
@@ -292,12 +299,20 @@ pub fn sync_colliders(
         }
         list.push(posed);
         entities.push(entity);
+        modes.push(mode.copied().unwrap_or_default());
     }
     last.0 = poses;
-    if list != out.list || entities != out.entities {
+    if list != out.list || entities != out.entities || modes != out.extrapolations {
         out.list = list;
         out.entities = entities;
+        out.extrapolations = modes;
         out.generation += 1;
+    }
+    // The time the FromTime poses are at: the readback's, while readbacks come (without them
+    // the fluid's time stands, and so do those colliders: held).
+    let pose_time = (control.stats && out.extrapolations.contains(&PoseExtrapolation::FromTime)).then_some(stats.time);
+    if out.pose_time != pose_time {
+        out.pose_time = pose_time;
     }
 }
 

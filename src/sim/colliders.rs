@@ -1,8 +1,9 @@
 //! The colliders of the GPU step (`ColliderSet` in `shaders/collider.wgsl`): one storage buffer,
-//! a 16-byte header with the count, [`MAX_COLLIDERS`] [`GpuCollider`] slots, then the distance
-//! grids of the mesh colliders ([`crate::collider::ColliderMesh::gpu_words`], each shared grid
-//! once). The header and items are rewritten whenever the colliders change or move (a
-//! `write_buffer`, no pass rebuilt); the grids only when the set of meshes changes; the buffer is
+//! a 48-byte header ([`GpuColliderHeader`]: the count, the modes, the times the poses are at),
+//! [`MAX_COLLIDERS`] [`GpuCollider`] slots, then the distance grids of the mesh colliders
+//! ([`crate::collider::ColliderMesh::gpu_words`], each shared grid once). The count, modes and
+//! items are rewritten whenever the colliders change or move (a `write_buffer`, no pass rebuilt);
+//! the anchor by the GPU ([`GpuColliders::encode_anchor`]), the pose time on a change; the grids only when the set of meshes changes; the buffer is
 //! reallocated only when the grids outgrow it, and then the engine rebuilds the bind groups that
 //! hold it ([`GpuColliders::set`] says so). The DFSPH gather and
 //! solves (`dfsph.wgsl`), the contacts of `dfsph_finish` and the split's children read it, as the
@@ -17,13 +18,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::context::GpuContext;
 use super::error::GpuSimError;
-use crate::collider::{ColliderForce, GpuCollider, PosedCollider, FORCE_SCALE};
+use crate::collider::{ColliderForce, GpuCollider, PoseExtrapolation, PosedCollider, FORCE_SCALE};
 
 /// The most colliders one simulation holds (`GpuSimError::TooManyColliders` beyond).
 pub const MAX_COLLIDERS: usize = 64;
 
-/// The header of `ColliderSet` (WGSL): the live count, the force mode, the extrapolation and its
-/// anchor, padded to 32 bytes (the items' alignment is 16).
+/// The header of `ColliderSet` (WGSL): the live count, the force mode, the extrapolation and the
+/// two times a pose can be at, padded to 48 bytes (the items' alignment is 16).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuColliderHeader {
@@ -33,21 +34,39 @@ pub struct GpuColliderHeader {
     /// ([`GpuColliders::clear_forces`]); 0: each step clears them as it begins.
     pub accumulate: u32,
     /// 1: each step uses the items moved on along their velocities by the simulated time since
-    /// the anchor ([`PosedCollider::advanced`]); 0: the items as they are.
+    /// their pose's time ([`PosedCollider::advanced`]); 0: the items as they are.
     pub extrapolate: u32,
     /// Padding.
     pub pad1: u32,
-    /// The step state's time word (`GpuStepState::time`, bits of f32) at the anchor: copied there
-    /// on the GPU ([`GpuColliders::encode_anchor`]), never written by the host.
+    /// The step state's time word (`GpuStepState::time`, bits of f32) at the start of the first
+    /// step after the anchor: copied there on the GPU ([`GpuColliders::encode_anchor`]), never
+    /// written by the host. The time of the poses in neither mask.
     pub anchor_time: u32,
     /// ... and its compensation (`GpuStepState::time_compensation`).
     pub anchor_time_c: u32,
-    /// Padding to the items' alignment.
-    pub pad2: [u32; 2],
+    /// The simulated time of the poses in `clocked`, as a time word (bits of f32) ...
+    pub pose_time: u32,
+    /// ... and its compensation: the time is `pose_time - pose_time_c` ([`time_words`]).
+    pub pose_time_c: u32,
+    /// Bit `c` (of the first word for `c < 32`, of the second above): collider `c`'s pose is at
+    /// `pose_time` ([`PoseExtrapolation::FromTime`]; [`GpuColliders::set_extrapolations`]).
+    pub clocked: [u32; 2],
+    /// Bit `c`: collider `c` is held at its pose ([`PoseExtrapolation::Held`]).
+    pub held: [u32; 2],
 }
 
 /// Byte offset of the anchor words in `ColliderSet`.
 const ANCHOR_OFFSET: u64 = std::mem::offset_of!(GpuColliderHeader, anchor_time) as u64;
+/// Byte offset of the pose-time words and the masks.
+const POSE_TIME_OFFSET: u64 = std::mem::offset_of!(GpuColliderHeader, pose_time) as u64;
+
+/// A simulated time (s) as the GPU's pair of time words `(sum, compensation)`, `t = sum -
+/// compensation`: the `f32` nearest `t` and the rest, so that the difference with the step
+/// state's time words keeps the resolution of a step however long the run.
+pub fn time_words(t: f64) -> (f32, f32) {
+    let sum = t as f32;
+    (sum, (sum as f64 - t) as f32)
+}
 
 /// 32-bit words of one collider's force sums: force and torque, each component a 64-bit
 /// fixed-point sum ([`FORCE_SCALE`] per N or N m) in two words, low first.
@@ -66,6 +85,8 @@ pub struct GpuColliders {
     specs: Vec<PosedCollider>,
     accumulate: bool,
     extrapolate: bool,
+    /// The pose time and masks last written (`None`: none written since the buffer was made).
+    pose_time: Option<(f64, [u32; 4])>,
     /// The meshes whose grids the buffer holds, in order, with their first word in `sdf`.
     meshes: Vec<(crate::collider::ColliderMesh, u32)>,
     /// Words the buffer holds for grids.
@@ -87,6 +108,7 @@ impl GpuColliders {
             specs: Vec::new(),
             accumulate: false,
             extrapolate: false,
+            pose_time: None,
             meshes: Vec::new(),
             sdf_words,
         }
@@ -134,6 +156,31 @@ impl GpuColliders {
         let time = std::mem::offset_of!(super::engine::GpuStepState, time) as u64;
         debug_assert_eq!(std::mem::offset_of!(super::engine::GpuStepState, time_compensation) as u64, time + 4);
         encoder.copy_buffer_to_buffer(state, time, &self.buffer, ANCHOR_OFFSET, 8);
+    }
+
+    /// How each collider (by index, as set; the entries past [`MAX_COLLIDERS`] ignored, missing
+    /// ones [`PoseExtrapolation::FromFirstStep`]) moves between posings, with the simulated time
+    /// (s) the [`PoseExtrapolation::FromTime`] poses are at; a non-finite `time` holds those.
+    /// Written only on a change (24 bytes).
+    pub fn set_extrapolations(&mut self, ctx: &GpuContext, modes: &[PoseExtrapolation], time: f64) {
+        // [clocked lo, clocked hi, held lo, held hi].
+        let mut masks = [0u32; 4];
+        for (c, mode) in modes.iter().enumerate().take(MAX_COLLIDERS) {
+            let held = match mode {
+                PoseExtrapolation::FromFirstStep => continue,
+                PoseExtrapolation::FromTime => !time.is_finite(),
+                PoseExtrapolation::Held => true,
+            };
+            masks[c / 32 + if held { 2 } else { 0 }] |= 1 << (c % 32);
+        }
+        let time = if time.is_finite() { time } else { 0.0 };
+        if self.pose_time == Some((time, masks)) {
+            return;
+        }
+        self.pose_time = Some((time, masks));
+        let (sum, compensation) = time_words(time);
+        let words = [sum.to_bits(), compensation.to_bits(), masks[0], masks[1], masks[2], masks[3]];
+        ctx.queue.write_buffer(&self.buffer, POSE_TIME_OFFSET, bytemuck::cast_slice(&words));
     }
 
     /// The header's first four words (count and modes), leaving the anchor as the GPU wrote it.
@@ -192,6 +239,8 @@ impl GpuColliders {
         if grown {
             self.sdf_words = words.next_multiple_of(4);
             self.buffer = Self::allocate(ctx, self.sdf_words);
+            // A new buffer holds no pose time or masks: the next set_extrapolations writes them.
+            self.pose_time = None;
         }
         if grown || !same_meshes {
             let grids: Vec<u32> = meshes.iter().flat_map(|(m, _)| m.gpu_words()).collect();

@@ -530,7 +530,8 @@ mod tests {
     /// and turning at 2 rad/s, swept through 30 steps of one submission by the GPU, steps as the
     /// same paddle posed before every step at [`PosedCollider::advanced`] by the time since
     /// (the runner's way, the age from the state's time words as `collider_age` takes it), and so
-    /// does the plugin's way, posed at the start of each frame of 10 steps; posed so without the
+    /// does the plugin's way, posed at the start of each frame of 10 steps, or where it was a
+    /// frame earlier with that time (`PoseExtrapolation::FromTime`); posed so without the
     /// extrapolation (the paddle stands through each frame, then jumps) it is far from them. Fixed
     /// sampling without the reorder, so the particles compare slot by slot.
     #[test]
@@ -570,21 +571,39 @@ mod tests {
             framed.set_colliders(&ctx, &[paddle.advanced(f32::from_bits(s.time) - f32::from_bits(s.time_compensation))]).unwrap();
             framed.step(&ctx, 10);
         }
-        // Before the extrapolation: posed each frame, still through its steps (a jump a frame).
-        let mut jumping = new();
+        // Posed each frame where it was a frame earlier (a readback's time, as the plugin poses a
+        // FluidColliderPath), at that time: the extrapolation covers the lag.
+        let mut lagging = new();
+        lagging.set_collider_extrapolation(&ctx, true);
+        let mut previous = 0.0f64;
         for _ in 0..steps / 10 {
-            let s = jumping.read_state(&ctx);
-            jumping.set_colliders(&ctx, &[paddle.advanced(f32::from_bits(s.time) - f32::from_bits(s.time_compensation))]).unwrap();
-            jumping.step(&ctx, 10);
+            let now = lagging.read_state(&ctx).time();
+            lagging.set_colliders(&ctx, &[paddle.advanced(previous as f32)]).unwrap();
+            lagging.set_collider_extrapolations(&ctx, &[crate::collider::PoseExtrapolation::FromTime], previous);
+            lagging.step(&ctx, 10);
+            previous = now;
         }
+        // Before the extrapolation: posed each frame, still through its steps (a jump a frame);
+        // and the same with the extrapolation on and the paddle held (PoseExtrapolation::Held).
+        let (mut jumping, mut held) = (new(), new());
+        held.set_collider_extrapolation(&ctx, true);
+        for _ in 0..steps / 10 {
+            for sim in [&mut jumping, &mut held] {
+                let s = sim.read_state(&ctx);
+                sim.set_colliders(&ctx, &[paddle.advanced(f32::from_bits(s.time) - f32::from_bits(s.time_compensation))]).unwrap();
+                sim.set_collider_extrapolations(&ctx, &[crate::collider::PoseExtrapolation::Held], s.time());
+                sim.step(&ctx, 10);
+            }
+        }
+        assert_eq!(held.read_particles(&ctx, 0), jumping.read_particles(&ctx, 0), "a held collider is not moved");
         let (a, b, c) = (once.read_particles(&ctx, 0), each.read_particles(&ctx, 0), jumping.read_particles(&ctx, 0));
-        let d = framed.read_particles(&ctx, 0);
-        assert_eq!((a.len(), b.len(), d.len()), (particles.len(), particles.len(), particles.len()));
+        let (d, e) = (framed.read_particles(&ctx, 0), lagging.read_particles(&ctx, 0));
+        assert_eq!((a.len(), b.len(), d.len(), e.len()), (particles.len(), particles.len(), particles.len(), particles.len()));
         let worst = |x: &[crate::particle::Particle], y: &[crate::particle::Particle]| x.iter().zip(y).map(|(p, q)| (p.position - q.position).length() / h).fold(0.0f32, f32::max);
-        let (same, jumps, frames) = (worst(&a, &b), worst(&c, &b), worst(&d, &b));
+        let (same, jumps, frames, lags) = (worst(&a, &b), worst(&c, &b), worst(&d, &b), worst(&e, &b));
         let (fa, fb) = (once.read_collider_forces(&ctx)[0], each.read_collider_forces(&ctx)[0]);
         println!(
-            "paddle posed once and extrapolated vs posed every step ({steps} steps, last age {age:.4} s, moved {:.4} m): worst position {same:e} h; posed each frame of 10 steps: {frames:e} h, and without the extrapolation: {jumps:e} h; last step's force {} / {} N",
+            "paddle posed once and extrapolated vs posed every step ({steps} steps, last age {age:.4} s, moved {:.4} m): worst position {same:e} h; posed each frame of 10 steps: {frames:e} h, where it was a frame before and at that time: {lags:e} h, and without the extrapolation: {jumps:e} h; last step's force {} / {} N",
             age * 1.0,
             fa.force,
             fb.force
@@ -592,7 +611,8 @@ mod tests {
         assert!(age * paddle.linear_velocity.x > 0.5 * h, "the paddle must move a good part of h: {age} s");
         assert!(same < 1e-3, "extrapolated on the GPU vs posed on the host: {same} h");
         assert!(frames < 1e-3, "re-anchored each frame vs posed on the host: {frames} h");
-        assert!(jumps > 100.0 * same.max(frames).max(1e-5), "without the extrapolation the paddle stands through a frame: {jumps} h");
+        assert!(lags < 1e-3, "posed a frame late at its time vs posed on the host: {lags} h");
+        assert!(jumps > 100.0 * same.max(frames).max(lags).max(1e-5), "without the extrapolation the paddle stands through a frame: {jumps} h");
         assert!((fa.force - fb.force).length() < 2e-3 * fb.force.length().max(1e-2), "forces {} vs {}", fa.force, fb.force);
         assert!(fb.force.x < 0.0, "the water resists the paddle: {}", fb.force);
     }

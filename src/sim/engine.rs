@@ -43,7 +43,7 @@ use super::stats::GpuStats;
 use super::step::GpuStepControl;
 use super::surface::GpuSurface;
 use super::update::GpuUpdate;
-use crate::collider::PosedCollider;
+use crate::collider::{PoseExtrapolation, PosedCollider};
 use crate::params::{AdaptiveParams, PressureSolver, SphParams};
 use crate::particle::{Interaction, Particle};
 use crate::grid::{BucketGrid, MergeRule};
@@ -467,10 +467,11 @@ impl GpuSimulation {
     /// Moves the colliders on along their own velocities between two posings (`true`; the
     /// plugin's mode, which poses them once a frame), or keeps each where it was posed (`false`,
     /// the default: the runner and the tests pose them before every step). While on, each step
-    /// takes every collider as [`PosedCollider::advanced`] by the simulated time since the anchor
-    /// (the start of the first step recorded after [`GpuSimulation::set_colliders`] or
-    /// [`GpuSimulation::anchor_colliders`]): a paddle posed once a frame sweeps through the
-    /// frame's steps instead of jumping at each frame. The time is read on the GPU (the anchor
+    /// takes every collider as [`PosedCollider::advanced`] by the simulated time since its pose's
+    /// time: by default the start of the first step recorded after [`GpuSimulation::set_colliders`]
+    /// or [`GpuSimulation::anchor_colliders`] (per collider otherwise:
+    /// [`GpuSimulation::set_collider_extrapolations`]). A paddle posed once a frame sweeps through
+    /// the frame's steps instead of jumping at each frame. The time is read on the GPU (the anchor
     /// is a copy of the state's time words), so nothing is read back.
     pub fn set_collider_extrapolation(&mut self, ctx: &GpuContext, extrapolate: bool) {
         self.colliders.set_extrapolate(ctx, extrapolate);
@@ -484,9 +485,21 @@ impl GpuSimulation {
     /// Takes the colliders as set as the poses at the start of the next recorded step (the
     /// plugin calls it each frame, before the frame's steps, whether or not the poses changed:
     /// a collider whose pose stays while it has a velocity is extrapolated over one frame at
-    /// most). [`GpuSimulation::set_colliders`] does it too.
+    /// most). [`GpuSimulation::set_colliders`] does it too. For the
+    /// [`PoseExtrapolation::FromFirstStep`] colliders ([`GpuSimulation::set_collider_extrapolations`]).
     pub fn anchor_colliders(&self) {
         self.anchor_pending.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// How each collider (by index, as set) moves between posings while extrapolating (missing
+    /// entries: [`PoseExtrapolation::FromFirstStep`]): from the first step after the anchor, from
+    /// simulated time `time` (s; [`PoseExtrapolation::FromTime`]: a pose computed for a time the
+    /// host knows, such as the latest readback's, which lags the GPU by the frames in flight, so
+    /// the extrapolation covers that lag and a pose that stays while the host's time stands is
+    /// carried on instead of put back), or held ([`PoseExtrapolation::Held`]). Kept until
+    /// called again (written on a change); a non-finite `time` holds the `FromTime` ones.
+    pub fn set_collider_extrapolations(&mut self, ctx: &GpuContext, modes: &[PoseExtrapolation], time: f64) {
+        self.colliders.set_extrapolations(ctx, modes, time);
     }
 
     /// Zeroes the collider force sums (recorded into `encoder`).

@@ -64,6 +64,13 @@ pub struct SphColliders {
     pub list: Vec<crate::collider::PosedCollider>,
     /// Their entities.
     pub entities: Vec<Entity>,
+    /// How `list[i]` moves through a frame's steps (its entity's
+    /// [`PoseExtrapolation`](crate::collider::PoseExtrapolation), by default `FromFirstStep`).
+    pub extrapolations: Vec<crate::collider::PoseExtrapolation>,
+    /// The fluid time (s) the `FromTime` colliders are posed at (the latest readback's
+    /// `FluidStats::time`); `None` when none is or no readback comes (they are held then).
+    /// Changes without `generation` (the render world writes it on a change).
+    pub pose_time: Option<f64>,
 }
 
 /// This frame's work for the render world.

@@ -171,6 +171,7 @@ impl Plugin for AdaptiveSphPlugin {
             .register_type::<FluidForces>()
             .register_type::<super::collider_sync::FluidColliderVelocity>()
             .register_type::<super::collider_sync::FluidColliderPath>()
+            .register_type::<crate::collider::PoseExtrapolation>()
             .init_resource::<SphColliders>()
             .init_resource::<SphFeedback>()
             .configure_sets(

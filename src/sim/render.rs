@@ -337,8 +337,9 @@ pub fn prepare_simulation(
         // The forces read back are the mean over a frame's steps: a body's velocity changes once a
         // frame, and the water's reaction to it (the added mass) comes in the frame's first step.
         sim.set_collider_force_accumulation(ctx, true);
-        // Posed once a frame: the frame's steps move each collider on along its velocity (the
-        // frame's first step at the pose, the next ones as PosedCollider::advanced gives).
+        // Posed once a frame: the frame's steps move each collider on along its velocity, from
+        // the frame's first step or from the time of the readback it was posed at, or hold it
+        // (PoseExtrapolation).
         sim.set_collider_extrapolation(ctx, true);
         match sim.set_colliders(ctx, &colliders.list) {
             Ok(()) => {
@@ -354,6 +355,14 @@ pub fn prepare_simulation(
                 sph.collider_entities.clear();
             }
         }
+    }
+    // How each collider moves through the frame's steps, and the fluid time the FromTime ones
+    // are posed at (written on a change), for the set that was accepted.
+    if let (Some(colliders), Some(sim)) = (&colliders, &mut sph.sim)
+        && !sph.collider_entities.is_empty()
+        && sph.collider_entities == colliders.entities
+    {
+        sim.set_collider_extrapolations(ctx, &colliders.extrapolations, colliders.pose_time.unwrap_or(f64::NAN));
     }
     if sph.wants_growth {
         sph.wants_growth = false;
@@ -397,7 +406,8 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
     if forces {
         sim.clear_collider_forces(encoder);
-        // The poses are this frame's: the extrapolation starts again at its first step.
+        // The FromFirstStep colliders' poses are this frame's: their extrapolation starts again
+        // at its first step.
         sim.anchor_colliders();
     }
     for i in 0..frame.steps {

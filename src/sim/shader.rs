@@ -386,6 +386,9 @@ fn mirrors_of() {
         assert_eq!(member_offset(split, "ColliderSet", "extrapolate"), std::mem::offset_of!(Header, extrapolate));
         assert_eq!(member_offset(split, "ColliderSet", "anchor_time"), std::mem::offset_of!(Header, anchor_time));
         assert_eq!(member_offset(split, "ColliderSet", "anchor_time_c"), std::mem::offset_of!(Header, anchor_time_c));
+        assert_eq!(member_offset(split, "ColliderSet", "pose_time"), std::mem::offset_of!(Header, pose_time));
+        assert_eq!(member_offset(split, "ColliderSet", "clocked"), std::mem::offset_of!(Header, clocked));
+        assert_eq!(member_offset(split, "ColliderSet", "held"), std::mem::offset_of!(Header, held));
         // The step-state words of the prelude cover every word of GpuStepState once (dims: 3).
         let words = state_words();
         let mut covered = vec![0u32; size_of::<super::super::engine::GpuStepState>() / 4];

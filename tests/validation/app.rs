@@ -404,6 +404,10 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     let open = app.world_mut().spawn((Mesh3d(plane), FluidMeshCollider::new(0.005), Transform::from_xyz(0.15, 0.25, 0.025))).id();
     // A ball above the water, moved along x by 2 mm a frame.
     let ball = app.world_mut().spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.01 }), Transform::from_xyz(0.05, 0.27, 0.025))).id();
+    // A ball swinging on a path in the fluid's time, above the water too.
+    let rest = Vec3::new(0.15, 0.27, 0.025);
+    let motion = ColliderMotion::Oscillate { amplitude: Vec3::new(0.01, 0.0, 0.0), period: 0.5 };
+    let swinging = app.world_mut().spawn((FluidCollider::new(ColliderShape::Sphere { radius: 0.01 }), FluidColliderPath { rest, motion }, Transform::from_translation(rest))).id();
     app.finish();
     app.cleanup();
     for _ in 0..3 {
@@ -428,7 +432,18 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     }
     let stats = *app.world().resource::<FluidStats>();
     let colliders = app.world().resource::<SphColliders>().clone();
-    assert_eq!(colliders.list.len(), 2, "both colliders extracted, the open mesh left out");
+    assert_eq!(colliders.list.len(), 3, "the three colliders extracted, the open mesh left out");
+    // Through a frame's steps the moved ball is carried on from the frame's first step, the path
+    // from the readback's time it was posed at (FluidStats::time); the held box does not move.
+    let mode = |e: Entity| colliders.extrapolations[colliders.entities.iter().position(|x| *x == e).unwrap()];
+    assert_eq!((mode(ball), mode(swinging), mode(held)), (PoseExtrapolation::FromFirstStep, PoseExtrapolation::FromTime, PoseExtrapolation::FromFirstStep));
+    // Posed at the fluid time of the readback before this frame's (the frame's colliders are
+    // collected before its readback arrives).
+    let pose_time = colliders.pose_time.expect("the path is posed at a fluid time");
+    assert!(pose_time <= stats.time && pose_time > stats.time - 0.1, "posed at {pose_time} s, the fluid at {} s", stats.time);
+    let path = &colliders.list[colliders.entities.iter().position(|x| *x == swinging).unwrap()];
+    let (offset, velocity) = motion.at(pose_time);
+    assert!((path.translation - rest - offset).length() < 1e-6 && (path.linear_velocity - velocity).length() < 1e-5, "the path's pose and velocity at {pose_time} s: {} {}", path.translation, path.linear_velocity);
     assert!(app.world().get::<FluidCollider>(open).is_none(), "an open mesh makes no collider");
     let built = app.world().get::<FluidCollider>(held).expect("the mesh collider is built");
     let ColliderShape::Mesh(m) = &built.shape else { panic!("{:?}", built.shape) };

@@ -22,7 +22,7 @@ struct GpuCollider {
     sdf_offset: u32,
 }
 
-// The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 16-byte header, the items, then
+// The colliders of a step (src/sim/colliders.rs `GpuColliders`): a 48-byte header, the items, then
 // the meshes' distance grids (ColliderMesh::gpu_words: per mesh an 8-word header, origin, cell,
 // node counts as u32 bits, a pad; then the values, x fastest).
 struct ColliderSet {

@@ -52,9 +52,10 @@ fn step_time() -> vec2<f32> {
     return vec2<f32>(bitcast<f32>(atomicLoad(&state[STATE_TIME])), bitcast<f32>(atomicLoad(&state[STATE_TIME_C])));
 }
 
-// ColliderForce::add: force f applied at `at` on collider c.
-fn add_collider_force(c: u32, f: vec3<f32>, at: vec3<f32>) {
-    let torque = cross(at - collider_posed(c, step_time()).translation, f);
+// ColliderForce::add: force f applied at `at` on collider c, whose translation this step is
+// `centre` (collider_posed's).
+fn add_collider_force(c: u32, centre: vec3<f32>, f: vec3<f32>, at: vec3<f32>) {
+    let torque = cross(at - centre, f);
     let base = 6u * c;
     add_force_word(base, f.x);
     add_force_word(base + 1u, f.y);
@@ -78,7 +79,7 @@ fn add_solve_forces(i: u32, k: f32, scale: f32) {
         let collider = collider_posed(c, now);
         if collider_distance(collider, p.position).x < SUPPORT * p.h {
             let g = params.rest_density * collider_volume(collider, p.position, p.h).yzw;
-            add_collider_force(c, share * g, p.position);
+            add_collider_force(c, collider.translation, share * g, p.position);
         }
     }
 }
@@ -240,10 +241,11 @@ fn dfsph_finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         let now = step_time();
         for (var c = 0u; c < colliders.count; c++) {
             let before = v;
-            collider_resolve(collider_posed(c, now), &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
+            let collider = collider_posed(c, now);
+            collider_resolve(collider, &x, &v, COLLIDER_CONTACT_MARGIN * p.h);
             if any(v != before) {
                 // The solid took the momentum the particle lost.
-                add_collider_force(c, -p.mass * (v - before) / dt, x);
+                add_collider_force(c, collider.translation, -p.mass * (v - before) / dt, x);
             }
         }
         // A collider against a wall may push a particle out of the box: the walls win.

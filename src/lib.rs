@@ -114,7 +114,10 @@
 //! [`FluidForces`](sim::collider_sync::FluidForces); the `avian` feature couples rigid bodies
 //! with it, and without a physics engine a [`FluidFloatingBody`](sim::collider_sync::FluidFloatingBody)
 //! (or a scene file's `bodies`, [`body::FloatingBody`]) is integrated from it by the plugin and
-//! the runner. [`FluidEmitter`](scene::FluidEmitter) pours water in and
+//! the runner. The plugin poses the colliders once a frame; through the frame's steps the GPU
+//! carries each on along its velocity, `x(t) = x_0 + v (t - t_0)` and a turn of `|omega| (t - t_0)`
+//! ([`collider::PosedCollider::advanced`]), from the time its [`collider::PoseExtrapolation`]
+//! names (a held dynamic body is not moved). [`FluidEmitter`](scene::FluidEmitter) pours water in and
 //! [`FluidDrain`](drain::FluidDrain) takes it out, its mass counted in `FluidStats::removed_mass`.
 //!
 //! ## Precision (docs/architecture.md, "Precision")

@@ -408,7 +408,8 @@ impl PosedCollider {
     /// `angular_velocity` (applied after the current rotation), the velocities kept. What the GPU
     /// steps use between two posings when the host asks for it
     /// ([`GpuSimulation::set_collider_extrapolation`](crate::sim::engine::GpuSimulation::set_collider_extrapolation);
-    /// the plugin's mode): `collider_advanced` in `shaders/collider.wgsl`, the same `f32` operations.
+    /// the plugin's mode): `collider_advanced` in `shaders/collider.wgsl`, the same operations in
+    /// `f32` (the device's `sin` and `cos` may differ in the last bits).
     /// `age <= 0` (or NaN) gives the collider as it is.
     pub fn advanced(&self, age: f32) -> Self {
         // NaN gives the collider unchanged.

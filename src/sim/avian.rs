@@ -175,20 +175,40 @@ pub fn body_velocities(
     }
 }
 
-/// The avian bodies with a [`FluidCollider`] and no [`PoseExtrapolation`] yet.
-pub type UnmarkedBodies<'w, 's> = Query<'w, 's, (Entity, &'static RigidBody), (With<FluidCollider>, Without<PoseExtrapolation>)>;
+/// Marks a [`PoseExtrapolation`] that [`body_extrapolations`] gave (and changes with the body's
+/// kind), as against one the app set (left alone).
+#[derive(Component, Clone, Copy, Debug, Default)]
+pub struct AvianPoseExtrapolation;
 
-/// Gives each avian body with a [`FluidCollider`] and no [`PoseExtrapolation`] its mode: a
-/// dynamic body [`PoseExtrapolation::Held`] (coupled one frame apart, module docs), a kinematic
-/// one `kinematic`, a static one none (it does not move).
+/// The avian bodies with a [`FluidCollider`] that have no [`PoseExtrapolation`] yet or whose kind
+/// changed.
+pub type UnmarkedBodies<'w, 's> = Query<
+    'w,
+    's,
+    (Entity, &'static RigidBody, Has<PoseExtrapolation>, Has<AvianPoseExtrapolation>),
+    (With<FluidCollider>, Or<(Without<PoseExtrapolation>, Changed<RigidBody>)>),
+>;
+
+/// Gives each avian body with a [`FluidCollider`] and no [`PoseExtrapolation`] of the app's its
+/// mode, again when its kind changes: a dynamic body [`PoseExtrapolation::Held`] (coupled one
+/// frame apart, module docs), a kinematic one `kinematic`, a static one none (it does not move).
 pub fn body_extrapolations(mut commands: Commands, bodies: UnmarkedBodies, kinematic: PoseExtrapolation) {
-    for (entity, body) in &bodies {
+    for (entity, body, has_mode, ours) in &bodies {
+        if has_mode && !ours {
+            // The app's choice.
+            continue;
+        }
         let mode = match body {
             RigidBody::Dynamic => PoseExtrapolation::Held,
             RigidBody::Kinematic => kinematic,
-            RigidBody::Static => continue,
+            RigidBody::Static => {
+                if ours {
+                    commands.entity(entity).remove::<(PoseExtrapolation, AvianPoseExtrapolation)>();
+                }
+                continue;
+            }
         };
-        commands.entity(entity).insert(mode);
+        commands.entity(entity).insert((mode, AvianPoseExtrapolation));
     }
 }
 

@@ -116,7 +116,8 @@ pub struct FluidForces {
 /// teleport, or when the engine's clock runs at another speed than the app's. The `avian` feature's
 /// `SphAvianPlugin` writes it for rigid bodies. Either velocity is also the motion: through a
 /// frame's steps the GPU moves the collider on along it from the frame's pose
-/// ([`PosedCollider::advanced`]), so give a collider that does not move no velocity.
+/// ([`PosedCollider::advanced`]) unless its [`PoseExtrapolation`] is `Held`, so give a collider
+/// that does not move no velocity.
 #[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
 #[reflect(Component)]
 pub struct FluidColliderVelocity {

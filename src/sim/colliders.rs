@@ -85,8 +85,10 @@ pub struct GpuColliders {
     specs: Vec<PosedCollider>,
     accumulate: bool,
     extrapolate: bool,
-    /// The pose time and masks last written (`None`: none written since the buffer was made).
-    pose_time: Option<(f64, [u32; 4])>,
+    /// Each collider's [`PoseExtrapolation`] and the `FromTime` poses' time, as last set.
+    modes: (Vec<PoseExtrapolation>, f64),
+    /// The pose time and masks in the buffer (`None`: none written since it was made).
+    written_modes: Option<(f64, [u32; 4])>,
     /// The meshes whose grids the buffer holds, in order, with their first word in `sdf`.
     meshes: Vec<(crate::collider::ColliderMesh, u32)>,
     /// Words the buffer holds for grids.
@@ -108,7 +110,8 @@ impl GpuColliders {
             specs: Vec::new(),
             accumulate: false,
             extrapolate: false,
-            pose_time: None,
+            modes: (Vec::new(), f64::NAN),
+            written_modes: None,
             meshes: Vec::new(),
             sdf_words,
         }
@@ -163,6 +166,20 @@ impl GpuColliders {
     /// (s) the [`PoseExtrapolation::FromTime`] poses are at; a non-finite `time` holds those.
     /// Written only on a change (24 bytes).
     pub fn set_extrapolations(&mut self, ctx: &GpuContext, modes: &[PoseExtrapolation], time: f64) {
+        if self.modes.0 != modes || self.modes.1.to_bits() != time.to_bits() {
+            self.modes = (modes.to_vec(), time);
+        }
+        self.write_extrapolations(ctx);
+    }
+
+    /// Each collider's [`PoseExtrapolation`] and the time of the `FromTime` poses, as last set.
+    pub fn extrapolations(&self) -> (&[PoseExtrapolation], f64) {
+        (&self.modes.0, self.modes.1)
+    }
+
+    /// The masks and time of `modes` into the header, when they differ from what it holds.
+    fn write_extrapolations(&mut self, ctx: &GpuContext) {
+        let (modes, time) = (&self.modes.0, self.modes.1);
         // [clocked lo, clocked hi, held lo, held hi].
         let mut masks = [0u32; 4];
         for (c, mode) in modes.iter().enumerate().take(MAX_COLLIDERS) {
@@ -174,10 +191,10 @@ impl GpuColliders {
             masks[c / 32 + if held { 2 } else { 0 }] |= 1 << (c % 32);
         }
         let time = if time.is_finite() { time } else { 0.0 };
-        if self.pose_time == Some((time, masks)) {
+        if self.written_modes == Some((time, masks)) {
             return;
         }
-        self.pose_time = Some((time, masks));
+        self.written_modes = Some((time, masks));
         let (sum, compensation) = time_words(time);
         let words = [sum.to_bits(), compensation.to_bits(), masks[0], masks[1], masks[2], masks[3]];
         ctx.queue.write_buffer(&self.buffer, POSE_TIME_OFFSET, bytemuck::cast_slice(&words));
@@ -239,8 +256,8 @@ impl GpuColliders {
         if grown {
             self.sdf_words = words.next_multiple_of(4);
             self.buffer = Self::allocate(ctx, self.sdf_words);
-            // A new buffer holds no pose time or masks: the next set_extrapolations writes them.
-            self.pose_time = None;
+            // A new buffer holds no pose time or masks yet.
+            self.written_modes = None;
         }
         if grown || !same_meshes {
             let grids: Vec<u32> = meshes.iter().flat_map(|(m, _)| m.gpu_words()).collect();
@@ -253,6 +270,7 @@ impl GpuColliders {
         // The count and modes, then the items; the anchor words between them are the GPU's (a
         // reallocated buffer starts at time 0: the caller anchors it, GpuSimulation::set_colliders).
         self.write_modes(ctx);
+        self.write_extrapolations(ctx);
         if !items.is_empty() {
             ctx.queue.write_buffer(&self.buffer, std::mem::size_of::<GpuColliderHeader>() as u64, bytemuck::cast_slice(&items));
         }
@@ -285,4 +303,79 @@ pub fn decode_forces(words: &[u32]) -> Vec<ColliderForce> {
             ColliderForce { force: bevy::math::Vec3::new(v(0), v(1), v(2)), torque: bevy::math::Vec3::new(v(3), v(4), v(5)) }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::collider::{ColliderShape, PoseExtrapolation::*};
+    use bevy::math::Vec3;
+
+    /// Each collider's age (`collider_age`, 41 of them: both words of the masks) against the time
+    /// its mode counts from: the anchor copied from a step state on the GPU, the host's pose time,
+    /// none when held or while not extrapolating; the modes kept when a mesh's grid reallocates
+    /// the buffer, and a `FromTime` collider held when the host has no time.
+    #[test]
+    fn collider_ages_follow_each_mode_over_both_mask_words() {
+        let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+        let mut colliders: Vec<PosedCollider> = (0..40).map(|k| PosedCollider::fixed(ColliderShape::Sphere { radius: 0.01 }, Vec3::new(0.01 * k as f32, 0.0, 0.0))).collect();
+        let modes: Vec<PoseExtrapolation> = (0..41).map(|k| [FromFirstStep, FromTime, Held][k % 3]).collect();
+        let mut set = GpuColliders::new(&ctx);
+        set.set(&ctx, &colliders).unwrap();
+        let state_at = |t: f64| {
+            let (sum, c) = time_words(t);
+            super::super::engine::GpuStepState { time: sum.to_bits(), time_compensation: c.to_bits(), ..Default::default() }
+        };
+        let (anchor, pose, now) = (1.25, 0.75, 2.0);
+        let state = ctx.storage_init("sph:test:state", &[state_at(anchor)]);
+        let (sum, c) = time_words(now);
+        let now_buffer = ctx.storage_init("sph:test:now", &[sum, c]);
+        let probe = r#"
+@group(0) @binding(0) var<storage, read> colliders: ColliderSet;
+@group(0) @binding(1) var<storage, read> now: vec2<f32>;
+@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@compute @workgroup_size(1)
+fn main() {
+for (var c = 0u; c < colliders.count; c++) {
+    out[c] = collider_age(c, now);
+}
+}
+"#;
+        let pipeline = ctx.compute_pipeline("sph:test:collider-age", &crate::sim::shader::with_colliders(probe, ctx.precision()), "main").unwrap_or_else(|e| panic!("{e}"));
+        let out = ctx.storage("sph:test:ages", 4 * MAX_COLLIDERS as u64, wgpu::BufferUsages::empty());
+        let ages = |set: &GpuColliders, anchor_it: bool| -> Vec<f32> {
+            let group = ctx.bind_group("sph:test:collider-age", &pipeline.get_bind_group_layout(0), &[(0, &set.buffer), (1, &now_buffer), (2, &out)]);
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            if anchor_it {
+                set.encode_anchor(&mut encoder, &state);
+            }
+            GpuContext::pass(&mut encoder, "sph:test:collider-age", &pipeline, &group, None);
+            ctx.queue.submit([encoder.finish()]);
+            ctx.read_back(&out, set.colliders().len())
+        };
+        let check = |got: &[f32], want: &dyn Fn(usize) -> f64, what: &str| {
+            for (k, &age) in got.iter().enumerate() {
+                assert!((age as f64 - want(k)).abs() < 1e-6, "{what}: collider {k} ({:?}) age {age}, want {}", modes[k], want(k));
+            }
+        };
+        // Not extrapolating: every age 0, whatever the modes.
+        set.set_extrapolations(&ctx, &modes, pose);
+        check(&ages(&set, true), &|_| 0.0, "off");
+        set.set_extrapolate(&ctx, true);
+        let expected = |k: usize| match modes[k] {
+            FromFirstStep => now - anchor,
+            FromTime => now - pose,
+            Held => 0.0,
+        };
+        check(&ages(&set, false), &expected, "on");
+        // A mesh collider outgrows the buffer: a new one, with the modes and the pose time (the
+        // anchor is the GPU's: copied again before the next step).
+        colliders.push(PosedCollider::fixed(ColliderShape::Mesh(crate::collider::ColliderMesh::new(crate::sdf::TriangleMesh::cuboid(Vec3::new(0.05, 0.1, 0.07)), 0.015).unwrap()), Vec3::ZERO));
+        assert!(set.set(&ctx, &colliders).unwrap(), "the grid reallocates the buffer");
+        check(&ages(&set, true), &expected, "after the reallocation");
+        assert_eq!(ages(&set, false).len(), 41);
+        // Without a host time the FromTime colliders are held.
+        set.set_extrapolations(&ctx, &modes, f64::NAN);
+        check(&ages(&set, false), &|k| if modes[k] == FromFirstStep { now - anchor } else { 0.0 }, "no host time");
+    }
 }

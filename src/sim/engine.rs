@@ -269,6 +269,8 @@ impl GpuSimulation {
         grown.set_colliders(ctx, self.colliders.colliders())?;
         grown.colliders.set_accumulate(ctx, self.colliders.accumulates());
         grown.colliders.set_extrapolate(ctx, self.colliders.extrapolates());
+        let (modes, time) = self.colliders.extrapolations();
+        grown.colliders.set_extrapolations(ctx, modes, time);
         grown.split.set_drains(ctx, self.split.drains());
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:grow") });
         encoder.copy_buffer_to_buffer(&self.particles[0], 0, &grown.particles[0], 0, self.capacity as u64 * ctx.precision().particle_bytes());
@@ -417,7 +419,10 @@ impl GpuSimulation {
     /// [`MAX_COLLIDERS`]. Moving colliders are set again each frame with their
     /// new pose and velocity (one buffer write; a mesh's grid is uploaded when the set of meshes
     /// changes, and when the grids outgrow the collider buffer the DFSPH and split bind groups
-    /// are rebuilt around the new one: no pipeline is compiled).
+    /// are rebuilt around the new one: no pipeline is compiled). The new poses are the poses at
+    /// the start of the next recorded step (the anchor); the modes of
+    /// [`GpuSimulation::set_collider_extrapolations`] stay by index: set them again for a list
+    /// in another order.
     pub fn set_colliders(&mut self, ctx: &GpuContext, colliders: &[PosedCollider]) -> Result<(), GpuSimError> {
         if !colliders.is_empty() && self.solver != PressureSolver::Dfsph {
             return Err(GpuSimError::CollidersNeedDfsph);

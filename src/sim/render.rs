@@ -14,6 +14,7 @@ use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
 use super::extract::{ActiveParams, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
+use crate::collider::PoseExtrapolation;
 use crate::gpu::AdapterSummary;
 use crate::params::PressureSolver;
 use crate::scene::FluidDomain;
@@ -357,12 +358,17 @@ pub fn prepare_simulation(
         }
     }
     // How each collider moves through the frame's steps, and the fluid time the FromTime ones
-    // are posed at (written on a change), for the set that was accepted.
-    if let (Some(colliders), Some(sim)) = (&colliders, &mut sph.sim)
-        && !sph.collider_entities.is_empty()
-        && sph.collider_entities == colliders.entities
+    // are posed at (written on a change), for the set that was accepted. After a refusal the
+    // last accepted colliders stay on the GPU, no longer posed: held where they are.
+    if let Some(sim) = &mut sph.sim
+        && !sim.colliders().is_empty()
     {
-        sim.set_collider_extrapolations(ctx, &colliders.extrapolations, colliders.pose_time.unwrap_or(f64::NAN));
+        match &colliders {
+            Some(colliders) if sph.collider_entities == colliders.entities => {
+                sim.set_collider_extrapolations(ctx, &colliders.extrapolations, colliders.pose_time.unwrap_or(f64::NAN));
+            }
+            _ => sim.set_collider_extrapolations(ctx, &vec![PoseExtrapolation::Held; sim.colliders().len()], f64::NAN),
+        }
     }
     if sph.wants_growth {
         sph.wants_growth = false;
@@ -406,6 +412,8 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
     let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
     if forces {
         sim.clear_collider_forces(encoder);
+    }
+    if !sim.colliders().is_empty() && frame.steps > 0 {
         // The FromFirstStep colliders' poses are this frame's: their extrapolation starts again
         // at its first step.
         sim.anchor_colliders();

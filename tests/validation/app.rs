@@ -434,7 +434,8 @@ fn fluid_colliders_in_an_app_feel_the_water_and_move() {
     let colliders = app.world().resource::<SphColliders>().clone();
     assert_eq!(colliders.list.len(), 3, "the three colliders extracted, the open mesh left out");
     // Through a frame's steps the moved ball is carried on from the frame's first step, the path
-    // from the readback's time it was posed at (FluidStats::time); the held box does not move.
+    // from the readback's time it was posed at (FluidStats::time); the box under water (level
+    // geometry, no velocity) has the default mode too.
     let mode = |e: Entity| colliders.extrapolations[colliders.entities.iter().position(|x| *x == e).unwrap()];
     assert_eq!((mode(ball), mode(swinging), mode(held)), (PoseExtrapolation::FromFirstStep, PoseExtrapolation::FromTime, PoseExtrapolation::FromFirstStep));
     // Posed at the fluid time of the readback before this frame's (the frame's colliders are

@@ -41,9 +41,8 @@ use avian3d::prelude::{
 };
 
 use super::collider_sync::{FluidCollider, FluidColliderVelocity, FluidForces};
-use crate::collider::PoseExtrapolation;
 use super::plugin::SphSystems;
-use crate::collider::ColliderShape;
+use crate::collider::{ColliderShape, PoseExtrapolation};
 use crate::control::SimulationStatus;
 use crate::stats::FluidStats;
 

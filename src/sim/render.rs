@@ -14,7 +14,6 @@ use super::engine::{GpuSimulation, GpuStepState};
 use super::pipelines::{PipelineError, SphPipelines};
 use super::extract::{ActiveParams, PipelineReport, SphColliders, SphDrains, SphEmitters, SphFeedback, SphFrame, SphUpload};
 use super::stats::GpuFluidStats;
-use crate::collider::PoseExtrapolation;
 use crate::gpu::AdapterSummary;
 use crate::params::PressureSolver;
 use crate::scene::FluidDomain;
@@ -359,7 +358,8 @@ pub fn prepare_simulation(
     }
     // How each collider moves through the frame's steps, and the fluid time the FromTime ones
     // are posed at (written on a change), for the set that was accepted. After a refusal the
-    // last accepted colliders stay on the GPU, no longer posed: held where they are.
+    // last accepted colliders stay on the GPU, no longer posed: held where they are (the
+    // extrapolation off until a set is accepted again).
     if let Some(sim) = &mut sph.sim
         && !sim.colliders().is_empty()
     {
@@ -367,7 +367,7 @@ pub fn prepare_simulation(
             Some(colliders) if sph.collider_entities == colliders.entities => {
                 sim.set_collider_extrapolations(ctx, &colliders.extrapolations, colliders.pose_time.unwrap_or(f64::NAN));
             }
-            _ => sim.set_collider_extrapolations(ctx, &vec![PoseExtrapolation::Held; sim.colliders().len()], f64::NAN),
+            _ => sim.set_collider_extrapolation(ctx, false),
         }
     }
     if sph.wants_growth {

@@ -194,11 +194,13 @@ fn finish_rates(i: u32, rate: f32) -> u32 {
     }
     // dfsph::jacobi_update: the Chebyshev weight of this iteration, the last increment.
     let omega = bitcast<f32>(atomicLoad(&solver[SOLVER_OMEGA]));
+    // The relaxation, cut by dfsph_check's safeguard where the iteration diverges.
+    let relaxation = bitcast<f32>(atomicLoad(&solver[SOLVER_RELAXATION]));
     var next: f32;
     if omega == 1.0 {
-        next = max(f.stiffness + DFSPH_RELAXATION * target_increment, 0.0);
+        next = max(f.stiffness + relaxation * target_increment, 0.0);
     } else {
-        next = max(f.stiffness + omega * (DFSPH_RELAXATION * target_increment) + (omega - 1.0) * f.increment, 0.0);
+        next = max(f.stiffness + omega * (relaxation * target_increment) + (omega - 1.0) * f.increment, 0.0);
     }
     fields[i].increment = next - f.stiffness;
     fields[i].stiffness = next;

@@ -105,6 +105,10 @@ fn dfsph_begin() {
     solver[base + 1u] = 0u;
     solver[base + 2u] = 0u;
     solver[SOLVER_OMEGA] = bitcast<u32>(1.0);
+    solver[SOLVER_RELAXATION] = bitcast<u32>(DFSPH_RELAXATION);
+    solver[SOLVER_ERRORS] = 0u;
+    solver[SOLVER_ERRORS + 1u] = 0u;
+    solver[SOLVER_WATCHED] = 0u;
     solver_args[0] = particle_args[0];
     solver_args[1] = particle_args[1];
     solver_args[2] = particle_args[2];
@@ -151,6 +155,16 @@ fn dfsph_check() {
         return;
     }
     solver[base] += 1u;
+    // The divergence safeguard (dfsph::Safeguard): an error above the one two iterations before
+    // (the same phase of the growing mode's zigzag) cuts the relaxation of the rest of the solve.
+    let before = bitcast<f32>(solver[SOLVER_ERRORS + 1u]);
+    if solver[SOLVER_WATCHED] >= 2u && error > before {
+        solver[SOLVER_RELAXATION] = bitcast<u32>(bitcast<f32>(solver[SOLVER_RELAXATION]) * DFSPH_SAFEGUARD_FACTOR);
+        solver[SOLVER_WATCHED] = 0u;
+    }
+    solver[SOLVER_ERRORS + 1u] = solver[SOLVER_ERRORS];
+    solver[SOLVER_ERRORS] = bitcast<u32>(error);
+    solver[SOLVER_WATCHED] += 1u;
     // The next rates pass's Chebyshev weight (dfsph::chebyshev_weight; 1 when the acceleration is 0).
     let r2 = params.solver_acceleration * params.solver_acceleration;
     var omega = 2.0 / (2.0 - r2);

@@ -1,6 +1,8 @@
 // Statistics of the particle set (Rust: src/sim/stats.rs; CPU twin: FluidStats::measure):
 // `partial_stats` reduces each workgroup's particles in workgroup memory, `final_stats` (one
 // workgroup) reduces the partials in a fixed order and adds the step counters. Deterministic.
+// A particle with a non-finite field is counted in `faults` and left out of every other figure,
+// so the ranges and sums stay those of the healthy particles (WGSL's min and max may drop a NaN).
 
 struct Partial {
     surface: u32,
@@ -12,7 +14,7 @@ struct Partial {
     mass: f32,
     kinetic_energy: f32,
     momentum: vec3<f32>,
-    pad: f32,
+    faults: u32,
 }
 
 // Mirror of `GpuFluidStats` (src/sim/stats.rs).
@@ -33,7 +35,8 @@ struct Stats {
     mass: f32,
     kinetic_energy: f32,
     dt: f32,
-    pad2: f32,
+    // Particles with a non-finite field (FluidStats::non_finite).
+    faults: u32,
     momentum: vec3<f32>,
     pad3: f32,
 }
@@ -56,7 +59,7 @@ fn empty_partial() -> Partial {
     p.mass = 0.0;
     p.kinetic_energy = 0.0;
     p.momentum = vec3<f32>(0.0);
-    p.pad = 0.0;
+    p.faults = 0u;
     return p;
 }
 
@@ -71,7 +74,7 @@ fn combine(a: Partial, b: Partial) -> Partial {
     c.mass = a.mass + b.mass;
     c.kinetic_energy = a.kinetic_energy + b.kinetic_energy;
     c.momentum = a.momentum + b.momentum;
-    c.pad = 0.0;
+    c.faults = a.faults + b.faults;
     return c;
 }
 
@@ -93,15 +96,23 @@ fn partial_stats(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     var p = empty_partial();
     if i < state[STATE_LIVE] {
         let q = load_particle(particles[i]);
-        p.surface = select(0u, 1u, (q.flags & FLAG_SURFACE) != 0u);
-        p.inner = select(0u, 1u, (q.flags & FLAG_INNER) != 0u);
-        p.rho_min = q.density;
-        p.rho_max = q.density;
-        p.rho_sum = q.density;
-        p.v_max = length(q.velocity);
-        p.mass = q.mass;
-        p.kinetic_energy = 0.5 * q.mass * dot(q.velocity, q.velocity);
-        p.momentum = q.mass * q.velocity;
+        // Tested on the bits: a compiler may assume that no float is NaN or infinite.
+        let exponent = vec4<u32>(0x7f800000u);
+        let a = vec4<u32>(bitcast<vec3<u32>>(q.position), bitcast<u32>(q.mass)) & exponent;
+        let b = vec4<u32>(bitcast<vec3<u32>>(q.velocity), bitcast<u32>(q.density)) & exponent;
+        if any(a == exponent) || any(b == exponent) || (bitcast<u32>(q.h) & 0x7f800000u) == 0x7f800000u {
+            p.faults = 1u;
+        } else {
+            p.surface = select(0u, 1u, (q.flags & FLAG_SURFACE) != 0u);
+            p.inner = select(0u, 1u, (q.flags & FLAG_INNER) != 0u);
+            p.rho_min = q.density;
+            p.rho_max = q.density;
+            p.rho_sum = q.density;
+            p.v_max = length(q.velocity);
+            p.mass = q.mass;
+            p.kinetic_energy = 0.5 * q.mass * dot(q.velocity, q.velocity);
+            p.momentum = q.mass * q.velocity;
+        }
     }
     tile[lid] = p;
     reduce_tile(lid);
@@ -130,13 +141,15 @@ fn final_stats(@builtin(local_invocation_index) lid: u32) {
         stats.suppressed = state[STATE_SUPPRESSED];
         stats.total_splits = state[STATE_TOTAL_SPLITS];
         stats.total_merges = state[STATE_TOTAL_MERGED];
-        stats.rho_min = select(t.rho_min, 0.0, n == 0u);
+        let healthy = n - t.faults;
+        stats.rho_min = select(t.rho_min, 0.0, healthy == 0u);
         stats.rho_max = t.rho_max;
-        stats.rho_avg = t.rho_sum / f32(max(n, 1u));
+        stats.rho_avg = t.rho_sum / f32(max(healthy, 1u));
         stats.v_max = t.v_max;
         stats.mass = t.mass;
         stats.kinetic_energy = t.kinetic_energy;
         stats.dt = bitcast<f32>(state[STATE_DT]);
         stats.momentum = t.momentum;
+        stats.faults = t.faults;
     }
 }

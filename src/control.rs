@@ -103,6 +103,11 @@ pub enum SimulationStatus {
     Unsupported(String),
     /// A GPU pipeline or buffer could not be created (the message says which).
     GpuError(String),
+    /// The simulation diverged (the message says at which step, and whether a value became
+    /// non-finite or a particle ran faster than `SphParams::max_speed`): the statistics readback
+    /// found it, stepping stopped and the last good state (that of the readback before) was put
+    /// back on the GPU. Set [`SimulationControl::reset`] to start the scene again.
+    Diverged(String),
 }
 
 /// The GPU pipeline set: compiled once per device on a background thread as soon as the app is

@@ -91,6 +91,15 @@ pub struct SphParams {
     /// 5.9x the kinetic energy). A flow bound by the CFL condition, such as the dam break's surge,
     /// gains little. Default: 0.
     pub solver_acceleration: f32,
+    /// The speed above which the simulation counts as diverged, in m/s, in (0, 1e6]: a particle
+    /// faster than this (or any non-finite value) is a **runaway**, never a flow. The CPU
+    /// reference then refuses the step and keeps the state before it
+    /// ([`SolverError::Runaway`](crate::reference::SolverError)); the GPU path finds it in the
+    /// statistics reduction ([`FluidStats::fault`](crate::stats::FluidStats::fault)): the runner
+    /// stops with an error, the plugin stops stepping and puts back its last good state. Water
+    /// falling 50 m reaches 31 m/s; a solver that blows up passes 10^3 m/s within a step or two.
+    /// Raise it for scenes faster than that. Default: 50.
+    pub max_speed: f32,
 }
 
 /// Which pressure solver a simulation uses ([`SphParams::solver`]).
@@ -183,6 +192,7 @@ impl Default for SphParams {
             divergence_tolerance: 1.0e-3,
             solver_max_iterations: 100,
             solver_acceleration: 0.0,
+            max_speed: 50.0,
         }
     }
 }

@@ -89,6 +89,11 @@ pub struct FluidStats {
     /// Mass the drains removed since the start (kg): `mass + removed_mass` is the initial mass
     /// plus what the emitters poured.
     pub removed_mass: f64,
+    /// Particles with a non-finite field (position, velocity, mass, density or `h`), left out of
+    /// every other figure here. Anything but 0 means the simulation diverged: the runner stops
+    /// with an error, the plugin stops stepping and puts back its last good state
+    /// ([`FluidStats::fault`]).
+    pub non_finite: u32,
 }
 
 /// Where a step's GPU time goes, by phase (ms; `FluidStats::gpu_phase_ms`, the `sph/gpu_*_ms`
@@ -116,6 +121,26 @@ impl GpuPhaseTimes {
 }
 
 impl FluidStats {
+    /// Why these statistics say the simulation diverged, in one line, or `None` when they do
+    /// not: a particle with a non-finite field ([`FluidStats::non_finite`]), or one faster than
+    /// `max_speed` (m/s; [`SphParams::max_speed`](crate::params::SphParams::max_speed)). The
+    /// runner exits with this line; the plugin stops stepping and restores its last good state.
+    pub fn fault(&self, max_speed: f32) -> Option<String> {
+        if self.non_finite > 0 {
+            return Some(format!(
+                "step {} produced a non-finite value in {} of {} particles (time step too large or parameters unstable)",
+                self.step, self.non_finite, self.particles
+            ));
+        }
+        if !(self.v_max <= max_speed) {
+            return Some(format!(
+                "step {} made a particle run away at {:.3e} m/s, above SphParams.max_speed = {max_speed} m/s (the solver diverged)",
+                self.step, self.v_max
+            ));
+        }
+        None
+    }
+
     /// The mean compression `mean(max(rho - rho0, 0)) / rho0` of a particle set.
     pub fn compression(particles: &[Particle], rest_density: f32) -> f32 {
         if particles.is_empty() {
@@ -134,6 +159,10 @@ impl FluidStats {
         }
         let (mut rho_min, mut rho_max, mut rho_sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
         for p in particles {
+            if !p.is_finite() {
+                s.non_finite += 1;
+                continue;
+            }
             s.surface += p.is_surface() as u32;
             s.inner += p.is_inner() as u32;
             rho_min = rho_min.min(p.density);
@@ -146,9 +175,13 @@ impl FluidStats {
             s.momentum += m * v;
             s.kinetic_energy += 0.5 * m * v.length_squared();
         }
+        let healthy = particles.len() - s.non_finite as usize;
+        if healthy == 0 {
+            return s;
+        }
         s.rho_min = rho_min;
         s.rho_max = rho_max;
-        s.rho_avg = (rho_sum / particles.len() as f64) as f32;
+        s.rho_avg = (rho_sum / healthy as f64) as f32;
         s
     }
 }

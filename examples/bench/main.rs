@@ -5,7 +5,13 @@
 //! cargo run --release --example bench [-- --quick] [--json FILE] [--no-cpu] [--million] [--only NAME,...] [--solver wcsph|dfsph] [--set KEY=VALUE]... [--shuffle]
 //! cargo run --release --example bench -- --render [--quick]
 //! cargo run --release --example bench -- --interactive [--quick] [--json FILE]
+//! cargo run --release --example bench -- --sweep [--quick] [--no-gpu]
 //! ```
+//!
+//! `--sweep` runs the default solver at every size (see `sweep.rs`): the dam break and the
+//! `obstacle` scene from 1,000 to 40,000 particles, fixed and adaptive, 0.5 s, on the CPU
+//! reference (and the GPU path up to 8,000), one row per run; exit status 1 when a run faults or
+//! passes 5 m/s.
 //!
 //! `--render` measures the metaball material instead (see `render.rs`): frame times with and
 //! without the fluid for the dam break at 8,000 and 20,000 particles at 640x360 and 1280x720, and
@@ -46,6 +52,7 @@
 
 mod interactive;
 mod render;
+mod sweep;
 
 use std::fs;
 use std::process::ExitCode;
@@ -403,6 +410,20 @@ fn main() -> ExitCode {
     let million = args.iter().any(|a| a == "--million");
     if args.iter().any(|a| a == "--interactive") {
         return interactive_main(&args, quick);
+    }
+    if args.iter().any(|a| a == "--sweep") {
+        if let Some(other) = args.iter().find(|a| !["--sweep", "--quick", "--no-gpu"].contains(&a.as_str())) {
+            eprintln!("error: --sweep takes only --quick and --no-gpu, got '{other}'");
+            return ExitCode::from(2);
+        }
+        return match sweep::run(quick, !args.iter().any(|a| a == "--no-gpu")) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            }
+        };
     }
     if args.iter().any(|a| a == "--render") {
         if let Some(other) = args.iter().find(|a| *a != "--render" && *a != "--quick") {

@@ -92,6 +92,7 @@ impl AppBackend {
     fn check_status(&self) -> Result<(), String> {
         match self.app.world().resource::<SimulationStatus>() {
             SimulationStatus::Running => Ok(()),
+            SimulationStatus::Diverged(reason) => Err(format!("{reason}; the plugin stopped and put its last good state back")),
             other => Err(format!("the simulation is not running: {other:?}")),
         }
     }
@@ -133,6 +134,15 @@ impl AppBackend {
         }
         self.check_status()?;
         let state = self.state()?;
+        if (state.step as u64) < step {
+            // The plugin put its last good state back (a readback found a fault): its status says
+            // why a frame or two later.
+            self.app.world_mut().resource_mut::<SimulationControl>().paused = true;
+            for _ in 0..8 {
+                self.app.update();
+                self.check_status()?;
+            }
+        }
         if state.step as u64 != step {
             return Err(format!("the app was expected at step {step}, it is at step {}", state.step));
         }

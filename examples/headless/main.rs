@@ -401,17 +401,20 @@ impl Simulation {
         }
     }
 
-    /// Full statistics of the current state.
-    fn stats(&self, report: Option<&StepReport>) -> Result<FluidStats, String> {
+    /// Full statistics of the current state; an error (the run stops) when they show a
+    /// non-finite value or a particle faster than `max_speed` (`FluidStats::fault`). The CPU
+    /// reference refuses such a step itself; the GPU backends find it here, from the statistics
+    /// reduction.
+    fn stats(&self, report: Option<&StepReport>, max_speed: f32) -> Result<FluidStats, String> {
         let mut stats = match self {
             Simulation::Cpu(s) => s.stats(),
             Simulation::Gpu { ctx, sim, .. } => gpu_stats(ctx, sim),
             Simulation::App { app, .. } => app.with_sim(gpu_stats)?,
         };
-        if !(stats.rho_min.is_finite() && stats.rho_max.is_finite() && stats.v_max.is_finite()) {
-            return Err(format!("step {} produced a non-finite value", self.step_count()));
-        }
         stats.step = self.step_count();
+        if let Some(reason) = stats.fault(max_speed) {
+            return Err(reason);
+        }
         stats.time = self.time();
         if let Some(r) = report {
             stats.wall_ms = r.wall_ms;
@@ -487,7 +490,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
     let mut csv = LineWriter::new(File::create(&stats_path).map_err(|e| format!("cannot create {}: {e}", stats_path.display()))?);
     let io = |e: std::io::Error| format!("cannot write {}: {e}", stats_path.display());
     writeln!(csv, "{STATS_HEADER}").map_err(io)?;
-    let initial = sim.stats(None)?;
+    let initial = sim.stats(None, scene.sph.max_speed)?;
     write_stats_row(&mut csv, &initial).map_err(io)?;
     snapshot(&dir, 0, &sim.particles())?;
 
@@ -564,7 +567,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
             eprintln!("warning: {warning}");
         }
         if report.step % args.stats_every == 0 {
-            let mut stats = sim.stats(Some(&report))?;
+            let mut stats = sim.stats(Some(&report), scene.sph.max_speed)?;
             stats.real_time_factor = stats.time / start.elapsed().as_secs_f64().max(1e-9);
             if stats.unconverged_solves > 0 && !warned_unconverged {
                 warned_unconverged = true;
@@ -599,7 +602,7 @@ fn run(args: &Args, scene: &SceneDescription, metaball: &MetaballParams) -> Resu
         }
         last = Some(report);
     }
-    let mut final_stats = sim.stats(last.as_ref())?;
+    let mut final_stats = sim.stats(last.as_ref(), scene.sph.max_speed)?;
     final_stats.real_time_factor = final_stats.time / start.elapsed().as_secs_f64().max(1e-9);
     if final_stats.step % args.stats_every != 0 {
         write_stats_row(&mut csv, &final_stats).map_err(io)?;

@@ -238,6 +238,7 @@ impl SphParams {
         c.range("divergence_tolerance", self.divergence_tolerance, open_closed(0.1))?;
         c.range("solver_max_iterations", self.solver_max_iterations as f32, Allowed::closed(1.0, 10_000.0))?;
         c.range("solver_acceleration", self.solver_acceleration, Allowed::closed(0.0, 0.99))?;
+        c.range("max_speed", self.max_speed, open_closed(1.0e6))?;
         Ok(())
     }
 
@@ -377,6 +378,8 @@ mod tests {
             ("solver_tolerance", Box::new(|p| p.solver_tolerance = f32::NAN)),
             ("solver_tolerance", Box::new(|p| p.solver_tolerance = 0.0)),
             ("divergence_tolerance", Box::new(|p| p.divergence_tolerance = -1e-3)),
+            ("max_speed", Box::new(|p| p.max_speed = 0.0)),
+            ("max_speed", Box::new(|p| p.max_speed = f32::NAN)),
             ("solver_acceleration", Box::new(|p| p.solver_acceleration = 1.0)),
             ("solver_acceleration", Box::new(|p| p.solver_acceleration = f32::NAN)),
             ("solver_max_iterations", Box::new(|p| p.solver_max_iterations = 0)),

@@ -45,7 +45,9 @@
 //! most of its hydrostatic pressure from step to step. The divergence solve starts cold.
 //!
 //! **Relaxation.** The Jacobi increments are relaxed by [`RELAXATION`]: with this kernel's wide
-//! support the unrelaxed iteration diverges (see there).
+//! support the unrelaxed iteration diverges (see there). A compressed packing can still take the
+//! relaxed iteration past its stability bound; the [`Safeguard`] sees the error grow and cuts the
+//! relaxation of the rest of that solve.
 //!
 //! **Static compression, released by half a step.** The compression a particle already has at
 //! the start of the step (`rho_a - t_a - rho0`, the summed density above rest) is aimed at only by
@@ -142,14 +144,59 @@ pub fn chebyshev_weight(iteration: u32, omega: f32, rho: f32) -> f32 {
 }
 
 /// One particle's projected, relaxed Jacobi update of its stiffness `k` toward `target`, with
-/// the Chebyshev weight `omega` and its previous increment `previous` (the semi-iterative
+/// the solve's relaxation `relaxation` ([`RELAXATION`] unless the [`Safeguard`] lowered it), the
+/// Chebyshev weight `omega` and its previous increment `previous` (the semi-iterative
 /// extrapolation `k + omega (k_jacobi - k) + (omega - 1) (k - k_before)`; exactly the plain update
 /// at `omega = 1`); the GPU's `finish_rates` is the same.
-pub fn jacobi_update(k: f32, target: f32, omega: f32, previous: f32) -> f32 {
+pub fn jacobi_update(k: f32, target: f32, relaxation: f32, omega: f32, previous: f32) -> f32 {
     if omega == 1.0 {
-        (k + RELAXATION * target).max(0.0)
+        (k + relaxation * target).max(0.0)
     } else {
-        (k + omega * (RELAXATION * target) + (omega - 1.0) * previous).max(0.0)
+        (k + omega * (relaxation * target) + (omega - 1.0) * previous).max(0.0)
+    }
+}
+
+/// What the [`Safeguard`] does to the relaxation when it sees the iteration diverge.
+pub const SAFEGUARD_FACTOR: f32 = 0.5;
+
+/// The divergence safeguard of a solve's relaxed Jacobi iteration. The relaxed iteration
+/// converges while `RELAXATION * lambda_max(D^-1 A) < 2`; on the lattice `lambda_max` is about
+/// 3.7 (1.67 with the relaxation), but a compressed packing raises it: in the dam break's collapsing
+/// column at 3,255 particles (step 112, particles by the back wall near the floor, 0.44 h from
+/// their nearest neighbour where the lattice has 0.77 h) it reached 4.8 (2.16 with the
+/// relaxation), and the iteration's highest mode, a checkerboard of alternating stiffness, grew by
+/// 8% an iteration until the step threw particles at 10^5 m/s. The mode alternates, so the mean
+/// error zigzags; it grows when an error exceeds the one two iterations before (the same phase).
+/// Then the relaxation of the rest of the solve is multiplied by [`SAFEGUARD_FACTOR`] (stable up
+/// to twice the `lambda_max` each time), and two more iterations are watched before the next cut.
+/// A converging solve's errors fall from one same-phase iteration to the next, so it never
+/// fires there. The GPU's `dfsph_check` keeps the same words (`SOLVER_RELAXATION`,
+/// `SOLVER_ERRORS`, `SOLVER_WATCHED`) and decides alike.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Safeguard {
+    /// The relaxation of the next update.
+    pub relaxation: f32,
+    /// The last two errors (the latest first).
+    errors: [f32; 2],
+    /// Errors seen since the start or the last cut.
+    watched: u32,
+}
+
+impl Default for Safeguard {
+    fn default() -> Self {
+        Self { relaxation: RELAXATION, errors: [0.0; 2], watched: 0 }
+    }
+}
+
+impl Safeguard {
+    /// After an iteration that did not converge, with its mean error.
+    pub fn observe(&mut self, error: f32) {
+        if self.watched >= 2 && error > self.errors[1] {
+            self.relaxation *= SAFEGUARD_FACTOR;
+            self.watched = 0;
+        }
+        self.errors = [error, self.errors[0]];
+        self.watched += 1;
     }
 }
 
@@ -210,6 +257,8 @@ pub struct SolveReport {
     pub error: f32,
     /// Whether the error reached the tolerance within the iteration cap.
     pub converged: bool,
+    /// The relaxation the solve ended with: [`RELAXATION`], or less where the [`Safeguard`] cut it.
+    pub relaxation: f32,
 }
 
 /// What a DFSPH step did.
@@ -436,7 +485,9 @@ fn solve(
     let mut dk = vec![0.0f32; n];
     let mut report = SolveReport::default();
     let mut omega = 1.0f32;
+    let mut guard = Safeguard::default();
     while report.iterations < max_iterations {
+        let relaxation = guard.relaxation;
         omega = chebyshev_weight(report.iterations, omega, acceleration);
         density_rates(fields, v, &mut rates);
         // (increment, error) per particle from its rate.
@@ -448,7 +499,7 @@ fn solve(
             .map(|(i, (d, k))| {
                 let (target, error) = step(i, rates[i]);
                 // `d` holds the previous iteration's increment (0 at the first).
-                let next = jacobi_update(*k, target, omega, *d);
+                let next = jacobi_update(*k, target, relaxation, omega, *d);
                 *d = next - *k;
                 *k = next;
                 quantised_error(error)
@@ -460,9 +511,11 @@ fn solve(
             report.converged = true;
             break;
         }
+        guard.observe(report.error);
         apply_stiffness(fields, &dk, scale, v);
         report.iterations += 1;
     }
+    report.relaxation = guard.relaxation;
     // An error measured before the last correction is the solve's figure; if it was never below
     // the tolerance, the solve did not converge.
     report

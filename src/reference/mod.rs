@@ -79,6 +79,16 @@ pub enum SolverError {
     },
     /// Colliders with a solver that has no collider term yet (the weakly compressible one).
     CollidersNeedDfsph,
+    /// The step made a particle faster than [`SphParams::max_speed`]: a runaway, not a flow; the
+    /// state before the step was kept.
+    Runaway {
+        /// The step that failed.
+        step: u64,
+        /// The fastest particle's speed after it (m/s).
+        speed: f32,
+        /// `SphParams::max_speed` (m/s).
+        limit: f32,
+    },
 }
 
 impl fmt::Display for SolverError {
@@ -95,6 +105,10 @@ impl fmt::Display for SolverError {
             SolverError::CollidersNeedDfsph => write!(
                 f,
                 "colliders need the DFSPH solver (SphParams::solver = Dfsph): the weakly compressible solver has no collider term yet"
+            ),
+            SolverError::Runaway { step, speed, limit } => write!(
+                f,
+                "step {step} made a particle run away at {speed:.3e} m/s, above SphParams.max_speed = {limit} m/s (the solver diverged); the previous state was kept"
             ),
             SolverError::Diverged { step } => write!(
                 f,
@@ -474,7 +488,8 @@ impl ReferenceSolver {
     }
 
     /// One whole step: merge, interact, update, split. On a non-finite result the state before the
-    /// step is restored and [`SolverError::Diverged`] returned.
+    /// step is restored and [`SolverError::Diverged`] returned; on a particle faster than
+    /// [`SphParams::max_speed`], the same with [`SolverError::Runaway`].
     pub fn step(&mut self) -> Result<FluidStats, SolverError> {
         let start = Instant::now();
         self.backup.clear();
@@ -497,6 +512,12 @@ impl ReferenceSolver {
             std::mem::swap(&mut self.particles, &mut self.backup);
             std::mem::swap(&mut self.emitters, &mut self.emitters_backup);
             return Err(SolverError::Diverged { step: self.step + 1 });
+        }
+        let speed = self.particles.iter().map(|p| p.velocity.length()).fold(0.0f32, f32::max);
+        if speed > self.sph.max_speed {
+            std::mem::swap(&mut self.particles, &mut self.backup);
+            std::mem::swap(&mut self.emitters, &mut self.emitters_backup);
+            return Err(SolverError::Runaway { step: self.step + 1, speed, limit: self.sph.max_speed });
         }
         self.step += 1;
         self.time += self.pending.dt as f64;

@@ -79,6 +79,14 @@ pub struct GpuSolverState {
     /// The running solve's Chebyshev weight for its next rates pass (bits of f32;
     /// `reference::dfsph::chebyshev_weight`): 1 from `dfsph_begin`, updated by `dfsph_check`.
     pub omega: u32,
+    /// The running solve's relaxation for its next rates pass (bits of f32;
+    /// `reference::dfsph::Safeguard`): `RELAXATION` from `dfsph_begin`, cut by `dfsph_check`
+    /// where the iteration diverges.
+    pub relaxation: u32,
+    /// The safeguard's last two errors (bits of f32, the latest first) ...
+    pub errors: [u32; 2],
+    /// ... and the errors it watched since the start or its last cut.
+    pub watched: u32,
 }
 
 /// Neighbours listed per particle by the gather for the solves' passes, which then walk the list
@@ -88,7 +96,7 @@ pub struct GpuSolverState {
 pub const PAIR_LIST_SLOTS: u32 = 128;
 
 /// The solver's words by WGSL name, from [`GpuSolverState`]'s field offsets.
-pub fn solver_words() -> [(&'static str, u32); 6] {
+pub fn solver_words() -> [(&'static str, u32); 9] {
     use std::mem::offset_of;
     let w = |offset: usize| (offset / 4) as u32;
     [
@@ -98,6 +106,9 @@ pub fn solver_words() -> [(&'static str, u32); 6] {
         ("SOLVER_DENSITY", w(offset_of!(GpuSolverState, density_iterations))),
         ("SOLVER_LIST_SLOTS", w(offset_of!(GpuSolverState, list_slots))),
         ("SOLVER_OMEGA", w(offset_of!(GpuSolverState, omega))),
+        ("SOLVER_RELAXATION", w(offset_of!(GpuSolverState, relaxation))),
+        ("SOLVER_ERRORS", w(offset_of!(GpuSolverState, errors))),
+        ("SOLVER_WATCHED", w(offset_of!(GpuSolverState, watched))),
     ]
 }
 

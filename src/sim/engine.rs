@@ -26,6 +26,7 @@ use bytemuck::{Pod, Zeroable};
 mod colliders;
 
 use super::bin::{GpuBin, GpuBucketGrid};
+use super::checkpoint::GpuCheckpoint;
 use super::colliders::GpuColliders;
 use super::context::GpuContext;
 pub use super::error::GpuSimError;
@@ -238,6 +239,8 @@ pub struct GpuSimulation {
     emitters: Vec<GpuEmitterPass>,
     emitter_specs: Vec<FluidEmitter>,
     emitter_sph: SphParams,
+    /// The last good state ([`GpuSimulation::enable_checkpoint`]; the plugin's).
+    checkpoint: Option<GpuCheckpoint>,
 }
 
 impl GpuSimulation {
@@ -378,6 +381,7 @@ impl GpuSimulation {
             emitters: Vec::new(),
             emitter_specs: Vec::new(),
             emitter_sph: sph.clone(),
+            checkpoint: None,
         })
     }
 
@@ -625,6 +629,43 @@ impl GpuSimulation {
         }
         self.encode_surface_phase(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
+    }
+
+    /// Keeps the last good state on the GPU from now on (`sim/checkpoint.rs`): every
+    /// [`GpuSimulation::encode_checkpoint`] after a statistics reduction copies the particles and
+    /// the step state when the statistics found no fault, and puts the copy back when they found
+    /// one (a non-finite field or a particle faster than `max_speed`, m/s). Costs one particle
+    /// buffer. The checkpoint starts as the present state. Does nothing when already enabled.
+    pub fn enable_checkpoint(&mut self, ctx: &GpuContext, sph: &SphParams) -> Result<(), GpuSimError> {
+        if self.checkpoint.is_some() {
+            return Ok(());
+        }
+        let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("sph:checkpoint") });
+        let checkpoint = GpuCheckpoint::new(ctx, &mut encoder, &self.stats.buffer, &self.state, &self.particles[0], self.capacity, sph)?;
+        ctx.queue.submit([encoder.finish()]);
+        self.checkpoint = Some(checkpoint);
+        Ok(())
+    }
+
+    /// Sets the checkpoint's speed limit (m/s) and whether its next passes put the saved state
+    /// back whatever the statistics say (`restore`); nothing without a checkpoint.
+    pub fn set_checkpoint_control(&mut self, ctx: &GpuContext, max_speed: f32, restore: bool) {
+        if let Some(c) = &mut self.checkpoint {
+            c.set_control(ctx, max_speed, restore);
+        }
+    }
+
+    /// Records the checkpoint's passes (after [`GpuSimulation::encode_stats`], whose result
+    /// decides between keeping and restoring); nothing without a checkpoint.
+    pub fn encode_checkpoint(&self, encoder: &mut wgpu::CommandEncoder) {
+        if let Some(c) = &self.checkpoint {
+            c.encode(encoder);
+        }
+    }
+
+    /// Bytes the checkpoint holds on the GPU (0 without one).
+    pub fn checkpoint_bytes(&self) -> u64 {
+        self.checkpoint.as_ref().map_or(0, |c| c.bytes())
     }
 
     /// Records the statistics reduction of the current state into [`GpuSimulation::stats_buffer`].

@@ -97,6 +97,9 @@ pub struct Feedback {
     pub stats: Option<FluidStats>,
     /// A GPU error, if one happened.
     pub error: Option<String>,
+    /// A readback found the simulation diverged (`FluidStats::fault`): stepping stopped and the
+    /// last good state was put back.
+    pub diverged: Option<String>,
     /// The render world's `FluidRenderBuffers` generation (the material rebinds when it changes).
     pub render_generation: u64,
     /// The pipeline set's compilation, once it ended (an error names the pipeline).

@@ -19,7 +19,8 @@
 //!
 //! | emission (FluidEmitter layers, before the step) | `emit.wgsl` | [`emit`] | [`crate::reference::emit`] |
 //! | surface list (render buffer of the surface particles) | `surface.wgsl` | `sim/surface.rs` | [`crate::reference::ReferenceSolver::surface_indices`] |
-//! | statistics (counts, density, mass, momentum, energy) | `stats.wgsl` | `sim/stats.rs` | [`crate::stats::FluidStats::measure`] |
+//! | statistics (counts, density, mass, momentum, energy; non-finite particles counted apart) | `stats.wgsl` | `sim/stats.rs` | [`crate::stats::FluidStats::measure`] |
+//! | checkpoint (the last good state, kept or put back on the statistics' verdict; the plugin's) | `checkpoint.wgsl` | `sim/checkpoint.rs` | |
 //!
 //! [`engine::GpuSimulation`] strings them into the step. Every pipeline is compiled once per
 //! device in [`pipelines::SphPipelines`] and bound by WGSL name ([`pipelines::Kernel::bind`]).
@@ -36,6 +37,7 @@
 #[cfg(feature = "avian")]
 pub mod avian;
 pub(crate) mod bin;
+pub(crate) mod checkpoint;
 pub mod collider_sync;
 pub(crate) mod colliders;
 pub(crate) mod compact;

@@ -266,6 +266,10 @@ pub struct SphPipelines {
     pub stats_partial: Kernel,
     /// `stats.wgsl`.
     pub stats_final: Kernel,
+    /// `checkpoint.wgsl`: the particles kept or put back.
+    pub checkpoint_particles: Kernel,
+    /// `checkpoint.wgsl`: the step state kept or put back.
+    pub checkpoint_state: Kernel,
     /// `surface.wgsl`.
     pub surface_mark: Kernel,
     /// `surface.wgsl`.
@@ -405,6 +409,7 @@ impl SphPipelines {
         let update = common("sph:shader:update", include_str!("../../shaders/update.wgsl"))?;
         let split = module(ctx, "sph:shader:split", &with_colliders(&super::shader::split_source(), precision))?;
         let stats = common("sph:shader:stats", include_str!("../../shaders/stats.wgsl"))?;
+        let checkpoint = common("sph:shader:checkpoint", include_str!("../../shaders/checkpoint.wgsl"))?;
         let surface = common("sph:shader:surface", include_str!("../../shaders/surface.wgsl"))?;
         let emit = common("sph:shader:emit", include_str!("../../shaders/emit.wgsl"))?;
         let render = common("sph:shader:render-grid", &super::shader::render_grid_source())?;
@@ -462,6 +467,8 @@ impl SphPipelines {
             split_drained: kernel(ctx, &split, "sph:pipeline:split-drained", "sum_drained")?,
             stats_partial: kernel(ctx, &stats, "sph:pipeline:stats-partial", "partial_stats")?,
             stats_final: kernel(ctx, &stats, "sph:pipeline:stats-final", "final_stats")?,
+            checkpoint_particles: kernel(ctx, &checkpoint, "sph:pipeline:checkpoint-particles", "checkpoint_particles")?,
+            checkpoint_state: kernel(ctx, &checkpoint, "sph:pipeline:checkpoint-state", "checkpoint_state")?,
             surface_mark: kernel(ctx, &surface, "sph:pipeline:surface-mark", "mark_surface")?,
             surface_write: kernel(ctx, &surface, "sph:pipeline:surface-write", "write_surface")?,
             surface_finish: kernel(ctx, &surface, "sph:pipeline:surface-finish", "finish_surface")?,
@@ -534,6 +541,8 @@ impl SphPipelines {
             &self.split_drained,
             &self.stats_partial,
             &self.stats_final,
+            &self.checkpoint_particles,
+            &self.checkpoint_state,
             &self.surface_mark,
             &self.surface_write,
             &self.surface_finish,

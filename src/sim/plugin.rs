@@ -537,6 +537,10 @@ fn receive_feedback(
         error!("AdaptiveSphPlugin: {error}");
         *status = SimulationStatus::GpuError(error);
     }
+    if let Some(reason) = fb.diverged.take() {
+        error!("AdaptiveSphPlugin: the simulation diverged: {reason}; stepping stopped and the last good state was put back (SimulationControl::reset starts again)");
+        *status = SimulationStatus::Diverged(reason);
+    }
     if let Some(mut new) = fb.stats.take() {
         let now = time.elapsed_secs_f64();
         if let Some((step, sim_time, at)) = *last

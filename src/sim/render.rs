@@ -116,6 +116,11 @@ pub struct RenderSph {
     adaptive_recording: bool,
     /// The loop-limit warning was logged (once per app).
     loop_limit_warned: bool,
+    /// Why stepping stopped: a readback found a fault (`FluidStats::fault`); cleared by a new
+    /// simulation (a scene or a reset).
+    halted: Option<String>,
+    /// The next frame puts the checkpoint back (after a fault), whatever its statistics say.
+    restore_pending: bool,
 }
 
 /// What the compiling thread hands back: the set (or the failed pipeline), the pipelines it
@@ -147,6 +152,8 @@ impl RenderSph {
             adaptive_recording: true,
             loop_limit_warned: false,
             precision: Precision::default(),
+            halted: None,
+            restore_pending: false,
         }
     }
 
@@ -299,8 +306,14 @@ pub fn prepare_simulation(
         let automatic = if requested == 0 { (4 * n).max(65_536) } else { requested };
         let capacity = automatic.min(limit).max(n);
         sph.generation += 1;
+        sph.halted = None;
+        sph.restore_pending = false;
         match GpuSimulation::new(ctx, &domain, &sph.active.sph, &sph.active.adaptive, &upload.particles, capacity) {
-            Ok(sim) => {
+            Ok(mut sim) => {
+                // The last good state, put back when a readback finds a fault.
+                if let Err(e) = sim.enable_checkpoint(ctx, &sph.active.sph) {
+                    warn!("AdaptiveSphPlugin: no checkpoint of the last good state: {e}");
+                }
                 sph.sim = Some(sim);
                 sph.domain = Some(domain);
             }
@@ -378,7 +391,10 @@ pub fn prepare_simulation(
         {
             let target = sim.capacity.saturating_mul(2).min(limit);
             match sim.grow(ctx, domain, &sph.active.sph, &sph.active.adaptive, target) {
-                Ok(grown) => {
+                Ok(mut grown) => {
+                    if let Err(e) = grown.enable_checkpoint(ctx, &sph.active.sph) {
+                        warn!("AdaptiveSphPlugin: no checkpoint of the last good state: {e}");
+                    }
                     info!("AdaptiveSphPlugin: particle buffers grown from {} to {target}", sim.capacity);
                     sph.sim = Some(grown);
                     sph.generation += 1;
@@ -389,6 +405,11 @@ pub fn prepare_simulation(
                 Err(e) => warn!("AdaptiveSphPlugin: cannot grow the particle buffers to {target}: {e}"),
             }
         }
+    }
+    // The checkpoint's speed limit, and after a fault one frame that puts the last good state back.
+    let (max_speed, restore) = (sph.active.sph.max_speed, sph.restore_pending);
+    if let Some(sim) = &mut sph.sim {
+        sim.set_checkpoint_control(ctx, max_speed, restore);
     }
 }
 
@@ -402,23 +423,31 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
         sim.dfsph().set_recorded_iterations(u32::MAX);
     }
     let encoder = render_context.command_encoder();
+    // After a readback found a fault: no more steps, and once the last good state put back
+    // (steps ran on the state since; the statistics of this frame are then those put back).
+    let steps = if sph.halted.is_some() { 0 } else { frame.steps };
+    if sph.restore_pending {
+        sim.encode_stats(encoder);
+        sim.encode_checkpoint(encoder);
+        sph.restore_pending = false;
+    }
     // The statistics (and, where the device has them, timestamps around the steps) go to a free
     // staging buffer on readback frames.
     let staging = if frame.read_stats { sph.staging.iter_mut().find(|s| !s.copied && !s.mapping) } else { None };
-    let timer = sph.timer.as_ref().filter(|_| staging.is_some() && frame.steps > 0);
+    let timer = sph.timer.as_ref().filter(|_| staging.is_some() && steps > 0);
     if let Some(timer) = timer {
         encoder.write_timestamp(&timer.queries, STAMP_START);
     }
-    let forces = !sph.collider_entities.is_empty() && frame.steps > 0;
+    let forces = !sph.collider_entities.is_empty() && steps > 0;
     if forces {
         sim.clear_collider_forces(encoder);
     }
-    if !sim.colliders().is_empty() && frame.steps > 0 {
+    if !sim.colliders().is_empty() && steps > 0 {
         // The FromFirstStep colliders' poses are this frame's: their extrapolation starts again
         // at its first step.
         sim.anchor_colliders();
     }
-    for i in 0..frame.steps {
+    for i in 0..steps {
         match timer.filter(|_| i == 0) {
             // The first step's phases are timed too: where the time goes.
             Some(timer) => sim.encode_step_marked(encoder, &mut |encoder, phase| encoder.write_timestamp(&timer.queries, STAMP_PHASES + phase as u32)),
@@ -439,16 +468,19 @@ pub fn run_simulation(mut render_context: RenderContext, mut sph: ResMut<RenderS
         sim.encode_stats(encoder);
         encoder.copy_buffer_to_buffer(sim.stats_buffer(), 0, &staging.buffer, 0, STATS_BYTES);
         encoder.copy_buffer_to_buffer(&sim.state, 0, &staging.buffer, STATS_BYTES, STATE_BYTES);
+        // Kept as the last good state, or (the statistics found a fault) put back at once; the
+        // readback holds the state the statistics were taken of.
+        sim.encode_checkpoint(encoder);
         staging.timed_steps = 0;
         if let Some(timer) = timer {
             encoder.copy_buffer_to_buffer(&timer.resolve, 0, &staging.buffer, STATS_BYTES + STATE_BYTES, TIMER_BYTES);
-            staging.timed_steps = frame.steps;
+            staging.timed_steps = steps;
         }
         staging.collider_entities.clear();
         if forces {
             encoder.copy_buffer_to_buffer(sim.collider_forces_buffer(), 0, &staging.buffer, STATS_BYTES + STATE_BYTES + TIMER_BYTES, FORCES_BYTES);
             staging.collider_entities = sph.collider_entities.clone();
-            staging.force_steps = frame.steps;
+            staging.force_steps = steps;
         }
         staging.copied = true;
     }
@@ -473,6 +505,8 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
     }
     let _ = ctx.device.poll(wgpu::PollType::Poll);
     let mut latest: Option<(GpuFluidStats, GpuStepState)> = None;
+    // The first fault among the readbacks (a later one may show the state put back).
+    let mut fault: Option<(GpuFluidStats, GpuStepState)> = None;
     let mut latest_forces: Option<(u32, Vec<Entity>, Vec<crate::collider::ColliderForce>)> = None;
     let ms_per_tick = sph.timer.as_ref().map_or(0.0, |t| t.ms_per_tick);
     for staging in &mut sph.staging {
@@ -484,6 +518,10 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                 let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..state_end]);
                 if latest.is_none_or(|(_, s)| state.step >= s.step) {
                     latest = Some((stats, state));
+                }
+                let faulty = stats.faults > 0 || !(stats.v_max <= sph.active.sph.max_speed);
+                if faulty && fault.is_none_or(|(_, s)| state.step < s.step) {
+                    fault = Some((stats, state));
                 }
                 if !staging.collider_entities.is_empty() && latest_forces.as_ref().is_none_or(|(step, _, _)| state.step >= *step) {
                     let at = (STATS_BYTES + STATE_BYTES + TIMER_BYTES) as usize;
@@ -519,6 +557,10 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
             staging.mapping = false;
         }
     }
+    if let Some(found) = fault {
+        // The faulty readback is the one reported.
+        latest = Some(found);
+    }
     if let Some((stats, state)) = latest {
         if let Some(sim) = &sph.sim
             && sim.solver() == PressureSolver::Dfsph
@@ -541,10 +583,14 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
         state.write_solver_stats(&mut fluid);
         fluid.gpu_ms_per_step = sph.gpu_ms_per_step;
         fluid.gpu_phase_ms = sph.gpu_phase_ms;
-        if !(fluid.rho_min.is_finite() && fluid.rho_max.is_finite() && fluid.v_max.is_finite()) {
-            sph.report_error(format!("the GPU simulation produced a non-finite value by step {}", fluid.step));
-            sph.sim = None;
-            sph.generation += 1;
+        if sph.halted.is_none()
+            && let Some(reason) = fluid.fault(sph.active.sph.max_speed)
+        {
+            // The GPU put the last good state back in the frame of these statistics; no more
+            // steps, and once more now (steps ran on it since).
+            sph.feedback.0.lock().expect("feedback lock").diverged = Some(reason.clone());
+            sph.halted = Some(reason);
+            sph.restore_pending = true;
         }
         if stats.suppressed > 0 {
             sph.wants_growth = true;

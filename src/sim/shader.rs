@@ -111,6 +111,11 @@ pub fn prelude() -> &'static str {
         for (name, word) in state_words() {
             u(name, word);
         }
+        {
+            use super::stats::GpuFluidStats as S;
+            u("STATS_FAULTS", (std::mem::offset_of!(S, faults) / 4) as u32);
+            u("STATS_V_MAX", (std::mem::offset_of!(S, v_max) / 4) as u32);
+        }
         for (name, word) in super::dfsph::solver_words() {
             u(name, word);
         }
@@ -135,6 +140,7 @@ pub fn prelude() -> &'static str {
         {
             use crate::reference::dfsph as d;
             f("DFSPH_RELAXATION", d::RELAXATION);
+            f("DFSPH_SAFEGUARD_FACTOR", d::SAFEGUARD_FACTOR);
             f("DFSPH_WARM_START", d::DENSITY_WARM_START);
             f("DFSPH_JUMP_THRESHOLD", d::JUMP_THRESHOLD);
             f("DFSPH_JUMP_RELEASE", d::JUMP_RELEASE);
@@ -198,6 +204,7 @@ mod tests {
             common("merge", include_str!("../../shaders/merge.wgsl")),
             ("split", with_colliders(&split_source(), precision)),
             common("stats", include_str!("../../shaders/stats.wgsl")),
+            common("checkpoint", include_str!("../../shaders/checkpoint.wgsl")),
             common("surface", include_str!("../../shaders/surface.wgsl")),
             common("update", include_str!("../../shaders/update.wgsl")),
             ("dfsph_control", with_colliders(include_str!("../../shaders/dfsph_control.wgsl"), precision)),

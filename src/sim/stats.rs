@@ -47,8 +47,8 @@ pub struct GpuFluidStats {
     pub kinetic_energy: f32,
     /// Time step of the last step.
     pub dt: f32,
-    /// Padding.
-    pub _pad1: f32,
+    /// Particles with a non-finite field, left out of every other figure.
+    pub faults: u32,
     /// Total momentum.
     pub momentum: [f32; 3],
     /// Padding.
@@ -75,6 +75,7 @@ impl GpuFluidStats {
             momentum: bevy::math::Vec3::from_array(self.momentum).as_dvec3(),
             kinetic_energy: self.kinetic_energy as f64,
             dt: self.dt,
+            non_finite: self.faults,
             ..Default::default()
         }
     }

@@ -587,3 +587,45 @@ fn avian_bodies_float_and_sink_in_the_water() {
     let floor_at = floor_at.expect("on the floor");
     assert!(floor_at > 1.1 * free_fall, "the water slows the heavy cube: on the floor at {floor_at:.3} s, free fall {free_fall:.3} s");
 }
+
+/// Issue 37: a fault found by the statistics readback (here a runaway: `SphParams::max_speed`
+/// set below the dam break's speed) stops the stepping with `SimulationStatus::Diverged`, the last
+/// good state is put back on the GPU (its statistics are within the limit), and a reset starts
+/// the scene again.
+#[test]
+fn a_diverging_app_stops_with_a_status_and_keeps_its_last_good_state() {
+    let (mut app, _, _) = dam_break_app(1500, 3);
+    let limit = 0.25;
+    app.world_mut().resource_mut::<SphParams>().max_speed = limit;
+    let mut frames = 0;
+    while !matches!(app.world().resource::<SimulationStatus>(), SimulationStatus::Diverged(_)) {
+        app.update();
+        frames += 1;
+        assert!(frames < 300, "no fault after 300 frames: {:?}", app.world().resource::<FluidStats>());
+    }
+    let SimulationStatus::Diverged(reason) = app.world().resource::<SimulationStatus>().clone() else { unreachable!() };
+    println!("diverged after {frames} frames: {reason}");
+    assert!(reason.contains("run away") && reason.contains("max_speed"), "{reason}");
+    let faulty = *app.world().resource::<FluidStats>();
+    assert!(faulty.v_max > limit, "the readback reported is the faulty one: {faulty:?}");
+    for _ in 0..6 {
+        app.update();
+    }
+    let kept = *app.world().resource::<FluidStats>();
+    assert!(kept.step < faulty.step, "the last good state was not put back: step {} after the faulty {}", kept.step, faulty.step);
+    assert!(kept.v_max <= limit && kept.non_finite == 0, "{kept:?}");
+    for _ in 0..4 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<FluidStats>().step, kept.step, "stepping did not stop");
+    assert!(matches!(app.world().resource::<SimulationStatus>(), SimulationStatus::Diverged(_)));
+
+    // A reset (with a sane limit) starts again.
+    app.world_mut().resource_mut::<SphParams>().max_speed = 50.0;
+    app.world_mut().resource_mut::<SimulationControl>().reset = true;
+    for _ in 0..12 {
+        app.update();
+    }
+    assert_eq!(*app.world().resource::<SimulationStatus>(), SimulationStatus::Running);
+    assert!(app.world().resource::<FluidStats>().step > 0);
+}

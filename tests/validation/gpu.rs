@@ -384,3 +384,74 @@ fn a_level_sized_box_is_accepted_and_steps() {
     assert!(((m1 - m0) / m0).abs() < 1e-5, "mass {m0} -> {m1}");
     assert!(after.iter().all(|p| p.is_finite() && scene.domain.contains(p.position)), "a particle left the level or is not finite");
 }
+
+/// Issue 37: a particle with a non-finite field is counted apart by the statistics (on both
+/// backends' measures) and left out of their figures, and the plugin's checkpoint keeps the last
+/// good state while the statistics are healthy and puts it back when they find a fault (a NaN,
+/// or a particle faster than `SphParams::max_speed`).
+#[test]
+fn a_fault_is_counted_and_the_checkpoint_puts_the_last_good_state_back() {
+    let ctx = context();
+    assert_eq!(ctx.precision().particle_bytes(), std::mem::size_of::<Particle>() as u64, "the test writes FP32 records");
+    let cpu = evolved_solver(2000, 5);
+    let mut gpu = gpu_for(&ctx, &cpu, 8000);
+    gpu.step(&ctx, 3);
+    let stats_and_checkpoint = |gpu: &GpuSimulation| {
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        gpu.encode_stats(&mut encoder);
+        gpu.encode_checkpoint(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        gpu.read_stats(&ctx)
+    };
+    assert_eq!(gpu.read_stats(&ctx).faults, 0);
+    gpu.enable_checkpoint(&ctx, cpu.sph()).unwrap();
+    assert!(gpu.checkpoint_bytes() >= 8000 * std::mem::size_of::<Particle>() as u64);
+    // Healthy: the checkpoint takes the present state.
+    assert_eq!(stats_and_checkpoint(&gpu).faults, 0);
+    let good = gpu.read_particles(&ctx, 0);
+    let good_state = gpu.read_state(&ctx);
+    gpu.step(&ctx, 2);
+    assert_eq!(gpu.read_state(&ctx).step, good_state.step + 2);
+
+    // One particle's velocity becomes NaN.
+    let n = gpu.read_state(&ctx).live as usize;
+    let k = n / 2;
+    let at = (k * std::mem::size_of::<Particle>() + std::mem::offset_of!(Particle, velocity)) as u64;
+    ctx.queue.write_buffer(&gpu.particles[0], at, bytemuck::bytes_of(&[f32::NAN, 0.0, 0.0]));
+    let faulty = gpu.read_particles(&ctx, 0);
+    let cpu_measure = FluidStats::measure(&faulty);
+    assert_eq!(cpu_measure.non_finite, 1);
+    assert!(cpu_measure.rho_avg.is_finite() && cpu_measure.v_max.is_finite(), "{cpu_measure:?}");
+    let stats = gpu.read_stats(&ctx);
+    assert_eq!((stats.faults, stats.particles as usize), (1, n));
+    let fluid = stats.to_fluid_stats();
+    assert!(fluid.rho_avg.is_finite() && fluid.v_max.is_finite(), "{fluid:?}");
+    assert!((fluid.rho_avg - cpu_measure.rho_avg).abs() < 1e-3 * fluid.rho_avg, "{} vs {}", fluid.rho_avg, cpu_measure.rho_avg);
+    let reason = fluid.fault(cpu.sph().max_speed).expect("a fault");
+    assert!(reason.contains("non-finite value in 1 of"), "{reason}");
+
+    // The checkpoint's passes see the fault and put the last good state back, bit for bit.
+    stats_and_checkpoint(&gpu);
+    let restored = gpu.read_particles(&ctx, 0);
+    assert_eq!(gpu.read_state(&ctx).step, good_state.step);
+    assert_eq!(restored.len(), good.len());
+    assert!(restored.iter().zip(&good).all(|(a, b)| bytemuck::bytes_of(a) == bytemuck::bytes_of(b)), "the restored particles differ");
+    assert_eq!(gpu.read_stats(&ctx).faults, 0);
+
+    // A runaway: healthy steps, then a speed limit below the flow's speed puts the state back too.
+    gpu.step(&ctx, 2);
+    let speed = gpu.read_stats(&ctx).v_max;
+    assert!(speed > 0.0 && FluidStats { v_max: speed, ..Default::default() }.fault(0.5 * speed).is_some());
+    gpu.set_checkpoint_control(&ctx, 0.5 * speed, false);
+    stats_and_checkpoint(&gpu);
+    assert_eq!(gpu.read_state(&ctx).step, good_state.step, "a runaway restores");
+    // A forced restore with healthy statistics, under the default limit.
+    gpu.set_checkpoint_control(&ctx, cpu.sph().max_speed, false);
+    gpu.step(&ctx, 1);
+    stats_and_checkpoint(&gpu);
+    assert_eq!(gpu.read_state(&ctx).step, good_state.step + 1, "healthy: kept");
+    gpu.step(&ctx, 1);
+    gpu.set_checkpoint_control(&ctx, cpu.sph().max_speed, true);
+    stats_and_checkpoint(&gpu);
+    assert_eq!(gpu.read_state(&ctx).step, good_state.step + 1, "forced: put back");
+}

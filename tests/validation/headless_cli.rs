@@ -445,3 +445,43 @@ fn the_level_example_runs_headless() {
     assert!(run.status.success(), "level failed: {stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     assert!(stdout.contains("(at most 60), Running"), "{stdout}");
 }
+
+/// Issue 37: a run that diverges stops with exit status 1 and a one-line reason on every backend
+/// (the CPU reference refuses the step; the GPU paths find it in the statistics reduction), and
+/// the rows before it are kept. Provoked as a runaway (`max_speed` below the dam break's speed,
+/// under both solvers): every step's time step is bounded by the CFL condition, so no parameter
+/// makes it far too large; the non-finite path is provoked in
+/// `gpu::a_fault_is_counted_and_the_checkpoint_puts_the_last_good_state_back`.
+#[test]
+fn a_diverging_run_exits_non_zero_with_one_line_on_every_backend() {
+    let provocations: [&[&str]; 2] = [&["--set", "sph.max_speed=0.3"], &["--solver", "wcsph", "--set", "sph.max_speed=0.3"]];
+    for (k, extra) in provocations.iter().enumerate() {
+        // "app": the GPU backend rendering, which runs the plugin in a headless app.
+        for backend in ["cpu", "gpu", "app"] {
+            let out = temp_dir(&format!("diverge-{k}-{backend}"));
+            let backend_args: Vec<&str> = match backend {
+                "app" => vec!["--backend", "gpu", "--render-every", "50", "--size", "64x36"],
+                b => vec!["--backend", b],
+            };
+            let run = headless()
+                .env("WGPU_ADAPTER_NAME", "llvmpipe")
+                .args(["--scene", "dam_break", "--particles", "1500", "--adaptive", "off", "--time", "0.5"])
+                .args(&backend_args)
+                .args(*extra)
+                .arg("--out")
+                .arg(&out)
+                .output()
+                .unwrap();
+            let stderr = String::from_utf8_lossy(&run.stderr);
+            let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+            assert_eq!(run.status.code(), Some(1), "{extra:?} on {backend}: {stderr}");
+            assert_eq!(errors.len(), 1, "{extra:?} on {backend}: {stderr}");
+            let line = errors[0];
+            assert!(line.contains("run away") && line.contains("max_speed = 0.3"), "{extra:?} on {backend}: {line}");
+            println!("{backend} {extra:?}: {line}");
+            let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+            assert!(csv.lines().count() >= 2, "the rows before the fault are kept");
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+}

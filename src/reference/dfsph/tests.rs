@@ -180,10 +180,10 @@ fn the_chebyshev_weights_fall_to_the_optimum_and_are_one_without_acceleration() 
     assert!((omega - optimum).abs() < 1e-4, "{omega} against {optimum}");
     // At a weight of 1 the update is the plain one, bit for bit; above it, it extrapolates.
     for (k, target, previous) in [(3.0f32, 0.7f32, -0.2f32), (1.0, -5.0, 0.3), (0.0, 1e-3, 0.0)] {
-        assert_eq!(jacobi_update(k, target, 1.0, previous), (k + RELAXATION * target).max(0.0));
+        assert_eq!(jacobi_update(k, target, RELAXATION, 1.0, previous), (k + RELAXATION * target).max(0.0));
     }
-    assert_eq!(jacobi_update(1.0, 1.0, 1.5, 0.2), 1.0 + 1.5 * RELAXATION + 0.5 * 0.2);
-    assert_eq!(jacobi_update(1.0, -10.0, 1.5, 0.2), 0.0, "projected");
+    assert_eq!(jacobi_update(1.0, 1.0, RELAXATION, 1.5, 0.2), 1.0 + 1.5 * RELAXATION + 0.5 * 0.2);
+    assert_eq!(jacobi_update(1.0, -10.0, RELAXATION, 1.5, 0.2), 0.0, "projected");
 }
 
 #[test]

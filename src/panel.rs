@@ -105,6 +105,7 @@ pub const FIELDS: &[FieldSpec] = &[
     log_slider(Group::Sph, "divergence_tolerance", "-", 1e-5, 0.1),
     spec(Group::Sph, "solver_max_iterations", "iterations", Widget::Drag(1.0)),
     slider(Group::Sph, "solver_acceleration", "-", 0.0, 0.99),
+    log_slider(Group::Sph, "max_speed", "m/s", 1.0, 1000.0),
     spec(Group::Adaptive, "enabled", "-", Widget::Toggle),
     slider(Group::Adaptive, "surface_threshold", "h", 0.0, 2.0),
     slider(Group::Adaptive, "inner_threshold", "h", 0.0, 2.0),

@@ -10,7 +10,7 @@
 //!
 //! `--sweep` runs the default solver at every size (see `sweep.rs`): the dam break and the
 //! `obstacle` scene from 1,000 to 40,000 particles, fixed and adaptive, 0.5 s, on the CPU
-//! reference (and the GPU path up to 8,000), one row per run; exit status 1 when a run faults or
+//! reference (and the GPU path up to 4,000), one row per run; exit status 1 when a run faults or
 //! passes 5 m/s.
 //!
 //! `--render` measures the metaball material instead (see `render.rs`): frame times with and

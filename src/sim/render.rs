@@ -516,10 +516,11 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                 let stats: GpuFluidStats = bytemuck::pod_read_unaligned(&data[..STATS_BYTES as usize]);
                 let state_end = (STATS_BYTES + STATE_BYTES) as usize;
                 let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..state_end]);
-                if latest.is_none_or(|(_, s)| state.step >= s.step) {
+                let faulty = stats.faults > 0 || !(stats.v_max <= sph.active.sph.max_speed);
+                // Once halted, a late faulty readback is not published: the state was put back.
+                if latest.is_none_or(|(_, s)| state.step >= s.step) && !(faulty && sph.halted.is_some()) {
                     latest = Some((stats, state));
                 }
-                let faulty = stats.faults > 0 || !(stats.v_max <= sph.active.sph.max_speed);
                 if faulty && fault.is_none_or(|(_, s)| state.step < s.step) {
                     fault = Some((stats, state));
                 }
@@ -557,8 +558,10 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
             staging.mapping = false;
         }
     }
-    if let Some(found) = fault {
-        // The faulty readback is the one reported.
+    if sph.halted.is_none()
+        && let Some(found) = fault
+    {
+        // The first faulty readback is the one reported.
         latest = Some(found);
     }
     if let Some((stats, state)) = latest {

@@ -268,3 +268,39 @@ fn switching_solvers_mid_run_starts_the_new_one_from_a_state_it_reads() {
     }
     assert_eq!(solver.stats().unconverged_solves, 0);
 }
+
+/// Issue 37: the dam break at 4,000 asked particles (3,255), fixed sampling, diverged at step 113
+/// under the default solver (its density solve's relaxed Jacobi iteration unstable where the
+/// collapsing column packs particles by the back wall); with the safeguard both backends pass it
+/// with every solve converged and the flow at its physical speed.
+#[test]
+fn the_dam_break_that_diverged_at_step_113_runs_on_both_backends() {
+    let mut scene = SceneDescription::dam_break(Some(4000));
+    scene.adaptive.enabled = false;
+    assert_eq!(scene.sph.solver, PressureSolver::Dfsph, "the default solver");
+    let mut cpu = ReferenceSolver::new(&scene).unwrap();
+    let mut v_max = 0.0f32;
+    for _ in 0..140 {
+        let s = cpu.step().unwrap_or_else(|e| panic!("{e}"));
+        v_max = v_max.max(s.v_max);
+        assert_eq!(s.unconverged_solves, 0, "step {}: a solve did not converge", s.step);
+    }
+    println!("CPU: 140 steps, v_max {v_max:.3} m/s");
+    assert!(v_max < 3.0, "{v_max}");
+
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("{e}"));
+    let particles = scene.spawn_particles().unwrap();
+    let gpu = GpuSimulation::new(&ctx, &scene.domain, &scene.sph, &scene.adaptive, &particles, 65_536).unwrap();
+    let mut v_max = 0.0f32;
+    for _ in 0..14 {
+        gpu.step(&ctx, 10);
+        let stats = gpu.read_stats(&ctx).to_fluid_stats();
+        assert_eq!(stats.fault(scene.sph.max_speed), None);
+        v_max = v_max.max(stats.v_max);
+    }
+    let state = gpu.read_state(&ctx);
+    println!("GPU: {} steps, v_max {v_max:.3} m/s (every 10th step), {} unconverged solves", state.step, state.unconverged_solves);
+    assert_eq!(state.step, 140);
+    assert_eq!(state.unconverged_solves, 0);
+    assert!(v_max < 3.0, "{v_max}");
+}

@@ -256,3 +256,31 @@ fn the_relaxation_keeps_the_jacobi_iteration_stable() {
     assert!(lambda > 2.0, "the unrelaxed iteration would be stable ({lambda}): the relaxation costs iterations for nothing");
     assert!(RELAXATION * lambda < 1.9, "the relaxed iteration is not stable: {RELAXATION} * {lambda}");
 }
+
+/// The safeguard cuts the relaxation when the zigzagging error grows from one same-phase
+/// iteration to the next (the divergence of the dam break's step 112, issue 37), and never while
+/// it falls; after a cut it watches two more errors before the next.
+#[test]
+fn the_safeguard_cuts_the_relaxation_only_when_the_error_grows() {
+    // The measured zigzag of the diverging solve (x 1e-3): the cut comes at the 8th error, 1.105 >
+    // 1.084 two iterations before.
+    let diverging = [1.150, 1.121, 1.079, 1.090, 1.045, 1.084, 1.035, 1.105, 1.058, 1.160];
+    let mut guard = Safeguard::default();
+    let mut cuts = Vec::new();
+    for (k, e) in diverging.iter().enumerate() {
+        let before = guard.relaxation;
+        guard.observe(e * 1e-3);
+        if guard.relaxation < before {
+            cuts.push(k);
+        }
+    }
+    assert_eq!(cuts, vec![7, 9], "{cuts:?}");
+    assert_eq!(guard.relaxation, RELAXATION * SAFEGUARD_FACTOR * SAFEGUARD_FACTOR);
+    // A converging zigzag (each error below the one two before) is left alone.
+    let mut guard = Safeguard::default();
+    for k in 0..60 {
+        let e = 1e-2 * 0.9f32.powi(k) * if k % 2 == 0 { 1.0 } else { 1.08 };
+        guard.observe(e);
+    }
+    assert_eq!(guard.relaxation, RELAXATION);
+}

@@ -508,16 +508,19 @@ impl ReferenceSolver {
             }
         }
         self.split_phase();
-        if self.particles.iter().any(|p| !p.is_finite()) {
+        // One pass over the particles: the statistics' measure finds the faults (FluidStats::fault).
+        let measured = FluidStats::measure(&self.particles);
+        let fault = if measured.non_finite > 0 {
+            Some(SolverError::Diverged { step: self.step + 1 })
+        } else if !(measured.v_max <= self.sph.max_speed) {
+            Some(SolverError::Runaway { step: self.step + 1, speed: measured.v_max, limit: self.sph.max_speed })
+        } else {
+            None
+        };
+        if let Some(fault) = fault {
             std::mem::swap(&mut self.particles, &mut self.backup);
             std::mem::swap(&mut self.emitters, &mut self.emitters_backup);
-            return Err(SolverError::Diverged { step: self.step + 1 });
-        }
-        let speed = self.particles.iter().map(|p| p.velocity.length()).fold(0.0f32, f32::max);
-        if speed > self.sph.max_speed {
-            std::mem::swap(&mut self.particles, &mut self.backup);
-            std::mem::swap(&mut self.emitters, &mut self.emitters_backup);
-            return Err(SolverError::Runaway { step: self.step + 1, speed, limit: self.sph.max_speed });
+            return Err(fault);
         }
         self.step += 1;
         self.time += self.pending.dt as f64;
@@ -528,14 +531,18 @@ impl ReferenceSolver {
         if let Some(solve) = &self.pending.solve {
             self.unconverged += !solve.divergence.converged as u64 + !solve.density.converged as u64;
         }
-        let mut stats = self.stats();
+        let mut stats = self.stats_from(measured);
         stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(stats)
     }
 
     /// Statistics of the current state and the last step's counters.
     pub fn stats(&self) -> FluidStats {
-        let mut s = FluidStats::measure(&self.particles);
+        self.stats_from(FluidStats::measure(&self.particles))
+    }
+
+    /// [`ReferenceSolver::stats`] from the measure of the current particles.
+    fn stats_from(&self, mut s: FluidStats) -> FluidStats {
         s.step = self.step;
         s.time = self.time;
         s.dt = self.pending.dt;

@@ -516,7 +516,7 @@ pub fn finish_readback(mut sph: ResMut<RenderSph>) {
                 let stats: GpuFluidStats = bytemuck::pod_read_unaligned(&data[..STATS_BYTES as usize]);
                 let state_end = (STATS_BYTES + STATE_BYTES) as usize;
                 let state: GpuStepState = bytemuck::pod_read_unaligned(&data[STATS_BYTES as usize..state_end]);
-                let faulty = stats.faults > 0 || !(stats.v_max <= sph.active.sph.max_speed);
+                let faulty = stats.to_fluid_stats().fault(sph.active.sph.max_speed).is_some();
                 // Once halted, a late faulty readback is not published: the state was put back.
                 if latest.is_none_or(|(_, s)| state.step >= s.step) && !(faulty && sph.halted.is_some()) {
                     latest = Some((stats, state));
